@@ -1,0 +1,205 @@
+"""Frame codec: signals to bytes and back, AUTOSAR E2E profile 1 protection, bus-load figures.
+
+This module is the only place in dctsim that packs or unpacks CAN frames. Everything above it
+speaks in message and signal names as the DBC defines them.
+
+E2E: messages that carry an ``E2E_DataID`` attribute are protected with AUTOSAR E2E profile 1 as the
+``autosar-e2e`` package implements it: CRC in byte 0, alive counter in the low nibble of byte 1
+(0…14, wrapping), Data ID mode BOTH.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Mapping
+
+import cantools
+from e2e import p01
+
+DEFAULT_DBC = Path(str(resources.files("dbc") / "dctsim.dbc"))
+
+#: AUTOSAR E2E profile 1 counters run 0…14; 15 is reserved (invalid).
+E2E_COUNTER_MODULO = 15
+
+
+class DbcError(ValueError):
+    """A DBC file that cannot be used, or a frame/signal that does not fit it."""
+
+
+@dataclass(frozen=True)
+class Decoded:
+    """One received frame, decoded."""
+
+    name: str
+    signals: dict
+    #: True when the message is E2E-protected and its CRC checks, None when it is not protected.
+    e2e_ok: bool | None
+    counter: int | None
+
+
+def frame_bits(dlc: int, extended: bool = False) -> int:
+    """Worst-case bits on the wire of one classic CAN data frame, bit stuffing included.
+
+    Standard frames: 47 + 8·n + ⌊(34 + 8·n − 1)/4⌋ (Davis et al., "CAN schedulability
+    analysis refuted, revisited and revised", 2007); extended: 67 + 8·n + ⌊(54 + 8·n − 1)/4⌋.
+    Interframe space (3 bits) included.
+    """
+    if extended:
+        return 67 + 8 * dlc + (54 + 8 * dlc - 1) // 4
+    return 47 + 8 * dlc + (34 + 8 * dlc - 1) // 4
+
+
+def bus_load(db, bitrate: int | None = None) -> dict:
+    """Bus load of every message with a declared cycle time (``GenMsgCycleTime``), worst-case stuffing.
+
+    Returns ``{"bitrate": …, "messages": {name: fraction}, "total": fraction}``; fractions of the bit rate.
+    Messages without a cycle time (event frames, e.g. the lockstep tick) are listed under ``event``.
+    """
+    if bitrate is None:
+        bitrate = int(db.dbc.attributes["Baudrate"].value) if db.dbc and "Baudrate" in db.dbc.attributes else 500_000
+    per_message = {}
+    event = []
+    for msg in db.messages:
+        if not msg.cycle_time:
+            event.append(msg.name)
+            continue
+        bits_per_s = frame_bits(msg.length, msg.is_extended_frame) * 1000.0 / msg.cycle_time
+        per_message[msg.name] = bits_per_s / bitrate
+    return {"bitrate": bitrate, "messages": per_message, "total": sum(per_message.values()), "event": event}
+
+
+class Codec:
+    """Encode and decode the frames of one DBC, with E2E protection where the DBC asks for it.
+
+    >>> codec = Codec()
+    >>> data = codec.encode("TCU_SyncCmd", {"ActiveSolenoid": 1, "IdleSolenoid": 0, "ExcitationEngage": 0}, counter=3)
+    >>> codec.decode(codec.frame_id("TCU_SyncCmd"), data).signals["ActiveSolenoid"]
+    1
+    """
+
+    def __init__(self, path: str | Path | None = None):
+        self.path = Path(path) if path is not None else DEFAULT_DBC
+        try:
+            self.db = cantools.database.load_file(str(self.path), strict=True)
+        except FileNotFoundError:
+            raise DbcError(f"{self.path}: DBC file not found") from None
+        except Exception as exc:  # cantools raises several parser error types
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise DbcError(f"{self.path}: not a usable DBC: {first}") from None
+        self._by_name = {m.name: m for m in self.db.messages}
+        self._by_id = {m.frame_id: m for m in self.db.messages}
+        self._data_id = {}
+        self._limits = {}
+        for m in self.db.messages:
+            attrs = m.dbc.attributes if m.dbc else {}
+            if "E2E_DataID" in attrs and int(attrs["E2E_DataID"].value) > 0:
+                names = {s.name for s in m.signals}
+                if not {"CRC", "AliveCounter"} <= names:
+                    raise DbcError(f"{self.path}: message {m.name} has E2E_DataID but no CRC/AliveCounter signal")
+                self._data_id[m.name] = int(attrs["E2E_DataID"].value)
+            self._limits[m.name] = {s.name: (s.minimum, s.maximum) for s in m.signals}
+
+    # -- look-ups ---------------------------------------------------------------------------------
+    def message(self, name: str):
+        try:
+            return self._by_name[name]
+        except KeyError:
+            raise DbcError(f"{self.path}: no message named {name!r}") from None
+
+    def frame_id(self, name: str) -> int:
+        return self.message(name).frame_id
+
+    def name_of(self, frame_id: int) -> str | None:
+        m = self._by_id.get(frame_id)
+        return m.name if m else None
+
+    def cycle_time_s(self, name: str) -> float | None:
+        ct = self.message(name).cycle_time
+        return ct / 1000.0 if ct else None
+
+    def sender(self, name: str) -> str:
+        return self.message(name).senders[0]
+
+    def is_protected(self, name: str) -> bool:
+        return name in self._data_id
+
+    def data_id(self, name: str) -> int | None:
+        return self._data_id.get(name)
+
+    def bitrate(self) -> int:
+        attrs = self.db.dbc.attributes if self.db.dbc else {}
+        return int(attrs["Baudrate"].value) if "Baudrate" in attrs else 500_000
+
+    def bus_load(self) -> dict:
+        return bus_load(self.db, self.bitrate())
+
+    # -- encode / decode ------------------------------------------------------------------------
+    def encode(self, name: str, signals: Mapping, counter: int | None = None, saturate: bool = False) -> bytes:
+        """Pack ``signals`` (physical values) into the payload of message ``name``.
+
+        For E2E-protected messages pass ``counter`` (0…14); the CRC is computed here and any
+        ``CRC``/``AliveCounter`` values in ``signals`` are ignored. ``saturate`` clips physical
+        values to the DBC range first (a sensor at the end of its range), instead of raising.
+        """
+        msg = self.message(name)
+        values = dict(signals)
+        protected = name in self._data_id
+        if protected:
+            if counter is None:
+                raise DbcError(f"{name}: E2E-protected message needs an alive counter")
+            values["CRC"] = 0
+            values["AliveCounter"] = counter % E2E_COUNTER_MODULO
+        if saturate:
+            limits = self._limits[name]
+            for key, val in values.items():
+                lo, hi = limits.get(key, (None, None))
+                if lo is not None and val < lo:
+                    values[key] = lo
+                elif hi is not None and val > hi:
+                    values[key] = hi
+        try:
+            data = bytearray(msg.encode(values, strict=True))
+        except Exception as exc:
+            raise DbcError(f"{name}: cannot encode {values}: {exc}") from None
+        if protected:
+            p01.e2e_p01_protect(data, self._data_id[name], increment_counter=False)
+        return bytes(data)
+
+    def decode(self, frame_id: int, data: bytes) -> Decoded | None:
+        """Unpack a payload. Returns None for a frame ID the DBC does not know.
+
+        The E2E CRC is checked (``e2e_ok``); the counter is returned for the receiver's own
+        continuity check. Raises :class:`DbcError` for a payload too short for its message.
+        """
+        msg = self._by_id.get(frame_id)
+        if msg is None:
+            return None
+        if len(data) < msg.length:
+            raise DbcError(f"frame 0x{frame_id:03X} ({msg.name}): {len(data)} bytes, DBC says {msg.length}")
+        signals = msg.decode(bytes(data), decode_choices=False, scaling=True)
+        e2e_ok = None
+        counter = None
+        if msg.name in self._data_id:
+            e2e_ok = p01.e2e_p01_check(bytearray(data), self._data_id[msg.name])
+            counter = int(signals["AliveCounter"])
+        return Decoded(msg.name, signals, e2e_ok, counter)
+
+    def choices(self, message: str, signal: str) -> dict[int, str]:
+        sig = self.message(message).get_signal_by_name(signal)
+        return {int(k): str(v) for k, v in (sig.choices or {}).items()}
+
+    def choice_value(self, message: str, signal: str, label: str) -> int:
+        for value, text in self.choices(message, signal).items():
+            if text == label:
+                return value
+        raise DbcError(f"{message}.{signal}: no choice {label!r}")
+
+    def resolution(self, message: str, signal: str) -> float:
+        return float(self.message(message).get_signal_by_name(signal).scale)
+
+
+def _fmt_pct(x: float) -> str:  # pragma: no cover - tiny helper for CLI output
+    return f"{100.0 * x:5.1f} %" if math.isfinite(x) else "  n/a"

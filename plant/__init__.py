@@ -1,0 +1,11 @@
+"""The simulated gearbox: a DCT synchroniser with its on/off solenoids and opposed cylinders.
+
+Physics after Walker, Zhang et al., "Engagement and control of synchroniser mechanisms in dual
+clutch transmissions" (the seed paper), with the corrections of ``shared/reference/model-notes.md``.
+Pure and stepped with explicit time: no wall-clock reads, no I/O.
+"""
+
+from plant.model import SHIFTS, Plant, Sensors, initial_speeds
+from plant.params import CLUTCH_FILES, ParamError, PlantParams, load_params
+
+__all__ = ["CLUTCH_FILES", "SHIFTS", "ParamError", "Plant", "PlantParams", "Sensors", "initial_speeds", "load_params"]

@@ -1,0 +1,91 @@
+"""On/off solenoids, seed eq. (9), and the two opposed cylinders, seed eqs. (10)–(11) and (A.1)–(A.7).
+
+Pressures in Pa (gauge), flows in m³/s, volumes in m³, areas in m², times in s, forces in N.
+"""
+
+import math
+
+from plant._jit import jit
+
+
+@jit
+def signed_sqrt(dp, regularisation):
+    """sgn(Δp)·√|Δp|, smoothed for |Δp| ≲ ``regularisation`` (Pa), in Pa^½.
+
+    Δp·(Δp² + r²)^(−¼): exact to 0.01 % once |Δp| > 100·r, finite slope 1/√r at 0 so that a
+    cylinder venting to exhaust (Δp → 0) stays integrable.
+    """
+    return dp / math.sqrt(math.sqrt(dp * dp + regularisation * regularisation))
+
+
+@jit
+def signed_sqrt_slope(dp, regularisation):
+    """d/dΔp of :func:`signed_sqrt`, Pa^−½ (for the implicit pressure update)."""
+    q = dp * dp + regularisation * regularisation
+    return (0.5 * dp * dp + regularisation * regularisation) / (q * math.sqrt(math.sqrt(q)))
+
+
+@jit
+def solenoid_pressure(pressure, energised, supply, exhaust, decay):
+    """Solenoid output pressure after one step, Pa — eq. (9), switching on *and* off.
+
+    First-order lag towards P_IN (energised) or P_EX (idle): P ← P_target + (P − P_target)·e^(−Δt/τ),
+    ``decay`` = e^(−Δt/τ). From P_EX this is eq. (9)'s P_IN(1 − e^(−t/τ)) exactly; the release
+    line the seed omits is the same lag towards P_EX (model-notes §1.6).
+    """
+    target = supply if energised else exhaust
+    return target + (pressure - target) * decay
+
+
+@jit
+def orifice_flow(dp, discharge_coefficient, area, density, regularisation):
+    """Sharp-edged orifice flow into a cylinder, m³/s — eqs. (10)–(11), inflow term.
+
+    Q = C_D·A·√(2/ρ)·sgn(Δp)√|Δp|. Correction (eqs. 10–11): the seed writes C_D·A·√ΔP; the √(2/ρ)
+    is required in SI, and the root must be signed (a venting cylinder has Δp < 0).
+    """
+    return discharge_coefficient * area * math.sqrt(2.0 / density) * signed_sqrt(dp, regularisation)
+
+
+@jit
+def seal_leak_flow(dp, discharge_coefficient, bore, clearance, density, regularisation):
+    """Piston seal leakage to exhaust, m³/s — eqs. (10)–(11), leak term: Q_L = C_D·π·D_S·C_RS·√(2/ρ)·ssqrt(Δp)."""
+    return discharge_coefficient * math.pi * bore * clearance * math.sqrt(2.0 / density) * signed_sqrt(dp, regularisation)
+
+
+@jit
+def cylinder_pressure_step(pressure, solenoid, displacement_flow, volume, orifice_area, dt, p):
+    """Cylinder pressure after one step, Pa — eqs. (10)/(11) integrated by implicit (backward) Euler.
+
+    dP/dt = β/V·[Q_o(P_S − P) − q_disp − Q_L(P − P_EX)]; ``displacement_flow`` q_disp = +A_S·ẋ for the
+    active cylinder (it grows as the sleeve advances), −A_S·ẋ for the idle one (A.7: V₂ = V₂₀ − A_S·x).
+    Implicit because near Δp = 0 the orifice makes the equation very stiff (time constant ≪ 1 µs).
+    Newton on a monotone residual; converges in 2–3 iterations.
+    """
+    gain = dt * p.bulk_modulus / volume
+    k_orifice = p.discharge_coefficient * orifice_area * math.sqrt(2.0 / p.oil_density)
+    k_leak = p.discharge_coefficient * math.pi * p.bore * p.seal_clearance * math.sqrt(2.0 / p.oil_density)
+    r = p.sqrt_regularisation
+    new = pressure
+    for _ in range(6):
+        dp_in = solenoid - new
+        dp_leak = new - p.exhaust_pressure
+        residual = new - pressure - gain * (k_orifice * signed_sqrt(dp_in, r) - displacement_flow
+                                            - k_leak * signed_sqrt(dp_leak, r))
+        slope = 1.0 + gain * (k_orifice * signed_sqrt_slope(dp_in, r) + k_leak * signed_sqrt_slope(dp_leak, r))
+        step = residual / slope
+        new -= step
+        if abs(step) < 1e-3:  # Pa
+            break
+    floor = p.exhaust_pressure - 0.95e5  # no tension in the oil: cavitation near 0 bar absolute
+    return new if new > floor else floor
+
+
+@jit
+def steady_pressure(supply, exhaust, orifice_area, bore, clearance):
+    """Steady cylinder pressure with the piston still, Pa: orifice inflow = seal leakage (eqs. 10–11, Ṗ = 0).
+
+    C_D A_o √(P_S − P) = C_D π D_S C_RS √(P − P_EX) ⇒ P = P_EX + (P_S − P_EX)·A_o²/(A_o² + A_L²).
+    """
+    leak_area = math.pi * bore * clearance
+    return exhaust + (supply - exhaust) * orifice_area**2 / (orifice_area**2 + leak_area**2)
