@@ -67,6 +67,7 @@ class Plant:
         self.S[dyn.HUB_SPEED] = hub
         self.S[dyn.ENGINE_SPEED] = engine
         self.S[dyn.SLIP] = gear - hub
+        self.S[dyn.TOOL_SPEED] = gear - hub  # the tool turns with the gear, spring unwound
         self.S[dyn.P_ACTIVE] = self.S[dyn.P_IDLE] = params.exhaust_pressure
         self.S[dyn.PS_ACTIVE] = self.S[dyn.PS_IDLE] = params.exhaust_pressure
         self.S[dyn.INITIAL_OFFSET] = (alignment - 0.5) * params.chamfer_pitch  # ψ₀ = θ_H − δ/2

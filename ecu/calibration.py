@@ -1,0 +1,97 @@
+"""TCU calibration: thresholds and timings in a TOML file, validated on load (nothing is a code constant)."""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, fields
+from importlib import resources
+from pathlib import Path
+
+DEFAULT_CALIBRATION = Path(str(resources.files("ecu") / "calibration.toml"))
+
+
+class CalibrationError(ValueError):
+    """A calibration file or value that cannot be used; the message names the file and key."""
+
+
+# key: (attribute, low, high, integer)
+_SCHEMA = {
+    "task.fast_period_ms": ("fast_period_ms", 0.1, 100, True),
+    "task.slow_period_ms": ("slow_period_ms", 1, 1000, True),
+    "position.hub_zone_mm": ("hub_zone_mm", 0.1, 40, False),
+    "position.engaged_mm": ("engaged_mm", 0.1, 40, False),
+    "position.neutral_window_mm": ("neutral_window_mm", 0.01, 10, False),
+    "position.velocity_span_ms": ("velocity_span_ms", 1, 50, True),
+    "override.stop_speed_mm_s": ("stop_speed_mm_s", 0.0, 1000, False),
+    "override.stop_hold_ms": ("stop_hold_ms", 1, 1000, True),
+    "override.reversal_speed_mm_s": ("reversal_speed_mm_s", 0.0, 5000, False),
+    "override.retract_margin_mm": ("retract_margin_mm", 0.0, 20, False),
+    "override.max_retries": ("max_retries", 0, 15, True),
+    "excitation.trigger_mm": ("excitation_trigger_mm", 0.0, 40, False),
+    "monitoring.engagement_timeout_ms": ("engagement_timeout_ms", 10, 100000, True),
+    "monitoring.input_timeout_cycles": ("input_timeout_cycles", 1, 1000, True),
+}
+
+
+@dataclass(frozen=True)
+class Calibration:
+    fast_period_ms: int
+    slow_period_ms: int
+    hub_zone_mm: float
+    engaged_mm: float
+    neutral_window_mm: float
+    velocity_span_ms: int
+    stop_speed_mm_s: float
+    stop_hold_ms: int
+    reversal_speed_mm_s: float
+    retract_margin_mm: float
+    max_retries: int
+    excitation_trigger_mm: float
+    engagement_timeout_ms: int
+    input_timeout_cycles: int
+
+
+def _check(key: str, value, where: str):
+    attr, lo, hi, integer = _SCHEMA[key]
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise CalibrationError(f"{where}: {key} = {value!r}: must be a number")
+    if integer and float(value) != int(value):
+        raise CalibrationError(f"{where}: {key} = {value!r}: must be a whole number")
+    if not math.isfinite(float(value)) or not lo <= value <= hi:
+        raise CalibrationError(f"{where}: {key} = {value!r}: outside [{lo:g}, {hi:g}]")
+    return attr, (int(value) if integer else float(value))
+
+
+def load_calibration(path: str | Path | None = None, overrides: dict | None = None) -> Calibration:
+    """Load and validate a calibration file (default: the embedded one); ``overrides`` maps key → value."""
+    path = Path(path) if path is not None else DEFAULT_CALIBRATION
+    try:
+        doc = tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise CalibrationError(f"{path}: calibration file not found") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise CalibrationError(f"{path}: TOML syntax error: {exc}") from None
+    flat = {}
+    for section, body in doc.items():
+        if not isinstance(body, dict):
+            raise CalibrationError(f"{path}: {section!r}: expected a [section] of keys")
+        for name, value in body.items():
+            key = f"{section}.{name}"
+            if key not in _SCHEMA:
+                raise CalibrationError(f"{path}: unknown key {key!r}")
+            flat[key] = value
+    flat.update(overrides or {})
+    values = {}
+    for key, value in flat.items():
+        if key not in _SCHEMA:
+            raise CalibrationError(f"calibration override: unknown key {key!r}")
+        attr, val = _check(key, value, str(path))
+        values[attr] = val
+    missing = [f.name for f in fields(Calibration) if f.name not in values]
+    if missing:
+        raise CalibrationError(f"{path}: missing {missing[0]}")
+    cal = Calibration(**values)
+    if not cal.hub_zone_mm < cal.engaged_mm:
+        raise CalibrationError(f"{path}: position.hub_zone_mm must be below position.engaged_mm")
+    return cal

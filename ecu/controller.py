@@ -1,0 +1,101 @@
+"""The synchroniser state machine of the TCU's 1 ms fast task.
+
+Input: the sensed sleeve position (mm) and the shift request; output: the solenoid and excitation
+command. The strategy (ecu.strategies) decides what happens in the hub-contact zone.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+from ecu.calibration import Calibration
+from ecu.states import FaultCode, SyncRequest, SyncState
+
+
+@dataclass(frozen=True)
+class Command:
+    active: bool = False
+    idle: bool = False
+    excitation: bool = False
+
+
+class SyncController:
+    def __init__(self, strategy, cal: Calibration):
+        self.strategy = strategy
+        self.cal = cal
+        self.state = SyncState.IDLE
+        self.fault = FaultCode.NONE
+        self.override_count = 0
+        self.position_mm: float | None = None
+        self.velocity_mm_s: float | None = None
+        self.request_time: float | None = None
+        self.engagement_time_s: float | None = None
+        self._last_request = SyncRequest.NONE
+        span = max(1, int(round(cal.velocity_span_ms / cal.fast_period_ms)))
+        self._history: deque = deque(maxlen=span + 1)
+
+    def _estimate_velocity(self, t: float, position_mm: float | None) -> None:
+        """Sleeve velocity, mm/s, as a finite difference over ``velocity_span_ms`` of sensed positions."""
+        self.position_mm = position_mm
+        if position_mm is None:
+            self._history.clear()
+            self.velocity_mm_s = None
+            return
+        self._history.append((t, position_mm))
+        if len(self._history) < 2:
+            self.velocity_mm_s = None
+            return
+        (t0, x0), (t1, x1) = self._history[0], self._history[-1]
+        self.velocity_mm_s = (x1 - x0) / (t1 - t0)
+
+    def _start_engagement(self, t: float) -> None:
+        self.state = SyncState.ENGAGING
+        self.fault = FaultCode.NONE
+        self.override_count = 0
+        self.request_time = t
+        self.engagement_time_s = None
+        self.strategy.reset()
+
+    def fast_task(self, t: float, position_mm: float | None, request: SyncRequest, input_ok: bool = True) -> Command:
+        """One 1 ms step at time ``t`` (s). ``position_mm`` None = no valid sleeve position."""
+        cal = self.cal
+        self._estimate_velocity(t, position_mm)
+        if request != self._last_request:  # act on request edges
+            if request == SyncRequest.ENGAGE and self.state in (SyncState.IDLE, SyncState.FAILED,
+                                                                 SyncState.DISENGAGING):
+                self._start_engagement(t)
+            elif request == SyncRequest.DISENGAGE and self.state != SyncState.SAFE_STATE:
+                self.state = SyncState.DISENGAGING
+            self._last_request = request
+
+        engaging = self.state in (SyncState.ENGAGING, SyncState.HUB_ZONE, SyncState.OVERRIDE_RETRACT)
+        if engaging and not input_ok:
+            self.state, self.fault = SyncState.SAFE_STATE, FaultCode.SLEEVE_SIGNAL_TIMEOUT
+        elif engaging and t - self.request_time > cal.engagement_timeout_ms * 1e-3:
+            self.state, self.fault = SyncState.FAILED, FaultCode.ENGAGEMENT_TIMEOUT
+
+        x = position_mm
+        state = self.state
+        if state == SyncState.ENGAGING and x is not None and x >= cal.hub_zone_mm:
+            state = SyncState.HUB_ZONE
+        if state == SyncState.HUB_ZONE and x is not None:
+            if x >= cal.engaged_mm:
+                state = SyncState.ENGAGED
+                self.engagement_time_s = t - self.request_time
+            elif x < cal.hub_zone_mm:
+                state = SyncState.ENGAGING
+            else:
+                state = self.strategy.in_hub_zone(self, t)
+        elif state == SyncState.OVERRIDE_RETRACT and x is not None:
+            if x <= cal.hub_zone_mm - cal.retract_margin_mm:
+                state = SyncState.ENGAGING  # hub clear: re-engage
+        elif state == SyncState.DISENGAGING and x is not None and abs(x) < cal.neutral_window_mm:
+            state = SyncState.IDLE
+        self.state = state
+
+        if state in (SyncState.ENGAGING, SyncState.HUB_ZONE):
+            return Command(active=True, excitation=self.strategy.excitation(self))
+        if state in (SyncState.OVERRIDE_RETRACT, SyncState.DISENGAGING):
+            return Command(idle=True)
+        return Command()
