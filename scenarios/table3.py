@@ -1,0 +1,125 @@
+"""The seed paper's Table 3: 36 engagements (clutch × strategy × alignment × shift), ours beside the paper's."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+from dbc import Codec
+from ecu import Calibration, load_calibration
+from plant import load_params
+from scenarios.batch import EngagementResult, run_engagement
+
+#: the paper's three alignment cases θ_H < δ/2, = δ/2, > δ/2, read as δ/4, δ/2, 3δ/4 (model-notes §1.9.6)
+ALIGNMENTS = (0.25, 0.5, 0.75)
+ALIGNMENT_LABELS = {0.25: "< δ/2", 0.5: "= δ/2", 0.75: "> δ/2"}
+#: paper strategy names → ours
+STRATEGY_NAMES = {"open-loop": "Open loop", "sleeve-override": "Closed loop", "excitation-trigger": "Control tool"}
+CLUTCHES = ("wet", "dry")
+SHIFTS = ("up", "down")
+
+#: Table 3 of the seed paper, duration of engagement in ms: (clutch, strategy, shift) → (<δ/2, =δ/2, >δ/2)
+PAPER_MS = {
+    ("wet", "open-loop", "up"): (89.57, 83.09, 81.84),
+    ("wet", "open-loop", "down"): (56.57, 57.89, 62.62),
+    ("wet", "sleeve-override", "up"): (101.49, 83.03, 81.79),
+    ("wet", "sleeve-override", "down"): (56.52, 57.84, 73.28),
+    ("wet", "excitation-trigger", "up"): (86.05, 82.54, 83.93),
+    ("wet", "excitation-trigger", "down"): (56.58, 83.46, 76.51),
+    ("dry", "open-loop", "up"): (83.53, 86.80, 84.18),
+    ("dry", "open-loop", "down"): (57.65, 60.02, 58.72),
+    ("dry", "sleeve-override", "up"): (83.53, 86.80, 92.37),
+    ("dry", "sleeve-override", "down"): (57.65, 60.02, 67.04),
+    ("dry", "excitation-trigger", "up"): (80.58, 79.77, 79.06),
+    ("dry", "excitation-trigger", "down"): (56.01, 54.14, 54.07),
+}
+
+
+@dataclass
+class Row:
+    clutch: str
+    strategy: str
+    alignment: float
+    shift: str
+    duration_ms: float | None
+    paper_ms: float
+    result: EngagementResult
+
+    @property
+    def error_pct(self) -> float | None:
+        return None if self.duration_ms is None else 100.0 * (self.duration_ms / self.paper_ms - 1.0)
+
+
+def cases():
+    for clutch in CLUTCHES:
+        for strategy in STRATEGY_NAMES:
+            for i, alignment in enumerate(ALIGNMENTS):
+                for shift in SHIFTS:
+                    yield clutch, strategy, alignment, shift, PAPER_MS[(clutch, strategy, shift)][i]
+
+
+def run_table3(overrides=(), cal: Calibration | None = None, trace: bool = False,
+               progress: Callable[[int, int, Row], None] | None = None) -> list[Row]:
+    codec = Codec()
+    cal = cal or load_calibration()
+    params = {clutch: load_params(clutch=clutch, overrides=overrides) for clutch in CLUTCHES}
+    rows = []
+    all_cases = list(cases())
+    for n, (clutch, strategy, alignment, shift, paper) in enumerate(all_cases, 1):
+        result = run_engagement(params[clutch], shift, alignment, strategy, cal, codec, trace=trace)
+        row = Row(clutch, strategy, alignment, shift, result.duration_ms, paper, result)
+        rows.append(row)
+        if progress:
+            progress(n, len(all_cases), row)
+    return rows
+
+
+def difference_with_open_loop(rows: list[Row]) -> dict:
+    """(clutch, strategy, alignment, shift) → (ours, paper) difference with the same case in open loop, ms."""
+    base = {(r.clutch, r.alignment, r.shift): r for r in rows if r.strategy == "open-loop"}
+    out = {}
+    for r in rows:
+        if r.strategy == "open-loop":
+            continue
+        b = base[(r.clutch, r.alignment, r.shift)]
+        ours = None if r.duration_ms is None or b.duration_ms is None else r.duration_ms - b.duration_ms
+        out[(r.clutch, r.strategy, r.alignment, r.shift)] = (ours, r.paper_ms - b.paper_ms)
+    return out
+
+
+def format_table(rows: list[Row]) -> str:
+    diffs = difference_with_open_loop(rows)
+    index = {(r.clutch, r.strategy, r.alignment, r.shift): r for r in rows}
+
+    def cell(clutch, strategy, alignment, shift):
+        r = index[(clutch, strategy, alignment, shift)]
+        ours = "  —   " if r.duration_ms is None else f"{r.duration_ms:6.2f}"
+        err = "" if r.error_pct is None else f"{r.error_pct:+5.1f}%"
+        d = diffs.get((clutch, strategy, alignment, shift))
+        dtxt = "      –        " if d is None else (
+            f"{'—' if d[0] is None else format(d[0], '+6.2f')} ({d[1]:+6.2f})")
+        return f"{ours} {r.paper_ms:6.2f} {err:>6} {dtxt:>16}"
+
+    head = (f"{'clutch':6} {'strategy':12} {'θ_H':6} | {'up-shift: ours  paper  err   Δ-open (paper)':44} | "
+            f"{'down-shift: ours paper  err   Δ-open (paper)':44}")
+    lines = [head, "-" * len(head)]
+    for clutch in CLUTCHES:
+        for strategy, label in STRATEGY_NAMES.items():
+            for alignment in ALIGNMENTS:
+                lines.append(f"{clutch:6} {label:12} {ALIGNMENT_LABELS[alignment]:6} | "
+                             f"{cell(clutch, strategy, alignment, 'up'):44} | {cell(clutch, strategy, alignment, 'down'):44}")
+    misses = [r for r in rows if r.error_pct is None or abs(r.error_pct) > 5.0]
+    sign_misses = [k for k, (ours, paper) in diffs.items()
+                   if abs(paper) > 1.0 and (ours is None or (ours > 0) != (paper > 0))]
+    worst = max((abs(r.error_pct) for r in rows if r.error_pct is not None), default=float("nan"))
+    lines.append("")
+    lines.append(f"within ±5 %: {len(rows) - len(misses)}/{len(rows)} (worst {worst:.1f} %); "
+                 f"differences > 1 ms with the paper's sign: {len([d for d in diffs.values() if abs(d[1]) > 1.0]) - len(sign_misses)}"
+                 f"/{len([d for d in diffs.values() if abs(d[1]) > 1.0])}")
+    return "\n".join(lines)
+
+
+def rows_json(rows: list[Row]) -> dict:
+    return {"rows": [{"clutch": r.clutch, "strategy": r.strategy, "alignment": r.alignment, "shift": r.shift,
+                      "duration_ms": r.duration_ms, "paper_ms": r.paper_ms, "overrides": r.result.overrides,
+                      "engaged": r.result.engaged} for r in rows]}
