@@ -1,0 +1,25 @@
+import pytest
+
+from dbc import Codec
+from ecu import load_calibration
+from plant import load_params
+
+
+@pytest.fixture(scope="session")
+def codec():
+    return Codec()
+
+
+@pytest.fixture(scope="session")
+def cal():
+    return load_calibration()
+
+
+@pytest.fixture(scope="session")
+def wet():
+    return load_params(clutch="wet")
+
+
+@pytest.fixture(scope="session")
+def dry():
+    return load_params(clutch="dry")

@@ -1,0 +1,105 @@
+import cantools
+import pytest
+from e2e import p01
+
+from dbc import Codec, DbcError, frame_bits
+
+REQUIRED = {
+    "TCU_SyncCmd": ("TCU", {"ActiveSolenoid", "IdleSolenoid", "ExcitationEngage", "AliveCounter", "CRC"}),
+    "GBX_SleevePosition": ("GBX", {"SleevePosition", "AliveCounter", "CRC"}),
+    "GBX_Speeds": ("GBX", {"TargetGearSpeed", "OutputShaftSpeed", "InputShaftSpeed"}),
+    "GBX_Pressures": ("GBX", {"Cylinder1Pressure", "Cylinder2Pressure"}),
+    "VEH_ShiftRequest": ("VEH", {"SyncRequest", "TargetGear"}),
+    "TCU_SyncStatus": ("TCU", {"SyncState", "OverrideCount", "EngagementTime", "FaultCode"}),
+}
+
+
+def test_contract_names_senders_and_nodes(codec):
+    assert {n.name for n in codec.db.nodes} >= {"TCU", "GBX", "VEH", "SIM"}
+    for name, (sender, signals) in REQUIRED.items():
+        msg = codec.message(name)
+        assert msg.senders == [sender]
+        assert signals <= {s.name for s in msg.signals}
+        assert not msg.is_extended_frame and not msg.is_fd
+
+
+def test_cycle_times_bitrate_and_units(codec):
+    assert codec.bitrate() == 500_000
+    assert codec.message("TCU_SyncCmd").cycle_time == 1
+    assert codec.message("GBX_SleevePosition").cycle_time == 1
+    pos = codec.message("GBX_SleevePosition").get_signal_by_name("SleevePosition")
+    assert pos.unit == "mm" and pos.scale <= 0.001
+    assert codec.message("GBX_Speeds").get_signal_by_name("TargetGearSpeed").unit == "rpm"
+    assert codec.message("GBX_Pressures").get_signal_by_name("Cylinder1Pressure").unit == "bar"
+    assert codec.message("TCU_SyncStatus").get_signal_by_name("EngagementTime").unit == "ms"
+
+
+def test_choices(codec):
+    assert set(codec.choices("VEH_ShiftRequest", "SyncRequest").values()) == {"None", "Engage", "Disengage"}
+    from ecu import SyncState
+
+    labels = codec.choices("TCU_SyncStatus", "SyncState")
+    assert set(labels) == {int(s) for s in SyncState}
+
+
+def test_e2e_layout_matches_autosar_profile1(codec):
+    # a third party computes the CRC from the DBC alone: Data ID attribute, CRC byte 0, counter nibble byte 1
+    db = cantools.database.load_file(str(codec.path))
+    msg = db.get_message_by_name("GBX_SleevePosition")
+    data_id = int(msg.dbc.attributes["E2E_DataID"].value)
+    payload = codec.encode("GBX_SleevePosition", {"SleevePosition": 4.321}, counter=7)
+    assert payload[1] & 0x0F == 7
+    independent = bytearray(payload)
+    independent[0] = 0
+    p01.e2e_p01_protect(independent, data_id, data_id_mode=p01.E2E_P01_DATAID_BOTH, increment_counter=False)
+    assert independent[0] == payload[0]
+    decoded = codec.decode(msg.frame_id, payload)
+    assert decoded.e2e_ok and decoded.counter == 7
+    assert decoded.signals["SleevePosition"] == pytest.approx(4.321, abs=5e-4)
+
+
+def test_corrupted_frame_fails_crc(codec):
+    payload = bytearray(codec.encode("TCU_SyncCmd", {"ActiveSolenoid": 1, "IdleSolenoid": 0, "ExcitationEngage": 0},
+                                     counter=3))
+    payload[1] ^= 0x10  # flip a command bit
+    assert codec.decode(codec.frame_id("TCU_SyncCmd"), bytes(payload)).e2e_ok is False
+
+
+def test_counter_wraps_at_15(codec):
+    payload = codec.encode("TCU_SyncCmd", {"ActiveSolenoid": 0, "IdleSolenoid": 0, "ExcitationEngage": 0}, counter=15)
+    assert payload[1] & 0x0F == 0
+
+
+def test_protected_message_needs_counter(codec):
+    with pytest.raises(DbcError):
+        codec.encode("TCU_SyncCmd", {"ActiveSolenoid": 0, "IdleSolenoid": 0, "ExcitationEngage": 0})
+
+
+def test_saturation_and_range_check(codec):
+    with pytest.raises(DbcError):
+        codec.encode("GBX_Pressures", {"Cylinder1Pressure": 500.0, "Cylinder2Pressure": 0.0})
+    data = codec.encode("GBX_Pressures", {"Cylinder1Pressure": 500.0, "Cylinder2Pressure": 0.0}, saturate=True)
+    assert codec.decode(codec.frame_id("GBX_Pressures"), data).signals["Cylinder1Pressure"] == pytest.approx(100.0)
+
+
+def test_bus_load_under_60_percent(codec):
+    load = codec.bus_load()
+    assert 0.2 < load["total"] < 0.60
+    # a 2-byte frame at 1 ms: 47 + 16 + ⌊(34+16−1)/4⌋ = 75 bits → 75 kbit/s = 15 % of 500 kbit/s
+    assert frame_bits(2) == 75
+    assert load["messages"]["TCU_SyncCmd"] == pytest.approx(0.15)
+    assert "SIM_Tick" in load["event"]
+
+
+def test_bad_dbc_is_a_clear_error(tmp_path):
+    bad = tmp_path / "broken.dbc"
+    bad.write_text("BO_ this is not a dbc\n")
+    with pytest.raises(DbcError, match="broken.dbc"):
+        Codec(bad)
+    with pytest.raises(DbcError, match="not found"):
+        Codec(tmp_path / "missing.dbc")
+
+
+def test_short_frame_is_rejected(codec):
+    with pytest.raises(DbcError, match="GBX_SleevePosition"):
+        codec.decode(codec.frame_id("GBX_SleevePosition"), b"\x00")

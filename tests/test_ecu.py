@@ -1,0 +1,98 @@
+"""Strategy and state-machine tests on synthetic sensed positions (the TCU sees nothing else)."""
+
+import pytest
+
+from ecu import SyncRequest, SyncState, load_calibration
+from ecu.controller import SyncController
+from ecu.strategies import make_strategy
+
+
+def _drive(strategy, positions_mm, cal=None):
+    cal = cal or load_calibration()
+    ctl = SyncController(make_strategy(strategy, cal), cal)
+    out = []
+    for k, x in enumerate(positions_mm):
+        cmd = ctl.fast_task(k * 1e-3, x, SyncRequest.ENGAGE)
+        out.append((ctl.state, cmd))
+    return ctl, out
+
+
+def _ramp(x0, x1, n):
+    return [x0 + (x1 - x0) * i / (n - 1) for i in range(n)]
+
+
+def test_open_loop_holds_active_until_engaged():
+    ctl, out = _drive("open-loop", _ramp(0, 9.0, 40))
+    assert all(cmd.active and not cmd.idle for state, cmd in out[:-3])
+    assert ctl.state == SyncState.ENGAGED and not out[-1][1].active
+    assert ctl.engagement_time_s is not None
+
+
+def test_override_not_fired_while_sleeve_keeps_moving_in_zone():
+    ctl, out = _drive("sleeve-override", _ramp(0, 8.5, 60))
+    assert ctl.override_count == 0 and not any(cmd.idle for _, cmd in out)
+
+
+def test_override_fires_on_reversal_in_zone_and_retracts_then_reengages():
+    path = _ramp(0, 6.6, 30) + _ramp(6.6, 6.3, 4) + _ramp(6.3, 5.2, 10) + _ramp(5.2, 9.0, 20)
+    ctl, out = _drive("sleeve-override", path)
+    states = [s for s, _ in out]
+    first = states.index(SyncState.OVERRIDE_RETRACT)
+    assert 30 <= first <= 33  # within a sample or two of the reversal
+    assert out[first][1].idle and not out[first][1].active
+    assert SyncState.ENGAGING in states[first:] and ctl.override_count == 1
+    assert ctl.state == SyncState.ENGAGED
+
+
+def test_override_fires_on_stop_held_in_zone():
+    cal = load_calibration()
+    hold = cal.stop_hold_ms
+    path = _ramp(0, 6.5, 30) + [6.5] * (hold + 5)
+    ctl, out = _drive("sleeve-override", path, cal)
+    assert ctl.override_count == 1
+
+
+def test_override_ignores_short_stop_and_stops_outside_zone():
+    cal = load_calibration()
+    short = _ramp(0, 6.5, 30) + [6.5] * (cal.stop_hold_ms - 1) + _ramp(6.5, 9, 10)
+    ctl, _ = _drive("sleeve-override", short, cal)
+    assert ctl.override_count == 0
+    blocked_at_ring = _ramp(0, 2.5, 10) + [2.5] * 50 + _ramp(2.5, 2.3, 5)  # stop and reversal below the zone
+    ctl, _ = _drive("sleeve-override", blocked_at_ring, cal)
+    assert ctl.override_count == 0
+
+
+def test_override_retries_are_bounded():
+    cal = load_calibration()
+    bounce = _ramp(5.0, 6.5, 6) + _ramp(6.5, 5.0, 6)
+    ctl, _ = _drive("sleeve-override", _ramp(0, 5, 10) + bounce * 10, cal)
+    assert ctl.override_count == cal.max_retries
+
+
+def test_excitation_rises_when_sleeve_enters_zone_and_falls_when_engaged():
+    cal = load_calibration()
+    path = _ramp(0, 9.0, 50)
+    _, out = _drive("excitation-trigger", path, cal)
+    on = [cmd.excitation for _, cmd in out]
+    first = on.index(True)
+    assert path[first] >= cal.excitation_trigger_mm > path[first - 1]
+    assert all(on[first:-3]) and not on[-1]
+
+
+def test_engagement_timeout_fails_safely():
+    cal = load_calibration()
+    ctl, out = _drive("open-loop", [2.5] * (cal.engagement_timeout_ms + 5), cal)
+    assert ctl.state == SyncState.FAILED and not out[-1][1].active and not out[-1][1].idle
+
+
+def test_lost_sleeve_signal_goes_to_safe_state():
+    cal = load_calibration()
+    ctl = SyncController(make_strategy("open-loop", cal), cal)
+    ctl.fast_task(0.0, 0.0, SyncRequest.ENGAGE)
+    cmd = ctl.fast_task(0.001, None, SyncRequest.ENGAGE, input_ok=False)
+    assert ctl.state == SyncState.SAFE_STATE and not cmd.active
+
+
+def test_unknown_strategy():
+    with pytest.raises(ValueError, match="unknown strategy"):
+        make_strategy("magic", load_calibration())

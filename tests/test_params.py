@@ -1,0 +1,62 @@
+import pytest
+
+from plant import ParamError, load_params
+from plant.params import CLUTCH_FILES, SCHEMA
+
+
+def test_embedded_sets_load_with_si_units(wet, dry):
+    assert wet.clutch_wet == 1.0 and dry.clutch_wet == 0.0
+    assert wet.cone_radius == pytest.approx(0.0475)
+    assert wet.supply_pressure == pytest.approx(18e5)
+    assert dry.drag_clutch_viscous == 0.0
+    assert wet.tool_stiffness == 825 and dry.tool_stiffness == 1000
+
+
+def test_every_schema_key_is_in_both_files():
+    import tomllib
+
+    for path in CLUTCH_FILES.values():
+        doc = tomllib.loads(path.read_text())
+        keys = {f"{s}.{k}" for s, body in doc.items() for k in body}
+        assert keys == {f.key for f in SCHEMA}
+
+
+def test_override(wet):
+    p = load_params(clutch="wet", overrides=["hydraulics.supply_bar=15", "ring.unblocking=B"])
+    assert p.supply_pressure == pytest.approx(15e5) and p.unblocking_option == 1.0
+
+
+@pytest.mark.parametrize("text, message", [
+    ("nope.key=1", "unknown key"),
+    ("cone.angle_deg=0", "plausible range"),
+    ("cone.count=1.5", "whole number"),
+    ("ring.unblocking=C", "must be one of"),
+    ("excitation.fitted=3", "true or false"),
+    ("hydraulics.supply_bar", "section.key=value"),
+])
+def test_bad_override_names_key(text, message):
+    with pytest.raises(ParamError, match=message):
+        load_params(clutch="wet", overrides=[text])
+
+
+def test_bad_files_name_the_file(tmp_path):
+    base = CLUTCH_FILES["wet"].read_text()
+    cases = {
+        "syntax.toml": base + "\n[cone\n",
+        "unknown.toml": base + "\n[extra]\nthing = 1\n",
+        "wrongtype.toml": base.replace("mean_radius_mm = 47.5", 'mean_radius_mm = "big"'),
+        "order.toml": base.replace("hub_contact_mm = 6.0", "hub_contact_mm = 2.0"),
+        "missing.toml": base.replace("mass_kg = 1.0", ""),
+    }
+    for name, text in cases.items():
+        path = tmp_path / name
+        path.write_text(text)
+        with pytest.raises(ParamError, match=name):
+            load_params(path)
+    with pytest.raises(ParamError, match="not found"):
+        load_params(tmp_path / "absent.toml")
+
+
+def test_dry_clutch_cannot_have_clutch_pack_drag():
+    with pytest.raises(ParamError, match="dry clutch"):
+        load_params(clutch="dry", overrides=["drag.clutch_viscous_Nms_per_rad=0.05"])

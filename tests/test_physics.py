@@ -1,0 +1,165 @@
+"""Physics checks that fail if the physics is wrong: closed forms, balances, signs, convergence."""
+
+import math
+
+import numpy as np
+import pytest
+
+from plant import Plant, load_params
+from plant import dynamics as dyn
+from plant.chamfer import blocking_torque
+from plant.cone import cone_friction_torque
+from plant.excitation import natural_frequency
+from plant.hydraulics import steady_pressure
+
+
+def _run(p, shift="up", alignment=0.25, t_max=0.3, active=True):
+    plant = Plant(p, shift, alignment)
+    plant.command(active=active)
+    t = 0.0
+    while not plant.engaged and t < t_max:
+        t += 0.001
+        plant.advance_to(t)
+    return plant
+
+
+@pytest.mark.parametrize("cones", [1, 2])
+def test_synchronisation_time_matches_closed_form_under_constant_force(cones):
+    """Cone contact → synchronised equals I·Δω/(T_C − T_D) for a constant axial force (eq. 1, line 2)."""
+    force = 500.0
+    p = load_params(clutch="dry", overrides=[f"actuator.ideal_force_N={force}", "excitation.fitted=false",
+                                             f"cone.count={cones}", "numerics.trace_interval_us=5"])
+    plant = _run(p)
+    ev = plant.events()
+    tr = plant.trace()
+    t = tr["time_s"]
+    # start once the sleeve has stopped bouncing on the ring: from then on the axial force is the actuator's
+    before_sync = t < ev["synchronised"] - 0.001
+    unsettled = np.nonzero(before_sync & (np.abs(tr["ring_force_n"] - force) > 0.01 * force))[0]
+    start = t[unsettled[-1] + 1]
+    in_sync = (t >= start) & before_sync
+    assert ev["synchronised"] - start > 0.5 * (ev["synchronised"] - ev["cone_contact"])  # most of the phase
+    slip_at_start = np.interp(start, t, tr["slip_rad_s"])
+    drag = float(np.mean(tr["drag_torque_nm"][in_sync]))  # dry drag: constant during the phase
+    cone = cone_friction_torque(force, p.cone_friction, p.cone_radius, p.cone_angle, p.cone_count)
+    expected = p.gear_inertia * slip_at_start / (cone - drag)  # up-shift: s > 0, the cone opposes it
+    measured = ev["synchronised"] - start
+    assert measured == pytest.approx(expected, rel=0.01)
+
+
+def test_steady_cylinder_pressure_is_the_orifice_leak_balance(dry):
+    """While the ring blocks the sleeve, cylinder 1 settles where orifice inflow equals seal leakage."""
+    plant = Plant(dry, "up", 0.25)
+    plant.command(active=True)
+    plant.advance_to(0.045)  # sleeve held at X₀ since ~11 ms, solenoid at 99.6 % of P_IN
+    assert plant.phase == "synchronising"
+    ps = plant.S[dyn.PS_ACTIVE]
+    expected = steady_pressure(ps, dry.exhaust_pressure, dry.orifice_active_area, dry.bore, dry.seal_clearance)
+    assert plant.S[dyn.P_ACTIVE] == pytest.approx(expected, rel=0.002)
+    assert expected < 0.99 * ps  # the leak costs a visible pressure drop, so the check is not vacuous
+
+
+def test_solenoid_follows_eq9_on_and_off(dry):
+    plant = Plant(dry, "up", 0.25)
+    plant.command(active=True)
+    tau, supply = dry.solenoid_tau, dry.supply_pressure
+    plant.advance_to(0.004)
+    assert plant.S[dyn.PS_ACTIVE] == pytest.approx(supply * (1 - math.exp(-0.004 / tau)), rel=1e-9)
+    plant.command(active=False)
+    p_off = plant.S[dyn.PS_ACTIVE]
+    plant.advance_to(0.010)
+    assert plant.S[dyn.PS_ACTIVE] == pytest.approx(p_off * math.exp(-0.006 / tau), rel=1e-9)
+
+
+def test_ring_always_blocks_while_slipping_with_the_papers_geometry():
+    """T_C > T_B (eq. 4) for every force; the sleeve stays at X₀ until synchronised."""
+    p = load_params(clutch="wet")
+    margin = cone_friction_torque(1.0, p.cone_friction, p.cone_radius, p.cone_angle, 1) / \
+        blocking_torque(1.0, p.chamfer_radius, p.chamfer_friction, p.chamfer_angle)
+    assert margin == pytest.approx(1.86, abs=0.01)
+    for supply in (12, 18, 25):
+        q = load_params(clutch="wet", overrides=[f"hydraulics.supply_bar={supply}", "numerics.trace_interval_us=5"])
+        for shift in ("up", "down"):
+            plant = _run(q, shift)
+            ev = plant.events()
+            tr = plant.trace()
+            blocked = (tr["time_s"] > ev["cone_contact"] + 1e-4) & (tr["time_s"] < ev["synchronised"])
+            assert blocked.sum() > 100
+            assert tr["position_m"][blocked].max() < q.cone_contact + 0.1e-3
+            assert ev["unblocked"] > ev["synchronised"]
+
+
+def test_block_out_when_drag_exceeds_the_unblocking_torque():
+    """SEED §1: block-out when drag exceeds the chamfer torque that would unblock the ring (eq. 5 fails).
+    At 8 bar the wet up-shift's drag at synchronisation (≈ 9 N·m) exceeds T_B ≈ 6 N·m."""
+    p = load_params(clutch="wet", overrides=["hydraulics.supply_bar=8"])
+    plant = _run(p, "up", t_max=0.3)
+    ev = plant.events()
+    assert ev["synchronised"] is not None and ev["unblocked"] is None and not plant.engaged
+    assert abs(plant.S[dyn.DRAG_TORQUE]) > blocking_torque(plant.S[dyn.RING_FORCE], p.chamfer_radius,
+                                                           p.chamfer_friction, p.chamfer_angle)
+
+
+def test_ring_fails_to_block_when_cone_friction_is_too_low():
+    """Negative control for eq. (4): μ_C = 0.05 < 0.065 ⇒ T_B > T_C, the sleeve passes before synchronisation."""
+    p = load_params(clutch="wet", overrides=["cone.friction_dynamic=0.05", "cone.friction_static=0.06"])
+    plant = Plant(p, "up", 0.25)
+    plant.command(active=True)
+    plant.advance_to(0.05)
+    ev = plant.events()
+    assert ev["unblocked"] is not None and ev["synchronised"] is None
+
+
+@pytest.mark.parametrize("clutch, final", [("wet", 0.02), ("dry", 0.06)])
+def test_excitation_tool_natural_frequency(clutch, final):
+    """Free vibration of eq. (12) with the final inertia: ω² = K_C(1/I_C + 1/I_FW) (semi-definite 2-DOF)."""
+    p = load_params(clutch=clutch, overrides=["numerics.trace_interval_us=5", "drag.gear_group_Nm=0",
+                                              "drag.shaft_group_Nm=0", "drag.clutch_viscous_Nms_per_rad=0"])
+    plant = Plant(p, "up", 0.25)
+    plant.S[dyn.TOOL_DEFLECTION] = 1e-3  # wind the spring, release
+    plant.command(excitation=True)
+    plant.advance_to(0.2)
+    tr = plant.trace()
+    q = tr["tool_deflection_rad"][1:]  # row 0 was recorded before the spring was wound
+    q = q - q.mean()
+    crossings = tr["time_s"][2:][np.diff(np.sign(q)) != 0]
+    measured = (len(crossings) - 1) / (2 * (crossings[-1] - crossings[0]))
+    expected = natural_frequency(p.tool_stiffness, final, p.gear_inertia)
+    assert expected == pytest.approx({"wet": 57.8, "dry": 56.6}[clutch], abs=0.1)
+    assert measured == pytest.approx(expected, rel=0.01)
+
+
+def test_regenerated_slip_sign(wet, dry):
+    """After unblocking, wet-clutch drag pulls the shaft back towards drum speed: + for up-, − for down-shifts."""
+    up = _run(wet, "up").events()["slip_at_hub_contact_rad_s"]
+    down = _run(wet, "down").events()["slip_at_hub_contact_rad_s"]
+    assert up > 2.0 and down < -2.0
+    dry_up = _run(dry, "up").events()["slip_at_hub_contact_rad_s"]
+    assert abs(dry_up) < 0.2 * abs(up)  # wet → dry removes most of the drag (SEED §4.3)
+
+
+def test_initial_conditions_follow_model_notes(wet):
+    from plant import initial_speeds
+
+    hub, engine, gear = initial_speeds(wet, "up")
+    assert hub == pytest.approx(3000 * math.pi / 30)
+    assert gear - hub == pytest.approx(128.0, abs=0.1)
+    assert wet.target_ratio * gear - engine == pytest.approx(0.0)
+    hub, engine, gear = initial_speeds(wet, "down")
+    assert gear - hub == pytest.approx(-58.2, abs=0.1)
+
+
+def test_plant_is_deterministic(wet):
+    a = _run(wet, "up", 0.75)
+    b = _run(wet, "up", 0.75)
+    assert a.events() == b.events()
+    assert np.array_equal(a.trace()["position_m"], b.trace()["position_m"])
+
+
+def test_hub_indexing_can_push_the_sleeve_back(wet):
+    """Detrimental flank with regenerated slip: the sleeve moves backwards during indexing (Hoshino/Lui)."""
+    plant = _run(wet, "up", 0.25)
+    tr = plant.trace()
+    ev = plant.events()
+    indexing = (tr["time_s"] > ev["hub_contact"]) & (tr["time_s"] < ev["interlocked"])
+    assert tr["velocity_m_s"][indexing].min() < -0.05
