@@ -10,7 +10,6 @@ E2E: messages that carry an ``E2E_DataID`` attribute are protected with AUTOSAR 
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -200,6 +199,3 @@ class Codec:
     def resolution(self, message: str, signal: str) -> float:
         return float(self.message(message).get_signal_by_name(signal).scale)
 
-
-def _fmt_pct(x: float) -> str:  # pragma: no cover - tiny helper for CLI output
-    return f"{100.0 * x:5.1f} %" if math.isfinite(x) else "  n/a"

@@ -129,9 +129,17 @@ def cmd_table3(args) -> int:
     return 0
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse, but a usage mistake is one line (``dctsim …: error: …``, exit 2), not a usage dump."""
+
+    def error(self, message):
+        print(f"{self.prog}: error: {message} (see {self.prog} --help)", file=sys.stderr)
+        sys.exit(2)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="dctsim", description="Virtual DCT synchroniser plant and TCU over CAN.")
-    sub = parser.add_subparsers(dest="command", required=True)
+    parser = _Parser(prog="dctsim", description="Virtual DCT synchroniser plant and TCU over CAN.")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     def plant_options(p):
         p.add_argument("--params", metavar="FILE", help="plant parameter file (TOML); default: embedded set")

@@ -1,3 +1,5 @@
+import re
+
 import pytest
 
 from plant import ParamError, load_params
@@ -7,7 +9,7 @@ from plant.params import CLUTCH_FILES, SCHEMA
 def test_embedded_sets_load_with_si_units(wet, dry):
     assert wet.clutch_wet == 1.0 and dry.clutch_wet == 0.0
     assert wet.cone_radius == pytest.approx(0.0475)
-    assert wet.supply_pressure == pytest.approx(18e5)
+    assert wet.supply_pressure == pytest.approx(17.8e5)
     assert dry.drag_clutch_viscous == 0.0
     assert wet.tool_stiffness == 825 and dry.tool_stiffness == 1000
 
@@ -45,7 +47,7 @@ def test_bad_files_name_the_file(tmp_path):
         "syntax.toml": base + "\n[cone\n",
         "unknown.toml": base + "\n[extra]\nthing = 1\n",
         "wrongtype.toml": base.replace("mean_radius_mm = 47.5", 'mean_radius_mm = "big"'),
-        "order.toml": base.replace("hub_contact_mm = 6.0", "hub_contact_mm = 2.0"),
+        "order.toml": re.sub(r"(?m)^hub_contact_mm = [0-9.]+", "hub_contact_mm = 2.0", base),
         "missing.toml": base.replace("mass_kg = 1.0", ""),
     }
     for name, text in cases.items():

@@ -1,0 +1,86 @@
+"""Batch runner and command line: results, JSON keys, files, one-line errors."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from scenarios.batch import run_engagement
+from scenarios.cli import main
+from scenarios.table3 import difference_with_open_loop, run_table3
+
+DCTSIM = [sys.executable, "-m", "scenarios.cli"]
+
+
+def test_batch_exchanges_frames_and_engages(wet, cal, codec):
+    r = run_engagement(wet, "up", 0.75, "open-loop", cal, codec)
+    assert r.engaged and r.sync_state == "ENGAGED" and r.fault_code == "NONE"
+    ph = r.phases
+    assert 0 < ph["cone_contact"] < ph["synchronised"] < ph["unblocked"] < ph["hub_contact"] < ph["engaged"]
+    assert r.duration_ms == ph["engaged"]
+    # sleeve 1 ms + command 1 ms + pressures 5 ms + speeds 10 ms + request 10 ms + status 10 ms
+    n = int(r.duration_ms) + 3
+    assert r.frames >= 2 * n
+
+
+def test_batch_is_deterministic(wet, cal, codec):
+    a = run_engagement(wet, "down", 0.75, "sleeve-override", cal, codec).to_json()
+    b = run_engagement(wet, "down", 0.75, "sleeve-override", cal, codec).to_json()
+    assert a == b
+
+
+def test_simulate_json_keys(capsys):
+    assert main(["simulate", "--clutch", "dry", "--shift", "down", "--alignment", "0.5", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    for key in ("duration_ms", "engaged", "phases", "overrides", "strategy", "clutch", "shift", "alignment"):
+        assert key in out
+    assert set(out["phases"]) >= {"cone_contact", "synchronised", "unblocked", "hub_contact", "engaged"}
+    assert out["clutch"] == "dry" and out["shift"] == "down" and out["alignment"] == 0.5 and out["engaged"] is True
+
+
+def test_simulate_writes_trace_and_plot(tmp_path, capsys):
+    trace, plot = tmp_path / "t.csv", tmp_path / "p.png"
+    assert main(["simulate", "--trace", str(trace), "--plot", str(plot)]) == 0
+    header = trace.read_text().splitlines()[0].split(",")
+    assert header[:2] == ["time_s", "position_m"] and len(trace.read_text().splitlines()) > 100
+    assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not [p for p in tmp_path.iterdir() if p.suffix == ".tmp"]
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["simulate", "--set", "cone.angle_deg=90"], "cone.angle_deg"),
+    (["simulate", "--set", "nothing=1"], "unknown key"),
+    (["simulate", "--params", "/nonexistent/p.toml"], "/nonexistent/p.toml"),
+    (["simulate", "--calibration", "/nonexistent/c.toml"], "/nonexistent/c.toml"),
+    (["simulate", "--trace", "out.txt"], "--trace"),
+    (["simulate", "--alignment", "1.5"], "alignment"),
+    (["simulate", "--strategy", "magic"], "strategy"),
+])
+def test_bad_input_is_one_line_exit_2(args, needle, tmp_path):
+    proc = subprocess.run(DCTSIM + args, capture_output=True, text=True, cwd=tmp_path)
+    assert proc.returncode == 2
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert needle in proc.stderr and "Traceback" not in proc.stderr
+    assert len(lines) == 1
+    assert not list(tmp_path.iterdir())
+
+
+def test_table3_json_shape(capsys):
+    assert main(["table3", "--json", "--quiet"]) == 0
+    rows = json.loads(capsys.readouterr().out)["rows"]
+    assert len(rows) == 36
+    assert {tuple(sorted(r)) for r in rows} == {tuple(sorted(
+        ["clutch", "strategy", "alignment", "shift", "duration_ms", "paper_ms", "overrides", "engaged"]))}
+    assert len({(r["clutch"], r["strategy"], r["alignment"], r["shift"]) for r in rows}) == 36
+
+
+def test_override_never_fires_in_the_papers_non_triggered_cases():
+    rows = run_table3()
+    diffs = difference_with_open_loop(rows)
+    for r in rows:
+        if r.strategy != "sleeve-override":
+            continue
+        paper_diff = diffs[(r.clutch, r.strategy, r.alignment, r.shift)][1]
+        if abs(paper_diff) < 0.1:  # the paper's override did not act here
+            assert r.result.overrides == 0, (r.clutch, r.alignment, r.shift)

@@ -1,0 +1,58 @@
+"""Table 3 of the seed paper: where dctsim stands against it, and numerical convergence.
+
+The issue's goal is all 36 within ±5 % and every paper difference > 1 ms with the same sign. That is
+not reached yet (README "Table 3"): the strict-xfail tests below say so, and turn red the day it is
+reached so the marker gets removed. What *is* reached is asserted plainly.
+"""
+
+import pytest
+
+from scenarios.table3 import difference_with_open_loop, run_table3
+
+
+@pytest.fixture(scope="module")
+def rows():
+    return run_table3()
+
+
+@pytest.fixture(scope="module")
+def fine_rows():
+    return run_table3(overrides=["numerics.step_us=0.5"])
+
+
+def test_open_loop_rows_within_7_percent(rows):
+    for r in rows:
+        if r.strategy == "open-loop":
+            assert r.result.engaged
+            assert abs(r.error_pct) < 7.0, (r.clutch, r.shift, r.alignment, r.duration_ms, r.paper_ms)
+
+
+def test_qualitative_findings_of_the_paper(rows):
+    ol = {(r.clutch, r.shift, r.alignment): r.duration_ms for r in rows if r.strategy == "open-loop"}
+    for clutch in ("wet", "dry"):  # down-shift faster than up-shift for this gear (SEED T3)
+        assert max(ol[(clutch, "down", a)] for a in (0.25, 0.5)) < min(ol[(clutch, "up", a)] for a in (0.25, 0.5, 0.75))
+    assert ol[("wet", "up", 0.25)] - ol[("wet", "up", 0.75)] > 5.0  # θ_H < δ/2 detrimental in wet up-shifts
+    assert ol[("wet", "down", 0.75)] - ol[("wet", "down", 0.25)] > 5.0  # θ_H > δ/2 detrimental in wet down-shifts
+    assert all(54 < d < 102 for d in ol.values())  # ≈ 100 ms or less (SEED §1)
+
+
+@pytest.mark.xfail(strict=True, reason="issue 2 open: override and excitation rows miss (README 'Table 3')")
+def test_all_36_within_5_percent(rows):
+    assert all(r.error_pct is not None and abs(r.error_pct) <= 5.0 for r in rows)
+
+
+@pytest.mark.xfail(strict=True, reason="issue 2 open: override and excitation rows miss (README 'Table 3')")
+def test_differences_with_open_loop_have_the_papers_sign(rows):
+    for ours, paper in difference_with_open_loop(rows).values():
+        if abs(paper) > 1.0:
+            assert ours is not None and (ours > 0) == (paper > 0)
+
+
+def test_durations_converge_when_the_step_is_ten_times_finer(rows, fine_rows):
+    for coarse, fine in zip(rows, fine_rows):
+        assert (coarse.clutch, coarse.strategy, coarse.alignment, coarse.shift) == \
+            (fine.clutch, fine.strategy, fine.alignment, fine.shift)
+        delta = abs(fine.duration_ms - coarse.duration_ms)
+        # repeated clashing after a failed override (≈ 190 ms, chaotic tooth-by-tooth) converges more slowly
+        limit = 0.1 if coarse.duration_ms < 150 else 0.5
+        assert delta < limit, (coarse.clutch, coarse.strategy, coarse.alignment, coarse.shift, delta)
