@@ -252,18 +252,6 @@ def build(values: dict, where: str = "parameters") -> PlantParams:
     return p
 
 
-def replace(p: PlantParams, **changes) -> PlantParams:
-    """A copy with some SI fields changed and the derived geometry recomputed (for tests and sweeps)."""
-    values = {}
-    for f in SCHEMA:
-        si = changes.get(f.attr, getattr(p, f.attr))
-        values[f.key] = si / f.factor
-    return build(values, "replace()")
-
-
 def clutch_name(p: PlantParams) -> str:
     return "wet" if p.clutch_wet else "dry"
 
-
-def unblocking_name(p: PlantParams) -> str:
-    return "AB"[int(p.unblocking_option)]

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 from dbc import Codec
 from ecu import Calibration, SyncRequest, SyncState, Tcu, load_calibration
-from plant import Plant, PlantParams, load_params
+from plant import Plant, PlantParams
 from plant.io import SENSOR_MESSAGES, command_from_signals, sensor_signals
 from plant.params import clutch_name
 
@@ -68,7 +68,6 @@ def run_engagement(params: PlantParams, shift: str, alignment: float, strategy: 
     period_ticks = {name: max(1, int(round(codec.cycle_time_s(name) / tick)))
                     for name in (*SENSOR_MESSAGES, "VEH_ShiftRequest")}
     counters = {name: 0 for name in (*SENSOR_MESSAGES, "TCU_SyncCmd")}
-    status = {}
     commands = [] if trace else None
     frames = 0
     n_max = int(math.ceil(max_time_s / tick))
@@ -95,16 +94,13 @@ def run_engagement(params: PlantParams, shift: str, alignment: float, strategy: 
             data = codec.encode(name, signals, counter)
             if counter is not None:
                 counters[name] += 1
-            decoded = codec.decode(ids[name], data)
             outgoing.append((name, data))
             # 3. gearbox takes the command
             if name == "TCU_SyncCmd":
-                active, idle, excite = command_from_signals(decoded.signals)
+                active, idle, excite = command_from_signals(codec.decode(ids[name], data).signals)
                 plant.command(active, idle, excite)
                 if commands is not None:
                     commands.append((t, active, idle, excite))
-            else:
-                status = decoded.signals
         frames += len(outgoing)
         if plant.engaged and engaged_at is None:
             engaged_at = t
@@ -127,9 +123,3 @@ def run_engagement(params: PlantParams, shift: str, alignment: float, strategy: 
         trace=plant.trace() if trace else None, commands=commands,
     )
 
-
-def simulate(clutch: str = "wet", shift: str = "up", alignment: float = 0.25, strategy: str = "open-loop",
-             params_file=None, overrides=(), calibration_file=None, trace: bool = False) -> EngagementResult:
-    params = load_params(params_file, overrides, clutch=clutch if params_file is None else None)
-    cal = load_calibration(calibration_file)
-    return run_engagement(params, shift, alignment, strategy, cal, trace=trace)
