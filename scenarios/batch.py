@@ -1,11 +1,12 @@
-"""Batch wiring: plant and TCU in one process, exchanging *encoded frames* through the dbc codec.
+"""Batch wiring: the GBX, VEH and TCU nodes in one process, exchanging *encoded frames* through the codec.
 
-Every tick (the TCU's fast period, 1 ms by default):
-1. the gearbox samples its sensors and encodes the sensor frames due (DBC cycle times, E2E on the
-   protected ones); the shift requester encodes VEH_ShiftRequest when due;
-2. the TCU receives them (decoded, CRC and counter checked) and runs its tasks;
-3. the gearbox decodes TCU_SyncCmd and holds that command while the plant integrates to the next tick.
-So quantisation, counters and CRCs are exactly what a bus would carry; only transport and clock are absent.
+Every tick (the TCU's fast period, 1 ms):
+1. phase 0 (inputs): the gearbox integrates to the tick and encodes the sensor frames due (DBC cycle
+   times, E2E on the protected ones); the requester encodes VEH_ShiftRequest when due;
+2. phase 1 (control): the TCU, having received those frames (decoded, CRC and counter checked), runs
+   its tasks; the gearbox and the requester receive what it sends.
+The run ends after the tick in which the requester reports done. This is exactly the order the lockstep
+clock imposes on separate processes (:mod:`dbc.node`), so batch and lockstep agree to the last digit.
 """
 
 from __future__ import annotations
@@ -14,10 +15,12 @@ import math
 from dataclasses import dataclass, field
 
 from dbc import Codec
-from ecu import Calibration, SyncRequest, SyncState, Tcu, load_calibration
-from plant import Plant, PlantParams
-from plant.io import SENSOR_MESSAGES, command_from_signals, sensor_signals
-from plant.params import clutch_name
+from ecu import Calibration, load_calibration
+from ecu.node import TcuNode
+from plant import PlantParams, load_params
+from plant.node import GearboxNode
+from scenarios.requester import RequesterNode
+from scenarios.scenario import Scenario
 
 PHASE_KEYS = ("cone_contact", "synchronised", "unblocked", "hub_contact", "engaged")
 
@@ -54,72 +57,77 @@ def _ms(value):
     return None if value is None else round(value * 1e3, 4)
 
 
-def run_engagement(params: PlantParams, shift: str, alignment: float, strategy: str,
-                   cal: Calibration | None = None, codec: Codec | None = None, *,
-                   max_time_s: float = 0.4, settle_s: float = 0.002, trace: bool = False) -> EngagementResult:
-    """One Engage request at t = 0, run until full engagement (+``settle_s``), a TCU failure or ``max_time_s``."""
-    codec = codec or Codec()
-    cal = cal or load_calibration()
-    tick = cal.fast_period_ms * 1e-3
-    plant = Plant(params, shift, alignment, trace=trace)
-    tcu = Tcu(strategy, cal, codec)
-    ids = {name: codec.frame_id(name) for name in (*SENSOR_MESSAGES, "VEH_ShiftRequest", "TCU_SyncCmd",
-                                                    "TCU_SyncStatus")}
-    period_ticks = {name: max(1, int(round(codec.cycle_time_s(name) / tick)))
-                    for name in (*SENSOR_MESSAGES, "VEH_ShiftRequest")}
-    counters = {name: 0 for name in (*SENSOR_MESSAGES, "TCU_SyncCmd")}
-    commands = [] if trace else None
-    frames = 0
-    n_max = int(math.ceil(max_time_s / tick))
-    engaged_at = None
-    for k in range(n_max + 1):
-        t = k * tick
-        # 1. gearbox and requester frames due at t
-        sensors = plant.sensors()
-        outgoing = []
-        for name in SENSOR_MESSAGES:
-            if k % period_ticks[name] == 0:
-                counter = counters[name] if codec.is_protected(name) else None
-                outgoing.append((name, codec.encode(name, sensor_signals(sensors, name), counter, saturate=True)))
-                counters[name] += 1
-        if k % period_ticks["VEH_ShiftRequest"] == 0:
-            outgoing.append(("VEH_ShiftRequest", codec.encode("VEH_ShiftRequest",
-                                                              {"SyncRequest": int(SyncRequest.ENGAGE),
-                                                               "TargetGear": 4})))
-        # 2. TCU receives and runs its tasks
-        for name, data in outgoing:
-            tcu.receive(codec.decode(ids[name], data), t)
-        for name, signals in tcu.tasks(t):
-            counter = counters.get(name) if codec.is_protected(name) else None
-            data = codec.encode(name, signals, counter)
-            if counter is not None:
-                counters[name] += 1
-            outgoing.append((name, data))
-            # 3. gearbox takes the command
-            if name == "TCU_SyncCmd":
-                active, idle, excite = command_from_signals(codec.decode(ids[name], data).signals)
-                plant.command(active, idle, excite)
-                if commands is not None:
-                    commands.append((t, active, idle, excite))
-        frames += len(outgoing)
-        if plant.engaged and engaged_at is None:
-            engaged_at = t
-        if engaged_at is not None and t - engaged_at >= settle_s:
-            break
-        if tcu.state in (SyncState.FAILED, SyncState.SAFE_STATE):
-            break
-        plant.advance_to(t + tick)
-
-    events = plant.events()
+def engagement_result(gbx: dict, tcu: dict, frames: int) -> EngagementResult:
+    """One engagement's result from the GBX and TCU node summaries (batch, or JSON from node processes)."""
+    events = gbx["events"]
     phases = {key: _ms(events[key]) for key in PHASE_KEYS}
     phases["interlocked"] = _ms(events["interlocked"])
-    ctl = tcu.controller
     return EngagementResult(
-        clutch=clutch_name(params), shift=shift, alignment=alignment, strategy=strategy,
-        engaged=plant.engaged, duration_ms=_ms(events["engaged"]), phases=phases,
-        overrides=ctl.override_count, sync_state=SyncState(ctl.state).name,
-        fault_code=tcu.fault.name, ecu_engagement_time_ms=_ms(ctl.engagement_time_s),
-        slip_at_hub_contact_rad_s=events["slip_at_hub_contact_rad_s"], frames=frames,
-        trace=plant.trace() if trace else None, commands=commands,
-    )
+        clutch=gbx["clutch"], shift=gbx["shift"], alignment=gbx["alignment"], strategy=tcu["strategy"],
+        engaged=gbx["engaged"], duration_ms=_ms(events["engaged"]), phases=phases, overrides=tcu["overrides"],
+        sync_state=tcu["sync_state"], fault_code=tcu["fault_code"],
+        ecu_engagement_time_ms=_ms(tcu["engagement_time_s"]),
+        slip_at_hub_contact_rad_s=events["slip_at_hub_contact_rad_s"], frames=frames)
 
+
+def build_nodes(scenario: Scenario, codec: Codec, *, params: PlantParams | None = None,
+                cal: Calibration | None = None, trace: bool = False):
+    """The GBX, VEH and TCU nodes of a scenario (parameters and calibration loaded and validated)."""
+    if params is None:
+        params = load_params(scenario.params, scenario.param_set, clutch=None if scenario.params else scenario.clutch)
+    if cal is None:
+        cal = load_calibration(scenario.calibration, scenario.calibration_set)
+    period = cal.fast_period_ms * 1e-3
+    gbx = GearboxNode(params, scenario.shift, scenario.alignment, codec, trace=trace, period_s=period)
+    veh = RequesterNode(list(scenario.steps), codec, max_s=scenario.max_s, settle_s=scenario.settle_s,
+                        period_s=period)
+    tcu = TcuNode(scenario.strategy, cal, codec)
+    return gbx, veh, tcu
+
+
+def run_direct(nodes, codec: Codec, period_s: float, max_s: float) -> int:
+    """Step ``nodes`` in the lockstep order without a bus; returns the number of frames exchanged."""
+    ids = {}
+    frames = 0
+    phases = sorted({n.phase for n in nodes})
+    for k in range(int(math.ceil(max_s / period_s)) + 2):
+        t = k * period_s
+        for phase in phases:
+            for node in nodes:
+                if node.phase != phase:
+                    continue
+                for name, data in node.step(t):
+                    frames += 1
+                    frame_id = ids.setdefault(name, codec.frame_id(name))
+                    decoded = codec.decode(frame_id, data)
+                    for other in nodes:
+                        if other is not node and name in other.receives:
+                            other.on_frame(decoded, t)
+        if any(n.done for n in nodes):
+            break
+    return frames
+
+
+def run_scenario(scenario: Scenario, codec: Codec | None = None, *, params: PlantParams | None = None,
+                 cal: Calibration | None = None, trace: bool = False):
+    """Run a scenario in batch: returns (EngagementResult, the three nodes)."""
+    codec = codec or Codec()
+    gbx, veh, tcu = build_nodes(scenario, codec, params=params, cal=cal, trace=trace)
+    frames = run_direct((gbx, veh, tcu), codec, gbx.period, scenario.max_s)
+    result = engagement_result(gbx.summary(), tcu.summary(), frames)
+    if trace:
+        result.trace = gbx.plant.trace()
+        result.commands = gbx.commands
+    return result, (gbx, veh, tcu)
+
+
+def run_engagement(params: PlantParams, shift: str, alignment: float, strategy: str,
+                   cal: Calibration | None = None, codec: Codec | None = None, *,
+                   max_time_s: float = 0.4, settle_s: float = 0.01, trace: bool = False) -> EngagementResult:
+    """One Engage request at t = 0, run until the TCU reports Engaged (+``settle_s``), Failed, or ``max_time_s``."""
+    from plant.params import clutch_name
+
+    scenario = Scenario(name="simulate", clutch=clutch_name(params), shift=shift, alignment=alignment,
+                        strategy=strategy, max_s=max_time_s, settle_s=settle_s)
+    result, _ = run_scenario(scenario, codec, params=params, cal=cal, trace=trace)
+    return result

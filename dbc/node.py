@@ -1,0 +1,242 @@
+"""Running one node on a bus: the lockstep clock (SIM_Tick), the real-time clock (absolute deadlines).
+
+A *node* is a pure, time-stepped object with
+- ``name`` (its DBC node: ``GBX``, ``TCU``, ``VEH``), ``phase`` (0 = inputs, 1 = control),
+- ``receives`` (message names it wants), ``on_frame(decoded, t)``, ``step(t) -> [(message, payload)]``,
+- ``done`` (it has nothing more to do) and ``summary()``.
+The same node object runs in all three wirings; only this module (or the batch loop) knows about clocks.
+
+Lockstep protocol (messages in the DBC, sender SIM for the tick, one ``<NODE>_TickAck`` per node):
+1. a node announces itself with ``<NODE>_TickAck`` Ready=1 (repeated every 0.2 s until the first tick);
+2. for every tick the time master sends ``SIM_Tick`` (SimTime, TickCounter, Phase) for phase 0, waits for
+   the acks of the phase-0 nodes, then the same tick for phase 1, and so on;
+3. a node whose phase it is steps to SimTime, sends its frames, then its ack (Done = ``node.done``);
+4. ``SIM_Control`` Stop ends the run. Frames sent by a node before its ack reach every other node
+   before the next tick (the bus delivers in order), so a lockstep run is deterministic.
+Real time: each node paces itself with absolute ``perf_counter`` deadlines, measures its lateness at
+every tick and counts overruns (ticks started more than one period late).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import math
+import signal
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+
+import can
+import numpy as np
+
+from dbc.codec import Codec, DbcError
+
+PHASE_INPUTS = 0
+PHASE_CONTROL = 1
+CONTROL_START = 1
+CONTROL_STOP = 2
+#: messages of the clock protocol itself (not production traffic)
+CLOCK_MESSAGES = ("SIM_Tick", "SIM_Control", "TCU_TickAck", "GBX_TickAck", "VEH_TickAck")
+
+
+class NodeError(RuntimeError):
+    """A node cannot go on (bus closed, clock master gone); the message says why in one line."""
+
+
+@dataclass
+class ClockStats:
+    """What a node measured of its own clock. Lateness in seconds."""
+
+    clock: str
+    ticks: int = 0
+    overruns: int = 0
+    lateness: list = field(default_factory=list, repr=False)
+
+    def to_json(self) -> dict:
+        out = {"clock": self.clock, "ticks": self.ticks, "overruns": self.overruns}
+        if self.lateness:
+            late = np.asarray(self.lateness) * 1e3
+            out.update(lateness_p50_ms=round(float(np.percentile(late, 50)), 4),
+                       lateness_p99_ms=round(float(np.percentile(late, 99)), 4),
+                       lateness_max_ms=round(float(late.max()), 4))
+        return out
+
+
+def frame(codec: Codec, name: str, data: bytes, timestamp: float = 0.0) -> can.Message:
+    return can.Message(arbitration_id=codec.frame_id(name), data=data, is_extended_id=False,
+                       timestamp=timestamp)
+
+
+def _low_timer_slack() -> None:
+    """Ask Linux for 1 ns timer slack: halves sleep lateness (README, bus notes). No-op elsewhere."""
+    if sys.platform.startswith("linux"):
+        try:
+            ctypes.CDLL(None).prctl(29, 1, 0, 0, 0)  # PR_SET_TIMERSLACK
+        except (OSError, AttributeError):
+            pass
+
+
+class NodeRunner:
+    """Runs ``node`` on ``bus`` with the lockstep or the real-time clock."""
+
+    def __init__(self, node, bus: can.BusABC, codec: Codec, *, period_s: float = 1e-3,
+                 idle_timeout_s: float = 60.0, stop_event: threading.Event | None = None):
+        self.node = node
+        self.bus = bus
+        self.codec = codec
+        self.period = period_s
+        self.idle_timeout = idle_timeout_s
+        self.stop = stop_event or threading.Event()
+        self.tick_id = codec.frame_id("SIM_Tick")
+        self.control_id = codec.frame_id("SIM_Control")
+        self.ack_name = f"{node.name}_TickAck"
+        self.now = 0.0  # simulated time of the latest tick seen (lockstep) / since start (real time)
+        wanted = {codec.frame_id(n) for n in node.receives} | {self.tick_id, self.control_id}
+        self.wanted = wanted
+        bus.set_filters([{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in sorted(wanted)])
+
+    # -- helpers ----------------------------------------------------------------------------------
+    def _send(self, name: str, data: bytes) -> None:
+        try:
+            self.bus.send(frame(self.codec, name, data))
+        except can.CanError as exc:
+            raise NodeError(f"{self.node.name}: cannot send {name}: {exc}") from None
+
+    def _ack(self, tick: int, ready: bool = False) -> None:
+        self._send(self.ack_name, self.codec.encode(
+            self.ack_name, {"TickCounter": tick & 0xFFFFFF, "Ready": int(ready), "Done": int(self.node.done)}))
+
+    def _recv(self, timeout: float):
+        try:
+            return self.bus.recv(timeout)
+        except can.CanError as exc:
+            raise NodeError(f"{self.node.name}: bus lost: {exc}") from None
+
+    def _deliver(self, msg: can.Message, t: float) -> None:
+        if msg.arbitration_id not in self.wanted or msg.is_error_frame or msg.is_remote_frame:
+            return
+        try:
+            decoded = self.codec.decode(msg.arbitration_id, bytes(msg.data))
+        except DbcError:
+            decoded = None  # a malformed frame is the COM layer's business: it simply never arrives
+        if decoded is not None:
+            self.node.on_frame(decoded, t)
+
+    def _control(self, msg: can.Message) -> int:
+        return int(self.codec.decode(self.control_id, bytes(msg.data)).signals["Command"])
+
+    def _wait(self, predicate, what: str, announce: bool) -> None:
+        """Receive (delivering frames) until ``predicate(msg)``; announce Ready every 0.2 s meanwhile."""
+        deadline = time.monotonic() + self.idle_timeout
+        next_announce = 0.0
+        while not self.stop.is_set():
+            if announce and time.monotonic() >= next_announce:
+                self._ack(0, ready=True)
+                next_announce = time.monotonic() + 0.2
+            msg = self._recv(0.05)
+            if msg is None:
+                if time.monotonic() > deadline:
+                    raise NodeError(f"{self.node.name}: no {what} within {self.idle_timeout:.0f} s")
+                continue
+            if predicate(msg):
+                return
+            if msg.arbitration_id == self.control_id and self._control(msg) == CONTROL_STOP:
+                self.stop.set()
+                return
+            if msg.arbitration_id != self.tick_id:
+                self._deliver(msg, self.now)
+
+    # -- lockstep -----------------------------------------------------------------------------------
+    def run_lockstep(self) -> ClockStats:
+        stats = ClockStats("lockstep")
+        first = []
+
+        def is_tick(msg):
+            if msg.arbitration_id == self.tick_id:
+                first.append(msg)
+                return True
+            return False
+
+        self._wait(is_tick, "SIM_Tick", announce=True)
+        pending = first[:1]
+        last_seen = time.monotonic()
+        while not self.stop.is_set():
+            msg = pending.pop() if pending else self._recv(0.1)
+            if msg is None:
+                if time.monotonic() - last_seen > self.idle_timeout:
+                    raise NodeError(f"{self.node.name}: time master silent for {self.idle_timeout:.0f} s")
+                continue
+            last_seen = time.monotonic()
+            if msg.arbitration_id == self.tick_id:
+                sig = self.codec.decode(self.tick_id, bytes(msg.data)).signals
+                self.now = sig["SimTime"] * 1e-6
+                if int(sig["Phase"]) == self.node.phase:
+                    for name, data in self.node.step(self.now):
+                        self._send(name, data)
+                    stats.ticks += 1
+                    self._ack(int(sig["TickCounter"]))
+            elif msg.arbitration_id == self.control_id:
+                if self._control(msg) == CONTROL_STOP:
+                    break
+            else:
+                self._deliver(msg, self.now)
+        return stats
+
+    # -- real time ------------------------------------------------------------------------------------
+    def run_realtime(self, wait_start: bool = False) -> ClockStats:
+        _low_timer_slack()
+        stats = ClockStats("realtime")
+        if wait_start:
+            self._wait(lambda m: m.arbitration_id == self.control_id and self._control(m) == CONTROL_START,
+                       "SIM_Control Start", announce=True)
+        else:
+            self._ack(0, ready=True)
+        t0 = time.perf_counter()
+        k = 0
+        done_sent_at = -math.inf
+        while not self.stop.is_set():
+            deadline = t0 + k * self.period
+            while True:  # receive until this tick's deadline
+                remaining = deadline - time.perf_counter()
+                msg = self._recv(remaining if remaining > 0 else 0.0)
+                if msg is None:
+                    if remaining <= 0:
+                        break
+                    continue
+                if msg.arbitration_id == self.control_id:
+                    if self._control(msg) == CONTROL_STOP:
+                        self.stop.set()
+                        break
+                    continue
+                self._deliver(msg, time.perf_counter() - t0)
+                if time.perf_counter() >= deadline:
+                    break
+            if self.stop.is_set():
+                break
+            lateness = time.perf_counter() - deadline
+            stats.lateness.append(lateness)
+            if lateness > self.period:
+                stats.overruns += 1
+            self.now = k * self.period
+            for name, data in self.node.step(self.now):
+                self._send(name, data)
+            stats.ticks += 1
+            if self.node.done and self.now - done_sent_at >= 0.01:  # tell the runner, at 100 Hz
+                self._ack(k)
+                done_sent_at = self.now
+            k += 1
+        return stats
+
+    def run(self, clock: str, wait_start: bool = False) -> ClockStats:
+        if clock == "lockstep":
+            return self.run_lockstep()
+        if clock == "realtime":
+            return self.run_realtime(wait_start)
+        raise ValueError(f"unknown clock {clock!r} (lockstep, realtime)")
+
+
+def stop_on_signals(stop: threading.Event) -> None:
+    """SIGINT/SIGTERM set ``stop``: the node finishes its tick, writes its summary and exits."""
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())

@@ -1,0 +1,57 @@
+"""The gearbox as a bus node (``GBX``): takes TCU_SyncCmd, publishes its sensor frames at their DBC cycle times.
+
+Pure and time-stepped (see :mod:`dbc.node` for the protocol): the same object runs in batch, lockstep and
+real time. Anything that speaks the DBC can drive it.
+"""
+
+from __future__ import annotations
+
+from dbc import Codec, Decoded
+from plant.io import SENSOR_MESSAGES, command_from_signals, sensor_signals
+from plant.model import Plant
+from plant.params import PlantParams, clutch_name
+
+
+class GearboxNode:
+    name = "GBX"
+    phase = 0  # inputs: sensors are sampled before the TCU's control task of the same tick
+    receives = ("TCU_SyncCmd",)
+
+    def __init__(self, params: PlantParams, shift: str, alignment: float, codec: Codec, *,
+                 trace: bool = False, period_s: float = 1e-3):
+        self.codec = codec
+        self.params = params
+        self.shift = shift
+        self.alignment = alignment
+        self.plant = Plant(params, shift, alignment, trace=trace)
+        self.period = period_s
+        self.every = {name: max(1, int(round(codec.cycle_time_s(name) / period_s))) for name in SENSOR_MESSAGES}
+        self.counters = dict.fromkeys(SENSOR_MESSAGES, 0)
+        self.commands: list[tuple[float, bool, bool, bool]] = []
+        self.done = False  # the gearbox never finishes by itself
+
+    def on_frame(self, frame: Decoded, t: float) -> None:
+        """TCU_SyncCmd → the actuator command, held until the next one (t in s)."""
+        if frame.name == "TCU_SyncCmd":
+            active, idle, excite = command_from_signals(frame.signals)
+            self.plant.command(active, idle, excite)
+            self.commands.append((t, active, idle, excite))
+
+    def step(self, t: float) -> list[tuple[str, bytes]]:
+        """Integrate to ``t`` (s) and return the sensor frames due at ``t``."""
+        self.plant.advance_to(t)
+        k = int(round(t / self.period))
+        sensors = self.plant.sensors()
+        out = []
+        for name in SENSOR_MESSAGES:
+            if k % self.every[name] == 0:
+                counter = self.counters[name] if self.codec.is_protected(name) else None
+                out.append((name, self.codec.encode(name, sensor_signals(sensors, name), counter, saturate=True)))
+                self.counters[name] += 1
+        return out
+
+    def summary(self) -> dict:
+        """Phase event times (s, None if not reached) and the end state, JSON-ready."""
+        return {"node": self.name, "clutch": clutch_name(self.params), "shift": self.shift,
+                "alignment": self.alignment, "engaged": self.plant.engaged, "phase": self.plant.phase,
+                "time_s": self.plant.time, "events": self.plant.events()}

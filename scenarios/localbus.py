@@ -1,0 +1,59 @@
+"""The local bus: a python-can-remote server on 127.0.0.1, in a process of its own.
+
+``python -m scenarios.localbus --port 0`` binds a free port and prints one line ``BUS ws://127.0.0.1:PORT/``
+when it is accepting clients (the runner reads that line; ``dctsim bus`` prints it for the user).
+The server's own defects (default bind 0.0.0.0, server-side cyclic tasks) are avoided here and in
+:mod:`dbc.remote`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+import warnings
+
+from can_remote.server import RemoteServer
+
+from dbc.bus import _loopback
+
+
+def make_server(host: str = "127.0.0.1", port: int = 0) -> RemoteServer:
+    """A server whose clients all share one python-can ``virtual`` channel private to this server."""
+    server = RemoteServer(host=host, port=port, interface="virtual", channel=f"dctsim-{id(object())}")
+    return server
+
+
+def url_of(server: RemoteServer) -> str:
+    host, port = server.server_address[:2]
+    host = f"[{host}]" if ":" in host else host
+    return f"ws://{host}:{port}/"
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m scenarios.localbus")
+    ap.add_argument("--host", default="127.0.0.1")
+    ap.add_argument("--port", type=int, default=0)
+    args = ap.parse_args(argv)
+    if not _loopback(args.host):
+        warnings.warn(f"local bus bound to {args.host}: reachable from other hosts", stacklevel=1)
+    try:
+        server = make_server(args.host, args.port)
+    except OSError as exc:
+        print(f"error: local bus: cannot bind {args.host}:{args.port}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    stop = threading.Event()
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, lambda *_: stop.set())
+    thread = threading.Thread(target=server.serve_forever, kwargs={"poll_interval": 0.1}, daemon=True)
+    thread.start()
+    print(f"BUS {url_of(server)}", flush=True)
+    stop.wait()
+    server.shutdown()
+    server.server_close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

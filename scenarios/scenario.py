@@ -1,0 +1,181 @@
+"""Scenario files (TOML): what to run — the plant case, the TCU strategy, the timed requests, bus and clock.
+
+::
+
+    name = "wet_up_open_loop_a0.25"
+    description = "Table 3: wet clutch, up-shift, open loop, θ_H < δ/2"
+    [plant]
+    clutch = "wet"            # embedded parameter set, or params = "my_params.toml" (relative to this file)
+    shift = "up"              # up (3rd engaged) or down (5th engaged)
+    alignment = 0.25          # θ_H/δ in [0, 1)
+    set = { "hydraulics.supply_bar" = 16.0 }   # parameter overrides
+    [ecu]
+    strategy = "open-loop"    # open-loop, sleeve-override, excitation-trigger
+    calibration = "cal.toml"  # optional; set = { "override.max_retries" = 2 }
+    [run]
+    clock = "lockstep"        # lockstep or realtime
+    bus = "local"             # local (start our bus) or any --bus value
+    max_ms = 400              # the run ends here at the latest
+    settle_ms = 10            # after the last step completes
+    [[sequence]]              # requests, in order
+    request = "engage"        # engage or none
+    gear = 4
+    at_ms = 0                 # not before this time …
+    after_ms = 0              # … and this long after the previous step completed
+
+Every field is checked on load; a mistake raises :class:`ScenarioError` naming the file and the field.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass, field, replace
+from importlib import resources
+from pathlib import Path
+
+from ecu.strategies import STRATEGIES
+from scenarios.requester import Step
+
+SCENARIO_DIR = Path(str(resources.files("scenarios") / "files"))
+CLOCKS = ("lockstep", "realtime")
+STEP_REQUESTS = ("engage", "none")
+
+
+class ScenarioError(ValueError):
+    """A scenario file that cannot be used; the message names the file and field."""
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    description: str = ""
+    clutch: str = "wet"
+    shift: str = "up"
+    alignment: float = 0.25
+    params: Path | None = None
+    param_set: tuple[str, ...] = ()
+    strategy: str = "open-loop"
+    calibration: Path | None = None
+    calibration_set: dict = field(default_factory=dict)
+    clock: str = "lockstep"
+    bus: str = "local"
+    max_s: float = 0.4
+    settle_s: float = 0.01
+    steps: tuple[Step, ...] = (Step("engage"),)
+    path: Path | None = None
+
+    def with_(self, **changes) -> "Scenario":
+        return replace(self, **changes)
+
+
+def _fail(path, where, message):
+    raise ScenarioError(f"{path}: {where}: {message}")
+
+
+def _take(table: dict, key: str, kind, path, where, default=None, check=None):
+    if key not in table:
+        return default
+    value = table[key]
+    kinds = kind if isinstance(kind, tuple) else (kind,)
+    if float in kinds and isinstance(value, int) and not isinstance(value, bool):
+        value = float(value)
+    if not isinstance(value, kinds) or (isinstance(value, bool) and bool not in kinds):
+        names = " or ".join(k.__name__ for k in kinds)
+        _fail(path, f"{where}.{key}", f"expected {names}, got {type(value).__name__} {value!r}")
+    if check is not None:
+        problem = check(value)
+        if problem:
+            _fail(path, f"{where}.{key}", problem)
+    return value
+
+
+def _known(table: dict, keys: set, path, where):
+    for key in table:
+        if key not in keys:
+            _fail(path, f"{where}.{key}" if where else key, f"unknown field (known: {', '.join(sorted(keys))})")
+
+
+def _one_of(options):
+    return lambda v: None if v in options else f"{v!r} is not one of {', '.join(options)}"
+
+
+def _section(doc, key, path):
+    body = doc.get(key, {})
+    if not isinstance(body, dict):
+        _fail(path, key, "expected a [table]")
+    return body
+
+
+def _steps(doc, path) -> tuple[Step, ...]:
+    raw = doc.get("sequence")
+    if raw is None:
+        return (Step("engage"),)
+    if not isinstance(raw, list) or not raw or not all(isinstance(s, dict) for s in raw):
+        _fail(path, "sequence", "expected one or more [[sequence]] tables")
+    steps = []
+    for i, item in enumerate(raw):
+        where = f"sequence[{i}]"
+        _known(item, {"request", "gear", "at_ms", "after_ms"}, path, where)
+        if "request" not in item:
+            _fail(path, f"{where}.request", "missing (engage or none)")
+        request = _take(item, "request", str, path, where, check=_one_of(STEP_REQUESTS))
+        gear = _take(item, "gear", int, path, where, 4, lambda v: None if 1 <= v <= 7 else "must be 1…7")
+        nonneg = lambda v: None if v >= 0 else "must be ≥ 0"  # noqa: E731
+        at_ms = _take(item, "at_ms", float, path, where, 0.0, nonneg)
+        after_ms = _take(item, "after_ms", float, path, where, 0.0, nonneg)
+        steps.append(Step(request, gear, at_ms * 1e-3, after_ms * 1e-3))
+    return tuple(steps)
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario file. Relative ``params``/``calibration`` paths are relative to it."""
+    path = Path(path)
+    try:
+        doc = tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ScenarioError(f"{path}: scenario file not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ScenarioError(f"{path}: cannot read: {exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: TOML syntax error: {exc}") from None
+    _known(doc, {"name", "description", "plant", "ecu", "run", "sequence"}, path, "")
+    plant, ecu, run = (_section(doc, k, path) for k in ("plant", "ecu", "run"))
+    _known(plant, {"clutch", "shift", "alignment", "params", "set"}, path, "plant")
+    _known(ecu, {"strategy", "calibration", "set"}, path, "ecu")
+    _known(run, {"clock", "bus", "max_ms", "settle_ms"}, path, "run")
+
+    def rel(value):
+        p = Path(value)
+        return p if p.is_absolute() else path.parent / p
+
+    params = _take(plant, "params", str, path, "plant")
+    param_set = _take(plant, "set", dict, path, "plant", {})
+    for key, value in param_set.items():
+        if isinstance(value, bool) or not isinstance(value, (int, float, str)):
+            _fail(path, f"plant.set.{key}", f"expected a number or a name, got {value!r}")
+    cal_set = _take(ecu, "set", dict, path, "ecu", {})
+    return Scenario(
+        name=_take(doc, "name", str, path, "", path.stem) if "name" in doc else path.stem,
+        description=_take(doc, "description", str, path, "", ""),
+        clutch=_take(plant, "clutch", str, path, "plant", "wet", _one_of(("wet", "dry"))),
+        shift=_take(plant, "shift", str, path, "plant", "up", _one_of(("up", "down"))),
+        alignment=_take(plant, "alignment", float, path, "plant", 0.25,
+                        lambda v: None if 0 <= v < 1 else f"{v} is outside [0, 1) (θ_H/δ)"),
+        params=rel(params) if params else None,
+        param_set=tuple(f"{k}={v}" for k, v in param_set.items()),
+        strategy=_take(ecu, "strategy", str, path, "ecu", "open-loop", _one_of(STRATEGIES)),
+        calibration=rel(_take(ecu, "calibration", str, path, "ecu")) if "calibration" in ecu else None,
+        calibration_set=dict(cal_set),
+        clock=_take(run, "clock", str, path, "run", "lockstep", _one_of(CLOCKS)),
+        bus=_take(run, "bus", str, path, "run", "local", lambda v: None if v.strip() else "empty"),
+        max_s=_take(run, "max_ms", float, path, "run", 400.0, lambda v: None if v > 0 else "must be > 0") * 1e-3,
+        settle_s=_take(run, "settle_ms", float, path, "run", 10.0, lambda v: None if v >= 0 else "must be ≥ 0") * 1e-3,
+        steps=_steps(doc, path),
+        path=path,
+    )
+
+
+def shipped_scenarios(subdir: str | None = None) -> list[Path]:
+    """The scenario files that ship with dctsim (``table3/`` holds the paper's 36 cases)."""
+    root = SCENARIO_DIR / subdir if subdir else SCENARIO_DIR
+    return sorted(root.rglob("*.toml"))
