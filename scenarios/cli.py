@@ -3,36 +3,23 @@
 from __future__ import annotations
 
 import argparse
-import csv
-import io
 import json
 import os
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 from dbc import DbcError
 from ecu import STRATEGIES, CalibrationError, load_calibration
 from plant import ParamError, load_params
-from plant.dynamics import TRACE_COLUMNS
+from dbc.bus import BusError
+from scenarios.files_io import write_atomic as _write_atomic
+from scenarios.nodes import write_trace_csv
+from scenarios.scenario import Scenario, ScenarioError, load_scenario
 
 
 class UserError(Exception):
     """A mistake in what the user asked for: reported in one line, exit status 2."""
-
-
-def _write_atomic(path: Path, text: str) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
 
 
 def _alignment(text: str) -> float:
@@ -64,13 +51,7 @@ def cmd_simulate(args) -> int:
     want_trace = bool(args.trace or args.plot)
     result = run_engagement(params, args.shift, args.alignment, args.strategy, cal, trace=want_trace)
     if args.trace:
-        buf = io.StringIO()
-        writer = csv.writer(buf)
-        writer.writerow(TRACE_COLUMNS)
-        columns = [result.trace[c] for c in TRACE_COLUMNS]
-        for i in range(len(columns[0])):
-            writer.writerow([f"{col[i]:.9g}" for col in columns])
-        _write_atomic(Path(args.trace), buf.getvalue())
+        write_trace_csv(result.trace, Path(args.trace))
     if args.plot:
         plot_engagement(result, Path(args.plot))
     if args.json:
@@ -129,6 +110,98 @@ def cmd_table3(args) -> int:
     return 0
 
 
+def _bus_default(args) -> str:
+    bus = args.bus or os.environ.get("DCTSIM_BUS")
+    if not bus:
+        raise UserError("no bus: give --bus (e.g. the ws://127.0.0.1:PORT/ that `dctsim bus` prints, "
+                        "or socketcan:vcan0) or set DCTSIM_BUS")
+    return bus
+
+
+def _node_scenario(args) -> Scenario:
+    """The scenario a node runs: a scenario file, with any command-line options on top."""
+    sc = load_scenario(args.scenario) if args.scenario else Scenario(name="cli")
+    changes = {}
+    for key in ("clutch", "shift", "alignment", "strategy"):
+        value = getattr(args, key, None)
+        if value is not None:
+            changes[key] = value
+    if getattr(args, "params", None):
+        changes["params"] = Path(args.params)
+    if getattr(args, "set", None):
+        changes["param_set"] = sc.param_set + tuple(args.set)
+    if getattr(args, "calibration", None):
+        changes["calibration"] = Path(args.calibration)
+    return sc.with_(**changes)
+
+
+def cmd_node(args) -> int:
+    from dbc import Codec
+    from scenarios.batch import build_nodes
+    from scenarios.nodes import serve
+
+    bus = _bus_default(args)
+    sc = _node_scenario(args)
+    codec = Codec()
+    gbx, veh, tcu = build_nodes(sc, codec, trace=bool(getattr(args, "trace", None)))
+    node = {"plant": gbx, "ecu": tcu, "veh": veh}[args.command]
+    return serve(node, codec, bus_spec=bus, clock=args.clock, wait_start=args.wait_start,
+                 period_s=gbx.period, summary_path=args.summary, trace_path=getattr(args, "trace", None),
+                 idle_timeout_s=args.idle_timeout)
+
+
+def cmd_bus(args) -> int:
+    from scenarios.localbus import main as localbus_main
+
+    print("dctsim local bus on 127.0.0.1; attach with --bus (URL below), or from any python-can tool:",
+          file=sys.stderr)
+    print("  python -m can.logger -i dctsim -c URL -f run.blf      python -m can.viewer -i dctsim -c URL",
+          file=sys.stderr)
+    print("  cantools monitor -i dctsim -c URL dbc/dctsim.dbc      (Ctrl-C stops the bus)", file=sys.stderr)
+    argv = ["--port", str(args.port)]
+    if args.host != "127.0.0.1":
+        argv += ["--host", args.host]
+    return localbus_main(argv)
+
+
+def _print_run(result) -> None:
+    for i, eng in enumerate(result.engagements):
+        state = (f"engaged in {eng['duration_ms']:.2f} ms" if eng["engaged"]
+                 else f"NOT engaged: TCU {eng['sync_state']}, fault {eng['fault_code']}")
+        print(f"{result.scenario} [{result.clock}] engagement {i + 1}: {state}; "
+              f"overrides {eng['overrides']}, {eng['frames']} frames")
+        for key, value in eng["phases"].items():
+            print(f"  {key:13s} {'—' if value is None else f'{value:8.2f} ms'}")
+    for name, fig in result.nodes.items():
+        extra = ""
+        if "lateness_p50_ms" in fig:
+            extra = (f", lateness p50 {fig['lateness_p50_ms']:.3f} / p99 {fig['lateness_p99_ms']:.3f} / "
+                     f"max {fig['lateness_max_ms']:.3f} ms, {fig['overruns']} overruns")
+        print(f"  node {name}: {fig.get('ticks', 0)} ticks{extra}")
+    print(f"log {result.log} ({result.frames_logged} frames), trace and summaries in {result.out}, "
+          f"{result.wall_s:.1f} s")
+    for err in result.errors:
+        print(f"dctsim run: error: {err}", file=sys.stderr)
+
+
+def cmd_run(args) -> int:
+    from scenarios.runner import run
+
+    sc = load_scenario(args.scenario)
+    if args.log:
+        suffix = "".join(Path(args.log).suffixes[-2:]).lower()
+        known = {".asc", ".blf", ".csv", ".db", ".log", ".mf4", ".trc", ".txt"}
+        if not any(suffix.endswith(k) or suffix.endswith(k + ".gz") for k in known):
+            raise UserError(f"--log {args.log}: unknown log format (use .blf, .asc, .log, .csv, .trc, .db, .mf4)")
+    progress = (lambda text: print(f"[run] {text}", file=sys.stderr, flush=True)) if not args.quiet else None
+    result = run(sc, clock=args.clock, bus=args.bus, log=args.log, out=args.out, progress=progress)
+    if args.json:
+        print(json.dumps(result.to_json(), indent=2))
+    else:
+        _print_run(result)
+    return 0 if result.ok else 1
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse, but a usage mistake is one line (``dctsim …: error: …``, exit 2), not a usage dump."""
 
@@ -164,6 +237,52 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--out", metavar="DIR", help="write figures and the table here")
     t.add_argument("--quiet", action="store_true", help="no progress lines")
     t.set_defaults(func=cmd_table3)
+
+    def node_options(p, clock_default="realtime"):
+        p.add_argument("--bus", metavar="BUS", help="ws://127.0.0.1:PORT/, socketcan:vcan0, INTERFACE[:CHANNEL][,k=v…]"
+                                                   " (default: $DCTSIM_BUS)")
+        p.add_argument("--clock", choices=("realtime", "lockstep"), default=clock_default)
+        p.add_argument("--scenario", metavar="FILE", help="take the case from a scenario file")
+        p.add_argument("--wait-start", action="store_true", help="real time: start the clock on SIM_Control Start")
+        p.add_argument("--summary", metavar="FILE.json", help="write the node's summary here when it stops")
+        p.add_argument("--idle-timeout", type=float, default=60.0, metavar="S",
+                       help="lockstep: give up when no SIM_Tick comes for S seconds (default 60)")
+
+    pl = sub.add_parser("plant", help="the gearbox (GBX) as a node on a bus")
+    node_options(pl)
+    pl.add_argument("--clutch", choices=("wet", "dry"), default=None)
+    pl.add_argument("--shift", choices=("up", "down"), default=None)
+    pl.add_argument("--alignment", type=_alignment, default=None, metavar="F")
+    pl.add_argument("--params", metavar="FILE")
+    pl.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    pl.add_argument("--trace", metavar="FILE.csv", help="write the internal trace when the node stops")
+    pl.set_defaults(func=cmd_node)
+
+    ec = sub.add_parser("ecu", help="the TCU as a node on a bus")
+    node_options(ec)
+    ec.add_argument("--strategy", choices=STRATEGIES, default=None)
+    ec.add_argument("--calibration", metavar="FILE")
+    ec.set_defaults(func=cmd_node)
+
+    vh = sub.add_parser("veh", help="the shift requester (VEH) as a node, driven by a scenario's sequence")
+    node_options(vh)
+    vh.set_defaults(func=cmd_node)
+
+    b = sub.add_parser("bus", help="start the local bus (127.0.0.1) and run until stopped")
+    b.add_argument("--port", type=int, default=0, help="TCP port (default: a free one)")
+    b.add_argument("--host", default="127.0.0.1", help=argparse.SUPPRESS)
+    b.set_defaults(func=cmd_bus)
+
+    r = sub.add_parser("run", help="a scenario with bus, plant, ECU and requester as separate processes")
+    r.add_argument("scenario", metavar="SCENARIO.toml")
+    r.add_argument("--clock", choices=("lockstep", "realtime"), default=None, help="default: the scenario's")
+    r.add_argument("--bus", metavar="BUS", default=None, help="local (default: start one) or an existing bus")
+    r.add_argument("--log", metavar="FILE", help="bus log; format by suffix (.blf .asc .log .csv .trc …); "
+                                                "default OUT/bus.log")
+    r.add_argument("--out", metavar="DIR", help="summaries, trace, log (default dctsim-out/NAME)")
+    r.add_argument("--json", action="store_true")
+    r.add_argument("--quiet", action="store_true")
+    r.set_defaults(func=cmd_run)
     return parser
 
 
@@ -174,7 +293,7 @@ def main(argv=None) -> int:
         args.clutch = "wet"
     try:
         return args.func(args)
-    except (UserError, ParamError, CalibrationError, DbcError) as exc:
+    except (UserError, ParamError, CalibrationError, DbcError, ScenarioError, BusError) as exc:
         print(f"dctsim: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
