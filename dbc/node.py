@@ -184,7 +184,11 @@ class NodeRunner:
         return stats
 
     # -- real time ------------------------------------------------------------------------------------
-    def run_realtime(self, wait_start: bool = False) -> ClockStats:
+    def run_realtime(self, wait_start: bool = False, phase_offset_s: float = 0.5e-3) -> ClockStats:
+        """Tick every period against absolute deadlines. Nodes of phase 1 (control) run ``phase_offset_s``
+        after the tick, as production schedulers offset a task from the sampling task: the inputs of the
+        same tick have arrived by then, so real time follows the lockstep order whenever the bus is faster
+        than the offset."""
         _low_timer_slack()
         stats = ClockStats("realtime")
         if wait_start:
@@ -192,7 +196,7 @@ class NodeRunner:
                        "SIM_Control Start", announce=True)
         else:
             self._ack(0, ready=True)
-        t0 = time.perf_counter()
+        t0 = time.perf_counter() + self.node.phase * phase_offset_s
         k = 0
         done_sent_at = -math.inf
         while not self.stop.is_set():

@@ -23,6 +23,17 @@ class TcuNode:
         self.counters: dict[str, int] = {}
         self.done = False  # the TCU runs until stopped
 
+    def warm_up(self) -> None:
+        """Run every code path of the tasks once on a scratch TCU, so the first real-time tick is not late."""
+        scratch = TcuNode(self.strategy, self.tcu.cal, self.codec)
+        sleeve = self.codec.encode("GBX_SleevePosition", {"SleevePosition": 1.0}, counter=0)
+        request = self.codec.encode("VEH_ShiftRequest", {"SyncRequest": 1, "TargetGear": 4})
+        for k in range(12):
+            t = k * 1e-3
+            scratch.on_frame(self.codec.decode(self.codec.frame_id("GBX_SleevePosition"), sleeve), t)
+            scratch.on_frame(self.codec.decode(self.codec.frame_id("VEH_ShiftRequest"), request), t)
+            scratch.step(t)
+
     def on_frame(self, frame: Decoded, t: float) -> None:
         self.tcu.receive(frame, t)
 

@@ -30,6 +30,13 @@ class GearboxNode:
         self.commands: list[tuple[float, bool, bool, bool]] = []
         self.done = False  # the gearbox never finishes by itself
 
+    def warm_up(self) -> None:
+        """Run the compiled step once on a throwaway plant, so the first real-time tick is not late."""
+        scratch = GearboxNode(self.params, self.shift, self.alignment, self.codec, period_s=self.period)
+        scratch.plant.command(True, False, True)
+        for k in range(12):
+            scratch.step(k * self.period)
+
     def on_frame(self, frame: Decoded, t: float) -> None:
         """TCU_SyncCmd → the actuator command, held until the next one (t in s)."""
         if frame.name == "TCU_SyncCmd":

@@ -35,6 +35,8 @@ def serve(node, codec: Codec, *, bus_spec: str, clock: str, wait_start: bool, pe
     """Run ``node`` on the bus until stopped. Exit status 0 on a clean stop, 1 if the bus or clock failed."""
     stop = threading.Event()
     stop_on_signals(stop)
+    if hasattr(node, "warm_up"):
+        node.warm_up()
     bus = open_bus(bus_spec)
     rc = 0
     error = None

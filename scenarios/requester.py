@@ -50,6 +50,11 @@ class RequesterNode:
         self.done = False
         self.timed_out = False
 
+    def warm_up(self) -> None:
+        scratch = RequesterNode(self.steps, self.codec, max_s=self.max_s, settle_s=self.settle_s, period_s=self.period)
+        for k in range(12):
+            scratch.step(k * self.period)
+
     def on_frame(self, frame: Decoded, t: float) -> None:
         if frame.name == "TCU_SyncStatus":
             self.state = int(frame.signals["SyncState"])
