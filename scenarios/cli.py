@@ -296,6 +296,11 @@ def main(argv=None) -> int:
     except (UserError, ParamError, CalibrationError, DbcError, ScenarioError, BusError) as exc:
         print(f"dctsim: error: {exc}", file=sys.stderr)
         return 2
+    except RuntimeError as exc:  # RunError / NodeError: the run could not complete (not a usage mistake)
+        if type(exc).__name__ not in ("RunError", "NodeError"):
+            raise
+        print(f"dctsim: error: {exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("dctsim: interrupted", file=sys.stderr)
         return 130

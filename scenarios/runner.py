@@ -21,10 +21,11 @@ from pathlib import Path
 import can
 
 from dbc import Codec
-from dbc.bus import is_local_bus, open_bus, parse_bus
+from dbc.bus import BusError, open_bus, parse_bus
 from dbc.node import CLOCK_MESSAGES, CONTROL_START, CONTROL_STOP, frame
 from scenarios.batch import engagement_result
-from scenarios.scenario import Scenario
+from scenarios.files_io import write_atomic
+from scenarios.scenario import Scenario, dump_scenario
 
 NODE_ORDER = ("GBX", "VEH", "TCU")  # log order within a tick; GBX and VEH share phase 0
 NODE_PHASE = {"GBX": 0, "VEH": 0, "TCU": 1}
@@ -125,15 +126,12 @@ class Runner:
             return self.server.url
         kwargs = parse_bus(self.bus_spec)
         if kwargs["interface"] == "virtual":
-            raise RunError(f"--bus {self.bus_spec}: python-can's virtual bus is in-process only; nodes in separate "
+            raise BusError(f"--bus {self.bus_spec}: python-can's virtual bus is in-process only; nodes in separate "
                            f"processes need the local bus (--bus local), a ws:// URL or socketcan")
         return self.bus_spec
 
     def _start_node(self, name: str, url: str) -> None:
-        sc = self.scenario
-        if sc.path is None:
-            raise RunError("a multi-process run needs a scenario file")
-        args = [sys.executable, "-m", "scenarios.cli", NODE_COMMAND[name], "--scenario", str(sc.path),
+        args = [sys.executable, "-m", "scenarios.cli", NODE_COMMAND[name], "--scenario", str(self.scenario_file),
                 "--bus", url, "--clock", self.clock, "--summary", str(self.out / f"{name}.json")]
         if self.clock == "realtime":
             args.append("--wait-start")
@@ -223,12 +221,20 @@ class Runner:
     # -- the run ---------------------------------------------------------------------------------------
     def run(self) -> RunResult:
         start = time.perf_counter()
-        self.out.mkdir(parents=True, exist_ok=True)
-        self.log_path.parent.mkdir(parents=True, exist_ok=True)
         errors = []
-        try:
+        try:  # a bus that cannot be opened is the user's mistake: raise it before anything is written
             url = self._bus_url()
             self.bus = open_bus(url)
+        except (BusError, RunError):
+            if self.server is not None:
+                self.server.stop()
+            raise
+        try:
+            self.out.mkdir(parents=True, exist_ok=True)
+            self.log_path.parent.mkdir(parents=True, exist_ok=True)
+            # the nodes read the scenario as run (in-memory changes included) from the output directory
+            self.scenario_file = self.out / "scenario.toml"
+            write_atomic(self.scenario_file, dump_scenario(self.scenario))
             self.writer = can.Logger(str(self.log_path))
             for name in NODE_ORDER:
                 self._start_node(name, url)

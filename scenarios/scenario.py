@@ -179,3 +179,39 @@ def shipped_scenarios(subdir: str | None = None) -> list[Path]:
     """The scenario files that ship with dctsim (``table3/`` holds the paper's 36 cases)."""
     root = SCENARIO_DIR / subdir if subdir else SCENARIO_DIR
     return sorted(root.rglob("*.toml"))
+
+
+def _toml_value(value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (int, float)):
+        return repr(value)
+    if isinstance(value, dict):
+        return "{ " + ", ".join(f"{_toml_value(str(k))} = {_toml_value(v)}" for k, v in value.items()) + " }"
+    text = str(value).replace("\\", "\\\\").replace('"', '\\"')
+    return f'"{text}"'
+
+
+def dump_scenario(sc: Scenario) -> str:
+    """The scenario as a TOML file that :func:`load_scenario` reads back to an equal scenario."""
+    def overrides(items):
+        return dict(item.split("=", 1) for item in items)
+
+    lines = [f"name = {_toml_value(sc.name)}", f"description = {_toml_value(sc.description)}", "", "[plant]",
+             f"clutch = {_toml_value(sc.clutch)}", f"shift = {_toml_value(sc.shift)}",
+             f"alignment = {_toml_value(sc.alignment)}"]
+    if sc.params:
+        lines.append(f"params = {_toml_value(str(Path(sc.params).resolve()))}")
+    if sc.param_set:
+        lines.append(f"set = {_toml_value(overrides(sc.param_set))}")
+    lines += ["", "[ecu]", f"strategy = {_toml_value(sc.strategy)}"]
+    if sc.calibration:
+        lines.append(f"calibration = {_toml_value(str(Path(sc.calibration).resolve()))}")
+    if sc.calibration_set:
+        lines.append(f"set = {_toml_value(sc.calibration_set)}")
+    lines += ["", "[run]", f"clock = {_toml_value(sc.clock)}", f"bus = {_toml_value(sc.bus)}",
+              f"max_ms = {_toml_value(sc.max_s * 1e3)}", f"settle_ms = {_toml_value(sc.settle_s * 1e3)}"]
+    for step in sc.steps:
+        lines += ["", "[[sequence]]", f"request = {_toml_value(step.request)}", f"gear = {step.gear}",
+                  f"at_ms = {_toml_value(step.at_s * 1e3)}", f"after_ms = {_toml_value(step.after_s * 1e3)}"]
+    return "\n".join(lines) + "\n"

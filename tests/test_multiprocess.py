@@ -1,0 +1,193 @@
+"""Separate processes on the local bus: lockstep = batch for all 36 Table 3 cases, logs, real clients.
+
+Every test here starts processes and stops all of them (the runner's shutdown, or a finally clause);
+loops are bounded by tick counts and timeouts. Only 127.0.0.1 is used.
+"""
+
+from __future__ import annotations
+
+import collections
+import json
+import signal
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import can
+import pytest
+
+from dbc import DEFAULT_DBC, Codec
+from dbc.bus import open_bus
+from dbc.node import CLOCK_MESSAGES
+from scenarios.batch import run_scenario
+from scenarios.requester import Step
+from scenarios.runner import LocalBusServer, Runner, run
+from scenarios.scenario import load_scenario, shipped_scenarios
+
+sys.path.insert(0, str(Path(__file__).parent / "clients"))
+import dbc_only_ecu  # noqa: E402
+
+TABLE3 = shipped_scenarios("table3")
+CODEC = Codec()
+CLOCK_IDS = {CODEC.frame_id(n) for n in CLOCK_MESSAGES}
+
+
+def _node_frames(path):
+    return [(m.arbitration_id, bytes(m.data)) for m in can.LogReader(str(path)) if m.arbitration_id not in CLOCK_IDS]
+
+
+def test_lockstep_over_the_bus_equals_batch_for_all_36_table3_cases(tmp_path):
+    assert len(TABLE3) == 36
+
+    def one(path):
+        sc = load_scenario(path)
+        lock = run(sc, out=tmp_path / sc.name)
+        batch, _ = run_scenario(sc)
+        return sc.name, lock, batch.to_json()
+
+    with ThreadPoolExecutor(2) as pool:
+        results = list(pool.map(one, TABLE3))
+    mismatches = []
+    for name, lock, batch in results:
+        assert not lock.errors, (name, lock.errors)
+        live = dict(lock.engagements[0])
+        live.pop("requests")
+        if live != batch:
+            diff = {k: (live[k], batch[k]) for k in batch if live[k] != batch[k]}
+            mismatches.append((name, diff))
+    assert not mismatches, mismatches
+    # the comparison is not vacuous: the cases differ among themselves
+    assert len({r[2]["duration_ms"] for r in results}) > 20
+
+
+def test_lockstep_log_is_deterministic_and_decodes_with_cantools(tmp_path):
+    sc = load_scenario(TABLE3[0])
+    a = run(sc, out=tmp_path / "a")
+    b = run(sc, out=tmp_path / "b", log=tmp_path / "b" / "bus.asc")
+    assert a.ok and b.ok
+    log_a = Path(a.log).read_text()
+    again = run(sc, out=tmp_path / "c")
+    assert Path(again.log).read_text() == log_a  # byte-identical candump log, simulated timestamps
+    frames = _node_frames(a.log)
+    assert frames == _node_frames(b.log)  # the .asc holds the same frames
+    assert len(frames) == a.engagements[0]["frames"]
+    first = next(iter(can.LogReader(a.log)))
+    assert first.timestamp == 0.0  # lockstep: log time is simulated time
+    out = subprocess.run([sys.executable, "-m", "cantools", "decode", str(DEFAULT_DBC)], input=log_a,
+                         capture_output=True, text=True, timeout=120, check=True).stdout
+    assert out.count("TCU_SyncCmd(") == sum(1 for i, _ in frames if i == CODEC.frame_id("TCU_SyncCmd"))
+    assert "SleevePosition: 8." in out and "SyncState: Engaged" in out
+
+
+def test_can_logger_attached_to_the_local_bus_records_the_run(tmp_path):
+    server = LocalBusServer()
+    log = tmp_path / "external.log"
+    logger = subprocess.Popen([sys.executable, "-m", "can.logger", "-i", "dctsim", "-c", server.url, "-f", str(log)],
+                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        # can.logger prints its bus once connected; wait for that (bounded) before the run starts
+        deadline = time.monotonic() + 60
+        line = ""
+        while time.monotonic() < deadline and "Connected to" not in line and logger.poll() is None:
+            line = logger.stdout.readline()
+        assert "Connected to" in line, line
+        result = run(load_scenario(TABLE3[0]), bus=server.url, out=tmp_path / "run")
+        assert result.ok, result.errors
+    finally:
+        logger.send_signal(signal.SIGINT)
+        try:
+            logger.wait(30)
+        except subprocess.TimeoutExpired:
+            logger.kill()
+            logger.wait()
+        server.stop()
+    ours = collections.Counter(_node_frames(result.log))
+    theirs = collections.Counter(_node_frames(log))
+    assert sum(ours.values()) == result.engagements[0]["frames"] > 100
+    assert theirs == ours
+
+
+def test_an_ecu_written_from_the_dbc_alone_drives_dctsim_plant(tmp_path):
+    source = (Path(__file__).parent / "clients" / "dbc_only_ecu.py").read_text()
+    assert "import dbc\n" not in source and "from dbc" not in source and "ecu" not in source.split('"""')[2].split(
+        "ENGAGED_MM")[0]
+    server = LocalBusServer()
+    summary = tmp_path / "gbx.json"
+    plant = subprocess.Popen([sys.executable, "-m", "scenarios.cli", "plant", "--bus", server.url, "--clock",
+                              "lockstep", "--clutch", "wet", "--shift", "up", "--alignment", "0.25",
+                              "--summary", str(summary), "--idle-timeout", "30"], stderr=subprocess.PIPE, text=True)
+    bus = open_bus(server.url)
+    try:
+        positions = dbc_only_ecu.drive(bus, str(DEFAULT_DBC))
+        rc = plant.wait(30)
+    finally:
+        bus.shutdown()
+        if plant.poll() is None:
+            plant.kill()
+            plant.wait()
+        server.stop()
+    assert rc == 0, plant.stderr.read()
+    result = json.loads(summary.read_text())
+    assert result["engaged"] is True
+    assert 0.05 < result["events"]["engaged"] < 0.2
+    assert positions[0] == pytest.approx(0.0, abs=0.01) and max(p for p in positions if p is not None) > 8.7
+
+
+def test_a_node_that_dies_is_reported_by_name_and_everything_stops(tmp_path):
+    sc = load_scenario(TABLE3[0]).with_(steps=(Step("none"), Step("engage", at_s=5.0)), max_s=6.0)
+    holder = {}
+
+    def progress(text):
+        if text.startswith("t =") and float(text.split()[2]) >= 200 and "killed" not in holder:
+            holder["killed"] = True
+            holder["runner"].procs["GBX"].send_signal(signal.SIGKILL)
+
+    runner = Runner(sc, out=tmp_path, progress=progress)
+    holder["runner"] = runner
+    result = runner.run()
+    assert holder.get("killed")
+    assert not result.ok
+    assert any("node GBX died" in e for e in result.errors), result.errors
+    assert all(p.poll() is not None for p in runner.procs.values())
+    assert runner.server is not None and not runner.server.alive()
+
+
+def test_realtime_multiprocess_run_completes_and_reports_node_clocks(tmp_path):
+    """The one bounded real-time test: nothing here depends on how fast the machine is, except that an
+    engagement completes; the timing figures themselves are benchmarks (README)."""
+    sc = load_scenario(next(p for p in shipped_scenarios("realistic") if p.stem == "rig_wet_up_realtime"))
+    result = run(sc, out=tmp_path)
+    assert result.clock == "realtime"
+    assert result.ok, result.errors
+    assert set(result.nodes) == {"GBX", "TCU", "VEH"}
+    for name, fig in result.nodes.items():
+        assert fig["clock"] == "realtime" and fig["ticks"] > 50, (name, fig)
+        assert {"lateness_p50_ms", "lateness_p99_ms", "lateness_max_ms", "overruns"} <= set(fig)
+    assert result.frames_logged > 200
+    assert first_is_absolute(result.log)
+
+
+def first_is_absolute(path) -> bool:
+    return next(iter(can.LogReader(str(path)))).timestamp > 1e9  # wall clock in a real-time log
+
+
+def test_dctsim_bus_prints_its_url_and_serves_clients():
+    proc = subprocess.Popen([sys.executable, "-m", "scenarios.cli", "bus"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        line = proc.stdout.readline()
+        assert line.startswith("BUS ws://127.0.0.1:")
+        url = line.split()[1]
+        a, b = open_bus(url), open_bus(url)
+        try:
+            a.send(can.Message(arbitration_id=0x123, data=b"\x01\x02", is_extended_id=False))
+            msg = b.recv(5)
+            assert msg is not None and msg.arbitration_id == 0x123 and bytes(msg.data) == b"\x01\x02"
+        finally:
+            a.shutdown()
+            b.shutdown()
+    finally:
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(10) == 0
