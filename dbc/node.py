@@ -52,9 +52,13 @@ class ClockStats:
     ticks: int = 0
     overruns: int = 0
     lateness: list = field(default_factory=list, repr=False)
+    #: real time: wall-clock time (time.time(), s) of the node's t = 0, to relate nodes' clocks afterwards
+    start_wall_s: float | None = None
 
     def to_json(self) -> dict:
         out = {"clock": self.clock, "ticks": self.ticks, "overruns": self.overruns}
+        if self.start_wall_s is not None:
+            out["start_wall_s"] = self.start_wall_s
         if self.lateness:
             late = np.asarray(self.lateness) * 1e3
             out.update(lateness_p50_ms=round(float(np.percentile(late, 50)), 4),
@@ -197,6 +201,7 @@ class NodeRunner:
         else:
             self._ack(0, ready=True)
         t0 = time.perf_counter() + self.node.phase * phase_offset_s
+        stats.start_wall_s = time.time() + (t0 - time.perf_counter())
         k = 0
         done_sent_at = -math.inf
         while not self.stop.is_set():
@@ -232,11 +237,11 @@ class NodeRunner:
             k += 1
         return stats
 
-    def run(self, clock: str, wait_start: bool = False) -> ClockStats:
+    def run(self, clock: str, wait_start: bool = False, phase_offset_s: float = 0.5e-3) -> ClockStats:
         if clock == "lockstep":
             return self.run_lockstep()
         if clock == "realtime":
-            return self.run_realtime(wait_start)
+            return self.run_realtime(wait_start, phase_offset_s)
         raise ValueError(f"unknown clock {clock!r} (lockstep, realtime)")
 
 

@@ -62,12 +62,17 @@ class SyncController:
         cal = self.cal
         self._estimate_velocity(t, position_mm)
         if request != self._last_request:  # act on request edges
+            pending = False
             if request == SyncRequest.ENGAGE and self.state in (SyncState.IDLE, SyncState.FAILED,
                                                                  SyncState.DISENGAGING):
-                self._start_engagement(t)
+                if position_mm is None:
+                    pending = True  # precondition: a valid sleeve position (e.g. at start-up); wait for it
+                else:
+                    self._start_engagement(t)
             elif request == SyncRequest.DISENGAGE and self.state != SyncState.SAFE_STATE:
                 self.state = SyncState.DISENGAGING
-            self._last_request = request
+            if not pending:
+                self._last_request = request
 
         engaging = self.state in (SyncState.ENGAGING, SyncState.HUB_ZONE, SyncState.OVERRIDE_RETRACT)
         if engaging and not input_ok:

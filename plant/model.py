@@ -56,7 +56,8 @@ class Plant:
     (0.5 is tip-on-tip). ``trace``: keep the internal trace (every ``numerics.trace_interval_us``).
     """
 
-    def __init__(self, params: PlantParams, shift: str = "up", alignment: float = 0.25, trace: bool = True):
+    def __init__(self, params: PlantParams, shift: str = "up", alignment: float = 0.25, trace: bool = True,
+                 trace_capacity_s: float = 0.05):
         if not (0.0 <= alignment < 1.0):
             raise ValueError(f"alignment must be in [0, 1), not {alignment}")
         self.params = params
@@ -73,7 +74,10 @@ class Plant:
         self.S[dyn.INITIAL_OFFSET] = (alignment - 0.5) * params.chamfer_pitch  # ψ₀ = θ_H − δ/2
         self.dt = params.step
         self._trace_every = max(1, int(round(params.trace_interval / params.step))) if trace else 0
-        self._trace = np.zeros((1024 if trace else 1, dyn.N_TRACE))
+        # preallocated for the expected run length: growing (a copy) mid-run would stall a real-time tick
+        rows = int(trace_capacity_s / params.trace_interval) + 16 if trace else 1
+        self._trace = np.zeros((max(rows, 1024) if trace else 1, dyn.N_TRACE))
+        self._trace.fill(0.0)  # touch the pages now, not as page faults during the run
         self._rows = 0
         self._steps = 0
         self._active = self._idle = self._excite = 0.0

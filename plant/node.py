@@ -18,12 +18,12 @@ class GearboxNode:
     receives = ("TCU_SyncCmd",)
 
     def __init__(self, params: PlantParams, shift: str, alignment: float, codec: Codec, *,
-                 trace: bool = False, period_s: float = 1e-3):
+                 trace: bool = False, period_s: float = 1e-3, expected_duration_s: float = 0.4):
         self.codec = codec
         self.params = params
         self.shift = shift
         self.alignment = alignment
-        self.plant = Plant(params, shift, alignment, trace=trace)
+        self.plant = Plant(params, shift, alignment, trace=trace, trace_capacity_s=expected_duration_s)
         self.period = period_s
         self.every = {name: max(1, int(round(codec.cycle_time_s(name) / period_s))) for name in SENSOR_MESSAGES}
         self.counters = dict.fromkeys(SENSOR_MESSAGES, 0)

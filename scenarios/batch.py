@@ -57,17 +57,28 @@ def _ms(value):
     return None if value is None else round(value * 1e3, 4)
 
 
-def engagement_result(gbx: dict, tcu: dict, frames: int) -> EngagementResult:
-    """One engagement's result from the GBX and TCU node summaries (batch, or JSON from node processes)."""
+def engagement_result(gbx: dict, tcu: dict, frames: int, request_s: float = 0.0) -> EngagementResult:
+    """One engagement's result from the GBX and TCU node summaries (batch, or JSON from node processes).
+
+    Durations and phase times are counted from the Engage request, ``request_s`` in the plant's clock (s).
+    """
+    def since_request(value):
+        return None if value is None else _ms(value - request_s)
+
     events = gbx["events"]
-    phases = {key: _ms(events[key]) for key in PHASE_KEYS}
-    phases["interlocked"] = _ms(events["interlocked"])
+    phases = {key: since_request(events[key]) for key in PHASE_KEYS}
+    phases["interlocked"] = since_request(events["interlocked"])
     return EngagementResult(
         clutch=gbx["clutch"], shift=gbx["shift"], alignment=gbx["alignment"], strategy=tcu["strategy"],
-        engaged=gbx["engaged"], duration_ms=_ms(events["engaged"]), phases=phases, overrides=tcu["overrides"],
+        engaged=gbx["engaged"], duration_ms=since_request(events["engaged"]), phases=phases, overrides=tcu["overrides"],
         sync_state=tcu["sync_state"], fault_code=tcu["fault_code"],
         ecu_engagement_time_ms=_ms(tcu["engagement_time_s"]),
         slip_at_hub_contact_rad_s=events["slip_at_hub_contact_rad_s"], frames=frames)
+
+
+def first_engage_s(veh: dict) -> float:
+    """Time (s, requester's clock) of the first Engage request of a requester summary; 0 if none was sent."""
+    return next((step["requested_s"] for step in veh.get("steps", []) if step["request"] == "engage"), 0.0)
 
 
 def build_nodes(scenario: Scenario, codec: Codec, *, params: PlantParams | None = None,
@@ -78,7 +89,8 @@ def build_nodes(scenario: Scenario, codec: Codec, *, params: PlantParams | None 
     if cal is None:
         cal = load_calibration(scenario.calibration, scenario.calibration_set)
     period = cal.fast_period_ms * 1e-3
-    gbx = GearboxNode(params, scenario.shift, scenario.alignment, codec, trace=trace, period_s=period)
+    gbx = GearboxNode(params, scenario.shift, scenario.alignment, codec, trace=trace, period_s=period,
+                      expected_duration_s=scenario.max_s)
     veh = RequesterNode(list(scenario.steps), codec, max_s=scenario.max_s, settle_s=scenario.settle_s,
                         period_s=period)
     tcu = TcuNode(scenario.strategy, cal, codec)
@@ -114,7 +126,7 @@ def run_scenario(scenario: Scenario, codec: Codec | None = None, *, params: Plan
     codec = codec or Codec()
     gbx, veh, tcu = build_nodes(scenario, codec, params=params, cal=cal, trace=trace)
     frames = run_direct((gbx, veh, tcu), codec, gbx.period, scenario.max_s)
-    result = engagement_result(gbx.summary(), tcu.summary(), frames)
+    result = engagement_result(gbx.summary(), tcu.summary(), frames, first_engage_s(veh.summary()))
     if trace:
         result.trace = gbx.plant.trace()
         result.commands = gbx.commands

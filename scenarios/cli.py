@@ -147,7 +147,7 @@ def cmd_node(args) -> int:
     node = {"plant": gbx, "ecu": tcu, "veh": veh}[args.command]
     return serve(node, codec, bus_spec=bus, clock=args.clock, wait_start=args.wait_start,
                  period_s=gbx.period, summary_path=args.summary, trace_path=getattr(args, "trace", None),
-                 idle_timeout_s=args.idle_timeout)
+                 idle_timeout_s=args.idle_timeout, phase_offset_s=args.task_offset_ms * 1e-3)
 
 
 def cmd_bus(args) -> int:
@@ -247,6 +247,8 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--summary", metavar="FILE.json", help="write the node's summary here when it stops")
         p.add_argument("--idle-timeout", type=float, default=60.0, metavar="S",
                        help="lockstep: give up when no SIM_Tick comes for S seconds (default 60)")
+        p.add_argument("--task-offset-ms", type=float, default=0.5, metavar="MS",
+                       help="real time: the TCU's task runs this long after the sensor tick (default 0.5)")
 
     pl = sub.add_parser("plant", help="the gearbox (GBX) as a node on a bus")
     node_options(pl)

@@ -5,6 +5,7 @@ clock until Stop (or SIGINT/SIGTERM), write its summary (JSON) and trace, report
 from __future__ import annotations
 
 import csv
+import gc
 import io
 import json
 import sys
@@ -31,18 +32,21 @@ def write_trace_csv(trace: dict, path: Path) -> None:
 
 
 def serve(node, codec: Codec, *, bus_spec: str, clock: str, wait_start: bool, period_s: float,
-          summary_path: str | None, trace_path: str | None = None, idle_timeout_s: float = 60.0) -> int:
+          summary_path: str | None, trace_path: str | None = None, idle_timeout_s: float = 60.0,
+          phase_offset_s: float = 0.5e-3) -> int:
     """Run ``node`` on the bus until stopped. Exit status 0 on a clean stop, 1 if the bus or clock failed."""
     stop = threading.Event()
     stop_on_signals(stop)
     if hasattr(node, "warm_up"):
         node.warm_up()
+    gc.collect()
+    gc.freeze()  # start-up objects (DBC, compiled code) out of the collector's way: shorter GC pauses
     bus = open_bus(bus_spec)
     rc = 0
     error = None
     runner = NodeRunner(node, bus, codec, period_s=period_s, idle_timeout_s=idle_timeout_s, stop_event=stop)
     try:
-        stats = runner.run(clock, wait_start)
+        stats = runner.run(clock, wait_start, phase_offset_s)
     except NodeError as exc:
         error, rc = str(exc), 1
         stats = None

@@ -15,7 +15,7 @@ import os
 import subprocess
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import can
@@ -23,12 +23,13 @@ import can
 from dbc import Codec
 from dbc.bus import BusError, open_bus, parse_bus
 from dbc.node import CLOCK_MESSAGES, CONTROL_START, CONTROL_STOP, frame
-from scenarios.batch import engagement_result
+from scenarios.batch import engagement_result, first_engage_s
 from scenarios.files_io import write_atomic
 from scenarios.scenario import Scenario, dump_scenario
 
 NODE_ORDER = ("GBX", "VEH", "TCU")  # log order within a tick; GBX and VEH share phase 0
 NODE_PHASE = {"GBX": 0, "VEH": 0, "TCU": 1}
+PREROLL_S = 0.1
 NODE_COMMAND = {"GBX": "plant", "TCU": "ecu", "VEH": "veh"}
 
 
@@ -129,6 +130,15 @@ class Runner:
             raise BusError(f"--bus {self.bus_spec}: python-can's virtual bus is in-process only; nodes in separate "
                            f"processes need the local bus (--bus local), a ws:// URL or socketcan")
         return self.bus_spec
+
+    def _as_run(self) -> Scenario:
+        """The scenario the nodes get. Real time: the sequence starts after a pre-roll of PREROLL_S, so every
+        node ticks steadily before the first request (durations are counted from the request anyway)."""
+        sc = self.scenario.with_(clock=self.clock)
+        if self.clock != "realtime":
+            return sc
+        steps = tuple(replace(step, at_s=step.at_s + PREROLL_S) for step in sc.steps)
+        return sc.with_(steps=steps, max_s=sc.max_s + PREROLL_S)
 
     def _start_node(self, name: str, url: str) -> None:
         args = [sys.executable, "-m", "scenarios.cli", NODE_COMMAND[name], "--scenario", str(self.scenario_file),
@@ -234,7 +244,7 @@ class Runner:
             self.log_path.parent.mkdir(parents=True, exist_ok=True)
             # the nodes read the scenario as run (in-memory changes included) from the output directory
             self.scenario_file = self.out / "scenario.toml"
-            write_atomic(self.scenario_file, dump_scenario(self.scenario))
+            write_atomic(self.scenario_file, dump_scenario(self._as_run()))
             self.writer = can.Logger(str(self.log_path))
             for name in NODE_ORDER:
                 self._start_node(name, url)
@@ -277,7 +287,7 @@ class Runner:
     def _run_realtime(self) -> None:
         self._send("SIM_Control", {"Command": CONTROL_START}, None)
         t0 = time.monotonic()
-        limit = self.scenario.max_s + 5.0
+        limit = self.scenario.max_s + PREROLL_S + 5.0
         self.acks["VEH"] = (0, False, False)
         self._pump(lambda: self.acks["VEH"][2], "VEH to finish its sequence", None, limit)
         self.progress(f"sequence done after {time.monotonic() - t0:.3f} s")
@@ -334,7 +344,12 @@ class Runner:
         nodes = {name: s.get("clock", {}) for name, s in summaries.items()}
         engagements = []
         if "GBX" in summaries and "TCU" in summaries:
-            result = engagement_result(summaries["GBX"], summaries["TCU"], self.node_frames).to_json()
+            request_s = first_engage_s(summaries.get("VEH", {}))
+            gbx_start = summaries["GBX"].get("clock", {}).get("start_wall_s")
+            veh_start = summaries.get("VEH", {}).get("clock", {}).get("start_wall_s")
+            if gbx_start is not None and veh_start is not None:  # real time: requester clock → plant clock
+                request_s += veh_start - gbx_start
+            result = engagement_result(summaries["GBX"], summaries["TCU"], self.node_frames, request_s).to_json()
             result["requests"] = summaries.get("VEH", {}).get("steps", [])
             engagements.append(result)
         return nodes, engagements

@@ -93,6 +93,17 @@ def test_lost_sleeve_signal_goes_to_safe_state():
     assert ctl.state == SyncState.SAFE_STATE and not cmd.active
 
 
+def test_engage_request_waits_for_a_valid_sleeve_position():
+    """At start-up the request can arrive before the first sensor frame: the TCU waits, it does not fault."""
+    cal = load_calibration()
+    ctl = SyncController(make_strategy("open-loop", cal), cal)
+    for k in range(3):
+        cmd = ctl.fast_task(k * 1e-3, None, SyncRequest.ENGAGE, input_ok=True)
+        assert ctl.state == SyncState.IDLE and not cmd.active
+    cmd = ctl.fast_task(0.003, 0.0, SyncRequest.ENGAGE)
+    assert ctl.state == SyncState.ENGAGING and cmd.active and ctl.request_time == 0.003
+
+
 def test_unknown_strategy():
     with pytest.raises(ValueError, match="unknown strategy"):
         make_strategy("magic", load_calibration())

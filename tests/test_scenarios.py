@@ -39,7 +39,11 @@ def test_a_late_request_delays_the_engagement_by_the_requester_schedule():
     sc = load_scenario(next(p for p in shipped_scenarios("realistic") if p.stem == "preselect_wet_up"))
     result, (gbx, veh, tcu) = run_scenario(sc)
     assert veh.records[0]["request"] == "none" and veh.records[1]["requested_s"] == pytest.approx(0.05)
-    assert result.phases["cone_contact"] > 50.0  # nothing moves before the Engage request
+    assert gbx.plant.events()["cone_contact"] > 0.05  # nothing moves before the Engage request (plant clock)
+    at_once_step = sc.steps[1].__class__("engage", 4, 0.0)
+    at_once, _ = run_scenario(sc.with_(steps=(at_once_step,)))
+    # durations count from the request: the same engagement 50 ms later takes the same time
+    assert result.phases["cone_contact"] == pytest.approx(at_once.phases["cone_contact"], abs=1e-3)
 
 
 def test_dump_and_load_round_trip(tmp_path):
