@@ -73,6 +73,14 @@ def test_lockstep_log_is_deterministic_and_decodes_with_cantools(tmp_path):
     frames = _node_frames(a.log)
     assert frames == _node_frames(b.log)  # the .asc holds the same frames
     assert len(frames) == a.engagements[0]["frames"]
+    # and the literal `dctsim simulate --json` of the same case prints the same engagement
+    sc0 = load_scenario(TABLE3[0])
+    sim = subprocess.run([sys.executable, "-m", "scenarios.cli", "simulate", "--json", "--clutch", sc0.clutch,
+                          "--shift", sc0.shift, "--alignment", str(sc0.alignment), "--strategy", sc0.strategy],
+                         capture_output=True, text=True, timeout=120)
+    live = dict(a.engagements[0])
+    live.pop("requests")
+    assert json.loads(sim.stdout) == live
     first = next(iter(can.LogReader(a.log)))
     assert first.timestamp == 0.0  # lockstep: log time is simulated time
     out = subprocess.run([sys.executable, "-m", "cantools", "decode", str(DEFAULT_DBC)], input=log_a,
