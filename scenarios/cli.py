@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import sys
 import time
 from pathlib import Path
@@ -185,7 +186,7 @@ def _print_run(result) -> None:
 
 
 def cmd_run(args) -> int:
-    from scenarios.runner import run
+    from scenarios.runner import Runner
 
     sc = load_scenario(args.scenario)
     if args.log:
@@ -194,7 +195,14 @@ def cmd_run(args) -> int:
         if not any(suffix.endswith(k) or suffix.endswith(k + ".gz") for k in known):
             raise UserError(f"--log {args.log}: unknown log format (use .blf, .asc, .log, .csv, .trc, .db, .mf4)")
     progress = (lambda text: print(f"[run] {text}", file=sys.stderr, flush=True)) if not args.quiet else None
-    result = run(sc, clock=args.clock, bus=args.bus, log=args.log, out=args.out, progress=progress)
+    runner = Runner(sc, clock=args.clock, bus=args.bus, log=args.log, out=args.out, progress=progress)
+
+    def interrupt(signum, _frame):
+        runner.interrupted = signal.Signals(signum).name
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, interrupt)
+    result = runner.run()
     if args.json:
         print(json.dumps(result.to_json(), indent=2))
     else:

@@ -119,6 +119,8 @@ class Runner:
         self._buffer: list[tuple[int, int, can.Message]] = []
         self._sender_rank = {}
         self._logging = False
+        #: set (to the signal's name) by a SIGINT/SIGTERM handler: the run stops cleanly at the next frame
+        self.interrupted: str | None = None
 
     # -- set-up ---------------------------------------------------------------------------------------
     def _bus_url(self) -> str:
@@ -160,7 +162,8 @@ class Runner:
             rc = proc.poll()
             if rc is not None:
                 tail = _tail(self.out / f"{name}.stderr")
-                raise RunError(f"node {name} died (exit code {rc}){': ' + tail if tail else ''}")
+                what = "stopped before the run ended" if rc == 0 else "died"
+                raise RunError(f"node {name} {what} (exit code {rc}){': ' + tail if tail else ''}")
 
     # -- frames -------------------------------------------------------------------------------------
     def _rank(self, arbitration_id: int) -> int:
@@ -210,6 +213,8 @@ class Runner:
         deadline = time.monotonic() + timeout_s
         checked = time.monotonic()
         while not until():
+            if self.interrupted is not None:
+                raise RunError(f"interrupted by {self.interrupted}; stopped cleanly")
             try:
                 msg = self.bus.recv(0.05)
             except can.CanError as exc:
