@@ -199,3 +199,32 @@ def test_dctsim_bus_prints_its_url_and_serves_clients():
     finally:
         proc.send_signal(signal.SIGINT)
         assert proc.wait(10) == 0
+
+
+def test_sigterm_stops_a_run_cleanly_with_the_log_whole_and_no_process_left(tmp_path):
+    scenario = tmp_path / "long.toml"
+    scenario.write_text('name = "long"\n[run]\nmax_ms = 20000\n[[sequence]]\nrequest = "engage"\n'
+                        '[[sequence]]\nrequest = "none"\nat_ms = 15000\n')
+    proc = subprocess.Popen([sys.executable, "-m", "scenarios.cli", "run", str(scenario), "--out", str(tmp_path / "o")],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    pids = []
+    try:
+        for _ in range(200):  # progress lines: the node pids, then every 100 simulated ms
+            line = proc.stderr.readline()
+            if "pid" in line:
+                pids = [int(p.split(")")[0]) for p in line.split("pid ")[1:]]
+            if line.startswith("[run] t =") and float(line.split()[3]) >= 300:
+                break
+        assert len(pids) == 3
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 1
+    assert "interrupted by SIGTERM; stopped cleanly" in err and "bus.log" in out
+    frames = list(can.LogReader(str(tmp_path / "o" / "bus.log")))
+    assert len(frames) > 300 * 2  # at least the 300 simulated ms before the signal
+    for pid in pids:  # every node process is gone
+        assert not Path(f"/proc/{pid}").exists() or "zombie" in Path(f"/proc/{pid}/status").read_text().lower()
