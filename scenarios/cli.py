@@ -159,9 +159,7 @@ def cmd_bus(args) -> int:
     print("  python -m can.logger -i dctsim -c URL -f run.blf      python -m can.viewer -i dctsim -c URL",
           file=sys.stderr)
     print("  cantools monitor -i dctsim -c URL dbc/dctsim.dbc      (Ctrl-C stops the bus)", file=sys.stderr)
-    argv = ["--port", str(args.port)]
-    if args.host != "127.0.0.1":
-        argv += ["--host", args.host]
+    argv = ["--port", str(args.port), "--host", args.host] + (["--allow-remote"] if args.allow_remote else [])
     return localbus_main(argv)
 
 
@@ -280,7 +278,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     b = sub.add_parser("bus", help="start the local bus (127.0.0.1) and run until stopped")
     b.add_argument("--port", type=int, default=0, help="TCP port (default: a free one)")
-    b.add_argument("--host", default="127.0.0.1", help=argparse.SUPPRESS)
+    b.add_argument("--host", default="127.0.0.1", help="bind address (default 127.0.0.1; others need --allow-remote)")
+    b.add_argument("--allow-remote", action="store_true",
+                   help="allow a non-loopback --host (prints a warning: the bus has no authentication)")
     b.set_defaults(func=cmd_bus)
 
     r = sub.add_parser("run", help="a scenario with bus, plant, ECU and requester as separate processes")

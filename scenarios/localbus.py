@@ -12,7 +12,6 @@ import argparse
 import signal
 import sys
 import threading
-import warnings
 
 from can_remote.server import RemoteServer
 
@@ -35,9 +34,15 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m scenarios.localbus")
     ap.add_argument("--host", default="127.0.0.1")
     ap.add_argument("--port", type=int, default=0)
+    ap.add_argument("--allow-remote", action="store_true")
     args = ap.parse_args(argv)
     if not _loopback(args.host):
-        warnings.warn(f"local bus bound to {args.host}: reachable from other hosts", stacklevel=1)
+        if not args.allow_remote:
+            print(f"error: local bus: --host {args.host} is not a loopback address; binding it makes the bus "
+                  f"reachable from other hosts and needs --allow-remote", file=sys.stderr)
+            return 2
+        print(f"warning: local bus bound to {args.host}: reachable from other hosts, no authentication",
+              file=sys.stderr, flush=True)
     try:
         server = make_server(args.host, args.port)
     except OSError as exc:

@@ -228,3 +228,18 @@ def test_sigterm_stops_a_run_cleanly_with_the_log_whole_and_no_process_left(tmp_
     assert len(frames) > 300 * 2  # at least the 300 simulated ms before the signal
     for pid in pids:  # every node process is gone
         assert not Path(f"/proc/{pid}").exists() or "zombie" in Path(f"/proc/{pid}/status").read_text().lower()
+
+
+def test_local_bus_binds_loopback_only_unless_explicitly_allowed():
+    server = LocalBusServer()
+    try:
+        proc_net = Path("/proc/net/tcp").read_text()
+        port = int(server.url.rsplit(":", 1)[1].strip("/"))
+        listening = [ln.split()[1] for ln in proc_net.splitlines()[1:] if ln.split()[3] == "0A"]
+        assert f"0100007F:{port:04X}" in listening  # 127.0.0.1:port, LISTEN
+        assert not any(addr.endswith(f":{port:04X}") and not addr.startswith("0100007F") for addr in listening)
+    finally:
+        server.stop()
+    refused = subprocess.run([sys.executable, "-m", "scenarios.cli", "bus", "--host", "0.0.0.0"],
+                             capture_output=True, text=True, timeout=60)
+    assert refused.returncode == 2 and "needs --allow-remote" in refused.stderr
