@@ -316,7 +316,7 @@ class Runner:
                     self._log(msg, None)
         for name, proc in self.procs.items():
             try:
-                rc = proc.wait(max(0.1, 10))
+                rc = proc.wait(10)
             except subprocess.TimeoutExpired:
                 proc.terminate()
                 try:
