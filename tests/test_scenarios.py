@@ -8,6 +8,7 @@ import sys
 import pytest
 
 from scenarios.batch import run_scenario
+from scenarios.requester import Step
 from scenarios.scenario import ScenarioError, dump_scenario, load_scenario, shipped_scenarios
 
 GOOD = """
@@ -40,8 +41,7 @@ def test_a_late_request_delays_the_engagement_by_the_requester_schedule():
     result, (gbx, veh, tcu) = run_scenario(sc)
     assert veh.records[0]["request"] == "none" and veh.records[1]["requested_s"] == pytest.approx(0.05)
     assert gbx.plant.events()["cone_contact"] > 0.05  # nothing moves before the Engage request (plant clock)
-    at_once_step = sc.steps[1].__class__("engage", 4, 0.0)
-    at_once, _ = run_scenario(sc.with_(steps=(at_once_step,)))
+    at_once, _ = run_scenario(sc.with_(steps=(Step("engage", 4, 0.0),)))
     # durations count from the request: the same engagement 50 ms later takes the same time
     assert result.phases["cone_contact"] == pytest.approx(at_once.phases["cone_contact"], abs=1e-3)
 
