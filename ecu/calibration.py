@@ -29,8 +29,11 @@ _SCHEMA = {
     "override.retract_margin_mm": ("retract_margin_mm", 0.0, 20, False),
     "override.max_retries": ("max_retries", 0, 15, True),
     "excitation.trigger_mm": ("excitation_trigger_mm", 0.0, 40, False),
+    "disengage.release_mm": ("disengage_release_mm", 0.0, 40, False),
+    "disengage.kick_ms": ("disengage_kick_ms", 1, 100, True),
     "monitoring.engagement_timeout_ms": ("engagement_timeout_ms", 10, 100000, True),
     "monitoring.input_timeout_cycles": ("input_timeout_cycles", 1, 1000, True),
+    "monitoring.disengagement_timeout_ms": ("disengagement_timeout_ms", 10, 100000, True),
 }
 
 
@@ -48,8 +51,11 @@ class Calibration:
     retract_margin_mm: float
     max_retries: int
     excitation_trigger_mm: float
+    disengage_release_mm: float
+    disengage_kick_ms: int
     engagement_timeout_ms: int
     input_timeout_cycles: int
+    disengagement_timeout_ms: int
 
 
 def _check(key: str, value, where: str):
@@ -94,4 +100,6 @@ def load_calibration(path: str | Path | None = None, overrides: dict | None = No
     cal = Calibration(**values)
     if not cal.hub_zone_mm < cal.engaged_mm:
         raise CalibrationError(f"{path}: position.hub_zone_mm must be below position.engaged_mm")
+    if not cal.neutral_window_mm < cal.disengage_release_mm:
+        raise CalibrationError(f"{path}: disengage.release_mm must be above position.neutral_window_mm")
     return cal

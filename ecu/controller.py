@@ -34,6 +34,12 @@ class SyncController:
         self._last_request = SyncRequest.NONE
         span = max(1, int(round(cal.velocity_span_ms / cal.fast_period_ms)))
         self._history: deque = deque(maxlen=span + 1)
+        #: one record per request served: request, requested_s, completed_s, state, fault, overrides, …
+        self.records: list[dict] = []
+        self._disengage_time: float | None = None
+        self._stopped_since: float | None = None  # disengaging: sleeve standing still since (s)
+        self._kick_until = -1.0
+        self._kick_active = False
 
     def _estimate_velocity(self, t: float, position_mm: float | None) -> None:
         """Sleeve velocity, mm/s, as a finite difference over ``velocity_span_ms`` of sensed positions."""
@@ -56,6 +62,53 @@ class SyncController:
         self.request_time = t
         self.engagement_time_s = None
         self.strategy.reset()
+        self._open_record("engage", t)
+
+    def _start_disengagement(self, t: float) -> None:
+        self.state = SyncState.DISENGAGING
+        self.fault = FaultCode.NONE
+        self._disengage_time = t
+        self._stopped_since = None
+        self._kick_until = -1.0
+        self._open_record("disengage", t)
+
+    def _open_record(self, request: str, t: float) -> None:
+        if self.records and "completed_s" not in self.records[-1]:
+            self.records[-1].update(completed_s=t, state="Superseded")
+        self.records.append({"request": request, "requested_s": t})
+
+    def _close_record(self, t: float) -> None:
+        """Close the open record once its request has reached an end state."""
+        if not self.records or "completed_s" in self.records[-1]:
+            return
+        rec = self.records[-1]
+        ends = (SyncState.ENGAGED,) if rec["request"] == "engage" else (SyncState.IDLE,)
+        if self.state in ends or self.state in (SyncState.FAILED, SyncState.SAFE_STATE):
+            rec.update(completed_s=t, state=SyncState(self.state).name, fault=FaultCode(self.fault).name,
+                       overrides=self.override_count if rec["request"] == "engage" else None,
+                       engagement_time_s=self.engagement_time_s if rec["request"] == "engage" else None)
+
+    def _disengage_command(self, t: float, x: float) -> Command:
+        """Back to neutral (production practice): idle cylinder on until the sleeve is out of the gear
+        (``release_mm``), then both off so the detent catches it; a sleeve standing still outside the
+        neutral window gets a ``kick_ms`` push towards neutral."""
+        cal = self.cal
+        if x > cal.disengage_release_mm:
+            return Command(idle=True)
+        if t < self._kick_until - 1e-9:
+            return Command(active=self._kick_active, idle=not self._kick_active)
+        v = self.velocity_mm_s
+        if abs(x) >= cal.neutral_window_mm and v is not None and abs(v) < cal.stop_speed_mm_s:
+            if self._stopped_since is None:
+                self._stopped_since = t
+            if t - self._stopped_since >= cal.stop_hold_ms * 1e-3 - 1e-9:
+                self._stopped_since = None
+                self._kick_active = x < 0.0
+                self._kick_until = t + cal.disengage_kick_ms * 1e-3
+                return Command(active=self._kick_active, idle=not self._kick_active)
+        else:
+            self._stopped_since = None
+        return Command()
 
     def fast_task(self, t: float, position_mm: float | None, request: SyncRequest, input_ok: bool = True) -> Command:
         """One 1 ms step at time ``t`` (s). ``position_mm`` None = no valid sleeve position."""
@@ -70,15 +123,20 @@ class SyncController:
                 else:
                     self._start_engagement(t)
             elif request == SyncRequest.DISENGAGE and self.state != SyncState.SAFE_STATE:
-                self.state = SyncState.DISENGAGING
+                if position_mm is None:
+                    pending = True
+                else:
+                    self._start_disengagement(t)
             if not pending:
                 self._last_request = request
 
         engaging = self.state in (SyncState.ENGAGING, SyncState.HUB_ZONE, SyncState.OVERRIDE_RETRACT)
-        if engaging and not input_ok:
+        if (engaging or self.state == SyncState.DISENGAGING) and not input_ok:
             self.state, self.fault = SyncState.SAFE_STATE, FaultCode.SLEEVE_SIGNAL_TIMEOUT
         elif engaging and t - self.request_time > cal.engagement_timeout_ms * 1e-3:
             self.state, self.fault = SyncState.FAILED, FaultCode.ENGAGEMENT_TIMEOUT
+        elif self.state == SyncState.DISENGAGING and t - self._disengage_time > cal.disengagement_timeout_ms * 1e-3:
+            self.state, self.fault = SyncState.FAILED, FaultCode.DISENGAGEMENT_TIMEOUT
 
         x = position_mm
         state = self.state
@@ -95,12 +153,16 @@ class SyncController:
         elif state == SyncState.OVERRIDE_RETRACT and x is not None:
             if x <= cal.hub_zone_mm - cal.retract_margin_mm:
                 state = SyncState.ENGAGING  # hub clear: re-engage
-        elif state == SyncState.DISENGAGING and x is not None and abs(x) < cal.neutral_window_mm:
-            state = SyncState.IDLE
+        elif state == SyncState.DISENGAGING and x is not None and abs(x) < cal.neutral_window_mm and \
+                self.velocity_mm_s is not None and abs(self.velocity_mm_s) < cal.stop_speed_mm_s:
+            state = SyncState.IDLE  # in neutral and at rest: the detent holds it
         self.state = state
+        self._close_record(t)
 
         if state in (SyncState.ENGAGING, SyncState.HUB_ZONE):
             return Command(active=True, excitation=self.strategy.excitation(self))
-        if state in (SyncState.OVERRIDE_RETRACT, SyncState.DISENGAGING):
+        if state == SyncState.OVERRIDE_RETRACT:
             return Command(idle=True)
+        if state == SyncState.DISENGAGING and x is not None:
+            return self._disengage_command(t, x)
         return Command()

@@ -52,4 +52,4 @@ class TcuNode:
         ctl = self.tcu.controller
         return {"node": self.name, "strategy": self.strategy, "sync_state": SyncState(ctl.state).name,
                 "fault_code": self.tcu.fault.name, "overrides": ctl.override_count,
-                "engagement_time_s": ctl.engagement_time_s}
+                "engagement_time_s": ctl.engagement_time_s, "requests": ctl.records}

@@ -21,6 +21,7 @@ class FaultCode(IntEnum):
     SLEEVE_SIGNAL_E2E = 3
     SLEEVE_IMPLAUSIBLE = 4
     OVERRIDE_RETRIES_EXHAUSTED = 5
+    DISENGAGEMENT_TIMEOUT = 6
 
 
 class SyncRequest(IntEnum):

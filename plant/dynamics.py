@@ -58,13 +58,16 @@ OFFSET_SET = 2  # 1 once ψ has been initialised at X_C
 LOCKED = 3  # 1 once the splines interlock: gear turns with the hub
 PHASE = 4
 STEP_COUNT = 5
-N_MODES = 6
+EPISODES = 6  # engagement episodes ended so far (sleeve withdrawn behind the cone, model-notes §1.9.4)
+TAKE_ALIGNMENT = 7  # 1: set ψ from INITIAL_OFFSET at the next X_C crossing; 0: keep the physical ψ
+N_MODES = 8
 
 RING_FREE, RING_BLOCKING, RING_UNBLOCKING, RING_PASSED = 0, 1, 2, 3
 
 # phases, as the trace and reports name them
-PRESYNC, SYNCHRONISING, UNBLOCKING, SECONDARY, INDEXING, FINAL_TRAVEL, ENGAGED = range(7)
-PHASE_NAMES = ("presync", "synchronising", "unblocking", "secondary", "indexing", "final_travel", "engaged")
+PRESYNC, SYNCHRONISING, UNBLOCKING, SECONDARY, INDEXING, FINAL_TRAVEL, ENGAGED, WITHDRAWING = range(8)
+PHASE_NAMES = ("presync", "synchronising", "unblocking", "secondary", "indexing", "final_travel", "engaged",
+               "withdrawing")
 
 # --- events E (first occurrence, s; NaN until it happens) -----------------------------------------
 EV_CONE_CONTACT = 0
@@ -75,6 +78,7 @@ EV_INTERLOCKED = 4
 EV_ENGAGED = 5
 EV_SLIP_AT_HUB = 6  # value, rad/s: the regenerated slip when the sleeve reaches X_C
 N_EVENTS = 7
+# E holds two sets: [0, N_EVENTS) the current episode, [N_EVENTS, 2·N_EVENTS) the last one that ended
 
 # --- trace columns ---------------------------------------------------------------------------------
 TRACE_COLUMNS = ("time_s", "position_m", "velocity_m_s", "p_active_pa", "p_idle_pa", "ps_active_pa",
@@ -103,6 +107,8 @@ def _crossing(old, new, level, t, dt):
 def _phase(S, M, E, p):
     if M[LOCKED] == 1:
         return ENGAGED if not math.isnan(E[EV_ENGAGED]) else FINAL_TRAVEL
+    if not math.isnan(E[EV_ENGAGED]):
+        return WITHDRAWING  # out of the gear, on the way back to neutral
     if M[OFFSET_SET] == 1 and S[POSITION] >= p.hub_contact:
         return INDEXING
     ring = M[RING]
@@ -288,11 +294,21 @@ def step(S, M, E, p, active, idle, excite, dt, decay):
         M[RING] = RING_PASSED
         if math.isnan(E[EV_UNBLOCKED]):
             E[EV_UNBLOCKED] = _crossing(x, x_new, p.cone_contact + p.ring_chamfer_length, t, dt)
-    elif M[RING] == RING_PASSED and x_new < p.cone_contact - WITHDRAW_MARGIN:
+    elif M[RING] != RING_FREE and x_new < p.cone_contact - WITHDRAW_MARGIN:
+        # sleeve withdrawn behind the cone (disengagement, or an engagement abandoned): the ring is free
+        # again and the episode ends; its events move to the second set and the next engagement starts afresh
         M[RING] = RING_FREE
+        M[CONE_STUCK] = 0
+        M[OFFSET_SET] = 0
+        M[LOCKED] = 0
+        for i in range(N_EVENTS):
+            E[N_EVENTS + i] = E[i]
+            E[i] = math.nan
+        M[EPISODES] += 1
     if M[OFFSET_SET] == 0 and x < p.hub_contact <= x_new:
         M[OFFSET_SET] = 1
-        S[OFFSET] = S[INITIAL_OFFSET]
+        if M[TAKE_ALIGNMENT] == 1:  # the given alignment; otherwise ψ as the slip has turned it
+            S[OFFSET] = S[INITIAL_OFFSET]
         E[EV_HUB_CONTACT] = _crossing(x, x_new, p.hub_contact, t, dt)
         E[EV_SLIP_AT_HUB] = s_new
     if M[LOCKED] == 1 and math.isnan(E[EV_ENGAGED]) and x < p.full_travel <= x_new:
@@ -350,5 +366,5 @@ def new_state():
     """Fresh (S, M, E) arrays; the caller fills the initial conditions."""
     S = np.zeros(N_STATE)
     M = np.zeros(N_MODES, dtype=np.int64)
-    E = np.full(N_EVENTS, np.nan)
+    E = np.full(2 * N_EVENTS, np.nan)
     return S, M, E

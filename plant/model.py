@@ -53,13 +53,19 @@ class Plant:
     """Synchroniser, solenoids, cylinders, drag and excitation tool, stepped with explicit time.
 
     ``alignment`` F = θ_H/δ ∈ [0, 1): the chamfer alignment when the sleeve first reaches X_C
-    (0.5 is tip-on-tip). ``trace``: keep the internal trace (every ``numerics.trace_interval_us``).
+    (0.5 is tip-on-tip). ``later_alignments``: the alignment for the 2nd, 3rd, … engagement of a sequence
+    (None = whatever the slip has turned the gear to since). ``trace``: keep the internal trace (every
+    ``numerics.trace_interval_us``).
+
+    One *episode* runs from the sleeve leaving neutral to its return behind the cone (disengagement):
+    :meth:`episodes` gives the phase events of each.
     """
 
     def __init__(self, params: PlantParams, shift: str = "up", alignment: float = 0.25, trace: bool = True,
-                 trace_capacity_s: float = 0.05):
-        if not (0.0 <= alignment < 1.0):
-            raise ValueError(f"alignment must be in [0, 1), not {alignment}")
+                 trace_capacity_s: float = 0.05, later_alignments: tuple = ()):
+        for value in (alignment, *later_alignments):
+            if value is not None and not (0.0 <= value < 1.0):
+                raise ValueError(f"alignment must be in [0, 1), not {value}")
         self.params = params
         self.shift = shift
         self.alignment = alignment
@@ -71,7 +77,10 @@ class Plant:
         self.S[dyn.TOOL_SPEED] = gear - hub  # the tool turns with the gear, spring unwound
         self.S[dyn.P_ACTIVE] = self.S[dyn.P_IDLE] = params.exhaust_pressure
         self.S[dyn.PS_ACTIVE] = self.S[dyn.PS_IDLE] = params.exhaust_pressure
-        self.S[dyn.INITIAL_OFFSET] = (alignment - 0.5) * params.chamfer_pitch  # ψ₀ = θ_H − δ/2
+        self.alignments = (alignment, *later_alignments)
+        self._set_alignment(alignment)
+        self._episodes: list[dict] = []
+        self.engine_ratio = params.upshift_ratio if shift == "up" else params.downshift_ratio
         self.dt = params.step
         self._trace_every = max(1, int(round(params.trace_interval / params.step))) if trace else 0
         # preallocated for the expected run length: growing (a copy) mid-run would stall a real-time tick
@@ -85,7 +94,33 @@ class Plant:
             dyn._record(self.S, self.M, self._trace, 0)
             self._rows = 1
 
+    def _set_alignment(self, alignment: float | None) -> None:
+        """ψ₀ for the next arrival at X_C; None keeps the physical ψ (model-notes §1.9.6)."""
+        if alignment is None:
+            self.M[dyn.TAKE_ALIGNMENT] = 0
+        else:
+            self.M[dyn.TAKE_ALIGNMENT] = 1
+            self.S[dyn.INITIAL_OFFSET] = (alignment - 0.5) * self.params.chamfer_pitch  # ψ₀ = θ_H − δ/2
+
     # -- inputs --------------------------------------------------------------------------------------
+    def set_drive(self, hub_speed: float, engine_ratio: float | None) -> None:
+        """The vehicle side changes: output shaft (hub) speed ``hub_speed`` in rad/s and the ratio of the gear
+        engaged on the other input shaft (None: neutral there, the drum keeps its speed).
+
+        The free gear keeps its absolute speed (its inertia), so the slip s = ω_G − ω_H takes the step;
+        an interlocked gear, or a gear held by a stuck cone, turns with the hub (s stays 0).
+        """
+        S, M = self.S, self.M
+        step = hub_speed - S[dyn.HUB_SPEED]
+        held = M[dyn.LOCKED] == 1 or (M[dyn.RING] == dyn.RING_BLOCKING and M[dyn.CONE_STUCK] == 1)
+        if not held:
+            S[dyn.SLIP] -= step
+        S[dyn.TOOL_SPEED] -= step if not held else 0.0
+        S[dyn.HUB_SPEED] = hub_speed
+        if engine_ratio is not None:
+            self.engine_ratio = engine_ratio
+            S[dyn.ENGINE_SPEED] = engine_ratio * hub_speed
+
     def command(self, active: bool = False, idle: bool = False, excitation: bool = False) -> None:
         """Set the actuator command (held until changed): the two solenoids and the excitation tool."""
         self._active = 1.0 if active else 0.0
@@ -106,10 +141,19 @@ class Plant:
         self._rows = dyn.advance(self.S, self.M, self.E, self.params, self._active, self._idle, self._excite,
                                  n, self.dt, self._trace, self._rows, self._trace_every)
         self._steps += n
+        if self.M[dyn.EPISODES] > len(self._episodes):  # an episode ended: keep its events, aim the next
+            self._episodes.append(self._events(dyn.N_EVENTS))
+            k = len(self._episodes)
+            self._set_alignment(self.alignments[k] if k < len(self.alignments) else None)
         # the time is the step count times dt, not a running sum, so ticks stay exact
         self.S[dyn.TIME] = self._steps * self.dt
 
     # -- outputs -------------------------------------------------------------------------------------
+    @property
+    def hub_speed(self) -> float:
+        """ω_H, rad/s."""
+        return float(self.S[dyn.HUB_SPEED])
+
     @property
     def time(self) -> float:
         return self._steps * self.dt
@@ -133,14 +177,23 @@ class Plant:
 
     @property
     def engaged(self) -> bool:
-        return not math.isnan(self.E[dyn.EV_ENGAGED])
+        """The sleeve is in the gear now (interlocked, full travel reached)."""
+        return bool(self.M[dyn.LOCKED] == 1) and not math.isnan(self.E[dyn.EV_ENGAGED])
 
     def events(self) -> dict:
-        """Phase event times in s (None if not reached) and the slip at hub contact in rad/s."""
+        """The current episode's phase event times in s (None if not reached), slip at hub contact in rad/s."""
+        return self._events(0)
+
+    def episodes(self) -> list[dict]:
+        """The events of every episode so far, the current one last (if the sleeve has left neutral)."""
+        current = self.events()
+        return self._episodes + ([current] if any(v is not None for v in current.values()) else [])
+
+    def _events(self, base: int) -> dict:
         E = self.E
 
         def val(i):
-            return None if math.isnan(E[i]) else float(E[i])
+            return None if math.isnan(E[base + i]) else float(E[base + i])
 
         return {
             "cone_contact": val(dyn.EV_CONE_CONTACT),

@@ -8,22 +8,31 @@ from __future__ import annotations
 
 from dbc import Codec, Decoded
 from plant.io import SENSOR_MESSAGES, command_from_signals, sensor_signals
-from plant.model import Plant
+from plant.model import RPM, Plant
 from plant.params import PlantParams, clutch_name
 
 
 class GearboxNode:
     name = "GBX"
     phase = 0  # inputs: sensors are sampled before the TCU's control task of the same tick
-    receives = ("TCU_SyncCmd",)
+    receives = ("TCU_SyncCmd", "VEH_DriveState")
 
     def __init__(self, params: PlantParams, shift: str, alignment: float, codec: Codec, *,
-                 trace: bool = False, period_s: float = 1e-3, expected_duration_s: float = 0.4):
+                 trace: bool = False, period_s: float = 1e-3, expected_duration_s: float = 0.4,
+                 later_alignments: tuple = ()):
         self.codec = codec
         self.params = params
         self.shift = shift
         self.alignment = alignment
-        self.plant = Plant(params, shift, alignment, trace=trace, trace_capacity_s=expected_duration_s)
+        self.later_alignments = tuple(later_alignments)
+        self.plant = Plant(params, shift, alignment, trace=trace, trace_capacity_s=expected_duration_s,
+                           later_alignments=self.later_alignments)
+        #: other-shaft gear → ratio (the two the parameter set knows); 0 = neutral
+        self.ratios = {3: params.upshift_ratio, 5: params.downshift_ratio}
+        self.engaged_gear = 3 if shift == "up" else 5
+        self._speed_tolerance_rpm = 0.5 * codec.resolution("VEH_DriveState", "OutputShaftSpeed")
+        self.drive_changes: list[tuple[float, float, int]] = []
+        self.ignored_gears: set[int] = set()
         self.period = period_s
         self.every = {name: max(1, int(round(codec.cycle_time_s(name) / period_s))) for name in SENSOR_MESSAGES}
         self.counters = dict.fromkeys(SENSOR_MESSAGES, 0)
@@ -38,11 +47,23 @@ class GearboxNode:
             scratch.step(k * self.period)
 
     def on_frame(self, frame: Decoded, t: float) -> None:
-        """TCU_SyncCmd → the actuator command, held until the next one (t in s)."""
+        """TCU_SyncCmd → the actuator command, held until the next one; VEH_DriveState → hub and drum
+        speeds when they change beyond the signal's resolution (t in s)."""
         if frame.name == "TCU_SyncCmd":
             active, idle, excite = command_from_signals(frame.signals)
             self.plant.command(active, idle, excite)
             self.commands.append((t, active, idle, excite))
+        elif frame.name == "VEH_DriveState":
+            rpm = float(frame.signals["OutputShaftSpeed"])
+            gear = int(frame.signals["EngagedGear"])
+            if gear != 0 and gear not in self.ratios:
+                self.ignored_gears.add(gear)  # a ratio the parameter set does not know: keep the drum as it is
+                gear = self.engaged_gear
+            hub_rpm = self.plant.hub_speed * RPM
+            if abs(rpm - hub_rpm) > self._speed_tolerance_rpm or gear != self.engaged_gear:
+                self.engaged_gear = gear
+                self.plant.set_drive(rpm / RPM, self.ratios.get(gear))
+                self.drive_changes.append((t, rpm, gear))
 
     def step(self, t: float) -> list[tuple[str, bytes]]:
         """Integrate to ``t`` (s) and return the sensor frames due at ``t``."""
@@ -61,4 +82,6 @@ class GearboxNode:
         """Phase event times (s, None if not reached) and the end state, JSON-ready."""
         return {"node": self.name, "clutch": clutch_name(self.params), "shift": self.shift,
                 "alignment": self.alignment, "engaged": self.plant.engaged, "phase": self.plant.phase,
-                "time_s": self.plant.time, "events": self.plant.events()}
+                "time_s": self.plant.time, "events": self.plant.events(), "episodes": self.plant.episodes(),
+                "drive_changes": [list(c) for c in self.drive_changes],
+                "ignored_engaged_gears": sorted(self.ignored_gears)}

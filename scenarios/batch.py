@@ -18,6 +18,7 @@ from dbc import Codec
 from ecu import Calibration, load_calibration
 from ecu.node import TcuNode
 from plant import PlantParams, load_params
+from plant.model import RPM
 from plant.node import GearboxNode
 from scenarios.requester import RequesterNode
 from scenarios.scenario import Scenario
@@ -57,28 +58,44 @@ def _ms(value):
     return None if value is None else round(value * 1e3, 4)
 
 
-def engagement_result(gbx: dict, tcu: dict, frames: int, request_s: float = 0.0) -> EngagementResult:
-    """One engagement's result from the GBX and TCU node summaries (batch, or JSON from node processes).
+def engagement_results(gbx: dict, tcu: dict, veh: dict, frames: int, veh_to_plant_s: float = 0.0
+                       ) -> list[EngagementResult]:
+    """One result per Engage request of a run, from the GBX, TCU and VEH node summaries (batch objects'
+    ``summary()`` or the JSON the node processes wrote).
 
-    Durations and phase times are counted from the Engage request, ``request_s`` in the plant's clock (s).
+    The k-th Engage request of the requester is the k-th engage record of the TCU; its plant episode is
+    the first one that starts (cone contact) after the request and before the next request. Durations and
+    phase times count from the request; ``veh_to_plant_s`` maps the requester's clock onto the plant's
+    (0 in batch and lockstep, the clock start difference in real time).
     """
-    def since_request(value):
-        return None if value is None else _ms(value - request_s)
+    requests = veh.get("steps") or [{"request": "engage", "requested_s": 0.0}]
+    served = [r for r in requests if r["request"] != "none"]
+    tcu_engages = [r for r in tcu.get("requests", []) if r["request"] == "engage"]
+    episodes = list(gbx.get("episodes", [gbx["events"]]))
+    results = []
+    for k, req in enumerate(r for r in served if r["request"] == "engage"):
+        start = req["requested_s"] + veh_to_plant_s
+        later = [r["requested_s"] + veh_to_plant_s for r in served if r["requested_s"] > req["requested_s"]]
+        end = min(later, default=math.inf)
+        events = next((e for e in episodes if e["cone_contact"] is not None and start - 1e-9 <= e["cone_contact"] < end),
+                      None) or dict.fromkeys(PHASE_KEYS + ("interlocked", "slip_at_hub_contact_rad_s"))
+        record = tcu_engages[k] if k < len(tcu_engages) else {}
+        if "completed_s" not in record:  # still open when the run ended: the TCU's state then
+            record = {**record, "state": tcu["sync_state"], "fault": tcu["fault_code"], "overrides": tcu["overrides"],
+                      "engagement_time_s": tcu["engagement_time_s"]}
 
-    events = gbx["events"]
-    phases = {key: since_request(events[key]) for key in PHASE_KEYS}
-    phases["interlocked"] = since_request(events["interlocked"])
-    return EngagementResult(
-        clutch=gbx["clutch"], shift=gbx["shift"], alignment=gbx["alignment"], strategy=tcu["strategy"],
-        engaged=gbx["engaged"], duration_ms=since_request(events["engaged"]), phases=phases, overrides=tcu["overrides"],
-        sync_state=tcu["sync_state"], fault_code=tcu["fault_code"],
-        ecu_engagement_time_ms=_ms(tcu["engagement_time_s"]),
-        slip_at_hub_contact_rad_s=events["slip_at_hub_contact_rad_s"], frames=frames)
+        def since_request(value):
+            return None if value is None else _ms(value - start)
 
-
-def first_engage_s(veh: dict) -> float:
-    """Time (s, requester's clock) of the first Engage request of a requester summary; 0 if none was sent."""
-    return next((step["requested_s"] for step in veh.get("steps", []) if step["request"] == "engage"), 0.0)
+        phases = {key: since_request(events[key]) for key in PHASE_KEYS}
+        phases["interlocked"] = since_request(events["interlocked"])
+        results.append(EngagementResult(
+            clutch=gbx["clutch"], shift=gbx["shift"], alignment=gbx["alignment"] if k == 0 else req.get("alignment"),
+            strategy=tcu["strategy"], engaged=events["engaged"] is not None, duration_ms=since_request(events["engaged"]),
+            phases=phases, overrides=record.get("overrides", 0), sync_state=record.get("state", tcu["sync_state"]),
+            fault_code=record.get("fault", tcu["fault_code"]), ecu_engagement_time_ms=_ms(record.get("engagement_time_s")),
+            slip_at_hub_contact_rad_s=events["slip_at_hub_contact_rad_s"], frames=frames))
+    return results
 
 
 def build_nodes(scenario: Scenario, codec: Codec, *, params: PlantParams | None = None,
@@ -89,10 +106,12 @@ def build_nodes(scenario: Scenario, codec: Codec, *, params: PlantParams | None 
     if cal is None:
         cal = load_calibration(scenario.calibration, scenario.calibration_set)
     period = cal.fast_period_ms * 1e-3
-    gbx = GearboxNode(params, scenario.shift, scenario.alignment, codec, trace=trace, period_s=period,
-                      expected_duration_s=scenario.max_s)
+    first, *later = scenario.alignments()
+    gbx = GearboxNode(params, scenario.shift, first, codec, trace=trace, period_s=period,
+                      expected_duration_s=scenario.max_s, later_alignments=tuple(later))
+    drive = (params.output_speed * RPM, 3 if scenario.shift == "up" else 5)
     veh = RequesterNode(list(scenario.steps), codec, max_s=scenario.max_s, settle_s=scenario.settle_s,
-                        period_s=period)
+                        period_s=period, drive=drive)
     tcu = TcuNode(scenario.strategy, cal, codec)
     return gbx, veh, tcu
 
@@ -103,7 +122,7 @@ def run_direct(nodes, codec: Codec, period_s: float, max_s: float) -> int:
     frames = 0
     phases = sorted({n.phase for n in nodes})
     for k in range(int(math.ceil(max_s / period_s)) + 2):
-        t = k * period_s
+        t = round(k * period_s * 1e6) * 1e-6  # as the lockstep nodes read it from SIM_Tick.SimTime (µs)
         for phase in phases:
             for node in nodes:
                 if node.phase != phase:
@@ -120,17 +139,26 @@ def run_direct(nodes, codec: Codec, period_s: float, max_s: float) -> int:
     return frames
 
 
-def run_scenario(scenario: Scenario, codec: Codec | None = None, *, params: PlantParams | None = None,
+def run_sequence(scenario: Scenario, codec: Codec | None = None, *, params: PlantParams | None = None,
                  cal: Calibration | None = None, trace: bool = False):
-    """Run a scenario in batch: returns (EngagementResult, the three nodes)."""
+    """Run a scenario in batch: returns (one EngagementResult per Engage request, the three nodes)."""
     codec = codec or Codec()
     gbx, veh, tcu = build_nodes(scenario, codec, params=params, cal=cal, trace=trace)
     frames = run_direct((gbx, veh, tcu), codec, gbx.period, scenario.max_s)
-    result = engagement_result(gbx.summary(), tcu.summary(), frames, first_engage_s(veh.summary()))
-    if trace:
-        result.trace = gbx.plant.trace()
-        result.commands = gbx.commands
-    return result, (gbx, veh, tcu)
+    results = engagement_results(gbx.summary(), tcu.summary(), veh.summary(), frames)
+    if trace and results:
+        results[0].trace = gbx.plant.trace()
+        results[0].commands = gbx.commands
+    return results, (gbx, veh, tcu)
+
+
+def run_scenario(scenario: Scenario, codec: Codec | None = None, *, params: PlantParams | None = None,
+                 cal: Calibration | None = None, trace: bool = False):
+    """Run a scenario in batch: returns (the first engagement's EngagementResult, the three nodes)."""
+    results, nodes = run_sequence(scenario, codec, params=params, cal=cal, trace=trace)
+    if not results:
+        raise ValueError(f"scenario {scenario.name}: no engage step")
+    return results[0], nodes
 
 
 def run_engagement(params: PlantParams, shift: str, alignment: float, strategy: str,

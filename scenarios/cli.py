@@ -164,6 +164,11 @@ def cmd_bus(args) -> int:
 
 
 def _print_run(result) -> None:
+    if len(result.requests) > 1:
+        for req in result.requests:
+            done = req.get("completed_s")
+            print(f"  {req['requested_s'] * 1e3:8.1f} ms  {req['request']:9s} → {req.get('outcome', 'not served')}"
+                  + (f" after {(done - req['requested_s']) * 1e3:.1f} ms" if done is not None else ""))
     for i, eng in enumerate(result.engagements):
         state = (f"engaged in {eng['duration_ms']:.2f} ms" if eng["engaged"]
                  else f"NOT engaged: TCU {eng['sync_state']}, fault {eng['fault_code']}")

@@ -1,4 +1,5 @@
-"""The shift requester as a bus node (``VEH``): sends VEH_ShiftRequest from a scenario's sequence.
+"""The shift requester as a bus node (``VEH``): sends VEH_ShiftRequest from a scenario's sequence, and
+VEH_DriveState (output shaft speed, the gear engaged on the other shaft) as the sequence changes them.
 
 It watches TCU_SyncStatus to know when a request has been served, and is ``done`` once every step of the
 sequence is complete and ``settle_s`` has passed (or ``max_s`` is reached). Pure and time-stepped.
@@ -12,19 +13,29 @@ from dbc import Codec, Decoded
 
 #: request names in scenario files → VEH_ShiftRequest.SyncRequest values (DBC choices)
 REQUESTS = {"none": 0, "engage": 1, "disengage": 2}
+STATE_IDLE = 0
 STATE_ENGAGED = 4
 STATES_FAILED = (6, 7)  # Failed, SafeState
 
 
 @dataclass(frozen=True)
 class Step:
-    """One request of a sequence. ``at_s``: not before this time; ``after_s``: this long after the
-    previous step completed. An ``engage`` step completes when the TCU reports Engaged (or Failed)."""
+    """One step of a sequence. ``at_s``: not before this time; ``after_s``: this long after the previous
+    step completed. An ``engage`` step completes when the TCU reports Engaged, a ``disengage`` step when it
+    reports Idle (either, or Failed/SafeState); ``none`` at once.
+
+    With the step the vehicle side may change: ``output_rpm`` (reached linearly over ``ramp_s``) and
+    ``engaged_gear`` (the other shaft: 3, 5, or 0 for neutral). ``alignment`` (θ_H/δ) is the plant's chamfer
+    alignment for this engagement (None: what the slip has turned the gear to; the plant reads it)."""
 
     request: str
     gear: int = 4
     at_s: float = 0.0
     after_s: float = 0.0
+    output_rpm: float | None = None
+    engaged_gear: int | None = None
+    ramp_s: float = 0.0
+    alignment: float | None = None
 
 
 class RequesterNode:
@@ -32,13 +43,18 @@ class RequesterNode:
     phase = 0
     receives = ("TCU_SyncStatus",)
 
-    def __init__(self, steps: list[Step], codec: Codec, *, max_s: float, settle_s: float, period_s: float = 1e-3):
+    def __init__(self, steps: list[Step], codec: Codec, *, max_s: float, settle_s: float, period_s: float = 1e-3,
+                 drive: tuple[float, int] | None = None):
         self.steps = list(steps)
         self.codec = codec
         self.max_s = max_s
         self.settle_s = settle_s
         self.period = period_s
         self.every = max(1, int(round(codec.cycle_time_s("VEH_ShiftRequest") / period_s)))
+        self.drive_every = max(1, int(round(codec.cycle_time_s("VEH_DriveState") / period_s)))
+        #: (output shaft rpm, other-shaft gear), or None: VEH_DriveState is not sent (plant keeps its own)
+        self.drive = drive
+        self._ramp = None  # (t0, rpm0, t1, rpm1) while the output speed ramps
         self.index = -1  # step being served
         self.request = REQUESTS["none"]
         self.gear = 0
@@ -51,7 +67,8 @@ class RequesterNode:
         self.timed_out = False
 
     def warm_up(self) -> None:
-        scratch = RequesterNode(self.steps, self.codec, max_s=self.max_s, settle_s=self.settle_s, period_s=self.period)
+        scratch = RequesterNode(self.steps, self.codec, max_s=self.max_s, settle_s=self.settle_s, period_s=self.period,
+                                drive=self.drive)
         for k in range(12):
             scratch.step(k * self.period)
 
@@ -62,9 +79,9 @@ class RequesterNode:
 
     def _complete(self, t: float) -> bool:
         step = self.steps[self.index]
-        if step.request == "engage" and self.state_time is not None and self.state_time >= self.started_at:
-            if self.state == STATE_ENGAGED:
-                self.records[-1].update(outcome="engaged", completed_s=t)
+        if step.request != "none" and self.state_time is not None and self.state_time >= self.started_at:
+            if self.state == (STATE_ENGAGED if step.request == "engage" else STATE_IDLE):
+                self.records[-1].update(outcome="engaged" if step.request == "engage" else "neutral", completed_s=t)
                 return True
             if self.state in STATES_FAILED:
                 self.records[-1].update(outcome="failed", completed_s=t)
@@ -100,14 +117,45 @@ class RequesterNode:
                 self.started_at = t
                 self.completed_at = None
                 self.records.append({"request": nxt.request, "gear": nxt.gear, "requested_s": t})
+                self._change_drive(nxt, t)
+
+    def _change_drive(self, step: Step, t: float) -> None:
+        if self.drive is None or (step.output_rpm is None and step.engaged_gear is None):
+            return
+        rpm, gear = self._drive_now(t)
+        if step.engaged_gear is not None:
+            gear = step.engaged_gear
+        if step.output_rpm is not None and step.ramp_s > 0:
+            self._ramp = (t, rpm, t + step.ramp_s, step.output_rpm)
+        elif step.output_rpm is not None:
+            rpm, self._ramp = step.output_rpm, None
+        self.drive = (rpm, gear)
+
+    def _drive_now(self, t: float) -> tuple[float, int]:
+        rpm, gear = self.drive
+        if self._ramp is not None:
+            t0, rpm0, t1, rpm1 = self._ramp
+            if t >= t1:
+                rpm, self._ramp = rpm1, None
+                self.drive = (rpm, gear)
+            else:
+                rpm = rpm0 + (rpm1 - rpm0) * (t - t0) / (t1 - t0)
+        return rpm, gear
 
     def step(self, t: float) -> list[tuple[str, bytes]]:
+        before = (self.request, self.gear)
         self._advance(t)
         k = int(round(t / self.period))
-        if k % self.every:
-            return []
-        return [("VEH_ShiftRequest", self.codec.encode("VEH_ShiftRequest",
-                                                       {"SyncRequest": self.request, "TargetGear": self.gear}))]
+        out = []
+        if k % self.every == 0 or (self.request, self.gear) != before:  # cyclic, and at once on a change
+            out.append(("VEH_ShiftRequest", self.codec.encode("VEH_ShiftRequest",
+                                                              {"SyncRequest": self.request, "TargetGear": self.gear})))
+        if self.drive is not None and k % self.drive_every == 0:
+            rpm, gear = self._drive_now(t)
+            out.append(("VEH_DriveState", self.codec.encode("VEH_DriveState",
+                                                            {"OutputShaftSpeed": rpm, "EngagedGear": gear},
+                                                            saturate=True)))
+        return out
 
     def summary(self) -> dict:
         return {"node": self.name, "steps": self.records, "timed_out": self.timed_out}

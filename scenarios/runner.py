@@ -23,7 +23,7 @@ import can
 from dbc import Codec
 from dbc.bus import BusError, open_bus, parse_bus
 from dbc.node import CLOCK_MESSAGES, CONTROL_START, CONTROL_STOP, frame
-from scenarios.batch import engagement_result, first_engage_s
+from scenarios.batch import engagement_results
 from scenarios.files_io import write_atomic
 from scenarios.scenario import Scenario, dump_scenario
 
@@ -48,13 +48,17 @@ class RunResult:
     out: str
     wall_s: float
     errors: list = field(default_factory=list)
+    requests: list = field(default_factory=list)  # the requester's steps: request, requested_s, outcome, …
 
     @property
     def ok(self) -> bool:
-        return not self.errors and bool(self.engagements) and all(e["engaged"] for e in self.engagements)
+        """No error, and every request of the sequence served as asked (engaged, back in neutral, done)."""
+        return (not self.errors and bool(self.engagements) and all(e["engaged"] for e in self.engagements)
+                and all(r.get("outcome") in ("engaged", "neutral", "done") for r in self.requests))
 
     def to_json(self) -> dict:
         return {"scenario": self.scenario, "clock": self.clock, "ok": self.ok, "engagements": self.engagements,
+                "requests": self.requests,
                 "nodes": self.nodes, "log": self.log, "frames_logged": self.frames_logged, "out": self.out,
                 "wall_s": round(self.wall_s, 3), "errors": self.errors}
 
@@ -121,6 +125,7 @@ class Runner:
         self._logging = False
         #: set (to the signal's name) by a SIGINT/SIGTERM handler: the run stops cleanly at the next frame
         self.interrupted: str | None = None
+        self.requests: list = []
 
     # -- set-up ---------------------------------------------------------------------------------------
     def _bus_url(self) -> str:
@@ -268,7 +273,7 @@ class Runner:
             errors += self._shutdown()
         nodes, engagements = self._collect(errors)
         return RunResult(self.scenario.name, self.clock, engagements, nodes, str(self.log_path),
-                         self.frames_logged, str(self.out), time.perf_counter() - start, errors)
+                         self.frames_logged, str(self.out), time.perf_counter() - start, errors, self.requests)
 
     def _run_lockstep(self) -> None:
         max_ticks = int(round(self.scenario.max_s / self.period)) + 2
@@ -349,14 +354,14 @@ class Runner:
         nodes = {name: s.get("clock", {}) for name, s in summaries.items()}
         engagements = []
         if "GBX" in summaries and "TCU" in summaries:
-            request_s = first_engage_s(summaries.get("VEH", {}))
+            offset = 0.0
             gbx_start = summaries["GBX"].get("clock", {}).get("start_wall_s")
             veh_start = summaries.get("VEH", {}).get("clock", {}).get("start_wall_s")
             if gbx_start is not None and veh_start is not None:  # real time: requester clock → plant clock
-                request_s += veh_start - gbx_start
-            result = engagement_result(summaries["GBX"], summaries["TCU"], self.node_frames, request_s).to_json()
-            result["requests"] = summaries.get("VEH", {}).get("steps", [])
-            engagements.append(result)
+                offset = veh_start - gbx_start
+            engagements = [r.to_json() for r in engagement_results(summaries["GBX"], summaries["TCU"],
+                                                                   summaries.get("VEH", {}), self.node_frames, offset)]
+        self.requests = summaries.get("VEH", {}).get("steps", [])
         return nodes, engagements
 
 

@@ -18,10 +18,14 @@
     max_ms = 400              # the run ends here at the latest
     settle_ms = 10            # after the last step completes
     [[sequence]]              # requests, in order
-    request = "engage"        # engage or none
+    request = "engage"        # engage, disengage or none
     gear = 4
     at_ms = 0                 # not before this time …
     after_ms = 0              # … and this long after the previous step completed
+    alignment = 0.6           # engage only: θ_H/δ for this engagement (default: 1st = [plant], later = physical)
+    output_rpm = 2500         # the vehicle side changes with the step: output shaft speed …
+    ramp_ms = 200             # … reached over this long (default at once)
+    engaged_gear = 5          # … and the gear engaged on the other input shaft (3, 5; 0 = neutral)
 
 Every field is checked on load; a mistake raises :class:`ScenarioError` naming the file and the field.
 """
@@ -38,7 +42,8 @@ from scenarios.requester import Step
 
 SCENARIO_DIR = Path(str(resources.files("scenarios") / "files"))
 CLOCKS = ("lockstep", "realtime")
-STEP_REQUESTS = ("engage", "none")
+STEP_REQUESTS = ("engage", "disengage", "none")
+STEP_FIELDS = {"request", "gear", "at_ms", "after_ms", "alignment", "output_rpm", "ramp_ms", "engaged_gear"}
 
 
 class ScenarioError(ValueError):
@@ -66,6 +71,12 @@ class Scenario:
 
     def with_(self, **changes) -> "Scenario":
         return replace(self, **changes)
+
+    def alignments(self) -> tuple:
+        """θ_H/δ for each engage step in order (the first defaults to ``alignment``, later ones to None)."""
+        engages = [s for s in self.steps if s.request == "engage"] or [Step("engage")]
+        first = engages[0].alignment if engages[0].alignment is not None else self.alignment
+        return (first, *(s.alignment for s in engages[1:]))
 
 
 def _fail(path, where, message):
@@ -115,15 +126,27 @@ def _steps(doc, path) -> tuple[Step, ...]:
     steps = []
     for i, item in enumerate(raw):
         where = f"sequence[{i}]"
-        _known(item, {"request", "gear", "at_ms", "after_ms"}, path, where)
+        _known(item, STEP_FIELDS, path, where)
         if "request" not in item:
-            _fail(path, f"{where}.request", "missing (engage or none)")
+            _fail(path, f"{where}.request", f"missing ({', '.join(STEP_REQUESTS)})")
         request = _take(item, "request", str, path, where, check=_one_of(STEP_REQUESTS))
         gear = _take(item, "gear", int, path, where, 4, lambda v: None if 1 <= v <= 7 else "must be 1…7")
         nonneg = lambda v: None if v >= 0 else "must be ≥ 0"  # noqa: E731
         at_ms = _take(item, "at_ms", float, path, where, 0.0, nonneg)
         after_ms = _take(item, "after_ms", float, path, where, 0.0, nonneg)
-        steps.append(Step(request, gear, at_ms * 1e-3, after_ms * 1e-3))
+        alignment = _take(item, "alignment", float, path, where, None,
+                          lambda v: None if 0 <= v < 1 else f"{v} is outside [0, 1) (θ_H/δ)")
+        if alignment is not None and request != "engage":
+            _fail(path, f"{where}.alignment", "only an engage step has an alignment")
+        output_rpm = _take(item, "output_rpm", float, path, where, None,
+                           lambda v: None if 0 <= v <= 16000 else "must be in [0, 16000] rpm")
+        ramp_ms = _take(item, "ramp_ms", float, path, where, 0.0, nonneg)
+        if ramp_ms and output_rpm is None:
+            _fail(path, f"{where}.ramp_ms", "needs output_rpm (the speed to ramp to)")
+        engaged_gear = _take(item, "engaged_gear", int, path, where, None,
+                             lambda v: None if v in (0, 3, 5) else "must be 3, 5 (the ratios the plant knows) or 0")
+        steps.append(Step(request, gear, at_ms * 1e-3, after_ms * 1e-3, output_rpm, engaged_gear, ramp_ms * 1e-3,
+                          alignment))
     return tuple(steps)
 
 
@@ -214,4 +237,10 @@ def dump_scenario(sc: Scenario) -> str:
     for step in sc.steps:
         lines += ["", "[[sequence]]", f"request = {_toml_value(step.request)}", f"gear = {step.gear}",
                   f"at_ms = {_toml_value(step.at_s * 1e3)}", f"after_ms = {_toml_value(step.after_s * 1e3)}"]
+        for key, value in (("alignment", step.alignment), ("output_rpm", step.output_rpm),
+                           ("engaged_gear", step.engaged_gear)):
+            if value is not None:
+                lines.append(f"{key} = {_toml_value(value)}")
+        if step.ramp_s:
+            lines.append(f"ramp_ms = {_toml_value(step.ramp_s * 1e3)}")
     return "\n".join(lines) + "\n"

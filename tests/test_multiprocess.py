@@ -21,7 +21,7 @@ import pytest
 from dbc import DEFAULT_DBC, Codec
 from dbc.bus import open_bus
 from dbc.node import CLOCK_MESSAGES
-from scenarios.batch import run_scenario
+from scenarios.batch import run_scenario, run_sequence
 from scenarios.requester import Step
 from scenarios.runner import LocalBusServer, Runner, run
 from scenarios.scenario import load_scenario, shipped_scenarios
@@ -53,13 +53,24 @@ def test_lockstep_over_the_bus_equals_batch_for_all_36_table3_cases(tmp_path):
     for name, lock, batch in results:
         assert not lock.errors, (name, lock.errors)
         live = dict(lock.engagements[0])
-        live.pop("requests")
         if live != batch:
             diff = {k: (live[k], batch[k]) for k in batch if live[k] != batch[k]}
             mismatches.append((name, diff))
     assert not mismatches, mismatches
     # the comparison is not vacuous: the cases differ among themselves
     assert len({r[2]["duration_ms"] for r in results}) > 20
+
+
+def test_a_shift_sequence_in_lockstep_equals_batch_in_one_run_and_one_log(tmp_path):
+    sc = load_scenario(next(p for p in shipped_scenarios("sequences") if p.stem == "preselect_cancel_then_downshift_wet"))
+    lock = run(sc, out=tmp_path / "seq")
+    batch, (gbx, veh, tcu) = run_sequence(sc)
+    assert lock.ok and not lock.errors
+    assert lock.engagements == [r.to_json() for r in batch] and len(batch) == 2
+    assert lock.requests == veh.summary()["steps"]
+    requests = [CODEC.decode(m.arbitration_id, bytes(m.data)).signals["SyncRequest"]
+                for m in can.LogReader(str(lock.log)) if m.arbitration_id == CODEC.frame_id("VEH_ShiftRequest")]
+    assert {1, 2} <= set(requests)  # engage and disengage, one log
 
 
 def test_lockstep_log_is_deterministic_and_decodes_with_cantools(tmp_path):
@@ -79,7 +90,6 @@ def test_lockstep_log_is_deterministic_and_decodes_with_cantools(tmp_path):
                           "--shift", sc0.shift, "--alignment", str(sc0.alignment), "--strategy", sc0.strategy],
                          capture_output=True, text=True, timeout=120)
     live = dict(a.engagements[0])
-    live.pop("requests")
     assert json.loads(sim.stdout) == live
     first = next(iter(can.LogReader(a.log)))
     assert first.timestamp == 0.0  # lockstep: log time is simulated time
