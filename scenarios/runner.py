@@ -100,8 +100,11 @@ class LocalBusServer:
 class Runner:
     def __init__(self, scenario: Scenario, *, clock: str | None = None, bus: str | None = None,
                  log: str | Path | None = None, out: str | Path | None = None, progress=None,
-                 node_timeout_s: float = 30.0, extra_node_args: dict | None = None):
+                 node_timeout_s: float = 30.0, extra_node_args: dict | None = None,
+                 live: tuple[str, ...] = NODE_ORDER):
         self.scenario = scenario
+        #: the nodes started as processes; any other is played by the runner itself (replay)
+        self.live = tuple(n for n in NODE_ORDER if n in live)
         self.clock = clock or scenario.clock
         self.bus_spec = bus or scenario.bus
         self.out = Path(out) if out else Path("dctsim-out") / scenario.name
@@ -118,7 +121,7 @@ class Runner:
         self.frames_logged = 0
         self.node_frames = 0
         self.acks: dict[str, tuple[int, bool, bool]] = {}
-        self._ack_ids = {self.codec.frame_id(f"{n}_TickAck"): n for n in NODE_ORDER}
+        self._ack_ids = {self.codec.frame_id(f"{n}_TickAck"): n for n in self.live}
         self._clock_ids = {self.codec.frame_id(n) for n in CLOCK_MESSAGES}
         self._buffer: list[tuple[int, int, can.Message]] = []
         self._sender_rank = {}
@@ -180,9 +183,13 @@ class Runner:
             self._sender_rank[arbitration_id] = rank
         return rank
 
+    def _observe(self, msg: can.Message, sim_time: float | None) -> None:
+        """Every frame of the run as it is logged (a replay compares the live nodes' frames here)."""
+
     def _log(self, msg: can.Message, sim_time: float | None) -> None:
         if not self._logging:  # the Ready handshake before the first tick: repeated, not part of the run
             return
+        self._observe(msg, sim_time)
         if sim_time is not None:
             msg.timestamp = sim_time
             self._buffer.append((self._rank(msg.arbitration_id), len(self._buffer), msg))
@@ -256,10 +263,10 @@ class Runner:
             self.scenario_file = self.out / "scenario.toml"
             write_atomic(self.scenario_file, dump_scenario(self._as_run()))
             self.writer = can.Logger(str(self.log_path))
-            for name in NODE_ORDER:
+            for name in self.live:
                 self._start_node(name, url)
             self.progress(f"bus {url}; nodes {', '.join(f'{n} (pid {p.pid})' for n, p in self.procs.items())}")
-            self._pump(lambda: all(self.acks.get(n, (0, False, False))[1] for n in NODE_ORDER),
+            self._pump(lambda: all(self.acks.get(n, (0, False, False))[1] for n in self.live),
                        "the nodes to come up (Ready)", 0.0 if self.clock == "lockstep" else None,
                        self.node_timeout + 30)
             self._logging = True
@@ -275,31 +282,52 @@ class Runner:
         return RunResult(self.scenario.name, self.clock, engagements, nodes, str(self.log_path),
                          self.frames_logged, str(self.out), time.perf_counter() - start, errors, self.requests)
 
+    # hooks for a runner that plays some nodes itself (scenarios.replay)
+    def _inject(self, tick: int, phase: int, t: float) -> None:
+        """Lockstep: put the played nodes' frames of this tick and phase on the bus (none here)."""
+
+    def _lockstep_done(self, tick: int, t: float, acks_done: bool) -> bool:
+        return acks_done
+
+    def _max_ticks(self) -> int:
+        return int(round(self.scenario.max_s / self.period)) + 2
+
     def _run_lockstep(self) -> None:
-        max_ticks = int(round(self.scenario.max_s / self.period)) + 2
+        max_ticks = self._max_ticks()
         report_every = 100
         for k in range(max_ticks + 1):
             t = k * self.period
             done = False
             for phase, nodes in ((0, ("GBX", "VEH")), (1, ("TCU",))):
-                self._send("SIM_Tick", {"SimTime": round(t * 1e6), "TickCounter": k, "Phase": phase}, t)
+                nodes = tuple(n for n in nodes if n in self.live)
+                if nodes:
+                    self._send("SIM_Tick", {"SimTime": round(t * 1e6), "TickCounter": k, "Phase": phase}, t)
+                self._inject(k, phase, t)
                 self._pump(lambda: all(self.acks.get(n, (-1,))[0] == k and not self.acks[n][1] for n in nodes),
                            f"{'/'.join(nodes)} to finish tick {k} phase {phase}", t, self.node_timeout)
                 self._flush()
                 done = done or any(self.acks[n][2] for n in nodes)
             if k % report_every == 0:
                 self.progress(f"t = {t * 1e3:6.0f} ms")
-            if done:
+            if self._lockstep_done(k, t, done):
                 self._final_time = t
                 return
         raise RunError(f"VEH did not finish within {max_ticks} ticks")
 
-    def _run_realtime(self) -> None:
-        self._send("SIM_Control", {"Command": CONTROL_START}, None)
-        t0 = time.monotonic()
+    def _realtime_started(self) -> None:
+        """Real time: called right after SIM_Control Start (a replay starts its sender here)."""
+
+    def _realtime_wait(self) -> None:
         limit = self.scenario.max_s + PREROLL_S + 5.0
         self.acks["VEH"] = (0, False, False)
         self._pump(lambda: self.acks["VEH"][2], "VEH to finish its sequence", None, limit)
+
+    def _run_realtime(self) -> None:
+        self._send("SIM_Control", {"Command": CONTROL_START}, None)
+        self.start_wall = time.time()
+        t0 = time.monotonic()
+        self._realtime_started()
+        self._realtime_wait()
         self.progress(f"sequence done after {time.monotonic() - t0:.3f} s")
 
     def _shutdown(self) -> list[str]:
@@ -343,9 +371,12 @@ class Runner:
             self.server.stop()
         return errors
 
+    def _veh_summary(self, summaries: dict) -> dict:
+        return summaries.get("VEH", {})
+
     def _collect(self, errors: list) -> tuple[dict, list]:
         summaries = {}
-        for name in NODE_ORDER:
+        for name in self.live:
             path = self.out / f"{name}.json"
             if path.exists():
                 summaries[name] = json.loads(path.read_text(encoding="utf-8"))
@@ -360,8 +391,9 @@ class Runner:
             if gbx_start is not None and veh_start is not None:  # real time: requester clock → plant clock
                 offset = veh_start - gbx_start
             engagements = [r.to_json() for r in engagement_results(summaries["GBX"], summaries["TCU"],
-                                                                   summaries.get("VEH", {}), self.node_frames, offset)]
-        self.requests = summaries.get("VEH", {}).get("steps", [])
+                                                                   self._veh_summary(summaries), self.node_frames,
+                                                                   offset)]
+        self.requests = self._veh_summary(summaries).get("steps", [])
         return nodes, engagements
 
 

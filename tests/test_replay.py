@@ -1,0 +1,182 @@
+"""dctsim replay: nodes played from a recording, the others live, compared back to back (lockstep)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import can
+import pytest
+
+from dbc import Codec
+from scenarios.batch import run_sequence
+from scenarios.replay import ReplayError, Selection, read_recording, replay
+from scenarios.runner import run
+from scenarios.scenario import load_scenario, shipped_scenarios
+
+CODEC = Codec()
+SENSORS = ("GBX_SleevePosition", "GBX_Pressures", "GBX_Speeds")
+
+
+def _scenario(sub, stem):
+    return load_scenario(next(p for p in shipped_scenarios(sub) if p.stem == stem))
+
+
+@pytest.fixture(scope="module")
+def recordings(tmp_path_factory):
+    root = tmp_path_factory.mktemp("rec")
+    out = {}
+    for key, sc in (("sequence", _scenario("sequences", "preselect_cancel_then_downshift_wet")),
+                    ("override", _scenario("table3", "wet_up_sleeve_override_a25"))):
+        result = run(sc, out=root / key)
+        assert result.ok, result.errors
+        out[key] = (sc, root / key / "bus.log")
+    return out
+
+
+def _frames(path, names):
+    ids = {CODEC.frame_id(n) for n in names}
+    return [(round(m.timestamp, 6), m.arbitration_id, bytes(m.data)) for m in can.LogReader(str(path))
+            if m.arbitration_id in ids]
+
+
+def _replay(tmp_path, recordings, key, drive, **kw):
+    sc, log = recordings[key]
+    rec = read_recording(log, CODEC)
+    return replay(rec, kw.pop("scenario", sc), Selection(drive=drive, **kw.pop("sel", {})), compare_live=True,
+                  codec=CODEC, out=tmp_path / "-".join(drive), **kw)
+
+
+def test_replay_driving_veh_repeats_the_whole_sequence_with_zero_divergence(tmp_path, recordings):
+    result = _replay(tmp_path, recordings, "sequence", ("VEH",))
+    cmp = result.comparison
+    assert result.ok and not cmp.diverged, cmp.table()
+    assert all(r.max_error == 0 for r in cmp.signals.values())
+    assert cmp.signals["GBX_SleevePosition.SleevePosition"].compared > 900  # the whole sequence, every tick
+    assert [e["engaged"] for e in result.run.engagements] == [True, True]
+
+
+def test_replay_driving_gbx_gives_the_ecu_the_same_inputs_and_identical_syncmd_frames(tmp_path, recordings):
+    result = _replay(tmp_path, recordings, "sequence", ("GBX",))
+    assert result.ok and not result.comparison.diverged, result.comparison.table()
+    recorded = _frames(recordings["sequence"][1], ["TCU_SyncCmd"])
+    live = _frames(result.run.log, ["TCU_SyncCmd"])
+    assert live == recorded and len(live) > 900  # byte for byte, timestamp for timestamp
+
+
+def test_replay_driving_tcu_makes_the_plant_answer_with_identical_sensor_frames(tmp_path, recordings):
+    result = _replay(tmp_path, recordings, "sequence", ("TCU",))
+    assert result.ok and not result.comparison.diverged, result.comparison.table()
+    recorded = _frames(recordings["sequence"][1], SENSORS)
+    live = _frames(result.run.log, SENSORS)
+    assert live == recorded and len(live) > 1000
+
+
+def test_a_changed_calibration_is_found_at_the_right_time_and_signal(tmp_path, recordings):
+    sc, _ = recordings["override"]
+    changed = sc.with_(calibration_set={"position.hub_zone_mm": 6.2})  # the override's arming threshold
+    # the expected answer, independently: batch runs of both calibrations, the first command that differs
+    _, (gbx0, _, _) = run_sequence(sc)
+    _, (gbx1, _, _) = run_sequence(changed)
+    t_expected, old, new = next((a[0], a, b) for a, b in zip(gbx0.commands, gbx1.commands) if a != b)
+    result = _replay(tmp_path, recordings, "override", ("GBX", "VEH"), scenario=changed)
+    cmp = result.comparison
+    assert cmp.diverged and not result.ok
+    first = cmp.first()
+    assert first.first_divergence_s == pytest.approx(t_expected, abs=1e-9)
+    at_first = {k for k, r in cmp.signals.items() if r.first_divergence_s == first.first_divergence_s}
+    assert {"TCU_SyncCmd.ActiveSolenoid", "TCU_SyncCmd.IdleSolenoid"} <= at_first
+    active = cmp.signals["TCU_SyncCmd.ActiveSolenoid"]
+    assert (active.recorded, active.live) == (float(old[1]), float(new[1]))
+    # what did not change is not reported: no excitation on either side
+    assert not cmp.signals["TCU_SyncCmd.ExcitationEngage"].diverged
+
+
+def test_replay_options_window_speed_filter_loop(tmp_path, recordings):
+    sc, log = recordings["sequence"]
+    rec = read_recording(log, CODEC)
+    assert rec.clock == "lockstep" and rec.duration_s > 0.9
+    full = [f for f in rec.frames if f.sender == "VEH"]
+    from scenarios.replay import select
+
+    played, ref, end = select(rec, Selection(drive=("VEH",), start_s=0.3, window_s=0.2), CODEC)
+    assert all(0 <= f.t < 0.2 for f in played) and end == pytest.approx(0.2)
+    assert len(played) == sum(1 for f in full if 0.3 <= f.t < 0.5)
+    played, _, end = select(rec, Selection(drive=("VEH",), speed=2.0), CODEC)
+    assert played[-1].t == pytest.approx(full[-1].t / 2) and end == pytest.approx((rec.duration_s + 1e-3) / 2)
+    played, _, _ = select(rec, Selection(drive=("VEH",), only=("VEH_ShiftRequest",)), CODEC)
+    assert {f.name for f in played} == {"VEH_ShiftRequest"}
+    played, _, _ = select(rec, Selection(drive=("VEH",), only=("0x200",)), CODEC)
+    assert {f.name for f in played} == {"VEH_ShiftRequest"}
+    played, _, end = select(rec, Selection(drive=("VEH",), loop=2), CODEC)
+    assert len(played) == 2 * len(full) and played[len(full)].t == pytest.approx(full[0].t + end / 2)
+    # a filtered replay runs: without VEH_DriveState the plant keeps 3rd engaged and 3000 rpm
+    result = _replay(tmp_path, recordings, "sequence", ("VEH",), sel={"only": ("VEH_ShiftRequest",)})
+    assert result.comparison.diverged  # the second engagement now runs at other speeds
+    assert result.comparison.first().signal.startswith("GBX_Speeds")
+
+
+def test_replay_reads_other_log_formats(tmp_path, recordings):
+    _, log = recordings["override"]
+    asc = tmp_path / "rec.asc"
+    with can.Logger(str(asc)) as writer:
+        for msg in can.LogReader(str(log)):
+            writer.on_message_received(msg)
+    a, b = read_recording(log, CODEC), read_recording(asc, CODEC)
+    assert [(f.name, f.data) for f in a.frames] == [(f.name, f.data) for f in b.frames]
+    assert [round(f.t, 6) for f in a.frames] == [round(f.t, 6) for f in b.frames]
+
+
+def _cli(*args, timeout=120):
+    return subprocess.run([sys.executable, "-m", "scenarios.cli", *args], capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def test_replay_cli_json_and_exit_codes(tmp_path, recordings):
+    _, log = recordings["override"]
+    ok = _cli("replay", str(log), "--drive", "GBX", "VEH", "--compare", "--json", "--out", str(tmp_path / "a"))
+    assert ok.returncode == 0, ok.stderr
+    doc = json.loads(ok.stdout)
+    assert doc["ok"] and not doc["comparison"]["diverged"] and doc["played_frames"] > 0
+    bad = _cli("replay", str(log), "--drive", "GBX", "VEH", "--compare", "--cal", "position.hub_zone_mm=6.2",
+               "--out", str(tmp_path / "b"))
+    assert bad.returncode == 1 and "DIVERGED: first TCU_SyncCmd.ActiveSolenoid at 80.0 ms" in bad.stdout
+    loose = _cli("replay", str(log), "--drive", "GBX", "VEH", "--compare", "--cal", "position.hub_zone_mm=6.2",
+                 "--tolerance", "ActiveSolenoid=1", "--tolerance", "IdleSolenoid=1", "--tolerance", "CRC=255",
+                 "--tolerance", "SyncState=15", "--tolerance", "OverrideCount=15", "--tolerance",
+                 "EngagementTime=1000", "--out", str(tmp_path / "c"))
+    assert loose.returncode == 0, loose.stdout
+
+
+@pytest.mark.parametrize("make, args, needle", [
+    (lambda p: p.write_bytes(b"\x00garbage" * 10), ["x.blf"], "x.blf"),
+    (lambda p: p.write_text("hello"), ["x.unknownfmt"], "x.unknownfmt"),
+    (lambda p: None, ["missing.log"], "missing.log: log file not found"),
+    (lambda p: p.write_text("(0.0) vcan0 0B0#01\n"), ["short.log"], "frame 1 (GBX_SleevePosition, 0x0B0): 1 bytes"),
+])
+def test_bad_logs_are_one_line_errors_with_exit_2(tmp_path, make, args, needle):
+    path = tmp_path / args[0]
+    make(path)
+    (tmp_path / "scenario.toml").write_text('[plant]\nclutch = "wet"\n')
+    res = _cli("replay", str(path), "--out", str(tmp_path / "out"))
+    assert res.returncode == 2, (res.stdout, res.stderr)
+    assert needle in res.stderr and "Traceback" not in res.stderr and len(res.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "out").exists()  # nothing half-written
+
+
+def test_bad_replay_options_are_named(tmp_path, recordings):
+    _, log = recordings["override"]
+    for args, needle in ((["--drive", "ABS"], "--drive: invalid choice"),
+                         (["--compare", "--tolerance", "NoSuchSignal=1"], "no signal 'NoSuchSignal'"),
+                         (["--filter", "NoSuchMessage"], "--filter NoSuchMessage"),
+                         (["--speed", "0"], "--speed 0.0: must be > 0"),
+                         (["--scenario", str(tmp_path / "none.toml")], "none.toml"),
+                         (["--cal", "override.bogus=1"], "override.bogus")):
+        res = _cli("replay", str(log), *args, "--out", str(tmp_path / "o"))
+        assert res.returncode == 2 and needle in res.stderr and "Traceback" not in res.stderr, (args, res.stderr)
+    with pytest.raises(ReplayError, match="no frames from TCU"):
+        from scenarios.replay import Recorded, Recording, select
+
+        select(Recording(log, [Recorded(0.0, 0x200, b"\x01", "VEH_ShiftRequest", "VEH")], 0.0, "lockstep"),
+               Selection(drive=("TCU",)), CODEC)
