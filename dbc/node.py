@@ -72,7 +72,7 @@ def frame(codec: Codec, name: str, data: bytes, timestamp: float = 0.0) -> can.M
                        timestamp=timestamp)
 
 
-def _low_timer_slack() -> None:
+def low_timer_slack() -> None:
     """Ask Linux for 1 ns timer slack: halves sleep lateness (README, bus notes). No-op elsewhere."""
     if sys.platform.startswith("linux"):
         try:
@@ -193,7 +193,7 @@ class NodeRunner:
         after the tick, as production schedulers offset a task from the sampling task: the inputs of the
         same tick have arrived by then, so real time follows the lockstep order whenever the bus is faster
         than the offset."""
-        _low_timer_slack()
+        low_timer_slack()
         stats = ClockStats("realtime")
         if wait_start:
             self._wait(lambda m: m.arbitration_id == self.control_id and self._control(m) == CONTROL_START,

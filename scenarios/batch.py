@@ -116,8 +116,9 @@ def build_nodes(scenario: Scenario, codec: Codec, *, params: PlantParams | None 
     return gbx, veh, tcu
 
 
-def run_direct(nodes, codec: Codec, period_s: float, max_s: float) -> int:
-    """Step ``nodes`` in the lockstep order without a bus; returns the number of frames exchanged."""
+def run_direct(nodes, codec: Codec, period_s: float, max_s: float, sink=None) -> int:
+    """Step ``nodes`` in the lockstep order without a bus; returns the number of frames exchanged.
+    ``sink(t, frame_id, data)``, if given, sees every frame (e.g. to write a log)."""
     ids = {}
     frames = 0
     phases = sorted({n.phase for n in nodes})
@@ -130,6 +131,8 @@ def run_direct(nodes, codec: Codec, period_s: float, max_s: float) -> int:
                 for name, data in node.step(t):
                     frames += 1
                     frame_id = ids.setdefault(name, codec.frame_id(name))
+                    if sink is not None:
+                        sink(t, frame_id, data)
                     decoded = codec.decode(frame_id, data)
                     for other in nodes:
                         if other is not node and name in other.receives:

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 import statistics
+import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -27,7 +28,7 @@ import can
 
 from dbc import Codec, DbcError
 from dbc.bus import open_bus
-from dbc.node import CLOCK_MESSAGES
+from dbc.node import CLOCK_MESSAGES, low_timer_slack
 from scenarios.runner import NODE_ORDER, NODE_PHASE, RunError, Runner
 from scenarios.scenario import Scenario
 
@@ -431,11 +432,15 @@ class ReplayRunner(Runner):
         return t >= self.end_s - self.period - 1e-9  # the last tick that holds recorded frames
 
     def _realtime_started(self) -> None:
+        # the sender shares the GIL with the logging loop: hand it over every 0.2 ms, not every 5 ms
+        self._switch_interval = sys.getswitchinterval()
+        sys.setswitchinterval(2e-4)
         self._sender = threading.Thread(target=self._send_recorded, name="replay-sender", daemon=True)
         self._sender.start()
 
     def _send_recorded(self) -> None:
         """Send the played frames at start + t (absolute deadlines through MessageSync) from a bus of its own."""
+        low_timer_slack()  # per thread: without it every sleep overshoots by the default 50 µs slack
         try:
             bus = open_bus(self._url)
         except Exception as exc:  # reported by the main thread
@@ -463,8 +468,11 @@ class ReplayRunner(Runner):
     def _realtime_wait(self) -> None:
         limit = self.end_s + 10.0
         deadline = time.monotonic() + self.end_s + 0.05
-        self._pump(lambda: self._sender_done.is_set() and time.monotonic() >= deadline,
-                   "the replay to finish", None, limit)
+        try:
+            self._pump(lambda: self._sender_done.is_set() and time.monotonic() >= deadline,
+                       "the replay to finish", None, limit)
+        finally:
+            sys.setswitchinterval(self._switch_interval)
         if self._sender_error:
             raise RunError(self._sender_error)
 
