@@ -30,7 +30,7 @@ class DbcError(ValueError):
 
 @dataclass(frozen=True)
 class Decoded:
-    """One received frame, decoded."""
+    """One received frame, decoded. Shared between receivers (and cached): treat it as read-only."""
 
     name: str
     signals: dict
@@ -89,6 +89,9 @@ class Codec:
             first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
             raise DbcError(f"{self.path}: not a usable DBC: {first}") from None
         self._by_name = {m.name: m for m in self.db.messages}
+        self._signal_names = {m.name: frozenset(s.name for s in m.signals) for m in self.db.messages}
+        # decoded payloads, by (frame ID, bytes): most frames repeat (commands, counters cycling 0…14)
+        self._decoded: dict[tuple[int, bytes], Decoded] = {}
         self._by_id = {m.frame_id: m for m in self.db.messages}
         self._data_id = {}
         self._limits = {}
@@ -151,18 +154,25 @@ class Codec:
                 raise DbcError(f"{name}: E2E-protected message needs an alive counter")
             values["CRC"] = 0
             values["AliveCounter"] = counter % E2E_COUNTER_MODULO
-        if saturate:
-            limits = self._limits[name]
-            for key, val in values.items():
-                lo, hi = limits.get(key, (None, None))
-                if lo is not None and val < lo:
-                    values[key] = lo
-                elif hi is not None and val > hi:
-                    values[key] = hi
-        try:
-            data = bytearray(msg.encode(values, strict=True))
-        except Exception as exc:
-            raise DbcError(f"{name}: cannot encode {values}: {exc}") from None
+        # the checks cantools' strict mode makes (every signal given, none unknown, in range), done here
+        # directly on the numbers: strict encoding was a third of a batch engagement's time
+        if values.keys() != self._signal_names[name]:
+            raise DbcError(f"{name}: cannot encode {values}: signals must be exactly "
+                           f"{sorted(self._signal_names[name])}")
+        limits = self._limits[name]
+        for key, val in values.items():
+            if not isinstance(val, (int, float)):
+                raise DbcError(f"{name}: cannot encode {key}={val!r}: not a number")
+            lo, hi = limits[key]
+            if lo is not None and val < lo:
+                if not saturate:
+                    raise DbcError(f"{name}: cannot encode {key}={val!r}: below the DBC minimum {lo}")
+                values[key] = lo
+            elif hi is not None and val > hi:
+                if not saturate:
+                    raise DbcError(f"{name}: cannot encode {key}={val!r}: above the DBC maximum {hi}")
+                values[key] = hi
+        data = bytearray(msg.encode(values, strict=False))
         if protected:
             p01.e2e_p01_protect(data, self._data_id[name], increment_counter=False)
         return bytes(data)
@@ -173,6 +183,10 @@ class Codec:
         The E2E CRC is checked (``e2e_ok``); the counter is returned for the receiver's own
         continuity check. Raises :class:`DbcError` for a payload too short for its message.
         """
+        data = bytes(data)
+        hit = self._decoded.get((frame_id, data))
+        if hit is not None:
+            return hit
         msg = self._by_id.get(frame_id)
         if msg is None:
             return None
@@ -184,7 +198,11 @@ class Codec:
         if msg.name in self._data_id:
             e2e_ok = p01.e2e_p01_check(bytearray(data), self._data_id[msg.name])
             counter = int(signals["AliveCounter"])
-        return Decoded(msg.name, signals, e2e_ok, counter)
+        decoded = Decoded(msg.name, signals, e2e_ok, counter)
+        if len(self._decoded) > 4096:  # bounded: sensor frames rarely repeat
+            self._decoded.clear()
+        self._decoded[(frame_id, data)] = decoded
+        return decoded
 
     def choices(self, message: str, signal: str) -> dict[int, str]:
         sig = self.message(message).get_signal_by_name(signal)

@@ -103,3 +103,23 @@ def test_bad_dbc_is_a_clear_error(tmp_path):
 def test_short_frame_is_rejected(codec):
     with pytest.raises(DbcError, match="GBX_SleevePosition"):
         codec.decode(codec.frame_id("GBX_SleevePosition"), b"\x00")
+
+
+@pytest.mark.parametrize("signals, needle", [
+    ({"ActiveSolenoid": 1, "IdleSolenoid": 0}, "signals must be exactly"),  # one missing
+    ({"ActiveSolenoid": 1, "IdleSolenoid": 0, "ExcitationEngage": 0, "Bogus": 1}, "signals must be exactly"),
+    ({"ActiveSolenoid": 2, "IdleSolenoid": 0, "ExcitationEngage": 0}, "ActiveSolenoid=2: above the DBC maximum"),
+    ({"ActiveSolenoid": -1, "IdleSolenoid": 0, "ExcitationEngage": 0}, "below the DBC minimum"),
+    ({"ActiveSolenoid": "on", "IdleSolenoid": 0, "ExcitationEngage": 0}, "not a number"),
+])
+def test_encode_checks_signals_as_strictly_as_cantools(codec, signals, needle):
+    with pytest.raises(DbcError, match=needle):
+        codec.encode("TCU_SyncCmd", signals, counter=0)
+
+
+def test_decoded_frames_are_cached_but_equal_to_a_fresh_decode(codec):
+    data = codec.encode("GBX_SleevePosition", {"SleevePosition": 3.21}, counter=4)
+    first = codec.decode(codec.frame_id("GBX_SleevePosition"), data)
+    again = codec.decode(codec.frame_id("GBX_SleevePosition"), bytearray(data))
+    fresh = Codec().decode(codec.frame_id("GBX_SleevePosition"), data)
+    assert again is first and fresh == first and first.signals["SleevePosition"] == pytest.approx(3.21)
