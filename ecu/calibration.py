@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 import tomllib
 from dataclasses import dataclass, fields
@@ -69,14 +70,16 @@ def _check(key: str, value, where: str):
     return attr, (int(value) if integer else float(value))
 
 
-def load_calibration(path: str | Path | None = None, overrides: dict | None = None) -> Calibration:
-    """Load and validate a calibration file (default: the embedded one); ``overrides`` maps key → value."""
-    path = Path(path) if path is not None else DEFAULT_CALIBRATION
+@functools.lru_cache(maxsize=32)
+def _file_values(path: str, mtime_ns: int, size: int) -> dict:
+    """A calibration file's keys and values, cached while the file is unchanged (callers copy)."""
     try:
-        doc = tomllib.loads(path.read_text(encoding="utf-8"))
+        doc = tomllib.loads(Path(path).read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise CalibrationError(f"{path}: calibration file not found") from None
-    except tomllib.TOMLDecodeError as exc:
+    except OSError as exc:
+        raise CalibrationError(f"{path}: cannot read: {exc.strerror}") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise CalibrationError(f"{path}: TOML syntax error: {exc}") from None
     flat = {}
     for section, body in doc.items():
@@ -87,6 +90,19 @@ def load_calibration(path: str | Path | None = None, overrides: dict | None = No
             if key not in _SCHEMA:
                 raise CalibrationError(f"{path}: unknown key {key!r}")
             flat[key] = value
+    return flat
+
+
+def load_calibration(path: str | Path | None = None, overrides: dict | None = None) -> Calibration:
+    """Load and validate a calibration file (default: the embedded one); ``overrides`` maps key → value."""
+    path = Path(path) if path is not None else DEFAULT_CALIBRATION
+    try:
+        stat = path.stat()
+    except FileNotFoundError:
+        raise CalibrationError(f"{path}: calibration file not found") from None
+    except OSError as exc:
+        raise CalibrationError(f"{path}: cannot read: {exc.strerror}") from None
+    flat = dict(_file_values(str(path), stat.st_mtime_ns, stat.st_size))
     flat.update(overrides or {})
     values = {}
     for key, value in flat.items():

@@ -11,6 +11,7 @@ as it is), with derived geometry (chamfer pitch δ, ring chamfer length, …) co
 
 from __future__ import annotations
 
+import functools
 import math
 import tomllib
 from dataclasses import dataclass
@@ -193,7 +194,24 @@ def load_params(path: str | Path | None = None, overrides: Iterable[str] = (), c
         path = CLUTCH_FILES[clutch]
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        stat = path.stat()
+    except FileNotFoundError:
+        raise ParamError(f"{path}: parameter file not found") from None
+    except OSError as exc:
+        raise ParamError(f"{path}: cannot read: {exc.strerror}") from None
+    values = dict(_file_values(str(path), stat.st_mtime_ns, stat.st_size))
+    for text_override in overrides:
+        key, raw = parse_override(text_override)
+        values[key] = _coerce(_BY_KEY[key], raw, f"--set {text_override}")
+    return build(values, str(path))
+
+
+@functools.lru_cache(maxsize=32)
+def _file_values(path: str, mtime_ns: int, size: int) -> dict:
+    """A parameter file read and validated (TOML units), cached while the file is unchanged: a sweep loads
+    the same file for every engagement. Callers copy before changing it."""
+    try:
+        text = Path(path).read_text(encoding="utf-8")
     except FileNotFoundError:
         raise ParamError(f"{path}: parameter file not found") from None
     except OSError as exc:
@@ -202,15 +220,11 @@ def load_params(path: str | Path | None = None, overrides: Iterable[str] = (), c
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ParamError(f"{path}: TOML syntax error: {exc}") from None
-    flat = _flatten(doc, str(path))
+    flat = _flatten(doc, path)
     missing = [f.key for f in SCHEMA if f.key not in flat]
     if missing:
         raise ParamError(f"{path}: missing key {missing[0]!r}" + (f" (and {len(missing) - 1} more)" if len(missing) > 1 else ""))
-    values = {key: _coerce(_BY_KEY[key], val, str(path)) for key, val in flat.items()}
-    for text_override in overrides:
-        key, raw = parse_override(text_override)
-        values[key] = _coerce(_BY_KEY[key], raw, f"--set {text_override}")
-    return build(values, str(path))
+    return {key: _coerce(_BY_KEY[key], val, path) for key, val in flat.items()}
 
 
 def build(values: dict, where: str = "parameters") -> PlantParams:

@@ -294,6 +294,38 @@ def cmd_replay(args) -> int:
     return 0 if result.ok else 1
 
 
+def cmd_sweep(args) -> int:
+    from scenarios.sweep import PARTIAL, format_summary, load_spec, run_sweep
+
+    spec = load_spec(args.spec)
+    out = Path(args.out or Path("dctsim-out") / f"sweep-{spec.name}")
+    if args.workers is not None and args.workers < 1:
+        raise UserError(f"--workers {args.workers}: must be ≥ 1")
+    if not args.quiet:
+        where = f"Dask scheduler {args.scheduler}" if args.scheduler else f"{args.workers or os.cpu_count()} local workers"
+        print(f"[sweep] {spec.name}: {spec.rows} engagements on {where} → {out}", file=sys.stderr, flush=True)
+    try:
+        result = run_sweep(spec, out, workers=args.workers, scheduler=args.scheduler, allow_remote=args.allow_remote,
+                           progress=not args.quiet, fresh=args.fresh, plots=not args.no_plots)
+    except KeyboardInterrupt:
+        kept = max(0, sum(1 for _ in open(out / PARTIAL, encoding="utf-8")) - 1) if (out / PARTIAL).exists() else 0
+        print(f"dctsim sweep: interrupted; {kept} finished engagements kept in {out / PARTIAL}; run the same "
+              f"command again to resume", file=sys.stderr)
+        return 130
+    if args.json:
+        print(json.dumps(result.to_json(), indent=2))
+    else:
+        print(format_summary(result.summary))
+        if result.sensitivity:
+            print("\nsensitivity (ms of mean duration per +1 σ):")
+            for s in result.sensitivity:
+                print(f"  {s['strategy']:18s} {s['parameter']:36s} {s['ms_per_sd']:+8.3f}")
+        rate = len(result.rows) / result.wall_s if result.wall_s else 0.0
+        print(f"\n{len(result.rows)} engagements ({result.resumed} resumed) in {result.wall_s:.1f} s "
+              f"({rate:.0f}/s on {result.workers} workers); wrote {', '.join(p.name for p in result.files)} to {out}")
+    return 0
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse, but a usage mistake is one line (``dctsim …: error: …``, exit 2), not a usage dump."""
 
@@ -406,13 +438,26 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--json", action="store_true")
     rp.add_argument("--quiet", action="store_true")
     rp.set_defaults(func=cmd_replay)
+
+    sw = sub.add_parser("sweep", help="grids and Monte Carlo draws of engagements on a process pool or Dask")
+    sw.add_argument("spec", metavar="SPEC.toml")
+    sw.add_argument("--workers", type=int, default=None, help="local worker processes (default: all cores)")
+    sw.add_argument("--scheduler", metavar="ADDRESS", help="a Dask scheduler, e.g. tcp://127.0.0.1:8786")
+    sw.add_argument("--allow-remote", action="store_true", help="allow a non-loopback --scheduler")
+    sw.add_argument("--out", metavar="DIR", help="table, summary, plots (default dctsim-out/sweep-NAME)")
+    sw.add_argument("--fresh", action="store_true", help="discard the rows of an interrupted run instead of resuming")
+    sw.add_argument("--no-plots", action="store_true")
+    sw.add_argument("--json", action="store_true")
+    sw.add_argument("--quiet", action="store_true")
+    sw.set_defaults(func=cmd_sweep)
     return parser
 
 
-def _replay_error():
+def _lazy_user_errors():
     from scenarios.replay import ReplayError
+    from scenarios.sweep import SweepError
 
-    return ReplayError
+    return (ReplayError, SweepError)
 
 
 def main(argv=None) -> int:
@@ -422,7 +467,7 @@ def main(argv=None) -> int:
         args.clutch = "wet"
     try:
         return args.func(args)
-    except (UserError, ParamError, CalibrationError, DbcError, ScenarioError, BusError, _replay_error()) as exc:
+    except (UserError, ParamError, CalibrationError, DbcError, ScenarioError, BusError, *_lazy_user_errors()) as exc:
         print(f"dctsim: error: {exc}", file=sys.stderr)
         return 2
     except RuntimeError as exc:  # RunError / NodeError: the run could not complete (not a usage mistake)

@@ -102,3 +102,85 @@ def plot_table3(rows, out_dir: Path) -> list[Path]:
     _save(fig, path)
     written.append(path)
     return written
+
+
+def plot_sweep(result, out_dir: Path) -> list[Path]:
+    """A sweep's figures: duration against alignment per strategy and clutch (the paper's Fig. 8 over the
+    whole range, Table 3's points marked), duration histograms and CDFs per strategy, and the sensitivity of
+    the mean duration to each random parameter."""
+    import numpy as np
+
+    from scenarios.table3 import ALIGNMENTS, PAPER_MS
+
+    out_dir = Path(out_dir)
+    rows = [r for r in result.rows if not r.get("error")]
+    written = []
+    groups = sorted({(r["clutch"], r["shift"], r["strategy"]) for r in rows})
+    varies = len({r["alignment"] for r in rows}) > 1
+    if varies:
+        fig, ax = plt.subplots(figsize=(9, 5))
+        for i, (clutch, shift, strategy) in enumerate(groups):
+            sub = sorted((r for r in rows if (r["clutch"], r["shift"], r["strategy"]) == (clutch, shift, strategy)),
+                         key=lambda r: r["alignment"])
+            ok = [r for r in sub if r["engaged"]]
+            style = dict(color=f"C{i % 10}", label=f"{clutch} {shift} {strategy}")
+            xs = [r["alignment"] for r in ok]
+            ys = [r["duration_ms"] for r in ok]
+            if result.spec.random:
+                ax.scatter(xs, ys, s=6, alpha=0.5, **style)
+            else:
+                ax.plot(xs, ys, lw=1.2, **style)
+            failed = [r["alignment"] for r in sub if not r["engaged"]]
+            if failed:
+                ax.plot(failed, [ax.get_ylim()[1]] * len(failed), "x", color=style["color"], ms=4)
+            paper = PAPER_MS.get((clutch, strategy, shift))
+            if paper:
+                ax.plot(ALIGNMENTS, paper, "o", mfc="none", color=style["color"], ms=8)
+        ax.set_xlabel("chamfer alignment at hub contact θ_H/δ")
+        ax.set_ylabel("engagement duration (ms)")
+        ax.set_title("engagement time over the alignment range (circles: the paper's Table 3; x: not engaged)",
+                     fontsize=9)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        path = out_dir / "duration_vs_alignment.png"
+        _save(fig, path)
+        written.append(path)
+    strategies = sorted({r["strategy"] for r in rows})
+    if rows:
+        fig, (hist, cdf) = plt.subplots(1, 2, figsize=(11, 4))
+        for i, strategy in enumerate(strategies):
+            d = np.sort([r["duration_ms"] for r in rows if r["strategy"] == strategy and r["engaged"]])
+            if not d.size:
+                continue
+            hist.hist(d, bins=min(60, max(10, d.size // 20)), alpha=0.5, color=f"C{i}", label=strategy)
+            cdf.plot(d, np.arange(1, d.size + 1) / d.size, color=f"C{i}", label=strategy)
+        hist.set_xlabel("engagement duration (ms)")
+        hist.set_ylabel("engagements")
+        cdf.set_xlabel("engagement duration (ms)")
+        cdf.set_ylabel("fraction engaged within")
+        for ax in (hist, cdf):
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=8)
+        fig.tight_layout()
+        path = out_dir / "duration_distribution.png"
+        _save(fig, path)
+        written.append(path)
+    if result.sensitivity:
+        params = list(dict.fromkeys(s["parameter"] for s in result.sensitivity))
+        fig, ax = plt.subplots(figsize=(9, 0.6 * len(params) * max(1, len(strategies)) + 1.5))
+        height = 0.8 / max(1, len(strategies))
+        for i, strategy in enumerate(strategies):
+            vals = {s["parameter"]: s["ms_per_sd"] for s in result.sensitivity if s["strategy"] == strategy}
+            ax.barh([k + i * height for k in range(len(params))], [vals.get(p, 0.0) for p in params], height=height,
+                    color=f"C{i}", label=strategy)
+        ax.set_yticks([k + 0.4 - height / 2 for k in range(len(params))], params, fontsize=8)
+        ax.axvline(0, color="k", lw=0.8)
+        ax.set_xlabel("change of the mean duration per +1 standard deviation of the parameter (ms)")
+        ax.grid(alpha=0.3, axis="x")
+        ax.legend(fontsize=8)
+        fig.tight_layout()
+        path = out_dir / "sensitivity.png"
+        _save(fig, path)
+        written.append(path)
+    return written
