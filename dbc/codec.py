@@ -139,12 +139,15 @@ class Codec:
         return bus_load(self.db, self.bitrate())
 
     # -- encode / decode ------------------------------------------------------------------------
-    def encode(self, name: str, signals: Mapping, counter: int | None = None, saturate: bool = False) -> bytes:
+    def encode(self, name: str, signals: Mapping, counter: int | None = None, saturate: bool = False,
+               unchecked: bool = False) -> bytes:
         """Pack ``signals`` (physical values) into the payload of message ``name``.
 
         For E2E-protected messages pass ``counter`` (0…14); the CRC is computed here and any
         ``CRC``/``AliveCounter`` values in ``signals`` are ignored. ``saturate`` clips physical
         values to the DBC range first (a sensor at the end of its range), instead of raising.
+        ``unchecked`` skips the range check (fault injection: a value outside the DBC range, still within
+        what the signal's bits hold).
         """
         msg = self.message(name)
         values = dict(signals)
@@ -159,11 +162,11 @@ class Codec:
         if values.keys() != self._signal_names[name]:
             raise DbcError(f"{name}: cannot encode {values}: signals must be exactly "
                            f"{sorted(self._signal_names[name])}")
-        limits = self._limits[name]
+        limits = self._limits[name] if not unchecked else {}
         for key, val in values.items():
             if not isinstance(val, (int, float)):
                 raise DbcError(f"{name}: cannot encode {key}={val!r}: not a number")
-            lo, hi = limits[key]
+            lo, hi = limits.get(key, (None, None))
             if lo is not None and val < lo:
                 if not saturate:
                     raise DbcError(f"{name}: cannot encode {key}={val!r}: below the DBC minimum {lo}")

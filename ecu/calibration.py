@@ -35,6 +35,16 @@ _SCHEMA = {
     "monitoring.engagement_timeout_ms": ("engagement_timeout_ms", 10, 100000, True),
     "monitoring.input_timeout_cycles": ("input_timeout_cycles", 1, 1000, True),
     "monitoring.disengagement_timeout_ms": ("disengagement_timeout_ms", 10, 100000, True),
+    "monitoring.engagement_retries": ("engagement_retries", 0, 10, True),
+    "e2e.max_delta_counter": ("e2e_max_delta", 1, 14, True),
+    "e2e.error_debounce": ("e2e_error_debounce", 1, 100, True),
+    "e2e.ok_debounce": ("e2e_ok_debounce", 1, 100, True),
+    "plausibility.position_min_mm": ("position_min_mm", -40, 0, False),
+    "plausibility.position_max_mm": ("position_max_mm", 0, 40, False),
+    "plausibility.max_speed_mm_s": ("max_speed_mm_s", 10, 100000, False),
+    "plausibility.pressure_min_bar": ("pressure_min_bar", -5, 0, False),
+    "plausibility.pressure_max_bar": ("pressure_max_bar", 1, 200, False),
+    "plausibility.debounce": ("plausibility_debounce", 1, 100, True),
 }
 
 
@@ -57,6 +67,16 @@ class Calibration:
     engagement_timeout_ms: int
     input_timeout_cycles: int
     disengagement_timeout_ms: int
+    engagement_retries: int
+    e2e_max_delta: int
+    e2e_error_debounce: int
+    e2e_ok_debounce: int
+    position_min_mm: float
+    position_max_mm: float
+    max_speed_mm_s: float
+    pressure_min_bar: float
+    pressure_max_bar: float
+    plausibility_debounce: int
 
 
 def _check(key: str, value, where: str):

@@ -1,9 +1,9 @@
-"""COM layer of the TCU: latest decoded signals, E2E and alive-counter checks, input timeouts.
+"""COM layer of the TCU: latest valid signals per input, E2E state, timeouts — one status per input.
 
-Takes frames already decoded by the ``dbc`` codec (the only code that unpacks them) and keeps, per
-message, the last *valid* signal values and when they arrived. A frame is discarded (and counted)
-when its CRC fails or its alive counter repeats; a counter jump is accepted but counted. An input
-is lost when nothing valid arrived for ``timeout_cycles`` of its DBC cycle time.
+Takes frames already decoded by the ``dbc`` codec (the only code that unpacks them). E2E-protected
+inputs go through :class:`dbc.e2e.E2EReceiver` (CRC, repeated / skipped / wrong-sequence counters,
+debounced); every input times out when nothing valid arrived for ``timeout_cycles`` of its DBC cycle
+time. The status of an input is one of :data:`STATUS`, reported on the bus in ``TCU_SyncStatus``.
 """
 
 from __future__ import annotations
@@ -11,23 +11,25 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from dbc import Decoded
-from dbc.codec import E2E_COUNTER_MODULO
+from dbc.e2e import INVALID, VALID, E2EReceiver
+
+#: input status → value of TCU_SyncStatus.SleeveInputStatus / PressureInputStatus (DBC choices)
+STATUS = {"OK": 0, "INIT": 1, "E2E_ERROR": 2, "TIMEOUT": 3, "IMPLAUSIBLE": 4}
 
 
 @dataclass
 class InputStatus:
     signals: dict = field(default_factory=dict)
     last_valid_s: float | None = None
-    counter: int | None = None
-    crc_errors: int = 0
-    repeated: int = 0
-    skipped: int = 0
     received: int = 0
+    e2e: E2EReceiver | None = None
 
 
 class ComLayer:
-    def __init__(self, cycle_times_s: dict[str, float | None], timeout_cycles: int):
-        self.inputs = {name: InputStatus() for name in cycle_times_s}
+    def __init__(self, cycle_times_s: dict[str, float | None], timeout_cycles: int, protected: set[str] = (),
+                 e2e_max_delta: int = 2, e2e_error_debounce: int = 3, e2e_ok_debounce: int = 3):
+        self.inputs = {name: InputStatus(e2e=E2EReceiver(e2e_max_delta, e2e_error_debounce, e2e_ok_debounce)
+                                         if name in protected else None) for name in cycle_times_s}
         self._timeout = {name: (ct * timeout_cycles if ct else None) for name, ct in cycle_times_s.items()}
 
     def receive(self, frame: Decoded, t: float) -> bool:
@@ -36,18 +38,8 @@ class ComLayer:
         if status is None:
             return False  # not an input of this node
         status.received += 1
-        if frame.e2e_ok is False:
-            status.crc_errors += 1
+        if status.e2e is not None and not status.e2e.receive(frame):
             return False
-        if frame.counter is not None:
-            if status.counter is not None:
-                delta = (frame.counter - status.counter) % E2E_COUNTER_MODULO
-                if delta == 0:
-                    status.repeated += 1
-                    return False
-                if delta > 1:
-                    status.skipped += 1
-            status.counter = frame.counter
         status.signals = frame.signals
         status.last_valid_s = t
         return True
@@ -55,10 +47,24 @@ class ComLayer:
     def value(self, message: str, signal: str, default=None):
         return self.inputs[message].signals.get(signal, default)
 
-    def fresh(self, message: str, t: float) -> bool:
-        """True if a valid frame of ``message`` arrived within its timeout."""
-        status = self.inputs[message]
-        if status.last_valid_s is None:
-            return False
+    def status(self, message: str, t: float) -> str:
+        """OK, INIT (nothing valid yet), E2E_ERROR (debounced) or TIMEOUT, at time ``t`` (s)."""
+        inp = self.inputs[message]
+        if inp.e2e is not None and inp.e2e.state == INVALID:
+            return "E2E_ERROR"
+        if inp.last_valid_s is None:
+            return "INIT"
         limit = self._timeout[message]
-        return limit is None or (t - status.last_valid_s) <= limit + 1e-9
+        if limit is not None and t - inp.last_valid_s > limit + 1e-9:
+            return "TIMEOUT"
+        if inp.e2e is not None and inp.e2e.state != VALID:
+            return "INIT"
+        return "OK"
+
+    def fresh(self, message: str, t: float) -> bool:
+        """True if the input is OK: valid frames, within its timeout."""
+        return self.status(message, t) == "OK"
+
+    def counters(self) -> dict:
+        """Per protected input, how many frames of each E2E check status arrived."""
+        return {name: dict(inp.e2e.counts) for name, inp in self.inputs.items() if inp.e2e is not None}

@@ -40,6 +40,14 @@ class SyncController:
         self._stopped_since: float | None = None  # disengaging: sleeve standing still since (s)
         self._kick_until = -1.0
         self._kick_active = False
+        self.retries = 0  # engagement attempts repeated after a timeout, this request
+        self._attempt_start: float | None = None
+        self._retry_pending = False
+
+    @property
+    def last_request(self) -> SyncRequest:
+        """The request last acted on (held as it is when the requester's frames are lost)."""
+        return self._last_request
 
     def _estimate_velocity(self, t: float, position_mm: float | None) -> None:
         """Sleeve velocity, mm/s, as a finite difference over ``velocity_span_ms`` of sensed positions."""
@@ -60,11 +68,25 @@ class SyncController:
         self.fault = FaultCode.NONE
         self.override_count = 0
         self.request_time = t
+        self._attempt_start = t
+        self.retries = 0
         self.engagement_time_s = None
         self.strategy.reset()
         self._open_record("engage", t)
 
+    def _retry_engagement(self, t: float) -> None:
+        """After a timed-out attempt: back to neutral first (DISENGAGING), then engage again. The fault is
+        reported from now on (a retried engagement is a diagnosed event)."""
+        self.retries += 1
+        self.fault = FaultCode.ENGAGEMENT_TIMEOUT
+        self._retry_pending = True
+        self.state = SyncState.DISENGAGING
+        self._disengage_time = t
+        self._stopped_since = None
+        self._kick_until = -1.0
+
     def _start_disengagement(self, t: float) -> None:
+        self._retry_pending = False
         self.state = SyncState.DISENGAGING
         self.fault = FaultCode.NONE
         self._disengage_time = t
@@ -86,6 +108,7 @@ class SyncController:
         if self.state in ends or self.state in (SyncState.FAILED, SyncState.SAFE_STATE):
             rec.update(completed_s=t, state=SyncState(self.state).name, fault=FaultCode(self.fault).name,
                        overrides=self.override_count if rec["request"] == "engage" else None,
+                       retries=self.retries if rec["request"] == "engage" else None,
                        engagement_time_s=self.engagement_time_s if rec["request"] == "engage" else None)
 
     def _disengage_command(self, t: float, x: float) -> Command:
@@ -110,8 +133,10 @@ class SyncController:
             self._stopped_since = None
         return Command()
 
-    def fast_task(self, t: float, position_mm: float | None, request: SyncRequest, input_ok: bool = True) -> Command:
-        """One 1 ms step at time ``t`` (s). ``position_mm`` None = no valid sleeve position."""
+    def fast_task(self, t: float, position_mm: float | None, request: SyncRequest,
+                  input_fault: FaultCode | None = None) -> Command:
+        """One 1 ms step at time ``t`` (s). ``position_mm`` None = no valid sleeve position; ``input_fault``:
+        why not, once the sleeve input has failed (timeout, E2E, implausible) rather than not yet arrived."""
         cal = self.cal
         self._estimate_velocity(t, position_mm)
         if request != self._last_request:  # act on request edges
@@ -131,10 +156,15 @@ class SyncController:
                 self._last_request = request
 
         engaging = self.state in (SyncState.ENGAGING, SyncState.HUB_ZONE, SyncState.OVERRIDE_RETRACT)
-        if (engaging or self.state == SyncState.DISENGAGING) and not input_ok:
-            self.state, self.fault = SyncState.SAFE_STATE, FaultCode.SLEEVE_SIGNAL_TIMEOUT
-        elif engaging and t - self.request_time > cal.engagement_timeout_ms * 1e-3:
-            self.state, self.fault = SyncState.FAILED, FaultCode.ENGAGEMENT_TIMEOUT
+        if (engaging or self.state == SyncState.DISENGAGING) and input_fault is not None:
+            # the sleeve input failed while actuating: both solenoids off, until a new request
+            self.state, self.fault = SyncState.SAFE_STATE, input_fault
+            self._retry_pending = False
+        elif engaging and t - self._attempt_start > cal.engagement_timeout_ms * 1e-3:
+            if self.retries < cal.engagement_retries:
+                self._retry_engagement(t)
+            else:
+                self.state, self.fault = SyncState.FAILED, FaultCode.ENGAGEMENT_TIMEOUT
         elif self.state == SyncState.DISENGAGING and t - self._disengage_time > cal.disengagement_timeout_ms * 1e-3:
             self.state, self.fault = SyncState.FAILED, FaultCode.DISENGAGEMENT_TIMEOUT
 
@@ -156,6 +186,11 @@ class SyncController:
         elif state == SyncState.DISENGAGING and x is not None and abs(x) < cal.neutral_window_mm and \
                 self.velocity_mm_s is not None and abs(self.velocity_mm_s) < cal.stop_speed_mm_s:
             state = SyncState.IDLE  # in neutral and at rest: the detent holds it
+            if self._retry_pending:  # back in neutral after a timed-out attempt: the next attempt
+                self._retry_pending = False
+                state = SyncState.ENGAGING
+                self._attempt_start = t
+                self.strategy.reset()
         self.state = state
         self._close_record(t)
 

@@ -52,4 +52,6 @@ class TcuNode:
         ctl = self.tcu.controller
         return {"node": self.name, "strategy": self.strategy, "sync_state": SyncState(ctl.state).name,
                 "fault_code": self.tcu.fault.name, "overrides": ctl.override_count,
-                "engagement_time_s": ctl.engagement_time_s, "requests": ctl.records}
+                "engagement_time_s": ctl.engagement_time_s, "requests": ctl.records,
+                "faults": self.tcu.faults, "fault_log": self.tcu.fault_log, "e2e": self.tcu.com.counters(),
+                "sleeve_input": self.tcu.sleeve_status, "pressure_input": self.tcu.pressure_status}

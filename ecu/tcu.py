@@ -1,20 +1,44 @@
-"""The virtual TCU: COM layer + synchroniser state machine + strategy, with its cyclic tasks.
+"""The virtual TCU: COM layer + input monitoring + synchroniser state machine + strategy, with its tasks.
 
 Pure and stepped with explicit time: the caller delivers decoded frames (``receive``) and calls
 ``tasks(t)`` on the fast-task grid; it gets back the frames to send as (message, signals) pairs.
 The TCU knows the gearbox only through the bus signals of the DBC.
+
+Input monitoring (fast task, every 1 ms): the sleeve position's E2E state and timeout (COM layer) and its
+plausibility (range, and a jump faster than the sleeve can move), debounced; the cylinder pressures'
+timeout and range; the shift request's timeout. A failed sleeve input while actuating → SafeState (both
+solenoids off) until a new request. Pressure and request faults are reported, the engagement goes on.
+Every fault is logged with its time, counted, and shown in TCU_SyncStatus.FaultCode while active.
 """
 
 from __future__ import annotations
 
 from dbc import Codec, Decoded
 from ecu.calibration import Calibration
-from ecu.com import ComLayer
+from ecu.com import STATUS, ComLayer
 from ecu.controller import Command, SyncController
 from ecu.states import FaultCode, SyncRequest, SyncState
 from ecu.strategies import make_strategy
 
 INPUTS = ("GBX_SleevePosition", "GBX_Pressures", "GBX_Speeds", "VEH_ShiftRequest")
+SLEEVE_FAULT = {"TIMEOUT": FaultCode.SLEEVE_SIGNAL_TIMEOUT, "E2E_ERROR": FaultCode.SLEEVE_SIGNAL_E2E,
+                "IMPLAUSIBLE": FaultCode.SLEEVE_IMPLAUSIBLE}
+
+
+class _Debounce:
+    """A condition that must hold ``n`` samples in a row to set, and fail ``n`` in a row to clear."""
+
+    def __init__(self, n: int):
+        self.n, self.active, self._run = n, False, 0
+
+    def sample(self, bad: bool) -> bool:
+        if bad != self.active:
+            self._run += 1
+            if self._run >= self.n:
+                self.active, self._run = bad, 0
+        else:
+            self._run = 0
+        return self.active
 
 
 class Tcu:
@@ -23,27 +47,103 @@ class Tcu:
         self.codec = codec
         self.strategy = make_strategy(strategy, cal)
         self.controller = SyncController(self.strategy, cal)
-        self.com = ComLayer({name: codec.cycle_time_s(name) for name in INPUTS}, cal.input_timeout_cycles)
+        self.com = ComLayer({name: codec.cycle_time_s(name) for name in INPUTS}, cal.input_timeout_cycles,
+                            protected={n for n in INPUTS if codec.is_protected(n)}, e2e_max_delta=cal.e2e_max_delta,
+                            e2e_error_debounce=cal.e2e_error_debounce, e2e_ok_debounce=cal.e2e_ok_debounce)
         self.command = Command()
         self._fast_tick = 0
         self._ticks_per_slow = max(1, cal.slow_period_ms // cal.fast_period_ms)
+        self._sleeve_implausible = _Debounce(cal.plausibility_debounce)
+        self._pressure_implausible = _Debounce(cal.plausibility_debounce)
+        self._last_plausible: tuple[float, float] | None = None  # (t, x mm) of the last plausible sample
+        self._seen_sample: float | None = None
+        self._seen_pressure: float | None = None
+        self.sleeve_status = "INIT"
+        self.pressure_status = "INIT"
+        #: fault → {"count", "first_s", "last_s"}; the log has one entry per occurrence (rising edge)
+        self.faults: dict[str, dict] = {}
+        self.fault_log: list[dict] = []
+        self._active: set[FaultCode] = set()
 
     def receive(self, frame: Decoded, t: float) -> None:
         self.com.receive(frame, t)
 
-    def _sleeve_position(self, t: float):
-        if not self.com.fresh("GBX_SleevePosition", t):
+    # -- input monitoring ---------------------------------------------------------------------------
+    def _sleeve_position(self, t: float) -> float | None:
+        """The sleeve position to control with (mm), or None; sets ``sleeve_status``."""
+        status = self.com.status("GBX_SleevePosition", t)
+        if status != "OK":
+            self.sleeve_status = status
             return None
-        return self.com.value("GBX_SleevePosition", "SleevePosition")
+        cal = self.cal
+        x = self.com.value("GBX_SleevePosition", "SleevePosition")
+        arrived = self.com.inputs["GBX_SleevePosition"].last_valid_s
+        if arrived != self._seen_sample:  # judge each new sample once
+            self._seen_sample = arrived
+            bad = not cal.position_min_mm <= x <= cal.position_max_mm
+            if not bad and self._last_plausible is not None:
+                t0, x0 = self._last_plausible
+                bad = arrived > t0 and abs(x - x0) / (arrived - t0) > cal.max_speed_mm_s
+            self._sleeve_implausible.sample(bad)
+            if not bad:
+                self._last_plausible = (arrived, x)
+        if self._sleeve_implausible.active:
+            self.sleeve_status = "IMPLAUSIBLE"
+            return None
+        self.sleeve_status = "OK"
+        # while an implausible sample is being debounced, control with the last plausible one
+        return x if self._last_plausible is None or self._last_plausible[0] == arrived else self._last_plausible[1]
 
+    def _monitor(self, t: float) -> None:
+        cal = self.cal
+        active = set()
+        if self.sleeve_status in SLEEVE_FAULT:
+            active.add(SLEEVE_FAULT[self.sleeve_status])
+        status = self.com.status("GBX_Pressures", t)
+        if status == "OK":
+            arrived = self.com.inputs["GBX_Pressures"].last_valid_s
+            if arrived != self._seen_pressure:  # judge each new sample once
+                self._seen_pressure = arrived
+                p1 = self.com.value("GBX_Pressures", "Cylinder1Pressure")
+                p2 = self.com.value("GBX_Pressures", "Cylinder2Pressure")
+                self._pressure_implausible.sample(not all(cal.pressure_min_bar <= p <= cal.pressure_max_bar
+                                                          for p in (p1, p2)))
+            if self._pressure_implausible.active:
+                status = "IMPLAUSIBLE"
+                active.add(FaultCode.PRESSURE_IMPLAUSIBLE)
+        elif status == "TIMEOUT":
+            active.add(FaultCode.PRESSURE_SIGNAL_TIMEOUT)
+        self.pressure_status = status
+        if self.com.status("VEH_ShiftRequest", t) == "TIMEOUT":
+            active.add(FaultCode.REQUEST_TIMEOUT)
+        for code in active - self._active:  # rising edges: one occurrence each
+            entry = self.faults.setdefault(code.name, {"count": 0, "first_s": t, "last_s": t})
+            entry["count"] += 1
+            entry["last_s"] = t
+            self.fault_log.append({"t": t, "fault": code.name, "state": SyncState(self.controller.state).name})
+        self._active = active
+
+    def _log_controller_fault(self, before: FaultCode, t: float) -> None:
+        ctl = self.controller
+        if ctl.fault != before and ctl.fault not in (FaultCode.NONE,) and ctl.fault not in self._active:
+            entry = self.faults.setdefault(ctl.fault.name, {"count": 0, "first_s": t, "last_s": t})
+            entry["count"] += 1
+            entry["last_s"] = t
+            self.fault_log.append({"t": t, "fault": ctl.fault.name, "state": SyncState(ctl.state).name})
+
+    # -- tasks --------------------------------------------------------------------------------------
     def tasks(self, t: float) -> list[tuple[str, dict]]:
         """Run the tasks due at ``t`` (s): the fast task always, the slow task every slow period."""
         out = []
         position = self._sleeve_position(t)
+        self._monitor(t)
         request = SyncRequest(int(self.com.value("VEH_ShiftRequest", "SyncRequest", 0)))
+        if FaultCode.REQUEST_TIMEOUT in self._active:
+            request = self.controller.last_request  # the requester is gone: no new request edge
         ctl = self.controller
-        input_ok = position is not None or ctl.state in (SyncState.IDLE, SyncState.ENGAGED, SyncState.FAILED)
-        self.command = ctl.fast_task(t, position, request, input_ok)
+        before = ctl.fault
+        self.command = ctl.fast_task(t, position, request, SLEEVE_FAULT.get(self.sleeve_status))
+        self._log_controller_fault(before, t)
         out.append(("TCU_SyncCmd", {"ActiveSolenoid": int(self.command.active),
                                     "IdleSolenoid": int(self.command.idle),
                                     "ExcitationEngage": int(self.command.excitation)}))
@@ -52,12 +152,21 @@ class Tcu:
         self._fast_tick += 1
         return out
 
+    @property
+    def active_fault(self) -> FaultCode:
+        """The fault shown in FaultCode: an active input fault, else what ended the last request."""
+        if self._active:
+            return min(self._active)
+        return self.controller.fault
+
     def status_signals(self) -> dict:
         ctl = self.controller
         eng_ms = (ctl.engagement_time_s or 0.0) * 1e3
         return {"SyncState": int(ctl.state), "OverrideCount": min(ctl.override_count, 15),
-                "EngagementTime": min(round(eng_ms, 2), 655.35), "FaultCode": int(ctl.fault),
-                "Strategy": self.strategy.code}
+                "EngagementTime": min(round(eng_ms, 2), 655.35), "FaultCode": int(self.active_fault),
+                "Strategy": self.strategy.code, "SleeveInputStatus": STATUS[self.sleeve_status],
+                "PressureInputStatus": STATUS[self.pressure_status], "RetryCount": min(ctl.retries, 15),
+                "FaultOccurrences": min(sum(f["count"] for f in self.faults.values()), 255)}
 
     @property
     def state(self) -> SyncState:

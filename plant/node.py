@@ -7,9 +7,16 @@ real time. Anything that speaks the DBC can drive it.
 from __future__ import annotations
 
 from dbc import Codec, Decoded
+from dbc.e2e import INVALID, E2EReceiver
 from plant.io import SENSOR_MESSAGES, command_from_signals, sensor_signals
 from plant.model import RPM, Plant
 from plant.params import PlantParams, clutch_name
+
+
+#: the gearbox's own receive protection for TCU_SyncCmd (a smart actuator's: not TCU calibration)
+COMMAND_TIMEOUT_CYCLES = 5  # no valid command for 5 × 1 ms → vent
+VENTED_FRACTION = 0.1  # "vented": both cylinders below this fraction of the supply pressure
+STATUS_CHOICES = {"OK": 0, "INIT": 1, "E2E_ERROR": 2, "TIMEOUT": 3}
 
 
 class GearboxNode:
@@ -33,6 +40,13 @@ class GearboxNode:
         self._speed_tolerance_rpm = 0.5 * codec.resolution("VEH_DriveState", "OutputShaftSpeed")
         self.drive_changes: list[tuple[float, float, int]] = []
         self.ignored_gears: set[int] = set()
+        self.e2e = E2EReceiver()
+        self._command_timeout = COMMAND_TIMEOUT_CYCLES * codec.cycle_time_s("TCU_SyncCmd")
+        self._last_command_s: float | None = None
+        self._pending = (False, False, False)  # the latest valid command (taken again after a vent)
+        self.command_status = "INIT"
+        self.vents: list[dict] = []  # {"t", "reason", "vented_s"}: each loss of the command
+        self.status_every = max(1, int(round(codec.cycle_time_s("GBX_Status") / period_s)))
         self.period = period_s
         self.every = {name: max(1, int(round(codec.cycle_time_s(name) / period_s))) for name in SENSOR_MESSAGES}
         self.counters = dict.fromkeys(SENSOR_MESSAGES, 0)
@@ -50,8 +64,13 @@ class GearboxNode:
         """TCU_SyncCmd → the actuator command, held until the next one; VEH_DriveState → hub and drum
         speeds when they change beyond the signal's resolution (t in s)."""
         if frame.name == "TCU_SyncCmd":
+            if not self.e2e.receive(frame):  # CRC, counter (debounced): a bad frame changes nothing
+                return
+            self._last_command_s = t
             active, idle, excite = command_from_signals(frame.signals)
-            self.plant.command(active, idle, excite)
+            if self.command_status in ("OK", "INIT"):
+                self.plant.command(active, idle, excite)
+            self._pending = (active, idle, excite)
             self.commands.append((t, active, idle, excite))
         elif frame.name == "VEH_DriveState":
             rpm = float(frame.signals["OutputShaftSpeed"])
@@ -65,12 +84,40 @@ class GearboxNode:
                 self.plant.set_drive(rpm / RPM, self.ratios.get(gear))
                 self.drive_changes.append((t, rpm, gear))
 
+    def _supervise(self, t: float) -> None:
+        """Vent (both solenoids off) when TCU_SyncCmd is lost: E2E invalid, or nothing valid for 5 cycles.
+        The command is taken again once valid frames arrive."""
+        if self.e2e.state == INVALID:
+            status = "E2E_ERROR"
+        elif self._last_command_s is None:
+            status = "INIT"
+        elif t - self._last_command_s > self._command_timeout + 1e-9:
+            status = "TIMEOUT"
+        else:
+            status = "OK"
+        if status in ("E2E_ERROR", "TIMEOUT") and self.command_status not in ("E2E_ERROR", "TIMEOUT"):
+            self.plant.command()
+            self.vents.append({"t": t, "reason": status, "vented_s": None})
+        elif status == "OK" and self.command_status in ("E2E_ERROR", "TIMEOUT"):
+            self.plant.command(*self._pending)
+            self.vents[-1]["recovered_s"] = t
+        self.command_status = status
+
     def step(self, t: float) -> list[tuple[str, bytes]]:
         """Integrate to ``t`` (s) and return the sensor frames due at ``t``."""
+        self._supervise(t)
         self.plant.advance_to(t)
         k = int(round(t / self.period))
         sensors = self.plant.sensors()
+        if self.vents and self.vents[-1]["vented_s"] is None and self.command_status != "OK":
+            limit = VENTED_FRACTION * self.params.supply_pressure / 1e5
+            if sensors.cylinder1_bar < limit and sensors.cylinder2_bar < limit:
+                self.vents[-1]["vented_s"] = t  # both cylinders below 10 % of supply
         out = []
+        if k % self.status_every == 0:
+            out.append(("GBX_Status", self.codec.encode("GBX_Status", {
+                "CommandStatus": STATUS_CHOICES[self.command_status],
+                "Vented": int(self.command_status in ("E2E_ERROR", "TIMEOUT"))})))
         for name in SENSOR_MESSAGES:
             if k % self.every[name] == 0:
                 counter = self.counters[name] if self.codec.is_protected(name) else None
@@ -84,4 +131,6 @@ class GearboxNode:
                 "alignment": self.alignment, "engaged": self.plant.engaged, "phase": self.plant.phase,
                 "time_s": self.plant.time, "events": self.plant.events(), "episodes": self.plant.episodes(),
                 "drive_changes": [list(c) for c in self.drive_changes],
+                "command_status": self.command_status, "vents": self.vents,
+                "command_e2e": dict(self.e2e.counts),
                 "ignored_engaged_gears": sorted(self.ignored_gears)}

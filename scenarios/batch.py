@@ -20,6 +20,7 @@ from ecu.node import TcuNode
 from plant import PlantParams, load_params
 from plant.model import RPM
 from plant.node import GearboxNode
+from scenarios.faults import check, wrap
 from scenarios.requester import RequesterNode
 from scenarios.scenario import Scenario
 
@@ -99,8 +100,9 @@ def engagement_results(gbx: dict, tcu: dict, veh: dict, frames: int, veh_to_plan
 
 
 def build_nodes(scenario: Scenario, codec: Codec, *, params: PlantParams | None = None,
-                cal: Calibration | None = None, trace: bool = False):
-    """The GBX, VEH and TCU nodes of a scenario (parameters and calibration loaded and validated)."""
+                cal: Calibration | None = None, trace: bool = False, self_kill: bool = False):
+    """The GBX, VEH and TCU nodes of a scenario (parameters and calibration loaded and validated), each with
+    the scenario's faults that live in it (``self_kill``: a kill fault SIGKILLs this process)."""
     if params is None:
         params = load_params(scenario.params, scenario.param_set, clutch=None if scenario.params else scenario.clutch)
     if cal is None:
@@ -113,7 +115,14 @@ def build_nodes(scenario: Scenario, codec: Codec, *, params: PlantParams | None 
     veh = RequesterNode(list(scenario.steps), codec, max_s=scenario.max_s, settle_s=scenario.settle_s,
                         period_s=period, drive=drive)
     tcu = TcuNode(scenario.strategy, cal, codec)
+    if scenario.faults:
+        gbx, veh, tcu = (wrap(node, scenario.faults, codec, self_kill) for node in (gbx, veh, tcu))
     return gbx, veh, tcu
+
+
+def scenario_checks(scenario: Scenario, nodes, codec: Codec) -> list:
+    """The scenario's [expect] checked against the nodes' summaries (batch)."""
+    return check(scenario.expect, scenario.faults, {n.name: n.summary() for n in nodes}, codec)
 
 
 def run_direct(nodes, codec: Codec, period_s: float, max_s: float, sink=None) -> int:

@@ -144,7 +144,7 @@ def cmd_node(args) -> int:
     bus = _bus_default(args)
     sc = _node_scenario(args)
     codec = Codec()
-    gbx, veh, tcu = build_nodes(sc, codec, trace=bool(getattr(args, "trace", None)))
+    gbx, veh, tcu = build_nodes(sc, codec, trace=bool(getattr(args, "trace", None)), self_kill=True)
     node = {"plant": gbx, "ecu": tcu, "veh": veh}[args.command]
     return serve(node, codec, bus_spec=bus, clock=args.clock, wait_start=args.wait_start,
                  period_s=gbx.period, summary_path=args.summary, trace_path=getattr(args, "trace", None),
@@ -182,6 +182,10 @@ def _print_run(result) -> None:
             extra = (f", lateness p50 {fig['lateness_p50_ms']:.3f} / p99 {fig['lateness_p99_ms']:.3f} / "
                      f"max {fig['lateness_max_ms']:.3f} ms, {fig['overruns']} overruns")
         print(f"  node {name}: {fig.get('ticks', 0)} ticks{extra}")
+    for name in result.killed:
+        print(f"  node {name}: killed by the scenario's fault")
+    for c in result.checks:
+        print(f"  {'PASS' if c['ok'] else 'FAIL'}  {c['check']}: {c['detail']}")
     print(f"log {result.log} ({result.frames_logged} frames), trace and summaries in {result.out}, "
           f"{result.wall_s:.1f} s")
     for err in result.errors:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal as _signal
 import subprocess
 import sys
 import time
@@ -24,6 +25,7 @@ from dbc import Codec
 from dbc.bus import BusError, open_bus, parse_bus
 from dbc.node import CLOCK_MESSAGES, CONTROL_START, CONTROL_STOP, frame
 from scenarios.batch import engagement_results
+from scenarios.faults import check
 from scenarios.files_io import write_atomic
 from scenarios.scenario import Scenario, dump_scenario
 
@@ -49,16 +51,23 @@ class RunResult:
     wall_s: float
     errors: list = field(default_factory=list)
     requests: list = field(default_factory=list)  # the requester's steps: request, requested_s, outcome, …
+    checks: list = field(default_factory=list)  # a fault scenario's [expect], checked
+    killed: list = field(default_factory=list)  # nodes the scenario killed
 
     @property
     def ok(self) -> bool:
-        """No error, and every request of the sequence served as asked (engaged, back in neutral, done)."""
-        return (not self.errors and bool(self.engagements) and all(e["engaged"] for e in self.engagements)
+        """No error, and: a fault scenario's expectations all held; otherwise every request of the sequence
+        served as asked (engaged, back in neutral, done)."""
+        if self.errors:
+            return False
+        if self.checks:
+            return all(c["ok"] for c in self.checks)
+        return (bool(self.engagements) and all(e["engaged"] for e in self.engagements)
                 and all(r.get("outcome") in ("engaged", "neutral", "done") for r in self.requests))
 
     def to_json(self) -> dict:
         return {"scenario": self.scenario, "clock": self.clock, "ok": self.ok, "engagements": self.engagements,
-                "requests": self.requests,
+                "requests": self.requests, "checks": self.checks, "killed": self.killed,
                 "nodes": self.nodes, "log": self.log, "frames_logged": self.frames_logged, "out": self.out,
                 "wall_s": round(self.wall_s, 3), "errors": self.errors}
 
@@ -129,6 +138,10 @@ class Runner:
         #: set (to the signal's name) by a SIGINT/SIGTERM handler: the run stops cleanly at the next frame
         self.interrupted: str | None = None
         self.requests: list = []
+        #: nodes the scenario kills (fault injection): their death is expected, not an error
+        self.expected_kills = {f.node for f in scenario.faults if f.kind == "kill"}
+        self.killed: dict[str, int] = {}
+        self.checks: list = []
 
     # -- set-up ---------------------------------------------------------------------------------------
     def _bus_url(self) -> str:
@@ -168,7 +181,12 @@ class Runner:
             raise RunError("the local bus server died")
         for name, proc in self.procs.items():
             rc = proc.poll()
-            if rc is not None:
+            if rc is not None and name in self.expected_kills and name in self.live:
+                self.killed[name] = rc  # the scenario's kill fault: carry on without it
+                self.live = tuple(n for n in self.live if n != name)
+                self.progress(f"node {name} killed as the scenario asks (exit code {rc})")
+                continue
+            if rc is not None and name not in self.killed:
                 tail = _tail(self.out / f"{name}.stderr")
                 what = "stopped before the run ended" if rc == 0 else "died"
                 raise RunError(f"node {name} {what} (exit code {rc}){': ' + tail if tail else ''}")
@@ -280,7 +298,8 @@ class Runner:
             errors += self._shutdown()
         nodes, engagements = self._collect(errors)
         return RunResult(self.scenario.name, self.clock, engagements, nodes, str(self.log_path),
-                         self.frames_logged, str(self.out), time.perf_counter() - start, errors, self.requests)
+                         self.frames_logged, str(self.out), time.perf_counter() - start, errors, self.requests,
+                         self.checks, sorted(self.killed))
 
     # hooks for a runner that plays some nodes itself (scenarios.replay)
     def _inject(self, tick: int, phase: int, t: float) -> None:
@@ -303,15 +322,19 @@ class Runner:
                 if nodes:
                     self._send("SIM_Tick", {"SimTime": round(t * 1e6), "TickCounter": k, "Phase": phase}, t)
                 self._inject(k, phase, t)
-                self._pump(lambda: all(self.acks.get(n, (-1,))[0] == k and not self.acks[n][1] for n in nodes),
+                self._pump(lambda: all(self.acks.get(n, (-1,))[0] == k and not self.acks[n][1]
+                                       for n in nodes if n in self.live),
                            f"{'/'.join(nodes)} to finish tick {k} phase {phase}", t, self.node_timeout)
                 self._flush()
-                done = done or any(self.acks[n][2] for n in nodes)
+                done = done or any(self.acks[n][2] for n in nodes if n in self.live)
             if k % report_every == 0:
                 self.progress(f"t = {t * 1e3:6.0f} ms")
             if self._lockstep_done(k, t, done):
                 self._final_time = t
                 return
+        if "VEH" in self.killed:  # nobody left to say the sequence is over: the run ends at max_ms
+            self._final_time = max_ticks * self.period
+            return
         raise RunError(f"VEH did not finish within {max_ticks} ticks")
 
     def _realtime_started(self) -> None:
@@ -320,7 +343,9 @@ class Runner:
     def _realtime_wait(self) -> None:
         limit = self.scenario.max_s + PREROLL_S + 5.0
         self.acks["VEH"] = (0, False, False)
-        self._pump(lambda: self.acks["VEH"][2], "VEH to finish its sequence", None, limit)
+        end = time.monotonic() + self.scenario.max_s + PREROLL_S
+        self._pump(lambda: self.acks["VEH"][2] or ("VEH" in self.killed and time.monotonic() >= end),
+                   "VEH to finish its sequence", None, limit)
 
     def _run_realtime(self) -> None:
         self._send("SIM_Control", {"Command": CONTROL_START}, None)
@@ -348,6 +373,8 @@ class Runner:
                 if msg is not None and self.clock == "realtime" and self.writer is not None:
                     self._log(msg, None)
         for name, proc in self.procs.items():
+            if name in self.expected_kills and proc.poll() == -_signal.SIGKILL:
+                self.killed.setdefault(name, proc.returncode)
             try:
                 rc = proc.wait(10)
             except subprocess.TimeoutExpired:
@@ -358,7 +385,7 @@ class Runner:
                     proc.kill()
                     rc = proc.wait(5)
                 errors.append(f"node {name} did not stop on SIM_Control Stop; terminated")
-            if rc not in (0, None) and not any(name in e for e in errors):
+            if rc not in (0, None) and name not in self.killed and not any(name in e for e in errors):
                 tail = _tail(self.out / f"{name}.stderr")
                 errors.append(f"node {name} exited with status {rc}{': ' + tail if tail else ''}")
         if self.writer is not None:
@@ -376,11 +403,11 @@ class Runner:
 
     def _collect(self, errors: list) -> tuple[dict, list]:
         summaries = {}
-        for name in self.live:
+        for name in (*self.live, *self.killed):
             path = self.out / f"{name}.json"
             if path.exists():
                 summaries[name] = json.loads(path.read_text(encoding="utf-8"))
-            elif name in self.procs:
+            elif name in self.procs and name not in self.killed:
                 errors.append(f"node {name} wrote no summary")
         nodes = {name: s.get("clock", {}) for name, s in summaries.items()}
         engagements = []
@@ -394,6 +421,15 @@ class Runner:
                                                                    self._veh_summary(summaries), self.node_frames,
                                                                    offset)]
         self.requests = self._veh_summary(summaries).get("steps", [])
+        if self.scenario.expect is not None:
+            tcu_start = summaries.get("TCU", {}).get("clock", {}).get("start_wall_s")
+            offsets = {}
+            for name, summ in summaries.items():
+                start_wall = summ.get("clock", {}).get("start_wall_s")
+                if start_wall is not None and tcu_start is not None:
+                    offsets[name] = start_wall - tcu_start
+            self.checks = [c.to_json() for c in check(self.scenario.expect, self.scenario.faults, summaries,
+                                                        self.codec, offsets)]
         return nodes, engagements
 
 

@@ -38,6 +38,8 @@ from importlib import resources
 from pathlib import Path
 
 from ecu.strategies import STRATEGIES
+from scenarios.faults import KINDS as FAULT_KINDS
+from scenarios.faults import Expect, Fault
 from scenarios.requester import Step
 
 SCENARIO_DIR = Path(str(resources.files("scenarios") / "files"))
@@ -67,6 +69,8 @@ class Scenario:
     max_s: float = 0.4
     settle_s: float = 0.01
     steps: tuple[Step, ...] = (Step("engage"),)
+    faults: tuple[Fault, ...] = ()
+    expect: Expect | None = None
     path: Path | None = None
 
     def with_(self, **changes) -> "Scenario":
@@ -150,6 +154,99 @@ def _steps(doc, path) -> tuple[Step, ...]:
     return tuple(steps)
 
 
+_CODEC = None
+
+
+def _codec():
+    global _CODEC
+    if _CODEC is None:
+        from dbc import Codec
+
+        _CODEC = Codec()
+    return _CODEC
+
+
+FAULT_FIELDS = {"kind", "message", "node", "from_ms", "to_ms", "delay_ms", "byte", "signal", "value", "skip"}
+EXPECT_FIELDS = {"fault_code", "detected_within_ms", "final_state", "vented_within_ms", "engaged"}
+
+
+def _faults(doc, path) -> tuple[Fault, ...]:
+    raw = doc.get("fault", [])
+    if not isinstance(raw, list) or not all(isinstance(f, dict) for f in raw):
+        _fail(path, "fault", "expected [[fault]] tables")
+    codec = _codec()
+    out = []
+    for i, item in enumerate(raw):
+        where = f"fault[{i}]"
+        _known(item, FAULT_FIELDS, path, where)
+        if "kind" not in item:
+            _fail(path, f"{where}.kind", f"missing ({', '.join(FAULT_KINDS)})")
+        kind = _take(item, "kind", str, path, where, check=_one_of(FAULT_KINDS))
+        nonneg = lambda v: None if v >= 0 else "must be ≥ 0"  # noqa: E731
+        from_s = _take(item, "from_ms", float, path, where, 0.0, nonneg) * 1e-3
+        to_s = _take(item, "to_ms", float, path, where, float("inf"), nonneg) * 1e-3
+        if to_s <= from_s:
+            _fail(path, f"{where}.to_ms", "must be after from_ms")
+        node = message = signal = value = None
+        if kind == "kill":
+            node = _take(item, "node", str, path, where, None, _one_of(("GBX", "TCU", "VEH")))
+            if node is None:
+                _fail(path, f"{where}.node", "a kill needs the node (GBX, TCU or VEH)")
+        else:
+            message = _take(item, "message", str, path, where)
+            if message is None:
+                _fail(path, f"{where}.message", "missing (the message the fault acts on)")
+            try:
+                msg = codec.message(message)
+            except Exception:
+                _fail(path, f"{where}.message", f"no message {message!r} in the DBC")
+            if message.startswith("SIM_") or message.endswith("_TickAck"):
+                _fail(path, f"{where}.message", "the simulation clock frames cannot be faulted")
+            if kind in ("freeze_counter", "skip_counter") and not codec.is_protected(message):
+                _fail(path, f"{where}.kind", f"{message} has no alive counter")
+            if kind in ("stuck", "out_of_range"):
+                signal = _take(item, "signal", str, path, where)
+                names = [sg.name for sg in msg.signals if sg.name not in ("CRC", "AliveCounter")]
+                if signal not in names:
+                    _fail(path, f"{where}.signal", f"{signal!r} is not a signal of {message} ({', '.join(names)})")
+            if kind == "out_of_range":
+                value = _take(item, "value", float, path, where)
+                if value is None:
+                    _fail(path, f"{where}.value", "missing (the value to force)")
+                sg = msg.get_signal_by_name(signal)
+                bits = 2 ** (sg.length - 1) if sg.is_signed else 2 ** sg.length
+                lo = sg.offset + sg.scale * (-bits if sg.is_signed else 0)
+                hi = sg.offset + sg.scale * (bits - 1)
+                if not lo <= value <= hi:
+                    _fail(path, f"{where}.value", f"{value} does not fit the signal's {sg.length} bits "
+                                                  f"([{lo:g}, {hi:g}])")
+        byte = _take(item, "byte", int, path, where, 2)
+        if kind == "corrupt" and not 0 <= byte < codec.message(message).length:
+            _fail(path, f"{where}.byte", f"must be 0…{codec.message(message).length - 1}")
+        out.append(Fault(kind, message, node, from_s, to_s,
+                         _take(item, "delay_ms", float, path, where, 0.0, nonneg) * 1e-3, byte, signal, value,
+                         _take(item, "skip", int, path, where, 3, lambda v: None if 1 <= v <= 13 else "must be 1…13")))
+    return tuple(out)
+
+
+def _expect(doc, path) -> Expect | None:
+    raw = doc.get("expect")
+    if raw is None:
+        return None
+    if not isinstance(raw, dict):
+        _fail(path, "expect", "expected an [expect] table")
+    _known(raw, EXPECT_FIELDS, path, "expect")
+    codec = _codec()
+    fault_code = _take(raw, "fault_code", str, path, "expect", None,
+                       _one_of(tuple(codec.choices("TCU_SyncStatus", "FaultCode").values())))
+    final_state = _take(raw, "final_state", str, path, "expect", None,
+                        _one_of(tuple(codec.choices("TCU_SyncStatus", "SyncState").values())))
+    nonneg = lambda v: None if v >= 0 else "must be ≥ 0"  # noqa: E731
+    return Expect(fault_code, _take(raw, "detected_within_ms", float, path, "expect", None, nonneg), final_state,
+                  _take(raw, "vented_within_ms", float, path, "expect", None, nonneg),
+                  _take(raw, "engaged", bool, path, "expect", None))
+
+
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario file. Relative ``params``/``calibration`` paths are relative to it."""
     path = Path(path)
@@ -161,7 +258,7 @@ def load_scenario(path: str | Path) -> Scenario:
         raise ScenarioError(f"{path}: cannot read: {exc}") from None
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{path}: TOML syntax error: {exc}") from None
-    _known(doc, {"name", "description", "plant", "ecu", "run", "sequence"}, path, "")
+    _known(doc, {"name", "description", "plant", "ecu", "run", "sequence", "fault", "expect"}, path, "")
     plant, ecu, run = (_section(doc, k, path) for k in ("plant", "ecu", "run"))
     _known(plant, {"clutch", "shift", "alignment", "params", "set"}, path, "plant")
     _known(ecu, {"strategy", "calibration", "set"}, path, "ecu")
@@ -194,14 +291,17 @@ def load_scenario(path: str | Path) -> Scenario:
         max_s=_take(run, "max_ms", float, path, "run", 400.0, lambda v: None if v > 0 else "must be > 0") * 1e-3,
         settle_s=_take(run, "settle_ms", float, path, "run", 10.0, lambda v: None if v >= 0 else "must be ≥ 0") * 1e-3,
         steps=_steps(doc, path),
+        faults=_faults(doc, path),
+        expect=_expect(doc, path),
         path=path,
     )
 
 
 def shipped_scenarios(subdir: str | None = None) -> list[Path]:
-    """The scenario files that ship with dctsim (``table3/`` holds the paper's 36 cases)."""
+    """The scenario files that ship with dctsim (``table3/`` holds the paper's 36 cases; ``sweeps/`` holds
+    sweep files, not scenarios)."""
     root = SCENARIO_DIR / subdir if subdir else SCENARIO_DIR
-    return sorted(root.rglob("*.toml"))
+    return sorted(p for p in root.rglob("*.toml") if subdir == "sweeps" or "sweeps" not in p.relative_to(SCENARIO_DIR).parts)
 
 
 def _toml_value(value) -> str:
@@ -243,4 +343,19 @@ def dump_scenario(sc: Scenario) -> str:
                 lines.append(f"{key} = {_toml_value(value)}")
         if step.ramp_s:
             lines.append(f"ramp_ms = {_toml_value(step.ramp_s * 1e3)}")
+    for f in sc.faults:
+        lines += ["", "[[fault]]", f"kind = {_toml_value(f.kind)}"]
+        for key, value in (("message", f.message), ("node", f.node), ("signal", f.signal), ("value", f.value)):
+            if value is not None:
+                lines.append(f"{key} = {_toml_value(value)}")
+        lines.append(f"from_ms = {_toml_value(f.from_s * 1e3)}")
+        if f.to_s != float("inf"):
+            lines.append(f"to_ms = {_toml_value(f.to_s * 1e3)}")
+        lines += [f"delay_ms = {_toml_value(f.delay_s * 1e3)}", f"byte = {f.byte}", f"skip = {f.skip}"]
+    if sc.expect is not None:
+        lines += ["", "[expect]"]
+        for key in sorted(EXPECT_FIELDS):
+            value = getattr(sc.expect, key)
+            if value is not None:
+                lines.append(f"{key} = {_toml_value(value)}")
     return "\n".join(lines) + "\n"

@@ -2,7 +2,7 @@
 
 import pytest
 
-from ecu import SyncRequest, SyncState, load_calibration
+from ecu import FaultCode, SyncRequest, SyncState, load_calibration
 from ecu.controller import SyncController
 from ecu.strategies import make_strategy
 
@@ -80,17 +80,38 @@ def test_excitation_rises_when_sleeve_enters_zone_and_falls_when_engaged():
 
 
 def test_engagement_timeout_fails_safely():
-    cal = load_calibration()
+    cal = load_calibration(overrides={"monitoring.engagement_retries": 0})
     ctl, out = _drive("open-loop", [2.5] * (cal.engagement_timeout_ms + 5), cal)
     assert ctl.state == SyncState.FAILED and not out[-1][1].active and not out[-1][1].idle
+    assert ctl.fault == FaultCode.ENGAGEMENT_TIMEOUT
+
+
+def test_a_timed_out_engagement_is_retried_from_neutral_then_fails_and_says_so():
+    cal = load_calibration()
+    assert cal.engagement_retries == 1
+    ctl = SyncController(make_strategy("open-loop", cal), cal)
+    timeout = cal.engagement_timeout_ms
+    states = []
+    for k in range(3 * timeout):
+        x = 7.0 if k <= timeout + 5 else (0.1 if k < timeout + 40 else 7.0)  # stuck in the hub; neutral after
+        cmd = ctl.fast_task(k * 1e-3, x, SyncRequest.ENGAGE)
+        states.append((ctl.state, cmd))
+    first_retract = next(i for i, (s, _) in enumerate(states) if s == SyncState.DISENGAGING)
+    assert first_retract == timeout + 1 and states[first_retract][1].idle  # pushed back first
+    again = next(i for i, (s, _) in enumerate(states) if i > first_retract and s == SyncState.ENGAGING)
+    assert states[again][1].active and ctl.retries == 1
+    assert ctl.state == SyncState.FAILED and ctl.fault == FaultCode.ENGAGEMENT_TIMEOUT
+    failed_at = next(i for i, (s, _) in enumerate(states) if s == SyncState.FAILED)
+    assert failed_at == again + timeout + 1  # the second attempt had its own full timeout
+    assert ctl.records[-1]["state"] == "FAILED" and ctl.records[-1]["retries"] == 1
 
 
 def test_lost_sleeve_signal_goes_to_safe_state():
     cal = load_calibration()
     ctl = SyncController(make_strategy("open-loop", cal), cal)
     ctl.fast_task(0.0, 0.0, SyncRequest.ENGAGE)
-    cmd = ctl.fast_task(0.001, None, SyncRequest.ENGAGE, input_ok=False)
-    assert ctl.state == SyncState.SAFE_STATE and not cmd.active
+    cmd = ctl.fast_task(0.001, None, SyncRequest.ENGAGE, FaultCode.SLEEVE_SIGNAL_TIMEOUT)
+    assert ctl.state == SyncState.SAFE_STATE and not cmd.active and ctl.fault == FaultCode.SLEEVE_SIGNAL_TIMEOUT
 
 
 def test_engage_request_waits_for_a_valid_sleeve_position():
@@ -98,7 +119,7 @@ def test_engage_request_waits_for_a_valid_sleeve_position():
     cal = load_calibration()
     ctl = SyncController(make_strategy("open-loop", cal), cal)
     for k in range(3):
-        cmd = ctl.fast_task(k * 1e-3, None, SyncRequest.ENGAGE, input_ok=True)
+        cmd = ctl.fast_task(k * 1e-3, None, SyncRequest.ENGAGE)
         assert ctl.state == SyncState.IDLE and not cmd.active
     cmd = ctl.fast_task(0.003, 0.0, SyncRequest.ENGAGE)
     assert ctl.state == SyncState.ENGAGING and cmd.active and ctl.request_time == 0.003

@@ -1,0 +1,131 @@
+"""Faults: receive-side protection in TCU and gearbox, fault reactions, fault injection scenarios."""
+
+from __future__ import annotations
+
+from concurrent.futures import ThreadPoolExecutor
+
+import pytest
+
+from dbc import Codec
+from dbc.e2e import INIT, INVALID, OK, OK_SOME_LOST, REPEATED, VALID, WRONG_CRC, WRONG_SEQUENCE, E2EReceiver
+from plant import load_params
+from plant.node import GearboxNode
+from scenarios.batch import run_sequence, scenario_checks
+from scenarios.runner import run
+from scenarios.scenario import ScenarioError, load_scenario, shipped_scenarios
+
+CODEC = Codec()
+FAULTS = shipped_scenarios("faults")
+
+
+def _frame(counter, position=1.0, corrupt=False):
+    data = bytearray(CODEC.encode("GBX_SleevePosition", {"SleevePosition": position}, counter=counter))
+    if corrupt:
+        data[2] ^= 0xFF
+    return CODEC.decode(CODEC.frame_id("GBX_SleevePosition"), bytes(data))
+
+
+def test_e2e_check_status_of_each_frame_and_debounced_state():
+    rx = E2EReceiver(max_delta=2, error_debounce=3, ok_debounce=3)
+    assert rx.state == INIT
+    assert rx.receive(_frame(0)) and rx.state == VALID
+    assert [rx.classify(_frame(c)) for c in (1, 2, 3, 0)] == [OK, OK_SOME_LOST, WRONG_SEQUENCE, REPEATED]
+    assert rx.classify(_frame(1, corrupt=True)) == WRONG_CRC
+    assert rx.receive(_frame(2))  # one frame lost: accepted
+    assert not rx.receive(_frame(2)) and rx.state == VALID  # repeated: discarded, not yet a fault
+    assert not rx.receive(_frame(3, corrupt=True)) and rx.state == VALID
+    assert not rx.receive(_frame(9)) and rx.state == INVALID  # third bad frame in a row (re-synchronised on 9)
+    assert not rx.receive(_frame(10)) and not rx.receive(_frame(11)) and rx.state == INVALID
+    assert rx.receive(_frame(12)) and rx.state == VALID  # third good frame in a row: healed
+    assert rx.counts == {OK: 4, OK_SOME_LOST: 1, REPEATED: 1, WRONG_SEQUENCE: 1, WRONG_CRC: 1}
+    # wraps at 15: 14 → 0 is the next counter
+    rx2 = E2EReceiver()
+    rx2.receive(_frame(14))
+    assert rx2.classify(_frame(0)) == OK
+
+
+def test_the_gearbox_vents_when_the_command_stops_and_takes_it_again_when_it_returns():
+    gbx = GearboxNode(load_params(clutch="wet"), "up", 0.25, CODEC)
+    cmd = CODEC.frame_id("TCU_SyncCmd")
+
+    def send(k, t):
+        gbx.on_frame(CODEC.decode(cmd, CODEC.encode("TCU_SyncCmd", {"ActiveSolenoid": 1, "IdleSolenoid": 0,
+                                                                    "ExcitationEngage": 0}, counter=k)), t)
+
+    for k in range(20):
+        send(k, k * 1e-3)
+        gbx.step(k * 1e-3 + 1e-3)
+    assert gbx.command_status == "OK" and gbx.plant.sensors().cylinder1_bar > 5
+    for k in range(20, 80):  # nothing more from the TCU
+        gbx.step(k * 1e-3 + 1e-3)
+    vent = gbx.vents[0]
+    assert vent["reason"] == "TIMEOUT" and vent["t"] == pytest.approx(0.025)  # last frame at 19 ms + 5 cycles
+    assert vent["vented_s"] - vent["t"] < 0.030  # both cylinders below 10 % of supply within 30 ms
+    status = [f for f in gbx.step(0.080) if f[0] == "GBX_Status"]
+    assert CODEC.decode(CODEC.frame_id("GBX_Status"), status[0][1]).signals["Vented"] == 1
+    for k in range(80, 90):
+        send(k, k * 1e-3)
+        gbx.step(k * 1e-3 + 1e-3)
+    assert gbx.command_status == "OK" and gbx.vents[0]["recovered_s"] == pytest.approx(0.081)
+
+
+def test_every_fault_scenario_detects_and_reacts_as_expected_in_lockstep(tmp_path):
+    assert len(FAULTS) >= 12
+
+    def one(path):
+        sc = load_scenario(path)
+        return sc, run(sc, out=tmp_path / sc.name)
+
+    with ThreadPoolExecutor(2) as pool:
+        results = list(pool.map(one, FAULTS))
+    failures = []
+    for sc, result in results:
+        assert sc.expect is not None and sc.faults, sc.name
+        assert result.checks, sc.name
+        if not (result.ok and all(c["ok"] for c in result.checks)):
+            failures.append((sc.name, result.errors, [c for c in result.checks if not c["ok"]]))
+        kills = [f.node for f in sc.faults if f.kind == "kill"]
+        assert result.killed == kills, sc.name  # a killed node is expected, not an error
+    assert not failures, failures
+
+
+def test_fault_scenarios_in_batch_give_the_same_verdicts():
+    for path in FAULTS:
+        sc = load_scenario(path)
+        _, nodes = run_sequence(sc)
+        checks = scenario_checks(sc, nodes, CODEC)
+        assert checks and all(c.ok for c in checks), (path.name, [c.to_json() for c in checks if not c.ok])
+
+
+def test_without_the_fault_the_same_scenario_engages_normally():
+    sc = load_scenario(next(p for p in FAULTS if p.stem == "sleeve_frames_dropped"))
+    results, (gbx, veh, tcu) = run_sequence(sc.with_(faults=(), expect=None))
+    assert results[0].engaged and tcu.tcu.fault_log == [] and gbx.vents == []
+
+
+@pytest.mark.parametrize("fault, needle", [
+    ('kind = "melt"\nmessage = "TCU_SyncCmd"', "'melt' is not one of drop, delay"),
+    ('kind = "drop"\nmessage = "NoSuchFrame"', "no message 'NoSuchFrame' in the DBC"),
+    ('kind = "drop"', "fault[0].message: missing"),
+    ('kind = "kill"', "a kill needs the node"),
+    ('kind = "freeze_counter"\nmessage = "GBX_Pressures"', "GBX_Pressures has no alive counter"),
+    ('kind = "stuck"\nmessage = "GBX_Pressures"\nsignal = "Nope"', "'Nope' is not a signal of GBX_Pressures"),
+    ('kind = "out_of_range"\nmessage = "GBX_SleevePosition"\nsignal = "SleevePosition"\nvalue = 99.0',
+     "does not fit the signal's 16 bits"),
+    ('kind = "drop"\nmessage = "SIM_Tick"', "clock frames cannot be faulted"),
+    ('kind = "drop"\nmessage = "TCU_SyncCmd"\nfrom_ms = 50\nto_ms = 40', "to_ms: must be after from_ms"),
+    ('kind = "corrupt"\nmessage = "TCU_SyncCmd"\nbyte = 2', "fault[0].byte: must be 0…1"),
+])
+def test_bad_fault_specs_are_named(tmp_path, fault, needle):
+    path = tmp_path / "f.toml"
+    path.write_text(f'[plant]\nclutch = "wet"\n[[fault]]\n{fault}\n')
+    with pytest.raises(ScenarioError) as err:
+        load_scenario(path)
+    assert str(path) in str(err.value) and needle in str(err.value)
+
+
+def test_bad_expectations_are_named(tmp_path):
+    path = tmp_path / "e.toml"
+    path.write_text('[plant]\nclutch = "wet"\n[expect]\nfault_code = "Gremlins"\n')
+    with pytest.raises(ScenarioError, match="expect.fault_code: 'Gremlins' is not one of None, EngagementTimeout"):
+        load_scenario(path)
