@@ -58,6 +58,7 @@ def test_dask_local_cluster_and_local_pool_give_identical_tables(tmp_path):
         assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
         dask = run_sweep(spec, tmp_path / "dask", scheduler=cluster.scheduler_address, progress=False, plots=False)
     one = run_sweep(spec, tmp_path / "one", workers=1, progress=False, plots=False, chunk=5)
+    assert one.rows == pool.rows == dask.rows
     table = (tmp_path / "pool" / "results.csv").read_text()
     assert table == (tmp_path / "dask" / "results.csv").read_text() == (tmp_path / "one" / "results.csv").read_text()
     assert len(table.splitlines()) == 13 and dask.workers == 2
