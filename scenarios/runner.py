@@ -32,6 +32,7 @@ from scenarios.scenario import Scenario, dump_scenario
 NODE_ORDER = ("GBX", "VEH", "TCU")  # log order within a tick; GBX and VEH share phase 0
 NODE_PHASE = {"GBX": 0, "VEH": 0, "TCU": 1}
 PREROLL_S = 0.1
+FLUSH_S = 0.25  # the bus log reaches the file at least this often (SIGKILL-safe to within it)
 NODE_COMMAND = {"GBX": "plant", "TCU": "ecu", "VEH": "veh"}
 
 
@@ -135,6 +136,7 @@ class Runner:
         self._buffer: list[tuple[int, int, can.Message]] = []
         self._sender_rank = {}
         self._logging = False
+        self._flushed_at = time.monotonic()
         #: set (to the signal's name) by a SIGINT/SIGTERM handler: the run stops cleanly at the next frame
         self.interrupted: str | None = None
         self.requests: list = []
@@ -217,6 +219,19 @@ class Runner:
         if msg.arbitration_id not in self._clock_ids:
             self.node_frames += 1
 
+    def _flush_log_if_due(self) -> None:
+        """Push what the log writer holds to the file every FLUSH_S of wall time, so a SIGKILL of the runner
+        loses at most that much (text formats buffer ≈ 8 kB; BLF a whole 128 kB container otherwise)."""
+        now = time.monotonic()
+        if self.writer is None or now - self._flushed_at < FLUSH_S:
+            return
+        self._flushed_at = now
+        if hasattr(self.writer, "_flush"):  # BLF: compress and write the pending container
+            self.writer._flush()
+        stream = getattr(self.writer, "file", None)
+        if stream is not None:
+            stream.flush()
+
     def _flush(self) -> None:
         """Write the frames of one lockstep phase in a fixed sender order (stable within a sender)."""
         self._buffer.sort(key=lambda item: (item[0], item[1]))
@@ -243,6 +258,7 @@ class Runner:
         deadline = time.monotonic() + timeout_s
         checked = time.monotonic()
         while not until():
+            self._flush_log_if_due()
             if self.interrupted is not None:
                 raise RunError(f"interrupted by {self.interrupted}; stopped cleanly")
             try:

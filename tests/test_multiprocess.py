@@ -7,6 +7,7 @@ loops are bounded by tick counts and timeouts. Only 127.0.0.1 is used.
 from __future__ import annotations
 
 import collections
+import os
 import json
 import signal
 import subprocess
@@ -253,3 +254,82 @@ def test_local_bus_binds_loopback_only_unless_explicitly_allowed():
     refused = subprocess.run([sys.executable, "-m", "scenarios.cli", "bus", "--host", "0.0.0.0"],
                              capture_output=True, text=True, timeout=60)
     assert refused.returncode == 2 and "needs --allow-remote" in refused.stderr
+
+
+def _children(pid):
+    """Every descendant pid of ``pid`` (from /proc), deepest last."""
+    out = []
+    try:
+        for task in Path(f"/proc/{pid}/task").iterdir():
+            for child in (task / "children").read_text().split():
+                out.append(int(child))
+                out += _children(int(child))
+    except OSError:
+        pass
+    return out
+
+
+@pytest.mark.parametrize("suffix", [".log", ".blf"])
+def test_sigkill_of_the_runner_leaves_a_readable_log_missing_at_most_one_second(tmp_path, suffix):
+    """A listener of our own on the bus sees every frame with its wall-clock arrival; after SIGKILL of the
+    runner, its log must hold at least every frame that was on the bus one second before the kill."""
+    import threading
+
+    from scenarios.scenario import dump_scenario
+
+    sc = load_scenario(TABLE3[0]).with_(steps=(Step("none"), Step("engage", at_s=8.0)), max_s=9.0)
+    sc_path = tmp_path / "long.toml"
+    sc_path.write_text(dump_scenario(sc))
+    log = tmp_path / f"bus{suffix}"
+    proc = subprocess.Popen([sys.executable, "-m", "scenarios.cli", "run", str(sc_path), "--clock", "realtime",
+                             "--out", str(tmp_path / "out"), "--log", str(log)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    children, seen, stop = [], [], threading.Event()
+    listener = None
+    try:
+        url = None
+        deadline = time.monotonic() + 60
+        while url is None and time.monotonic() < deadline:
+            line = proc.stderr.readline()
+            if " bus ws://" in line:
+                url = line.split(" bus ", 1)[1].split(";")[0].strip()
+        assert url, "the runner never printed its bus"
+        bus = open_bus(url)
+
+        def listen():
+            while not stop.is_set():
+                try:
+                    msg = bus.recv(0.05)
+                except can.CanError:
+                    return
+                if msg is not None:
+                    seen.append(time.time())
+
+        listener = threading.Thread(target=listen, daemon=True)
+        listener.start()
+        while time.monotonic() < deadline and len(seen) < 3000:
+            time.sleep(0.05)
+        time.sleep(1.5)  # well into the real-time run
+        children = _children(proc.pid)
+        killed_at = time.time()
+        proc.kill()
+        proc.wait(10)
+    finally:
+        stop.set()
+        if listener is not None:
+            listener.join(5)
+        for pid in reversed(children):  # the orphaned bus server and nodes: stop them all
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(10)
+        proc.stderr.close()
+    assert proc.returncode == -signal.SIGKILL and len(children) >= 4  # bus server + three nodes
+    frames = list(can.LogReader(str(log)))  # readable after the kill
+    before = sum(1 for t in seen if t <= killed_at - 1.0)
+    assert before > 1000 and len(frames) >= before, (len(frames), before, len(seen))
+    print(f"\nSIGKILL {suffix}: {len(frames)} frames in the log, {len(seen)} seen on the bus, the log holds all "
+          f"but the last {killed_at - sorted(seen)[min(len(frames), len(seen)) - 1]:.3f} s")
