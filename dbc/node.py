@@ -54,9 +54,11 @@ class ClockStats:
     lateness: list = field(default_factory=list, repr=False)
     #: real time: wall-clock time (time.time(), s) of the node's t = 0, to relate nodes' clocks afterwards
     start_wall_s: float | None = None
+    #: frames the node put on the bus, per message (clock frames not counted)
+    sent: dict = field(default_factory=dict)
 
     def to_json(self) -> dict:
-        out = {"clock": self.clock, "ticks": self.ticks, "overruns": self.overruns}
+        out = {"clock": self.clock, "ticks": self.ticks, "overruns": self.overruns, "frames_sent": dict(self.sent)}
         if self.start_wall_s is not None:
             out["start_wall_s"] = self.start_wall_s
         if self.lateness:
@@ -98,6 +100,7 @@ class NodeRunner:
         self.now = 0.0  # simulated time of the latest tick seen (lockstep) / since start (real time)
         wanted = {codec.frame_id(n) for n in node.receives} | {self.tick_id, self.control_id}
         self.wanted = wanted
+        self.stats: ClockStats | None = None
         bus.set_filters([{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in sorted(wanted)])
 
     # -- helpers ----------------------------------------------------------------------------------
@@ -106,6 +109,8 @@ class NodeRunner:
             self.bus.send(frame(self.codec, name, data))
         except can.CanError as exc:
             raise NodeError(f"{self.node.name}: cannot send {name}: {exc}") from None
+        if name != self.ack_name and self.stats is not None:
+            self.stats.sent[name] = self.stats.sent.get(name, 0) + 1
 
     def _ack(self, tick: int, ready: bool = False) -> None:
         self._send(self.ack_name, self.codec.encode(
@@ -153,7 +158,7 @@ class NodeRunner:
 
     # -- lockstep -----------------------------------------------------------------------------------
     def run_lockstep(self) -> ClockStats:
-        stats = ClockStats("lockstep")
+        stats = self.stats = ClockStats("lockstep")
         first = []
 
         def is_tick(msg):
@@ -194,7 +199,7 @@ class NodeRunner:
         same tick have arrived by then, so real time follows the lockstep order whenever the bus is faster
         than the offset."""
         low_timer_slack()
-        stats = ClockStats("realtime")
+        stats = self.stats = ClockStats("realtime")
         if wait_start:
             self._wait(lambda m: m.arbitration_id == self.control_id and self._control(m) == CONTROL_START,
                        "SIM_Control Start", announce=True)

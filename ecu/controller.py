@@ -141,13 +141,14 @@ class SyncController:
         self._estimate_velocity(t, position_mm)
         if request != self._last_request:  # act on request edges
             pending = False
+            # a new request also leaves SafeState/Failed, once the sleeve input is valid again (healed)
             if request == SyncRequest.ENGAGE and self.state in (SyncState.IDLE, SyncState.FAILED,
-                                                                 SyncState.DISENGAGING):
+                                                                 SyncState.DISENGAGING, SyncState.SAFE_STATE):
                 if position_mm is None:
                     pending = True  # precondition: a valid sleeve position (e.g. at start-up); wait for it
                 else:
                     self._start_engagement(t)
-            elif request == SyncRequest.DISENGAGE and self.state != SyncState.SAFE_STATE:
+            elif request == SyncRequest.DISENGAGE:
                 if position_mm is None:
                     pending = True
                 else:

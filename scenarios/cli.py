@@ -181,7 +181,8 @@ def _print_run(result) -> None:
         if "lateness_p50_ms" in fig:
             extra = (f", lateness p50 {fig['lateness_p50_ms']:.3f} / p99 {fig['lateness_p99_ms']:.3f} / "
                      f"max {fig['lateness_max_ms']:.3f} ms, {fig['overruns']} overruns")
-        print(f"  node {name}: {fig.get('ticks', 0)} ticks{extra}")
+        missing = f", {fig['frames_missing']} sent frames missing from the log" if fig.get("frames_missing") else ""
+        print(f"  node {name}: {fig.get('ticks', 0)} ticks{extra}{missing}")
     for name in result.killed:
         print(f"  node {name}: killed by the scenario's fault")
     for c in result.checks:

@@ -32,6 +32,7 @@ from scenarios.scenario import Scenario, dump_scenario
 NODE_ORDER = ("GBX", "VEH", "TCU")  # log order within a tick; GBX and VEH share phase 0
 NODE_PHASE = {"GBX": 0, "VEH": 0, "TCU": 1}
 PREROLL_S = 0.1
+TRACE_MAX_S = 30.0  # longer runs keep no plant trace (50 µs rows: 30 s ≈ 80 MB in memory)
 FLUSH_S = 0.25  # the bus log reaches the file at least this often (SIGKILL-safe to within it)
 NODE_COMMAND = {"GBX": "plant", "TCU": "ecu", "VEH": "veh"}
 
@@ -144,6 +145,7 @@ class Runner:
         self.expected_kills = {f.node for f in scenario.faults if f.kind == "kill"}
         self.killed: dict[str, int] = {}
         self.checks: list = []
+        self.logged: dict[str, int] = {}  # node frames logged, per message
 
     # -- set-up ---------------------------------------------------------------------------------------
     def _bus_url(self) -> str:
@@ -170,7 +172,7 @@ class Runner:
                 "--bus", url, "--clock", self.clock, "--summary", str(self.out / f"{name}.json")]
         if self.clock == "realtime":
             args.append("--wait-start")
-        if name == "GBX":
+        if name == "GBX" and self.scenario.max_s <= TRACE_MAX_S:
             args += ["--trace", str(self.out / "trace.csv")]
         args += self.extra_node_args.get(name, [])
         stderr = open(self.out / f"{name}.stderr", "w", encoding="utf-8")
@@ -218,6 +220,9 @@ class Runner:
             self.frames_logged += 1
         if msg.arbitration_id not in self._clock_ids:
             self.node_frames += 1
+            name = self.codec.name_of(msg.arbitration_id)
+            if name is not None:
+                self.logged[name] = self.logged.get(name, 0) + 1
 
     def _flush_log_if_due(self) -> None:
         """Push what the log writer holds to the file every FLUSH_S of wall time, so a SIGKILL of the runner
@@ -426,6 +431,11 @@ class Runner:
             elif name in self.procs and name not in self.killed:
                 errors.append(f"node {name} wrote no summary")
         nodes = {name: s.get("clock", {}) for name, s in summaries.items()}
+        for name, fig in nodes.items():  # every frame a node sent is in the log?
+            sent = sum(fig.get("frames_sent", {}).values())
+            logged = sum(n for msg, n in self.logged.items() if self.codec.sender(msg) == name)
+            fig["frames_logged"] = logged
+            fig["frames_missing"] = sent - logged
         engagements = []
         if "GBX" in summaries and "TCU" in summaries:
             offset = 0.0

@@ -128,3 +128,17 @@ def test_engage_request_waits_for_a_valid_sleeve_position():
 def test_unknown_strategy():
     with pytest.raises(ValueError, match="unknown strategy"):
         make_strategy("magic", load_calibration())
+
+
+def test_safe_state_is_latched_until_a_new_request_with_the_input_healed():
+    cal = load_calibration()
+    ctl = SyncController(make_strategy("open-loop", cal), cal)
+    ctl.fast_task(0.000, 1.0, SyncRequest.ENGAGE)
+    ctl.fast_task(0.001, None, SyncRequest.ENGAGE, FaultCode.SLEEVE_SIGNAL_E2E)
+    assert ctl.state == SyncState.SAFE_STATE
+    cmd = ctl.fast_task(0.002, 1.0, SyncRequest.ENGAGE)  # input back, same request: stays safe
+    assert ctl.state == SyncState.SAFE_STATE and not cmd.active and not cmd.idle
+    ctl.fast_task(0.003, None, SyncRequest.DISENGAGE, FaultCode.SLEEVE_SIGNAL_E2E)  # new request, input bad:
+    assert ctl.state == SyncState.SAFE_STATE  # waits
+    cmd = ctl.fast_task(0.004, 6.0, SyncRequest.DISENGAGE)  # healed: the pending request is served
+    assert ctl.state == SyncState.DISENGAGING and cmd.idle
