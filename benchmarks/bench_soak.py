@@ -36,7 +36,7 @@ TARGETS = {  # message → fault kinds that make sense for it (unprotected frame
     "GBX_Pressures": ("drop", "stuck", "out_of_range"),
     "VEH_ShiftRequest": ("drop", "delay"),
 }
-SIGNALS = {"GBX_SleevePosition": ("SleevePosition", 25.0), "GBX_Pressures": ("Cylinder1Pressure", 90.0)}
+SIGNALS = {"GBX_SleevePosition": ("SleevePosition", 25.0), "GBX_Pressures": ("Cylinder1Pressure", 150.0)}
 
 
 def build(minutes: float, seed: int) -> Scenario:

@@ -10,6 +10,7 @@ E2E: messages that carry an ``E2E_DataID`` attribute are protected with AUTOSAR 
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -19,6 +20,10 @@ import cantools
 from e2e import p01
 
 DEFAULT_DBC = Path(str(resources.files("dbc") / "dctsim.dbc"))
+#: the messages dctsim's nodes exchange: a DBC given instead of the embedded one must define them all
+CONTRACT = ("SIM_Tick", "SIM_Control", "TCU_TickAck", "GBX_TickAck", "VEH_TickAck", "TCU_SyncCmd",
+            "GBX_SleevePosition", "GBX_Pressures", "GBX_Speeds", "GBX_Status", "VEH_ShiftRequest", "VEH_DriveState",
+            "TCU_SyncStatus")
 
 #: AUTOSAR E2E profile 1 counters run 0…14; 15 is reserved (invalid).
 E2E_COUNTER_MODULO = 15
@@ -80,6 +85,9 @@ class Codec:
     """
 
     def __init__(self, path: str | Path | None = None):
+        """``path``: a DBC file; default ``$DCTSIM_DBC`` if set (``dctsim --dbc``), else the embedded one."""
+        if path is None and os.environ.get("DCTSIM_DBC"):
+            path = os.environ["DCTSIM_DBC"]
         self.path = Path(path) if path is not None else DEFAULT_DBC
         try:
             self.db = cantools.database.load_file(str(self.path), strict=True)
@@ -89,6 +97,10 @@ class Codec:
             first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
             raise DbcError(f"{self.path}: not a usable DBC: {first}") from None
         self._by_name = {m.name: m for m in self.db.messages}
+        missing = [name for name in CONTRACT if name not in self._by_name]
+        if missing:
+            raise DbcError(f"{self.path}: lacks message {missing[0]}" + (f" (and {len(missing) - 1} more)"
+                                                                        if len(missing) > 1 else ""))
         self._signal_names = {m.name: frozenset(s.name for s in m.signals) for m in self.db.messages}
         # decoded payloads, by (frame ID, bytes): most frames repeat (commands, counters cycling 0…14)
         self._decoded: dict[tuple[int, bytes], Decoded] = {}

@@ -43,7 +43,7 @@ _SCHEMA = {
     "plausibility.position_max_mm": ("position_max_mm", 0, 40, False),
     "plausibility.max_speed_mm_s": ("max_speed_mm_s", 10, 100000, False),
     "plausibility.pressure_min_bar": ("pressure_min_bar", -5, 0, False),
-    "plausibility.pressure_max_bar": ("pressure_max_bar", 1, 200, False),
+    "plausibility.pressure_max_bar": ("pressure_max_bar", 1, 400, False),
     "plausibility.debounce": ("plausibility_debounce", 1, 100, True),
 }
 

@@ -152,8 +152,18 @@ def cmd_node(args) -> int:
 
 
 def cmd_bus(args) -> int:
+    import socket
+
     from scenarios.localbus import main as localbus_main
 
+    from dbc.bus import _loopback
+
+    if args.port and (_loopback(args.host) or args.allow_remote):  # a busy port: one line, before anything else
+        try:
+            with socket.socket(socket.AF_INET6 if ":" in args.host else socket.AF_INET) as probe:
+                probe.bind((args.host, args.port))
+        except OSError as exc:
+            raise UserError(f"--port {args.port}: cannot bind {args.host}:{args.port}: {exc.strerror or exc}") from None
     print("dctsim local bus on 127.0.0.1; attach with --bus (URL below), or from any python-can tool:",
           file=sys.stderr)
     print("  python -m can.logger -i dctsim -c URL -f run.blf      python -m can.viewer -i dctsim -c URL",
@@ -197,6 +207,10 @@ def cmd_run(args) -> int:
     from scenarios.runner import Runner
 
     sc = load_scenario(args.scenario)
+    from dbc import Codec
+    from scenarios.batch import build_nodes
+
+    build_nodes(sc, Codec())  # parameters and calibration checked here, before any process starts
     if args.log:
         suffix = "".join(Path(args.log).suffixes[-2:]).lower()
         known = {".asc", ".blf", ".csv", ".db", ".log", ".mf4", ".trc", ".txt"}
@@ -341,6 +355,8 @@ class _Parser(argparse.ArgumentParser):
 
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="dctsim", description="Virtual DCT synchroniser plant and TCU over CAN.")
+    parser.add_argument("--dbc", metavar="FILE", help="use this DBC instead of the embedded one (same message and "
+                                                      "signal names; also $DCTSIM_DBC, passed on to node processes)")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     def plant_options(p):
@@ -471,6 +487,11 @@ def main(argv=None) -> int:
     if getattr(args, "command", None) == "simulate" and args.clutch is None and args.params is None:
         args.clutch = "wet"
     try:
+        if args.dbc:
+            os.environ["DCTSIM_DBC"] = str(Path(args.dbc).resolve())
+            from dbc import Codec
+
+            Codec()  # a missing or malformed DBC: one line now, before anything runs
         return args.func(args)
     except (UserError, ParamError, CalibrationError, DbcError, ScenarioError, BusError, *_lazy_user_errors()) as exc:
         print(f"dctsim: error: {exc}", file=sys.stderr)

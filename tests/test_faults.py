@@ -129,3 +129,12 @@ def test_bad_expectations_are_named(tmp_path):
     path.write_text('[plant]\nclutch = "wet"\n[expect]\nfault_code = "Gremlins"\n')
     with pytest.raises(ScenarioError, match="expect.fault_code: 'Gremlins' is not one of None, EngagementTimeout"):
         load_scenario(path)
+
+
+def test_no_fault_is_detected_in_any_fault_free_shipped_scenario():
+    """The monitoring must not cry wolf: Table 3, the realistic cases and the sequences run clean."""
+    paths = shipped_scenarios("table3") + shipped_scenarios("realistic") + shipped_scenarios("sequences")
+    for path in paths:
+        _, (gbx, veh, tcu) = run_sequence(load_scenario(path))
+        assert tcu.tcu.fault_log == [] and gbx.vents == [], (path.name, tcu.tcu.fault_log, gbx.vents)
+        assert tcu.tcu.sleeve_status == "OK"
