@@ -166,6 +166,7 @@ class Tcu:
                 "EngagementTime": min(round(eng_ms, 2), 655.35), "FaultCode": int(self.active_fault),
                 "Strategy": self.strategy.code, "SleeveInputStatus": STATUS[self.sleeve_status],
                 "PressureInputStatus": STATUS[self.pressure_status], "RetryCount": min(ctl.retries, 15),
+                "ServedRequest": int(ctl.last_request),
                 "FaultOccurrences": min(sum(f["count"] for f in self.faults.values()), 255)}
 
     @property

@@ -62,6 +62,7 @@ class RequesterNode:
         self.completed_at = None  # of the previous step
         self.state = None  # latest TCU_SyncStatus.SyncState seen
         self.state_time = None
+        self.served = None  # TCU_SyncStatus.ServedRequest of that status
         self.records: list[dict] = []
         self.done = False
         self.timed_out = False
@@ -75,11 +76,15 @@ class RequesterNode:
     def on_frame(self, frame: Decoded, t: float) -> None:
         if frame.name == "TCU_SyncStatus":
             self.state = int(frame.signals["SyncState"])
+            self.served = int(frame.signals.get("ServedRequest", self.request))
             self.state_time = t
 
     def _complete(self, t: float) -> bool:
         step = self.steps[self.index]
-        if step.request != "none" and self.state_time is not None and self.state_time >= self.started_at:
+        # the TCU's state answers this request only once it says it serves it (a status sent just before the
+        # request reached the TCU still shows the previous request's end state)
+        if step.request != "none" and self.state_time is not None and self.state_time >= self.started_at \
+                and self.served == REQUESTS[step.request]:
             if self.state == (STATE_ENGAGED if step.request == "engage" else STATE_IDLE):
                 self.records[-1].update(outcome="engaged" if step.request == "engage" else "neutral", completed_s=t)
                 return True

@@ -143,6 +143,7 @@ class Runner:
         self.requests: list = []
         #: nodes the scenario kills (fault injection): their death is expected, not an error
         self.expected_kills = {f.node for f in scenario.faults if f.kind == "kill"}
+        self.as_run = scenario  # what the nodes get (set by run())
         self.killed: dict[str, int] = {}
         self.checks: list = []
         self.logged: dict[str, int] = {}  # node frames logged, per message
@@ -165,7 +166,8 @@ class Runner:
         if self.clock != "realtime":
             return sc
         steps = tuple(replace(step, at_s=step.at_s + PREROLL_S) for step in sc.steps)
-        return sc.with_(steps=steps, max_s=sc.max_s + PREROLL_S)
+        faults = tuple(replace(f, from_s=f.from_s + PREROLL_S, to_s=f.to_s + PREROLL_S) for f in sc.faults)
+        return sc.with_(steps=steps, faults=faults, max_s=sc.max_s + PREROLL_S)
 
     def _start_node(self, name: str, url: str) -> None:
         args = [sys.executable, "-m", "scenarios.cli", NODE_COMMAND[name], "--scenario", str(self.scenario_file),
@@ -282,6 +284,9 @@ class Runner:
             if node is not None:
                 sig = self.codec.decode(msg.arbitration_id, bytes(msg.data)).signals
                 self.acks[node] = (int(sig["TickCounter"]), bool(sig["Ready"]), bool(sig["Done"]))
+                if sig["Ready"] and self.clock == "lockstep":
+                    continue  # a node's Ready announce (every 0.2 s until it sees the first tick) can cross
+                    # the start: part of the handshake, never logged, so lockstep logs stay deterministic
             self._log(msg, sim_time)
 
     # -- the run ---------------------------------------------------------------------------------------
@@ -300,7 +305,8 @@ class Runner:
             self.log_path.parent.mkdir(parents=True, exist_ok=True)
             # the nodes read the scenario as run (in-memory changes included) from the output directory
             self.scenario_file = self.out / "scenario.toml"
-            write_atomic(self.scenario_file, dump_scenario(self._as_run()))
+            self.as_run = self._as_run()
+            write_atomic(self.scenario_file, dump_scenario(self.as_run))
             self.writer = can.Logger(str(self.log_path))
             for name in self.live:
                 self._start_node(name, url)
@@ -454,7 +460,8 @@ class Runner:
                 start_wall = summ.get("clock", {}).get("start_wall_s")
                 if start_wall is not None and tcu_start is not None:
                     offsets[name] = start_wall - tcu_start
-            self.checks = [c.to_json() for c in check(self.scenario.expect, self.scenario.faults, summaries,
+            # the faults as the nodes ran them (real time: shifted by the pre-roll)
+            self.checks = [c.to_json() for c in check(self.scenario.expect, self.as_run.faults, summaries,
                                                         self.codec, offsets)]
         return nodes, engagements
 
