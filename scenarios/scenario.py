@@ -32,13 +32,13 @@ Every field is checked on load; a mistake raises :class:`ScenarioError` naming t
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
 
 from ecu.strategies import STRATEGIES
 from scenarios.faults import KINDS as FAULT_KINDS
+from scenarios.files_io import read_toml
 from scenarios.faults import Expect, Fault
 from scenarios.requester import Step
 
@@ -250,14 +250,7 @@ def _expect(doc, path) -> Expect | None:
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario file. Relative ``params``/``calibration`` paths are relative to it."""
     path = Path(path)
-    try:
-        doc = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ScenarioError(f"{path}: scenario file not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ScenarioError(f"{path}: cannot read: {exc}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{path}: TOML syntax error: {exc}") from None
+    doc = read_toml(path, ScenarioError, "scenario")
     _known(doc, {"name", "description", "plant", "ecu", "run", "sequence", "fault", "expect"}, path, "")
     plant, ecu, run = (_section(doc, k, path) for k in ("plant", "ecu", "run"))
     _known(plant, {"clutch", "shift", "alignment", "params", "set"}, path, "plant")

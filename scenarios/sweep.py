@@ -43,7 +43,6 @@ import math
 import os
 import sys
 import time
-import tomllib
 from concurrent.futures import FIRST_COMPLETED, Executor, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -51,7 +50,7 @@ from pathlib import Path
 import numpy as np
 
 from ecu.strategies import STRATEGIES
-from scenarios.files_io import write_atomic
+from scenarios.files_io import read_toml, write_atomic
 
 CATEGORICAL = {"clutch": ("wet", "dry"), "shift": ("up", "down"), "strategy": STRATEGIES}
 DISTRIBUTIONS = ("uniform", "normal", "lognormal", "choice")
@@ -184,14 +183,7 @@ def _random_axis(path, where, axis, raw):
 
 def load_spec(path: str | Path) -> Spec:
     path = Path(path)
-    try:
-        doc = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise SweepError(f"{path}: sweep file not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise SweepError(f"{path}: cannot read: {exc}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise SweepError(f"{path}: TOML syntax error: {exc}") from None
+    doc = read_toml(path, SweepError, "sweep")
     for key in doc:
         if key not in ("sweep", "base", "grid", "random"):
             _fail(path, key, "unknown section (sweep, base, grid, random)")
