@@ -14,6 +14,7 @@ Every fault is logged with its time, counted, and shown in TCU_SyncStatus.FaultC
 from __future__ import annotations
 
 from dbc import Codec, Decoded
+from dbc.codec import E2E_COUNTER_MODULO
 from ecu.calibration import Calibration
 from ecu.com import STATUS, ComLayer
 from ecu.controller import Command, SyncController
@@ -55,8 +56,11 @@ class Tcu:
         self._ticks_per_slow = max(1, cal.slow_period_ms // cal.fast_period_ms)
         self._sleeve_implausible = _Debounce(cal.plausibility_debounce)
         self._pressure_implausible = _Debounce(cal.plausibility_debounce)
-        self._last_plausible: tuple[float, float] | None = None  # (t, x mm) of the last plausible sample
-        self._seen_sample: float | None = None
+        self._last_plausible: float | None = None  # mm, the last plausible sleeve sample
+        self._sample_plausible = True
+        self._cycles_since_plausible = 0
+        self._last_counter: int | None = None
+        self._sleeve_cycle_s = codec.cycle_time_s("GBX_SleevePosition")
         self._seen_pressure: float | None = None
         self.sleeve_status = "INIT"
         self.pressure_status = "INIT"
@@ -66,7 +70,27 @@ class Tcu:
         self._active: set[FaultCode] = set()
 
     def receive(self, frame: Decoded, t: float) -> None:
-        self.com.receive(frame, t)
+        if self.com.receive(frame, t) and frame.name == "GBX_SleevePosition":
+            self._judge_sleeve(frame)
+
+    def _judge_sleeve(self, frame: Decoded) -> None:
+        """Plausibility of one accepted sleeve sample: in range, and no farther from the last plausible sample
+        than the sleeve can move in the time between them — counted in sensor cycles from the alive counter,
+        so that frames bunched or spread by the bus do not look like jumps."""
+        cal = self.cal
+        x = frame.signals["SleevePosition"]
+        if self._last_counter is not None and frame.counter is not None:
+            self._cycles_since_plausible += (frame.counter - self._last_counter) % E2E_COUNTER_MODULO
+        self._last_counter = frame.counter
+        bad = not cal.position_min_mm <= x <= cal.position_max_mm
+        if not bad and self._last_plausible is not None:
+            elapsed = max(1, self._cycles_since_plausible) * self._sleeve_cycle_s
+            bad = abs(x - self._last_plausible) / elapsed > cal.max_speed_mm_s
+        self._sleeve_implausible.sample(bad)
+        self._sample_plausible = not bad
+        if not bad:
+            self._last_plausible = x
+            self._cycles_since_plausible = 0
 
     # -- input monitoring ---------------------------------------------------------------------------
     def _sleeve_position(self, t: float) -> float | None:
@@ -75,24 +99,13 @@ class Tcu:
         if status != "OK":
             self.sleeve_status = status
             return None
-        cal = self.cal
-        x = self.com.value("GBX_SleevePosition", "SleevePosition")
-        arrived = self.com.inputs["GBX_SleevePosition"].last_valid_s
-        if arrived != self._seen_sample:  # judge each new sample once
-            self._seen_sample = arrived
-            bad = not cal.position_min_mm <= x <= cal.position_max_mm
-            if not bad and self._last_plausible is not None:
-                t0, x0 = self._last_plausible
-                bad = arrived > t0 and abs(x - x0) / (arrived - t0) > cal.max_speed_mm_s
-            self._sleeve_implausible.sample(bad)
-            if not bad:
-                self._last_plausible = (arrived, x)
         if self._sleeve_implausible.active:
             self.sleeve_status = "IMPLAUSIBLE"
             return None
         self.sleeve_status = "OK"
         # while an implausible sample is being debounced, control with the last plausible one
-        return x if self._last_plausible is None or self._last_plausible[0] == arrived else self._last_plausible[1]
+        return self.com.value("GBX_SleevePosition", "SleevePosition") if self._sample_plausible \
+            else self._last_plausible
 
     def _monitor(self, t: float) -> None:
         cal = self.cal

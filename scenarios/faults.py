@@ -186,7 +186,7 @@ def _label_to_name(codec: Codec, message: str, signal: str, label: str, enum) ->
 def check(expect: Expect | None, faults: tuple[Fault, ...], summaries: dict, codec: Codec,
           clock_offsets: dict | None = None) -> list[Check]:
     """The expectations of a fault scenario against the node summaries (GBX, TCU, VEH; a killed node has none).
-    Times are mapped onto the TCU's clock by ``clock_offsets`` (node → its start minus the TCU's, s)."""
+    Times are mapped onto one clock by ``clock_offsets`` (node → its start minus the reference node's, s)."""
     from ecu.states import FaultCode, SyncState
 
     if expect is None:
@@ -214,7 +214,8 @@ def check(expect: Expect | None, faults: tuple[Fault, ...], summaries: dict, cod
         got = (tcu or {}).get("sync_state")
         checks.append(Check(f"TCU ends in {expect.final_state}", got == want, f"ends in {got}"))
     if expect.vented_within_ms is not None:
-        vents = [v for v in (gbx or {}).get("vents", []) if v.get("vented_s") is not None]
+        vents = [v for v in (gbx or {}).get("vents", []) if v.get("vented_s") is not None
+                 and v["t"] + offsets.get("GBX", 0.0) >= start - 1e-9]  # a vent before the fault is not its answer
         if not vents:
             checks.append(Check(f"plant vents within {expect.vented_within_ms:g} ms", False, "did not vent"))
         else:

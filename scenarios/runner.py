@@ -454,12 +454,14 @@ class Runner:
                                                                    offset)]
         self.requests = self._veh_summary(summaries).get("steps", [])
         if self.scenario.expect is not None:
-            tcu_start = summaries.get("TCU", {}).get("clock", {}).get("start_wall_s")
+            # real time: node clocks related by their start times, on the TCU's (the GBX's if it was killed)
+            ref = next((summaries[n] for n in ("TCU", "GBX", "VEH") if n in summaries), {})
+            ref_start = ref.get("clock", {}).get("start_wall_s")
             offsets = {}
             for name, summ in summaries.items():
                 start_wall = summ.get("clock", {}).get("start_wall_s")
-                if start_wall is not None and tcu_start is not None:
-                    offsets[name] = start_wall - tcu_start
+                if start_wall is not None and ref_start is not None:
+                    offsets[name] = start_wall - ref_start
             # the faults as the nodes ran them (real time: shifted by the pre-roll)
             self.checks = [c.to_json() for c in check(self.scenario.expect, self.as_run.faults, summaries,
                                                         self.codec, offsets)]
