@@ -281,7 +281,7 @@ def test_sigkill_of_the_runner_leaves_a_readable_log_missing_at_most_one_second(
     sc_path = tmp_path / "long.toml"
     sc_path.write_text(dump_scenario(sc))
     log = tmp_path / f"bus{suffix}"
-    proc = subprocess.Popen([sys.executable, "-m", "scenarios.cli", "run", str(sc_path), "--clock", "realtime",
+    proc = subprocess.Popen([sys.executable, "-m", "scenarios.cli", "run", str(sc_path), "--clock", "lockstep",
                              "--out", str(tmp_path / "out"), "--log", str(log)],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     children, seen, stop = [], [], threading.Event()
