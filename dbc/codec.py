@@ -104,6 +104,7 @@ class Codec:
         self._signal_names = {m.name: frozenset(s.name for s in m.signals) for m in self.db.messages}
         # decoded payloads, by (frame ID, bytes): most frames repeat (commands, counters cycling 0…14)
         self._decoded: dict[tuple[int, bytes], Decoded] = {}
+        self._encoded: dict[tuple, bytes] = {}
         self._by_id = {m.frame_id: m for m in self.db.messages}
         self._data_id = {}
         self._limits = {}
@@ -161,6 +162,12 @@ class Codec:
         ``unchecked`` skips the range check (fault injection: a value outside the DBC range, still within
         what the signal's bits hold).
         """
+        # command and status frames repeat (a held command, a counter cycling 0…14): look them up
+        key = None if saturate or unchecked else (name, counter, *signals.items())
+        if key is not None:
+            hit = self._encoded.get(key)
+            if hit is not None:
+                return hit
         msg = self.message(name)
         values = dict(signals)
         protected = name in self._data_id
@@ -190,7 +197,12 @@ class Codec:
         data = bytearray(msg.encode(values, strict=False))
         if protected:
             p01.e2e_p01_protect(data, self._data_id[name], increment_counter=False)
-        return bytes(data)
+        data = bytes(data)
+        if key is not None:
+            if len(self._encoded) > 4096:
+                self._encoded.clear()
+            self._encoded[key] = data
+        return data
 
     def decode(self, frame_id: int, data: bytes) -> Decoded | None:
         """Unpack a payload. Returns None for a frame ID the DBC does not know.

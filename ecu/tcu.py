@@ -53,6 +53,7 @@ class Tcu:
                             e2e_error_debounce=cal.e2e_error_debounce, e2e_ok_debounce=cal.e2e_ok_debounce)
         self.command = Command()
         self._fast_tick = 0
+        self._sent: tuple | None = None  # (SyncState, FaultCode) of the last status sent
         self._ticks_per_slow = max(1, cal.slow_period_ms // cal.fast_period_ms)
         self._sleeve_implausible = _Debounce(cal.plausibility_debounce)
         self._pressure_implausible = _Debounce(cal.plausibility_debounce)
@@ -160,8 +161,12 @@ class Tcu:
         out.append(("TCU_SyncCmd", {"ActiveSolenoid": int(self.command.active),
                                     "IdleSolenoid": int(self.command.idle),
                                     "ExcitationEngage": int(self.command.excitation)}))
-        if self._fast_tick % self._ticks_per_slow == 0:
+        # cyclic in the slow task, and at once when the state or the fault changes (production "cyclic and
+        # on change"): the requester hears of Engaged / Failed within the tick, not up to 10 ms later
+        now = (ctl.state, self.active_fault)
+        if self._fast_tick % self._ticks_per_slow == 0 or now != self._sent:
             out.append(("TCU_SyncStatus", self.status_signals()))
+            self._sent = now
         self._fast_tick += 1
         return out
 

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from plant import dynamics as dyn
+from plant._jit import direct
 from plant.params import PlantParams
 
 RPM = 60.0 / (2.0 * math.pi)
@@ -90,6 +91,7 @@ class Plant:
         self._rows = 0
         self._steps = 0
         self._active = self._idle = self._excite = 0.0
+        self._advance = None
         if trace:
             dyn._record(self.S, self.M, self._trace, 0)
             self._rows = 1
@@ -138,8 +140,11 @@ class Plant:
                 grown = np.zeros((max(need, 2 * self._trace.shape[0]), dyn.N_TRACE))
                 grown[: self._rows] = self._trace[: self._rows]
                 self._trace = grown
-        self._rows = dyn.advance(self.S, self.M, self.E, self.params, self._active, self._idle, self._excite,
-                                 n, self.dt, self._trace, self._rows, self._trace_every)
+        args = (self.S, self.M, self.E, self.params, self._active, self._idle, self._excite, n, self.dt,
+                self._trace, self._rows, self._trace_every)
+        if self._advance is None:  # resolved once: every later call has the same argument types
+            self._advance = direct(dyn.advance, *args)
+        self._rows = self._advance(*args)
         self._steps += n
         if self.M[dyn.EPISODES] > len(self._episodes):  # an episode ended: keep its events, aim the next
             self._episodes.append(self._events(dyn.N_EVENTS))

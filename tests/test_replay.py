@@ -142,11 +142,18 @@ def test_replay_cli_json_and_exit_codes(tmp_path, recordings):
     bad = _cli("replay", str(log), "--drive", "GBX", "VEH", "--compare", "--cal", "position.hub_zone_mm=6.2",
                "--out", str(tmp_path / "b"))
     assert bad.returncode == 1 and "DIVERGED: first TCU_SyncCmd.ActiveSolenoid at 80.0 ms" in bad.stdout
-    loose = _cli("replay", str(log), "--drive", "GBX", "VEH", "--compare", "--cal", "position.hub_zone_mm=6.2",
-                 "--tolerance", "ActiveSolenoid=1", "--tolerance", "IdleSolenoid=1", "--tolerance", "CRC=255",
-                 "--tolerance", "SyncState=15", "--tolerance", "OverrideCount=15", "--tolerance",
-                 "EngagementTime=1000", "--out", str(tmp_path / "c"))
-    assert loose.returncode == 0, loose.stdout
+    # a slightly weaker pump, plant live against the recorded commands: physical signals move a little;
+    # with tolerances above the errors the strict run reports, the same replay passes
+    strict = _cli("replay", str(log), "--drive", "TCU", "VEH", "--compare", "--set", "hydraulics.supply_bar=17.0",
+                  "--json", "--out", str(tmp_path / "c"))
+    assert strict.returncode == 1, strict.stderr
+    report = json.loads(strict.stdout)["comparison"]
+    diverged = {k: r["max_error"] for k, r in report["signals"].items() if r["first_divergence_s"] is not None}
+    assert "GBX_Pressures.Cylinder1Pressure" in diverged and not report["missing_frames"]
+    ok2 = _cli("replay", str(log), "--drive", "TCU", "VEH", "--compare", "--set", "hydraulics.supply_bar=17.0",
+               *[x for k, v in diverged.items() for x in ("--tolerance", f"{k}={v * 1.1 + 1e-6}")],
+               "--out", str(tmp_path / "d"))
+    assert ok2.returncode == 0, ok2.stdout
 
 
 @pytest.mark.parametrize("make, args, needle", [

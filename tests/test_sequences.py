@@ -57,7 +57,8 @@ def test_vehicle_side_change_reverses_the_slip_for_the_down_shift_preparation():
     assert changes and changes[-1][1:] == [2400.0, 5]
     assert gbx.plant.hub_speed == pytest.approx(2400 * 2 * 3.141592653589793 / 60, rel=1e-9)
     # durations count from each Engage request, not from t = 0
-    assert second.duration_ms < 150 and second.phases["cone_contact"] > 0
+    requested_ms = [r["requested_s"] for r in veh.summary()["steps"] if r["request"] == "engage"][1] * 1e3
+    assert 0 < second.phases["cone_contact"] < second.duration_ms < requested_ms / 2
 
 
 def test_given_alignment_applies_to_its_engagement_only():
