@@ -37,7 +37,6 @@ from __future__ import annotations
 import csv
 import hashlib
 import io
-import itertools
 import json
 import math
 import os
@@ -629,8 +628,3 @@ def _write_parquet(result: SweepResult, path: Path) -> Path:
     pq.write_table(table, tmp)
     os.replace(tmp, path)
     return path
-
-
-def grid_product(spec: Spec):
-    """All grid points in row order (for plots and tests)."""
-    return list(itertools.product(*(values for _, values in spec.grid)))
