@@ -320,12 +320,14 @@ def cmd_sweep(args) -> int:
     out = Path(args.out or Path("dctsim-out") / f"sweep-{spec.name}")
     if args.workers is not None and args.workers < 1:
         raise UserError(f"--workers {args.workers}: must be ≥ 1")
-    if not args.quiet:
-        where = f"Dask scheduler {args.scheduler}" if args.scheduler else f"{args.workers or os.cpu_count()} local workers"
-        print(f"[sweep] {spec.name}: {spec.rows} engagements on {where} → {out}", file=sys.stderr, flush=True)
+    def started(workers):
+        if not args.quiet:
+            where = f"Dask scheduler {args.scheduler} ({workers} workers)" if args.scheduler else f"{workers} local workers"
+            print(f"[sweep] {spec.name}: {spec.rows} engagements on {where} → {out}", file=sys.stderr, flush=True)
+
     try:
         result = run_sweep(spec, out, workers=args.workers, scheduler=args.scheduler, allow_remote=args.allow_remote,
-                           progress=not args.quiet, fresh=args.fresh, plots=not args.no_plots)
+                           progress=not args.quiet, fresh=args.fresh, plots=not args.no_plots, on_start=started)
     except KeyboardInterrupt:
         kept = max(0, sum(1 for _ in open(out / PARTIAL, encoding="utf-8")) - 1) if (out / PARTIAL).exists() else 0
         print(f"dctsim sweep: interrupted; {kept} finished engagements kept in {out / PARTIAL}; run the same "

@@ -545,29 +545,34 @@ def make_executor(workers: int | None, scheduler: str | None, allow_remote: bool
 
 def run_sweep(spec: Spec, out: str | Path, *, workers: int | None = None, scheduler: str | None = None,
               allow_remote: bool = False, executor: Executor | None = None, progress: bool = True,
-              fresh: bool = False, plots: bool = True, chunk: int | None = None) -> SweepResult:
-    """Run every row not yet in ``OUT/rows.partial.csv`` (resume), then write the table, summary and plots."""
+              fresh: bool = False, plots: bool = True, chunk: int | None = None, on_start=None) -> SweepResult:
+    """Run every row not yet in ``OUT/rows.partial.csv`` (resume), then write the table, summary and plots.
+    Nothing is written before the executor is up (a scheduler that cannot be reached leaves no files);
+    ``on_start(workers)`` is called then."""
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     partial, meta = out / PARTIAL, out / "sweep.meta.json"
     fingerprint = spec.fingerprint()
     done: dict[int, dict] = {}
-    if partial.exists() and not fresh:
+    resume = partial.exists() and not fresh
+    if resume:
         old = json.loads(meta.read_text()) if meta.exists() else {}
         if old.get("fingerprint") != fingerprint:
             raise SweepError(f"{partial}: rows of a different sweep (the file changed); use --fresh to start over")
         done = {r["index"]: r for r in read_rows(partial) if r["index"] < spec.rows}
-    else:
-        write_atomic(meta, json.dumps({"name": spec.name, "fingerprint": fingerprint, "rows": spec.rows}))
-        write_atomic(partial, rows_csv(spec, []))
     todo = [i for i in range(spec.rows) if i not in done]
-    start = time.perf_counter()
     close = None
     n_workers = 1
     if executor is None and todo:
         executor, close, n_workers = make_executor(workers, scheduler, allow_remote)
+    if on_start is not None:
+        on_start(n_workers)
+    start = time.perf_counter()
     bar = Progress(spec.rows, len(done), enabled=progress)
     try:
+        out.mkdir(parents=True, exist_ok=True)
+        if not resume:
+            write_atomic(meta, json.dumps({"name": spec.name, "fingerprint": fingerprint, "rows": spec.rows}))
+            write_atomic(partial, rows_csv(spec, []))
         if todo:
             size = chunk or max(1, min(64, len(todo) // (n_workers * 8) or 1))
             with open(partial, "a", encoding="utf-8") as sink:

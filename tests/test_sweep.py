@@ -158,3 +158,20 @@ def test_parquet_table_matches_the_csv_when_pyarrow_is_installed(tmp_path):
     result = run_sweep(_spec(tmp_path), tmp_path / "pq", workers=1, progress=False, plots=False)
     table = pq.read_table(tmp_path / "pq" / "results.parquet").to_pylist()
     assert table == result.rows == read_rows(tmp_path / "pq" / "results.csv")
+
+
+def test_an_unreachable_scheduler_is_one_line_and_leaves_no_files(tmp_path):
+    pytest.importorskip("dask.distributed")
+    import socket
+
+    with socket.socket() as s:  # a loopback port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    path = tmp_path / "s.toml"
+    path.write_text(SMALL)
+    res = subprocess.run([sys.executable, "-m", "scenarios.cli", "sweep", str(path), "--scheduler",
+                          f"tcp://127.0.0.1:{port}", "--out", str(tmp_path / "o")],
+                         capture_output=True, text=True, timeout=120)
+    lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
+    assert res.returncode == 2 and len(lines) == 1 and f"127.0.0.1:{port}" in lines[0], res.stderr
+    assert not (tmp_path / "o").exists()
