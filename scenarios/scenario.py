@@ -110,6 +110,10 @@ def _known(table: dict, keys: set, path, where):
             _fail(path, f"{where}.{key}" if where else key, f"unknown field (known: {', '.join(sorted(keys))})")
 
 
+def _nonneg(value):
+    return None if value >= 0 else "must be ≥ 0"
+
+
 def _one_of(options):
     return lambda v: None if v in options else f"{v!r} is not one of {', '.join(options)}"
 
@@ -135,16 +139,15 @@ def _steps(doc, path) -> tuple[Step, ...]:
             _fail(path, f"{where}.request", f"missing ({', '.join(STEP_REQUESTS)})")
         request = _take(item, "request", str, path, where, check=_one_of(STEP_REQUESTS))
         gear = _take(item, "gear", int, path, where, 4, lambda v: None if 1 <= v <= 7 else "must be 1…7")
-        nonneg = lambda v: None if v >= 0 else "must be ≥ 0"  # noqa: E731
-        at_ms = _take(item, "at_ms", float, path, where, 0.0, nonneg)
-        after_ms = _take(item, "after_ms", float, path, where, 0.0, nonneg)
+        at_ms = _take(item, "at_ms", float, path, where, 0.0, _nonneg)
+        after_ms = _take(item, "after_ms", float, path, where, 0.0, _nonneg)
         alignment = _take(item, "alignment", float, path, where, None,
                           lambda v: None if 0 <= v < 1 else f"{v} is outside [0, 1) (θ_H/δ)")
         if alignment is not None and request != "engage":
             _fail(path, f"{where}.alignment", "only an engage step has an alignment")
         output_rpm = _take(item, "output_rpm", float, path, where, None,
                            lambda v: None if 0 <= v <= 16000 else "must be in [0, 16000] rpm")
-        ramp_ms = _take(item, "ramp_ms", float, path, where, 0.0, nonneg)
+        ramp_ms = _take(item, "ramp_ms", float, path, where, 0.0, _nonneg)
         if ramp_ms and output_rpm is None:
             _fail(path, f"{where}.ramp_ms", "needs output_rpm (the speed to ramp to)")
         engaged_gear = _take(item, "engaged_gear", int, path, where, None,
@@ -182,9 +185,8 @@ def _faults(doc, path) -> tuple[Fault, ...]:
         if "kind" not in item:
             _fail(path, f"{where}.kind", f"missing ({', '.join(FAULT_KINDS)})")
         kind = _take(item, "kind", str, path, where, check=_one_of(FAULT_KINDS))
-        nonneg = lambda v: None if v >= 0 else "must be ≥ 0"  # noqa: E731
-        from_s = _take(item, "from_ms", float, path, where, 0.0, nonneg) * 1e-3
-        to_s = _take(item, "to_ms", float, path, where, float("inf"), nonneg) * 1e-3
+        from_s = _take(item, "from_ms", float, path, where, 0.0, _nonneg) * 1e-3
+        to_s = _take(item, "to_ms", float, path, where, float("inf"), _nonneg) * 1e-3
         if to_s <= from_s:
             _fail(path, f"{where}.to_ms", "must be after from_ms")
         node = message = signal = value = None
@@ -224,7 +226,7 @@ def _faults(doc, path) -> tuple[Fault, ...]:
         if kind == "corrupt" and not 0 <= byte < codec.message(message).length:
             _fail(path, f"{where}.byte", f"must be 0…{codec.message(message).length - 1}")
         out.append(Fault(kind, message, node, from_s, to_s,
-                         _take(item, "delay_ms", float, path, where, 0.0, nonneg) * 1e-3, byte, signal, value,
+                         _take(item, "delay_ms", float, path, where, 0.0, _nonneg) * 1e-3, byte, signal, value,
                          _take(item, "skip", int, path, where, 3, lambda v: None if 1 <= v <= 13 else "must be 1…13")))
     return tuple(out)
 
@@ -241,9 +243,8 @@ def _expect(doc, path) -> Expect | None:
                        _one_of(tuple(codec.choices("TCU_SyncStatus", "FaultCode").values())))
     final_state = _take(raw, "final_state", str, path, "expect", None,
                         _one_of(tuple(codec.choices("TCU_SyncStatus", "SyncState").values())))
-    nonneg = lambda v: None if v >= 0 else "must be ≥ 0"  # noqa: E731
-    return Expect(fault_code, _take(raw, "detected_within_ms", float, path, "expect", None, nonneg), final_state,
-                  _take(raw, "vented_within_ms", float, path, "expect", None, nonneg),
+    return Expect(fault_code, _take(raw, "detected_within_ms", float, path, "expect", None, _nonneg), final_state,
+                  _take(raw, "vented_within_ms", float, path, "expect", None, _nonneg),
                   _take(raw, "engaged", bool, path, "expect", None))
 
 
