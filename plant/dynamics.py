@@ -60,7 +60,8 @@ PHASE = 4
 STEP_COUNT = 5
 EPISODES = 6  # engagement episodes ended so far (sleeve withdrawn behind the cone, model-notes §1.9.4)
 TAKE_ALIGNMENT = 7  # 1: set ψ from INITIAL_OFFSET at the next X_C crossing; 0: keep the physical ψ
-N_MODES = 8
+TOOL_STEPPED = 8  # 1 while the tool's inertia step ΔI is switched in (eq. 13)
+N_MODES = 9
 
 RING_FREE, RING_BLOCKING, RING_UNBLOCKING, RING_PASSED = 0, 1, 2, 3
 
@@ -122,11 +123,11 @@ def _phase(S, M, E, p):
 
 
 @jit
-def step(S, M, E, p, active, idle, excite, dt, decay):
+def step(S, M, E, p, active, idle, excite, dt, decay_on, decay_off):
     """Advance the plant by one step ``dt`` (s) with the actuator command held.
 
     ``active``/``idle``: solenoid commands (0/1); ``excite``: excitation tool inertia switched in;
-    ``decay`` = e^(−dt/τ) for the solenoids.
+    ``decay_on``/``decay_off`` = e^(−dt/τ), e^(−dt/τ_off) for the solenoids.
     """
     t = S[TIME]
     x = S[POSITION]
@@ -268,14 +269,19 @@ def step(S, M, E, p, active, idle, excite, dt, decay):
         psi += p.chamfer_pitch
     S[OFFSET] = psi
     if fitted:
-        i_tool = tool_inertia(excite > 0.5, p.tool_inertia_initial, p.tool_inertia_final)
-        # eq. (13) step: θ̇_C continuous (no impulse), model-notes §1.8
+        stepped = 1 if excite > 0.5 else 0
+        if stepped == 1 and M[TOOL_STEPPED] == 0 and p.tool_step_momentum > 0.5:
+            # eq. (13) step, momentum variant: ΔI joins from rest relative to the hub, I_C0·θ̇ = I_C·θ̇⁺
+            S[TOOL_SPEED] *= p.tool_inertia_initial / p.tool_inertia_final
+        M[TOOL_STEPPED] = stepped
+        i_tool = tool_inertia(stepped == 1, p.tool_inertia_initial, p.tool_inertia_final)
+        # eq. (13) step, velocity variant (default): θ̇_C continuous (no impulse), model-notes §1.8
         S[TOOL_SPEED] += dt * (-t_spring / i_tool)
         S[TOOL_DEFLECTION] += dt * (S[TOOL_SPEED] - s_new)
 
     # ---- hydraulics, eqs. (9)–(11)
-    S[PS_ACTIVE] = solenoid_pressure(S[PS_ACTIVE], active > 0.5, p.supply_pressure, p.exhaust_pressure, decay)
-    S[PS_IDLE] = solenoid_pressure(S[PS_IDLE], idle > 0.5, p.supply_pressure, p.exhaust_pressure, decay)
+    S[PS_ACTIVE] = solenoid_pressure(S[PS_ACTIVE], active > 0.5, p.supply_pressure, p.exhaust_pressure, decay_on, decay_off)
+    S[PS_IDLE] = solenoid_pressure(S[PS_IDLE], idle > 0.5, p.supply_pressure, p.exhaust_pressure, decay_on, decay_off)
     volume_active = p.dead_volume + p.piston_area * (p.full_travel + x_new)
     volume_idle = p.dead_volume + p.piston_area * (p.full_travel - x_new)
     S[P_ACTIVE] = cylinder_pressure_step(S[P_ACTIVE], S[PS_ACTIVE], p.piston_area * v_new, volume_active,
@@ -352,9 +358,10 @@ def _record(S, M, trace, row):
 def advance(S, M, E, p, active, idle, excite, n_steps, dt, trace, row, trace_every):
     """Take ``n_steps`` steps of ``dt`` with the command held; record every ``trace_every``-th step
     into ``trace`` from ``row`` on (if ``trace_every`` > 0). Returns the next free trace row."""
-    decay = math.exp(-dt / p.solenoid_tau)
+    decay_on = math.exp(-dt / p.solenoid_tau)
+    decay_off = math.exp(-dt / p.solenoid_release_tau) if p.solenoid_release_tau > 0.0 else 0.0
     for _ in range(n_steps):
-        step(S, M, E, p, active, idle, excite, dt, decay)
+        step(S, M, E, p, active, idle, excite, dt, decay_on, decay_off)
         M[STEP_COUNT] += 1
         if trace_every > 0 and M[STEP_COUNT] % trace_every == 0 and row < trace.shape[0]:
             _record(S, M, trace, row)

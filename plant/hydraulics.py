@@ -26,15 +26,17 @@ def signed_sqrt_slope(dp, regularisation):
 
 
 @jit
-def solenoid_pressure(pressure, energised, supply, exhaust, decay):
+def solenoid_pressure(pressure, energised, supply, exhaust, decay_on, decay_off):
     """Solenoid output pressure after one step, Pa — eq. (9), switching on *and* off.
 
     First-order lag towards P_IN (energised) or P_EX (idle): P ← P_target + (P − P_target)·e^(−Δt/τ),
-    ``decay`` = e^(−Δt/τ). From P_EX this is eq. (9)'s P_IN(1 − e^(−t/τ)) exactly; the release
-    line the seed omits is the same lag towards P_EX (model-notes §1.6).
+    ``decay_on`` = e^(−Δt/τ), ``decay_off`` = e^(−Δt/τ_off). From P_EX this is eq. (9)'s
+    P_IN(1 − e^(−t/τ)) exactly; eq. (9)'s idle line P_S = P_EX is the limit τ_off → 0 (decay_off = 0),
+    a lag towards P_EX the resolution of model-notes §1.6.
     """
-    target = supply if energised else exhaust
-    return target + (pressure - target) * decay
+    if energised:
+        return supply + (pressure - supply) * decay_on
+    return exhaust + (pressure - exhaust) * decay_off
 
 
 @jit

@@ -81,7 +81,9 @@ SCHEMA: tuple[Field, ...] = (
     # hydraulics, eqs. (9)-(11)
     Field("hydraulics.supply_bar", "supply_pressure", BAR, 1, 200, doc="P_IN [CALIB]"),
     Field("hydraulics.exhaust_bar", "exhaust_pressure", BAR, -0.5, 5, doc="P_EX, gauge [EST]"),
-    Field("hydraulics.solenoid_time_constant_ms", "solenoid_tau", 1e-3, 0.05, 100, doc="τ [EST]"),
+    Field("hydraulics.solenoid_time_constant_ms", "solenoid_tau", 1e-3, 0.05, 100, doc="τ, switching on [EST]"),
+    Field("hydraulics.solenoid_release_time_constant_ms", "solenoid_release_tau", 1e-3, 0.0, 100,
+          doc="τ_off, switching off; 0 = eq. (9)'s instantaneous P_EX [EST]"),
     Field("hydraulics.orifice_active_mm", "orifice_active", 1e-3, 0.1, 20, doc="D_CV1 [CALIB]"),
     Field("hydraulics.orifice_idle_mm", "orifice_idle", 1e-3, 0.1, 20, doc="D_CV2 [CALIB]"),
     Field("hydraulics.bore_mm", "bore", 1e-3, 2, 200, doc="D_S; A_S = πD_S²/4 [CALIB]"),
@@ -107,6 +109,8 @@ SCHEMA: tuple[Field, ...] = (
     Field("excitation.inertia_final_kg_m2", "tool_inertia_final", 1, 1e-7, 10.0, doc="I_C0+ΔI [SEED Table 1]"),
     Field("excitation.reduction_ratio", "tool_ratio", 1, 0.05, 20, doc="γ of the tool's gear pair [EST]"),
     Field("excitation.pinion_inertia_kg_m2", "tool_pinion_inertia", 1, 0.0, 1.0, doc="I_P [EST]"),
+    Field("excitation.step_continuity", "tool_step_momentum", 1, 0, 1, "choice", ("velocity", "momentum"),
+          doc="eq. (13) step: θ̇_C continuous, or ΔI joins at rest relative to the hub (momentum) [EST]"),
     # numerics
     Field("numerics.step_us", "step", 1e-6, 0.05, 100, doc="plant integration step"),
     Field("numerics.trace_interval_us", "trace_interval", 1e-6, 1, 10000, doc="trace sampling"),

@@ -71,6 +71,38 @@ def test_solenoid_follows_eq9_on_and_off(dry):
     assert plant.S[dyn.PS_ACTIVE] == pytest.approx(p_off * math.exp(-0.006 / tau), rel=1e-9)
 
 
+@pytest.mark.parametrize("release_ms", [3.0, 0.0])
+def test_solenoid_release_time_constant(release_ms):
+    """τ_off sets the release lag alone; 0 is eq. (9)'s idle line taken literally: P_S = P_EX at once."""
+    p = load_params(clutch="dry", overrides=[f"hydraulics.solenoid_release_time_constant_ms={release_ms}"])
+    plant = Plant(p, "up", 0.25)
+    plant.command(active=True)
+    plant.advance_to(0.004)
+    assert plant.S[dyn.PS_ACTIVE] == pytest.approx(p.supply_pressure * (1 - math.exp(-0.004 / p.solenoid_tau)), rel=1e-9)
+    plant.command(active=False)
+    p_off = plant.S[dyn.PS_ACTIVE]
+    plant.advance_to(0.005)
+    expected = p_off * math.exp(-0.001 / p.solenoid_release_tau) if release_ms > 0 else p.exhaust_pressure
+    assert plant.S[dyn.PS_ACTIVE] == pytest.approx(expected, rel=1e-9, abs=1e-9)
+    assert p_off > 0.3 * p.supply_pressure  # the release is visible, so the check is not vacuous
+
+
+@pytest.mark.parametrize("continuity", ["velocity", "momentum"])
+def test_excitation_step_continuity(continuity):
+    """Eq. (13) step: θ̇_C continuous, or ΔI joining at rest relative to the hub (I_C0·θ̇_C = I_C·θ̇_C⁺)."""
+    p = load_params(clutch="dry", overrides=[f"excitation.step_continuity={continuity}"])
+    plant = Plant(p, "up", 0.25)
+    plant.advance_to(0.001)
+    before = plant.S[dyn.TOOL_SPEED]
+    assert abs(before) > 100.0  # the tool turns with the gear, 128 rad/s of slip
+    plant.command(excitation=True)
+    plant.advance_to(0.001 + p.step)  # one plant step
+    after = plant.S[dyn.TOOL_SPEED]
+    ratio = 1.0 if continuity == "velocity" else p.tool_inertia_initial / p.tool_inertia_final
+    # the spring acts for that one step too: K·θ·dt/I_C is below 0.1 % of the slip here
+    assert after == pytest.approx(before * ratio, rel=1e-3)
+
+
 def test_ring_always_blocks_while_slipping_with_the_papers_geometry():
     """T_C > T_B (eq. 4) for every force; the sleeve stays at X₀ until synchronised."""
     p = load_params(clutch="wet")
