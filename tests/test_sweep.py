@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from scenarios.sweep import PARTIAL, SweepError, load_spec, read_rows, row_inputs, run_sweep
+from scenarios.sweep import PARTIAL, SweepError, check_base, load_spec, read_rows, row_inputs, run_sweep
 from scenarios.table3 import ALIGNMENTS, PAPER_MS
 
 SMALL = """
@@ -175,3 +175,13 @@ def test_an_unreachable_scheduler_is_one_line_and_leaves_no_files(tmp_path):
     lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
     assert res.returncode == 2 and len(lines) == 1 and f"127.0.0.1:{port}" in lines[0], res.stderr
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("path", sorted((Path(__file__).parents[1] / "scenarios/files/sweeps").glob("*.toml")),
+                         ids=lambda p: p.name)
+def test_every_shipped_sweep_spec_is_valid(path):
+    spec = load_spec(path)
+    check_base(spec)
+    assert spec.rows > 0
+    for index in (0, spec.rows - 1):  # every axis value of the first and last row is one the runner accepts
+        assert set(row_inputs(spec, index)) >= set(spec.axes())
