@@ -67,13 +67,11 @@ def main():
     lo = np.array([RANGES[k][0] for k in keys])
     hi = np.array([RANGES[k][1] for k in keys])
 
-    def unpack(z):
-        return {k: float(v) for k, v in zip(keys, lo + np.clip(z, 0, 1) * (hi - lo))}
-
-    res = differential_evolution(_Cost(keys, lo, hi, list(args.set)), [(0, 1)] * len(keys), seed=1, popsize=5,
+    cost = _Cost(keys, lo, hi, list(args.set))
+    res = differential_evolution(cost, [(0, 1)] * len(keys), seed=1, popsize=5,
                                  maxiter=max(1, args.evals // (5 * len(keys))), tol=1e-6, polish=False,
                                  workers=args.workers, updating="deferred" if args.workers > 1 else "immediate")
-    best = unpack(res.x)
+    best = cost.unpack(res.x)
     d = durations(best)
     for k, v in best.items():
         print(f"{k} = {v:.4g}")
@@ -89,9 +87,12 @@ class _Cost:
     def __init__(self, keys, lo, hi, fixed):
         self.keys, self.lo, self.hi, self.fixed = keys, lo, hi, fixed
 
+    def unpack(self, z) -> dict:
+        """Unit-cube point → parameter values in their ranges."""
+        return {k: float(v) for k, v in zip(self.keys, self.lo + np.clip(z, 0, 1) * (self.hi - self.lo))}
+
     def __call__(self, z):
-        values = {k: float(v) for k, v in zip(self.keys, self.lo + np.clip(z, 0, 1) * (self.hi - self.lo))}
-        d = durations(values, self.fixed)
+        d = durations(self.unpack(z), self.fixed)
         rel = np.array([d[(c, s, i)] / PAPER_MS[(c, "open-loop", s)][i] - 1 for (c, s, i) in d])
         return float(np.mean(rel**2) + 10 * np.maximum(np.abs(rel) - 0.04, 0).max() ** 2)
 

@@ -31,8 +31,8 @@ def solenoid_pressure(pressure, energised, supply, exhaust, decay_on, decay_off)
 
     First-order lag towards P_IN (energised) or P_EX (idle): P ← P_target + (P − P_target)·e^(−Δt/τ),
     ``decay_on`` = e^(−Δt/τ), ``decay_off`` = e^(−Δt/τ_off). From P_EX this is eq. (9)'s
-    P_IN(1 − e^(−t/τ)) exactly; eq. (9)'s idle line P_S = P_EX is the limit τ_off → 0 (decay_off = 0),
-    a lag towards P_EX the resolution of model-notes §1.6.
+    P_IN(1 − e^(−t/τ)) exactly. Eq. (9)'s idle line P_S = P_EX is the limit τ_off → 0 (decay_off = 0);
+    τ_off > 0 is the lagged release of model-notes §1.6 (times in s, pressures in Pa).
     """
     if energised:
         return supply + (pressure - supply) * decay_on
