@@ -14,15 +14,17 @@ import matplotlib.pyplot as plt  # noqa: E402
 PHASE_STYLE = {"cone_contact": "C0", "synchronised": "C1", "unblocked": "C2", "hub_contact": "C3", "engaged": "C4"}
 
 
-def _save(fig, path: Path) -> None:
-    """Write the figure atomically: a reader never sees a half-written file."""
+def _save(fig, path: Path) -> Path:
+    """Lay out and write the figure atomically (a reader never sees a half-written file); returns the path."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=path.suffix)
     os.close(fd)
     try:
+        fig.tight_layout()
         fig.savefig(tmp, dpi=110)
         os.replace(tmp, path)
+        return path
     finally:
         plt.close(fig)
         if os.path.exists(tmp):
@@ -56,7 +58,6 @@ def plot_engagement(result, path: Path) -> None:
     title = (f"{result.clutch} {result.shift}-shift, θ_H = {result.alignment:g}δ, {result.strategy}: "
              + (f"engaged in {result.duration_ms:.2f} ms" if result.engaged else "not engaged"))
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
     _save(fig, path)
 
 
@@ -83,10 +84,7 @@ def plot_table3(rows, out_dir: Path) -> list[Path]:
             axes[0].set_ylabel("sleeve travel (mm)")
             axes[0].legend(fontsize=8)
             fig.suptitle(f"{clutch} clutch, {shift}-shift synchronisation of 4th gear", fontsize=10)
-            fig.tight_layout()
-            path = out_dir / f"table3_{clutch}_{shift}.png"
-            _save(fig, path)
-            written.append(path)
+            written.append(_save(fig, out_dir / f"table3_{clutch}_{shift}.png"))
     fig, ax = plt.subplots(figsize=(12, 4.5))
     labels = [f"{r.clutch[0]}{r.shift[0]}-{r.strategy.split('-')[0][:4]}-{r.alignment:g}" for r in rows]
     xs = range(len(rows))
@@ -97,10 +95,7 @@ def plot_table3(rows, out_dir: Path) -> list[Path]:
     ax.set_ylabel("duration of engagement (ms)")
     ax.legend()
     ax.grid(alpha=0.3, axis="y")
-    fig.tight_layout()
-    path = out_dir / "table3_comparison.png"
-    _save(fig, path)
-    written.append(path)
+    written.append(_save(fig, out_dir / "table3_comparison.png"))
     return written
 
 
@@ -142,10 +137,7 @@ def plot_sweep(result, out_dir: Path) -> list[Path]:
                      fontsize=9)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
-        fig.tight_layout()
-        path = out_dir / "duration_vs_alignment.png"
-        _save(fig, path)
-        written.append(path)
+        written.append(_save(fig, out_dir / "duration_vs_alignment.png"))
     strategies = sorted({r["strategy"] for r in rows})
     if rows:
         fig, (hist, cdf) = plt.subplots(1, 2, figsize=(11, 4))
@@ -162,10 +154,7 @@ def plot_sweep(result, out_dir: Path) -> list[Path]:
         for ax in (hist, cdf):
             ax.grid(alpha=0.3)
             ax.legend(fontsize=8)
-        fig.tight_layout()
-        path = out_dir / "duration_distribution.png"
-        _save(fig, path)
-        written.append(path)
+        written.append(_save(fig, out_dir / "duration_distribution.png"))
     if result.sensitivity:
         params = list(dict.fromkeys(s["parameter"] for s in result.sensitivity))
         fig, ax = plt.subplots(figsize=(9, 0.6 * len(params) * max(1, len(strategies)) + 1.5))
@@ -179,8 +168,5 @@ def plot_sweep(result, out_dir: Path) -> list[Path]:
         ax.set_xlabel("change of the mean duration per +1 standard deviation of the parameter (ms)")
         ax.grid(alpha=0.3, axis="x")
         ax.legend(fontsize=8)
-        fig.tight_layout()
-        path = out_dir / "sensitivity.png"
-        _save(fig, path)
-        written.append(path)
+        written.append(_save(fig, out_dir / "sensitivity.png"))
     return written
