@@ -61,7 +61,8 @@ STEP_COUNT = 5
 EPISODES = 6  # engagement episodes ended so far (sleeve withdrawn behind the cone, model-notes §1.9.4)
 TAKE_ALIGNMENT = 7  # 1: set ψ from INITIAL_OFFSET at the next X_C crossing; 0: keep the physical ψ
 TOOL_STEPPED = 8  # 1 while the tool's inertia step ΔI is switched in (eq. 13)
-N_MODES = 9
+OVERRIDING = 9  # 1 from the idle solenoid's first command in an unfinished engagement until interlock
+N_MODES = 10
 
 RING_FREE, RING_BLOCKING, RING_UNBLOCKING, RING_PASSED = 0, 1, 2, 3
 
@@ -233,6 +234,7 @@ def step(S, M, E, p, active, idle, excite, dt, decay_on, decay_off):
                                           p.chamfer_angle, math.tanh(v / VELOCITY_WIDTH))
         elif x >= p.hub_contact + p.hub_chamfer_length:
             M[LOCKED] = 1  # teeth past the chamfers, between the gear's straight flanks: interlocked
+            M[OVERRIDING] = 0
             if math.isnan(E[EV_INTERLOCKED]):
                 E[EV_INTERLOCKED] = t
     elif M[LOCKED] == 1 and x < p.hub_contact:
@@ -280,14 +282,27 @@ def step(S, M, E, p, active, idle, excite, dt, decay_on, decay_off):
         S[TOOL_DEFLECTION] += dt * (S[TOOL_SPEED] - s_new)
 
     # ---- hydraulics, eqs. (9)–(11)
-    S[PS_ACTIVE] = solenoid_pressure(S[PS_ACTIVE], active > 0.5, p.supply_pressure, p.exhaust_pressure, decay_on, decay_off)
-    S[PS_IDLE] = solenoid_pressure(S[PS_IDLE], idle > 0.5, p.supply_pressure, p.exhaust_pressure, decay_on, decay_off)
-    volume_active = p.dead_volume + p.piston_area * (p.full_travel + x_new)
-    volume_idle = p.dead_volume + p.piston_area * (p.full_travel - x_new)
-    S[P_ACTIVE] = cylinder_pressure_step(S[P_ACTIVE], S[PS_ACTIVE], p.piston_area * v_new, volume_active,
-                                         p.orifice_active_area, dt, p)
-    S[P_IDLE] = cylinder_pressure_step(S[P_IDLE], S[PS_IDLE], -p.piston_area * v_new, volume_idle,
-                                       p.orifice_idle_area, dt, p)
+    # The idle solenoid energised before this engagement has interlocked can only be an override (a
+    # disengagement starts interlocked). The paper simulated the override "using ideal input pressures"
+    # (§2.2); override_inputs > 0 reproduces that from here until the splines interlock.
+    if p.override_inputs > 0.5 and idle > 0.5 and M[LOCKED] == 0 and M[RING] != RING_FREE \
+            and math.isnan(E[EV_ENGAGED]):
+        M[OVERRIDING] = 1
+    ideal = M[OVERRIDING] == 1
+    S[PS_ACTIVE] = solenoid_pressure(S[PS_ACTIVE], active > 0.5, p.supply_pressure, p.exhaust_pressure,
+                                     0.0 if ideal else decay_on, 0.0 if ideal else decay_off)
+    S[PS_IDLE] = solenoid_pressure(S[PS_IDLE], idle > 0.5, p.supply_pressure, p.exhaust_pressure,
+                                   0.0 if ideal else decay_on, 0.0 if ideal else decay_off)
+    if ideal and p.override_inputs > 1.5:
+        S[P_ACTIVE] = S[PS_ACTIVE]  # ideal cylinder pressures: the orifices and volumes take no time
+        S[P_IDLE] = S[PS_IDLE]
+    else:
+        volume_active = p.dead_volume + p.piston_area * (p.full_travel + x_new)
+        volume_idle = p.dead_volume + p.piston_area * (p.full_travel - x_new)
+        S[P_ACTIVE] = cylinder_pressure_step(S[P_ACTIVE], S[PS_ACTIVE], p.piston_area * v_new, volume_active,
+                                             p.orifice_active_area, dt, p)
+        S[P_IDLE] = cylinder_pressure_step(S[P_IDLE], S[PS_IDLE], -p.piston_area * v_new, volume_idle,
+                                           p.orifice_idle_area, dt, p)
 
     # ---- events on the sleeve path (interpolated inside the step)
     if M[RING] == RING_FREE and x < p.cone_contact <= x_new:
@@ -307,6 +322,7 @@ def step(S, M, E, p, active, idle, excite, dt, decay_on, decay_off):
         M[CONE_STUCK] = 0
         M[OFFSET_SET] = 0
         M[LOCKED] = 0
+        M[OVERRIDING] = 0
         for i in range(N_EVENTS):
             E[N_EVENTS + i] = E[i]
             E[i] = math.nan

@@ -79,6 +79,7 @@ class Plant:
         self.S[dyn.P_ACTIVE] = self.S[dyn.P_IDLE] = params.exhaust_pressure
         self.S[dyn.PS_ACTIVE] = self.S[dyn.PS_IDLE] = params.exhaust_pressure
         self.alignments = (alignment, *later_alignments)
+        self._engagements = 0  # episodes ended, less the override retreats
         self._set_alignment(alignment)
         self._episodes: list[dict] = []
         self.engine_ratio = params.upshift_ratio if shift == "up" else params.downshift_ratio
@@ -147,9 +148,16 @@ class Plant:
         self._rows = self._advance(*args)
         self._steps += n
         if self.M[dyn.EPISODES] > len(self._episodes):  # an episode ended: keep its events, aim the next
-            self._episodes.append(self._events(dyn.N_EVENTS))
-            k = len(self._episodes)
-            self._set_alignment(self.alignments[k] if k < len(self.alignments) else None)
+            ended = self._events(dyn.N_EVENTS)
+            self._episodes.append(ended)
+            if ended["hub_contact"] is not None and ended["engaged"] is None:
+                # pulled back from the hub behind the cone (an override's retreat): the same engagement goes
+                # on, and the gear keeps the angle the slip has turned it to
+                self._set_alignment(None)
+            else:  # the next engagement takes the next given alignment
+                self._engagements += 1
+                k = self._engagements
+                self._set_alignment(self.alignments[k] if k < len(self.alignments) else None)
         # the time is the step count times dt, not a running sum, so ticks stay exact
         self.S[dyn.TIME] = self._steps * self.dt
 

@@ -84,6 +84,9 @@ SCHEMA: tuple[Field, ...] = (
     Field("hydraulics.solenoid_time_constant_ms", "solenoid_tau", 1e-3, 0.05, 100, doc="τ, switching on [EST]"),
     Field("hydraulics.solenoid_release_time_constant_ms", "solenoid_release_tau", 1e-3, 0.0, 100,
           doc="τ_off, switching off; 0 = eq. (9)'s instantaneous P_EX [EST]"),
+    Field("hydraulics.override_inputs", "override_inputs", 1, 0, 2, "choice", ("solenoid", "ideal-valve", "ideal-cylinder"),
+          doc="while the idle solenoid overrides an unfinished engagement: eq. (9) lags (solenoid), ideal "
+              "steps of P_S (ideal-valve) or of the cylinder pressures (ideal-cylinder), paper §2.2"),
     Field("hydraulics.orifice_active_mm", "orifice_active", 1e-3, 0.1, 20, doc="D_CV1 [CALIB]"),
     Field("hydraulics.orifice_idle_mm", "orifice_idle", 1e-3, 0.1, 20, doc="D_CV2 [CALIB]"),
     Field("hydraulics.bore_mm", "bore", 1e-3, 2, 200, doc="D_S; A_S = πD_S²/4 [CALIB]"),

@@ -78,8 +78,14 @@ def engagement_results(gbx: dict, tcu: dict, veh: dict, frames: int, veh_to_plan
         start = req["requested_s"] + veh_to_plant_s
         later = [r["requested_s"] + veh_to_plant_s for r in served if r["requested_s"] > req["requested_s"]]
         end = min(later, default=math.inf)
-        events = next((e for e in episodes if e["cone_contact"] is not None and start - 1e-9 <= e["cone_contact"] < end),
-                      None) or dict.fromkeys(PHASE_KEYS + ("interlocked", "slip_at_hub_contact_rad_s"))
+        window = [e for e in episodes if e["cone_contact"] is not None and start - 1e-9 <= e["cone_contact"] < end]
+        events = dict(window[0]) if window else dict.fromkeys(PHASE_KEYS + ("interlocked", "slip_at_hub_contact_rad_s"))
+        if window and events["engaged"] is None:
+            # an override that pulled the sleeve back behind the cone ends the plant's episode; the request
+            # is served by the later episode that engaged (its phases before that stay the first attempt's)
+            done = next((e for e in window[1:] if e["engaged"] is not None), None)
+            if done is not None:
+                events["engaged"], events["interlocked"] = done["engaged"], done["interlocked"]
         record = tcu_engages[k] if k < len(tcu_engages) else {}
         if "completed_s" not in record:  # still open when the run ended: the TCU's state then
             record = {**record, "state": tcu["sync_state"], "fault": tcu["fault_code"], "overrides": tcu["overrides"],

@@ -13,10 +13,14 @@ from pathlib import Path
 from dbc import DbcError
 from ecu import STRATEGIES, CalibrationError, load_calibration
 from plant import ParamError, load_params
+from plant.params import _BY_KEY as _PARAM_FIELDS
 from dbc.bus import BusError
 from scenarios.files_io import write_atomic as _write_atomic
 from scenarios.nodes import write_trace_csv
 from scenarios.scenario import Scenario, ScenarioError, load_scenario
+
+
+OVERRIDE_INPUTS = _PARAM_FIELDS["hydraulics.override_inputs"]
 
 
 class UserError(Exception):
@@ -76,7 +80,7 @@ def cmd_simulate(args) -> int:
 
 
 def cmd_table3(args) -> int:
-    from scenarios.table3 import format_table, rows_json, run_table3
+    from scenarios.table3 import PAPER_OVERRIDE_INPUTS, format_table, rows_json, run_table3
 
     cal = load_calibration(args.calibration)
     start = time.perf_counter()
@@ -89,7 +93,7 @@ def cmd_table3(args) -> int:
                f"{'—' if row.duration_ms is None else f'{row.duration_ms:6.2f}'} ms")
         print(("\r" + msg.ljust(70)) if tty else msg, end="" if tty else "\n", file=sys.stderr, flush=True)
 
-    rows = run_table3(args.set, cal, trace=bool(args.out), progress=progress)
+    rows = run_table3(args.set, cal, trace=bool(args.out), progress=progress, override_inputs=args.override_inputs)
     if tty and not args.quiet:
         print(file=sys.stderr)
     elapsed = time.perf_counter() - start
@@ -105,6 +109,8 @@ def cmd_table3(args) -> int:
         print(json.dumps(rows_json(rows), indent=2))
     else:
         print(format_table(rows))
+        print(f"closed-loop rows: override inputs {args.override_inputs}"
+              + (" (the paper's ideal input pressures, §2.2)" if args.override_inputs == PAPER_OVERRIDE_INPUTS else ""))
         print(f"\n36 engagements in {elapsed:.2f} s")
         if args.out:
             print(f"wrote {len(written)} files to {args.out}")
@@ -383,6 +389,9 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--json", action="store_true")
     t.add_argument("--out", metavar="DIR", help="write figures and the table here")
     t.add_argument("--quiet", action="store_true", help="no progress lines")
+    t.add_argument("--override-inputs", choices=OVERRIDE_INPUTS.choices, default="ideal-valve",
+                   help="hydraulics while the override acts: the paper's ideal input pressures (ideal-valve, "
+                        "default), eq. 9's solenoid lags (solenoid) or ideal cylinder pressures")
     t.set_defaults(func=cmd_table3)
 
     def node_options(p, clock_default="realtime"):

@@ -116,6 +116,19 @@ def _check_axis(path, where, axis):
     _fail(path, where, "unknown axis (alignment, clutch, shift, strategy, plant.<key>, plant.drag.scale, ecu.<key>)")
 
 
+def _categories(axis) -> tuple:
+    """The values a categorical axis takes (clutch, shift, strategy, a plant choice parameter); () if numeric."""
+    if axis in CATEGORICAL:
+        return CATEGORICAL[axis]
+    if axis.startswith("plant."):
+        from plant.params import _BY_KEY
+
+        field = _BY_KEY.get(axis[6:])
+        if field is not None and field.kind == "choice":
+            return field.choices
+    return ()
+
+
 def _number(path, where, value):
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
         _fail(path, where, f"expected a number, got {value!r}")
@@ -145,9 +158,9 @@ def _grid_values(path, where, axis, raw) -> tuple:
 
 
 def _check_value(path, where, axis, value):
-    if axis in CATEGORICAL:
-        if value not in CATEGORICAL[axis]:
-            _fail(path, where, f"{value!r} is not one of {', '.join(CATEGORICAL[axis])}")
+    if _categories(axis):
+        if value not in _categories(axis):
+            _fail(path, where, f"{value!r} is not one of {', '.join(_categories(axis))}")
         return
     v = _number(path, where, value)
     if axis == "alignment" and not 0.0 <= v < 1.0:
@@ -166,7 +179,7 @@ def _random_axis(path, where, axis, raw):
         for v in args:
             _check_value(path, f"{where}.choice", axis, v)
         return axis, dist, tuple(args)
-    if axis in CATEGORICAL:
+    if _categories(axis):
         _fail(path, where, f"{axis} is categorical: use choice = [...]")
     if len(args) != 2:
         _fail(path, f"{where}.{dist}", "expected two numbers")
@@ -414,7 +427,7 @@ def summarise(spec: Spec, rows: list[dict]) -> list[dict]:
 def sensitivity(spec: Spec, rows: list[dict]) -> list[dict]:
     """Per random numeric parameter and strategy: change of the mean duration (ms) per one standard deviation
     of the parameter (standardised least-squares slope over engaged rows, all random parameters together)."""
-    params = [axis for axis, dist, _ in spec.random if dist != "choice" and axis not in CATEGORICAL]
+    params = [axis for axis, dist, _ in spec.random if dist != "choice" and not _categories(axis)]
     out = []
     if not params:
         return out

@@ -58,11 +58,21 @@ def cases():
                     yield clutch, strategy, alignment, shift, PAPER_MS[(clutch, strategy, shift)][i]
 
 
+#: The paper's method for its closed-loop rows: the override simulated "using ideal input pressures" (§2.2).
+#: Read as eq. (9)'s lag skipped while eqs. (10)–(11) still fill the cylinders through the orifices: §4
+#: describes "a delay as the pressures are released in the second cylinder and the active cylinder is again
+#: pressurised" at the low point of the override. It changes nothing until an override fires.
+PAPER_OVERRIDE_INPUTS = "ideal-valve"
+
+
 def run_table3(overrides=(), cal: Calibration | None = None, trace: bool = False,
-               progress: Callable[[int, int, Row], None] | None = None) -> list[Row]:
+               progress: Callable[[int, int, Row], None] | None = None,
+               override_inputs: str = PAPER_OVERRIDE_INPUTS) -> list[Row]:
+    """The 36 engagements; ``overrides`` (``key=value``) apply after ``override_inputs`` and so win."""
     codec = Codec()
     cal = cal or load_calibration()
-    params = {clutch: load_params(clutch=clutch, overrides=overrides) for clutch in CLUTCHES}
+    method = [f"hydraulics.override_inputs={override_inputs}"]
+    params = {clutch: load_params(clutch=clutch, overrides=method + list(overrides)) for clutch in CLUTCHES}
     rows = []
     all_cases = list(cases())
     for n, (clutch, strategy, alignment, shift, paper) in enumerate(all_cases, 1):
