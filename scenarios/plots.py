@@ -105,38 +105,54 @@ def plot_sweep(result, out_dir: Path) -> list[Path]:
     the mean duration to each random parameter."""
     import numpy as np
 
+    from scenarios.sweep import group_axes
     from scenarios.table3 import ALIGNMENTS, PAPER_MS
 
     out_dir = Path(out_dir)
     rows = [r for r in result.rows if not r.get("error")]
     written = []
-    groups = sorted({(r["clutch"], r["shift"], r["strategy"]) for r in rows})
-    varies = len({r["alignment"] for r in rows}) > 1
-    if varies:
-        fig, ax = plt.subplots(figsize=(9, 5))
-        for i, (clutch, shift, strategy) in enumerate(groups):
-            sub = sorted((r for r in rows if (r["clutch"], r["shift"], r["strategy"]) == (clutch, shift, strategy)),
-                         key=lambda r: r["alignment"])
-            ok = [r for r in sub if r["engaged"]]
-            style = dict(color=f"C{i % 10}", label=f"{clutch} {shift} {strategy}")
-            xs = [r["alignment"] for r in ok]
-            ys = [r["duration_ms"] for r in ok]
-            if result.spec.random:
-                ax.scatter(xs, ys, s=6, alpha=0.5, **style)
-            else:
-                ax.plot(xs, ys, lw=1.2, **style)
-            failed = [r["alignment"] for r in sub if not r["engaged"]]
-            if failed:
-                ax.plot(failed, [ax.get_ylim()[1]] * len(failed), "x", color=style["color"], ms=4)
-            paper = PAPER_MS.get((clutch, strategy, shift))
-            if paper:
-                ax.plot(ALIGNMENTS, paper, "o", mfc="none", color=style["color"], ms=8)
-        ax.set_xlabel("chamfer alignment at hub contact θ_H/δ")
-        ax.set_ylabel("engagement duration (ms)")
-        ax.set_title("engagement time over the alignment range (circles: the paper's Table 3; x: not engaged)",
-                     fontsize=9)
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
+    # one panel per clutch and shift; in it one curve per strategy and value of every other grid axis
+    extra = [k for k in group_axes(result.spec) if k not in ("clutch", "shift", "strategy")]
+    keys = ["strategy"] + extra
+    panels = sorted({(r["clutch"], r["shift"]) for r in rows})
+    if len({r["alignment"] for r in rows}) > 1:
+        clutches = sorted({c for c, _ in panels})
+        shifts = sorted({s for _, s in panels}, reverse=True)  # up before down
+        fig, axes = plt.subplots(len(clutches), len(shifts), figsize=(9 if len(shifts) == 1 else 13,
+                                 5 if len(clutches) == 1 else 8), squeeze=False, sharex=True)
+        for (clutch, shift) in panels:
+            ax = axes[clutches.index(clutch)][shifts.index(shift)]
+            mine = [r for r in rows if (r["clutch"], r["shift"]) == (clutch, shift)]
+            groups = sorted({tuple(r[k] for k in keys) for r in mine}, key=lambda g: tuple(str(v) for v in g))
+            circled = set()
+            for i, g in enumerate(groups):
+                strategy = g[0]
+                sub = sorted((r for r in mine if tuple(r[k] for k in keys) == g), key=lambda r: r["alignment"])
+                ok = [r for r in sub if r["engaged"]]
+                label = " ".join([strategy] + [f"{k.split('.')[-1]}={v:g}" if isinstance(v, float)
+                                               else f"{k.split('.')[-1]}={v}" for k, v in zip(extra, g[1:])])
+                style = dict(color=plt.cm.tab20(i % 20) if len(groups) > 10 else f"C{i}", label=label)
+                xs = [r["alignment"] for r in ok]
+                ys = [r["duration_ms"] for r in ok]
+                if result.spec.random:
+                    ax.scatter(xs, ys, s=6, alpha=0.5, **style)
+                else:
+                    ax.plot(xs, ys, lw=1.2, **style)
+                failed = [r["alignment"] for r in sub if not r["engaged"]]
+                if failed:
+                    ax.plot(failed, [ax.get_ylim()[1]] * len(failed), "x", color=style["color"], ms=4)
+                paper = PAPER_MS.get((clutch, strategy, shift))
+                if paper and strategy not in circled:
+                    circled.add(strategy)
+                    ax.plot(ALIGNMENTS, paper, "o", mfc="none", color=style["color"], ms=8)
+            ax.set_title(f"{clutch} clutch, {shift}-shift", fontsize=9)
+            ax.set_ylabel("engagement duration (ms)")
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=6 if len(groups) > 6 else 7)
+        for ax in axes[-1]:
+            ax.set_xlabel("chamfer alignment at hub contact θ_H/δ")
+        fig.suptitle("engagement time over the alignment range (circles: the paper's Table 3; x: not engaged)",
+                     fontsize=10)
         written.append(_save(fig, out_dir / "duration_vs_alignment.png"))
     strategies = sorted({r["strategy"] for r in rows})
     if rows:

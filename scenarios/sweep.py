@@ -401,9 +401,22 @@ def read_rows(path: Path) -> list[dict]:
     return out
 
 
+def group_axes(spec: Spec) -> list[str]:
+    """The columns a sweep's summary and curves are grouped by: clutch and shift where they vary, every other
+    grid axis but the alignment (and any categorical random axis), then the strategy."""
+    axes = spec.axes()
+    other = [a for a, _ in spec.grid if a not in ("alignment", "clutch", "shift", "strategy")]
+    other += [a for a, dist, _ in spec.random if _categories(a) and a not in CATEGORICAL and a not in other]
+    return [k for k in ("clutch", "shift") if k in axes] + other + ["strategy"]
+
+
+_STAT_KEYS = ("rows", "invalid", "engaged", "failure_rate", "mean_ms", "p50_ms", "p95_ms", "max_ms")
+
+
 def summarise(spec: Spec, rows: list[dict]) -> list[dict]:
-    """Per strategy (and clutch, shift where they vary): mean, p50, p95, max duration, failure rate."""
-    keys = [k for k in ("clutch", "shift") if any(a == k for a in spec.axes())] + ["strategy"]
+    """Per strategy (and clutch, shift and the other grid axes where they vary): mean, p50, p95, max duration,
+    failure rate."""
+    keys = group_axes(spec)
     groups: dict = {}
     for row in rows:
         groups.setdefault(tuple(row[k] for k in keys), []).append(row)
@@ -451,11 +464,13 @@ def sensitivity(spec: Spec, rows: list[dict]) -> list[dict]:
 def format_summary(summary: list[dict]) -> str:
     if not summary:
         return "(no rows)"
-    keys = [k for k in ("clutch", "shift", "strategy") if k in summary[0]]
-    head = "  ".join(f"{k:18s}" if k == "strategy" else f"{k:6s}" for k in keys)
+    keys = [k for k in summary[0] if k not in _STAT_KEYS]
+    width = {k: max(len(k) if k.startswith(("plant.", "ecu.")) else 6, *(len(str(s[k])) for s in summary))
+             for k in keys}
+    head = "  ".join(f"{k:{width[k]}s}" for k in keys)
     lines = [f"{head}  {'rows':>6s} {'mean':>8s} {'p50':>8s} {'p95':>8s} {'max':>8s} {'failed':>7s}"]
     for s in summary:
-        cells = "  ".join(f"{s[k]:18s}" if k == "strategy" else f"{s[k]:6s}" for k in keys)
+        cells = "  ".join(f"{str(s[k]):{width[k]}s}" for k in keys)
 
         def ms(v):
             return f"{v:8.2f}" if v is not None else f"{'—':>8s}"

@@ -30,6 +30,20 @@ def test_batch_is_deterministic(wet, cal, codec):
     assert a == b
 
 
+def test_an_override_that_retreats_behind_the_cone_still_reports_the_engagement(cal, codec):
+    """Ideal cylinder pressures throw the sleeve back behind the cone: the plant's episode ends there, and the
+    request is served by the next one (its engagement time is the result, the first attempt's phases stay)."""
+    from plant import load_params
+
+    p = load_params(clutch="dry", overrides=["hydraulics.override_inputs=ideal-cylinder"])
+    r = run_engagement(p, "down", 0.75, "sleeve-override", cal, codec, trace=True)
+    assert r.overrides >= 1
+    retreat = r.trace["position_m"][r.trace["time_s"] > r.phases["hub_contact"] * 1e-3].min()
+    assert retreat < p.cone_contact - 0.2e-3  # behind the cone by more than the plant's withdraw margin
+    assert r.engaged and r.sync_state == "ENGAGED"
+    assert r.duration_ms > r.phases["hub_contact"] + 10.0 and r.duration_ms == pytest.approx(r.phases["engaged"])
+
+
 def test_simulate_json_keys(capsys):
     assert main(["simulate", "--clutch", "dry", "--shift", "down", "--alignment", "0.5", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)

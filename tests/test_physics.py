@@ -87,6 +87,43 @@ def test_solenoid_release_time_constant(release_ms):
     assert p_off > 0.3 * p.supply_pressure  # the release is visible, so the check is not vacuous
 
 
+@pytest.mark.parametrize("inputs", ["solenoid", "ideal-valve", "ideal-cylinder"])
+def test_override_inputs_idealise_only_an_override(inputs):
+    """Idle solenoid energised before interlock (an override): eq. (9)'s lag is skipped (ideal-valve) or the
+    cylinder pressures step too (ideal-cylinder); a disengagement from the engaged gear always lags."""
+    p = load_params(clutch="wet", overrides=[f"hydraulics.override_inputs={inputs}"])
+    plant = Plant(p, "up", 0.25)
+    plant.command(active=True)
+    plant.advance_to(0.030)  # the ring is blocking: an engagement under way
+    assert plant.M[dyn.RING] == dyn.RING_BLOCKING
+    p_active = plant.S[dyn.P_ACTIVE]
+    plant.command(idle=True)
+    plant.advance_to(0.030 + p.step)
+    lag = 1.0 - math.exp(-p.step / p.solenoid_tau)
+    if inputs == "solenoid":
+        assert plant.S[dyn.PS_IDLE] == pytest.approx(p.supply_pressure * lag, rel=1e-9)
+        assert plant.S[dyn.P_IDLE] < 0.01 * p.supply_pressure
+    else:
+        assert plant.S[dyn.PS_IDLE] == p.supply_pressure and plant.S[dyn.PS_ACTIVE] == p.exhaust_pressure
+        if inputs == "ideal-valve":  # the cylinders still fill and empty through the orifices (eqs. 10–11)
+            assert 0.0 < plant.S[dyn.P_IDLE] < 0.5 * p.supply_pressure
+            assert 0.5 * p_active < plant.S[dyn.P_ACTIVE] < p_active
+        else:
+            assert plant.S[dyn.P_IDLE] == p.supply_pressure and plant.S[dyn.P_ACTIVE] == p.exhaust_pressure
+
+    engaged = Plant(p, "up", 0.75)  # no override: engage, then disengage with the idle solenoid
+    engaged.command(active=True)
+    t = 0.0
+    while not engaged.engaged:
+        t += 1e-3
+        engaged.advance_to(t)
+        assert t < 0.2
+    engaged.command(idle=True)
+    engaged.advance_to(t + p.step)
+    assert engaged.S[dyn.PS_IDLE] == pytest.approx(p.supply_pressure * lag, rel=1e-9)
+    assert engaged.M[dyn.OVERRIDING] == 0
+
+
 @pytest.mark.parametrize("continuity", ["velocity", "momentum"])
 def test_excitation_step_continuity(continuity):
     """Eq. (13) step: θ̇_C continuous, or ΔI joining at rest relative to the hub (I_C0·θ̇_C = I_C·θ̇_C⁺)."""

@@ -67,6 +67,23 @@ def test_dask_local_cluster_and_local_pool_give_identical_tables(tmp_path):
     assert {s["strategy"] for s in pool.summary} == {"open-loop", "sleeve-override"}
 
 
+def test_a_plant_choice_parameter_is_a_categorical_axis(tmp_path):
+    spec = _spec(tmp_path, """
+[base]
+clutch = "wet"
+shift = "up"
+strategy = "sleeve-override"
+alignment = 0.25
+[grid]
+"plant.hydraulics.override_inputs" = ["solenoid", "ideal-valve"]
+""")
+    run_sweep(spec, tmp_path / "o", workers=1, progress=False, plots=False)
+    rows = read_rows(tmp_path / "o" / "results.csv")
+    assert [r["plant.hydraulics.override_inputs"] for r in rows] == ["solenoid", "ideal-valve"]
+    assert all(r["engaged"] and int(r["overrides"]) >= 1 for r in rows)
+    assert rows[0]["duration_ms"] - rows[1]["duration_ms"] > 20.0  # the idealised override recovers sooner
+
+
 def test_full_range_alignment_curve_passes_through_the_paper_points(tmp_path):
     spec = load_spec(Path(__file__).parents[1] / "scenarios/files/sweeps/alignment_wet_up.toml")
     spec = type(spec)(spec.name, spec.seed, spec.samples, spec.base,
@@ -126,6 +143,9 @@ def test_an_interrupted_sweep_keeps_its_rows_and_resumes_to_the_same_table(tmp_p
     (lambda t: t.replace("[grid]", "[grid]\nalignment = { from = 0, to = 1, steps = 5 }"), "alignment 1 is outside"),
     (lambda t: t.replace('clutch = "wet"', 'clutch = "wet"\nset = { "cone.friction_dynamic" = 9 }'), "base:"),
     (lambda t: t.replace("seed = 11", "seed = 11 = 2"), "TOML syntax error"),
+    (lambda t: t.replace("[grid]", '[grid]\n"plant.hydraulics.override_inputs" = ["solenoid", "magic"]'),
+     "'magic' is not one of solenoid, ideal-valve, ideal-cylinder"),
+    (lambda t: t + '"plant.hydraulics.override_inputs" = { uniform = [0, 1] }\n', "is categorical: use choice"),
 ])
 def test_bad_sweep_files_are_one_line_errors(tmp_path, edit, needle):
     path = tmp_path / "bad.toml"
