@@ -37,9 +37,12 @@ def durations(values: dict, fixed=None) -> dict:
     out = {}
     for clutch in ("wet", "dry"):
         sets = [f"{k.split(':')[-1]}={v}" for k, v in values.items() if ":" not in k or k.startswith(clutch + ":")]
-        sets.append(f"hydraulics.orifice_idle_mm={values['hydraulics.orifice_active_mm']}")
-        sets.append(f"sleeve.full_travel_mm={values['sleeve.hub_contact_mm'] + 3.0}")
-        sets = [f"chamfer.count={round(values['chamfer.count'])}" if s.startswith("chamfer.count") else s for s in sets]
+        # tied parameters follow the fitted one (a held one is as the user set it, ties and all)
+        if "hydraulics.orifice_active_mm" in values:
+            sets.append(f"hydraulics.orifice_idle_mm={values['hydraulics.orifice_active_mm']}")
+        if "sleeve.hub_contact_mm" in values:
+            sets.append(f"sleeve.full_travel_mm={values['sleeve.hub_contact_mm'] + 3.0}")
+        sets = [f"chamfer.count={round(values['chamfer.count'])}" if s.startswith("chamfer.count=") else s for s in sets]
         p = load_params(clutch=clutch, overrides=list(fixed) + sets)
         for shift in ("up", "down"):
             for i, alignment in enumerate(ALIGNMENTS):
@@ -58,7 +61,8 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--evals", type=int, default=200)
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                    help="hold a plant parameter at this value during the fit (repeatable)")
+                    help="hold a plant parameter at this value during the fit (repeatable); a held one's "
+                         "tied parameter (orifice_idle_mm, full_travel_mm) is yours to set too")
     ap.add_argument("--workers", type=int, default=1, help="processes for the population (scipy workers)")
     args = ap.parse_args()
     FIXED[:] = args.set
