@@ -98,3 +98,18 @@ def test_override_never_fires_in_the_papers_non_triggered_cases():
         paper_diff = diffs[(r.clutch, r.strategy, r.alignment, r.shift)][1]
         if abs(paper_diff) < 0.1:  # the paper's override did not act here
             assert r.result.overrides == 0, (r.clutch, r.alignment, r.shift)
+
+
+def test_table3_override_inputs_change_only_the_rows_where_the_override_fired(capsys):
+    ideal = {(r.clutch, r.strategy, r.alignment, r.shift): r for r in run_table3()}
+    assert main(["table3", "--json", "--quiet", "--override-inputs", "solenoid"]) == 0
+    lagged = json.loads(capsys.readouterr().out)["rows"]
+    fired = 0
+    for row in lagged:
+        r = ideal[(row["clutch"], row["strategy"], row["alignment"], row["shift"])]
+        if r.result.overrides == 0 and row["overrides"] == 0:
+            assert row["duration_ms"] == r.duration_ms  # ideal inputs act only during an override
+        else:
+            fired += 1
+            assert r.strategy == "sleeve-override" and abs(row["duration_ms"] - r.duration_ms) > 1.0
+    assert fired == 3  # wet up θ_H < δ/2, wet and dry down θ_H > δ/2
