@@ -71,6 +71,11 @@ def cmd_simulate(args) -> int:
         for key, value in result.phases.items():
             print(f"  {key:13s} {'—' if value is None else f'{value:8.2f} ms'}")
         print(f"  overrides     {result.overrides}")
+        if result.overrides:
+            inputs = OVERRIDE_INPUTS.choices[int(params.override_inputs)]
+            print(f"  override inputs {inputs}" + (" (Table 3 runs the paper's ideal-valve: "
+                                                "--set hydraulics.override_inputs=ideal-valve)"
+                                                if inputs == "solenoid" else ""))
         if result.slip_at_hub_contact_rad_s is not None:
             print(f"  slip at hub contact {result.slip_at_hub_contact_rad_s:+.2f} rad/s")
         for path in (args.trace, args.plot):
