@@ -14,14 +14,15 @@ import matplotlib.pyplot as plt  # noqa: E402
 PHASE_STYLE = {"cone_contact": "C0", "synchronised": "C1", "unblocked": "C2", "hub_contact": "C3", "engaged": "C4"}
 
 
-def _save(fig, path: Path) -> Path:
-    """Lay out and write the figure atomically (a reader never sees a half-written file); returns the path."""
+def _save(fig, path: Path, rect=(0, 0, 1, 1)) -> Path:
+    """Lay out (axes inside ``rect``, figure fractions) and write the figure atomically (a reader never sees a
+    half-written file); returns the path."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=path.suffix)
     os.close(fd)
     try:
-        fig.tight_layout()
+        fig.tight_layout(rect=rect)
         fig.savefig(tmp, dpi=110)
         os.replace(tmp, path)
         return path
@@ -118,7 +119,10 @@ def plot_sweep(result, out_dir: Path) -> list[Path]:
     if len({r["alignment"] for r in rows}) > 1:
         clutches = sorted({c for c, _ in panels})
         shifts = sorted({s for _, s in panels}, reverse=True)  # up before down
-        fig, axes = plt.subplots(len(clutches), len(shifts), figsize=(9 if len(shifts) == 1 else 13,
+        # many curves: one legend for the figure, right of the panels, clear of the data
+        many = max(len({tuple(r[k] for k in keys) for r in rows if (r["clutch"], r["shift"]) == p}) for p in panels) > 6
+        title = None if not extra else "\n".join(["strategy"] + [k.split(".")[-1] for k in extra])
+        fig, axes = plt.subplots(len(clutches), len(shifts), figsize=((9 if len(shifts) == 1 else 13) + (3 if many else 0),
                                  5 if len(clutches) == 1 else 8), squeeze=False, sharex=True)
         for (clutch, shift) in panels:
             ax = axes[clutches.index(clutch)][shifts.index(shift)]
@@ -129,8 +133,7 @@ def plot_sweep(result, out_dir: Path) -> list[Path]:
                 strategy = g[0]
                 sub = sorted((r for r in mine if tuple(r[k] for k in keys) == g), key=lambda r: r["alignment"])
                 ok = [r for r in sub if r["engaged"]]
-                label = " ".join([strategy] + [f"{k.split('.')[-1]}={v:g}" if isinstance(v, float)
-                                               else f"{k.split('.')[-1]}={v}" for k, v in zip(extra, g[1:])])
+                label = " · ".join([strategy] + [f"{v:g}" if isinstance(v, float) else str(v) for v in g[1:]])
                 style = dict(color=plt.cm.tab20(i % 20) if len(groups) > 10 else f"C{i}", label=label)
                 xs = [r["alignment"] for r in ok]
                 ys = [r["duration_ms"] for r in ok]
@@ -148,12 +151,18 @@ def plot_sweep(result, out_dir: Path) -> list[Path]:
             ax.set_title(f"{clutch} clutch, {shift}-shift", fontsize=9)
             ax.set_ylabel("engagement duration (ms)")
             ax.grid(alpha=0.3)
-            ax.legend(fontsize=6 if len(groups) > 6 else 7)
+            if not many:
+                ax.legend(fontsize=7, title=title, title_fontsize=7)
         for ax in axes[-1]:
             ax.set_xlabel("chamfer alignment at hub contact θ_H/δ")
         fig.suptitle("engagement time over the alignment range (circles: the paper's Table 3; x: not engaged)",
                      fontsize=10)
-        written.append(_save(fig, out_dir / "duration_vs_alignment.png"))
+        rect = (0, 0, 1, 1)
+        if many:
+            handles, labels = max((ax.get_legend_handles_labels() for ax in axes.flat), key=lambda hl: len(hl[1]))
+            fig.legend(handles, labels, loc="center right", fontsize=7, frameon=False, title=title, title_fontsize=7)
+            rect = (0, 0, 1 - 3.0 / fig.get_figwidth(), 1)
+        written.append(_save(fig, out_dir / "duration_vs_alignment.png", rect))
     strategies = sorted({r["strategy"] for r in rows})
     if rows:
         fig, (hist, cdf) = plt.subplots(1, 2, figsize=(11, 4))
