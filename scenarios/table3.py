@@ -67,12 +67,14 @@ PAPER_OVERRIDE_INPUTS = "ideal-valve"
 
 def run_table3(overrides=(), cal: Calibration | None = None, trace: bool = False,
                progress: Callable[[int, int, Row], None] | None = None,
-               override_inputs: str = PAPER_OVERRIDE_INPUTS) -> list[Row]:
-    """The 36 engagements; ``overrides`` (``key=value``) apply after ``override_inputs`` and so win."""
+               override_inputs: str = PAPER_OVERRIDE_INPUTS, clutch_overrides: dict | None = None) -> list[Row]:
+    """The 36 engagements. Overrides (``key=value``) apply in this order, the last winning: ``clutch_overrides``
+    (clutch → list, one clutch's set only), ``override_inputs``, ``overrides`` (both clutches)."""
     codec = Codec()
     cal = cal or load_calibration()
-    method = [f"hydraulics.override_inputs={override_inputs}"]
-    params = {clutch: load_params(clutch=clutch, overrides=method + list(overrides)) for clutch in CLUTCHES}
+    method = [f"hydraulics.override_inputs={override_inputs}"] + list(overrides)
+    params = {clutch: load_params(clutch=clutch, overrides=list((clutch_overrides or {}).get(clutch, ())) + method)
+              for clutch in CLUTCHES}
     rows = []
     all_cases = list(cases())
     for n, (clutch, strategy, alignment, shift, paper) in enumerate(all_cases, 1):
@@ -97,6 +99,11 @@ def difference_with_open_loop(rows: list[Row]) -> dict:
     return out
 
 
+def same_sign(ours: float | None, paper: float) -> bool:
+    """Our difference with open loop has the paper's sign (no difference has none)."""
+    return ours is not None and ours != 0.0 and (ours > 0) == (paper > 0)
+
+
 def format_table(rows: list[Row]) -> str:
     diffs = difference_with_open_loop(rows)
     index = {(r.clutch, r.strategy, r.alignment, r.shift): r for r in rows}
@@ -119,8 +126,7 @@ def format_table(rows: list[Row]) -> str:
                 lines.append(f"{clutch:6} {label:12} {ALIGNMENT_LABELS[alignment]:6} | "
                              f"{cell(clutch, strategy, alignment, 'up'):44} | {cell(clutch, strategy, alignment, 'down'):44}")
     misses = [r for r in rows if r.error_pct is None or abs(r.error_pct) > 5.0]
-    sign_misses = [k for k, (ours, paper) in diffs.items()
-                   if abs(paper) > 1.0 and (ours is None or (ours > 0) != (paper > 0))]
+    sign_misses = [k for k, (ours, paper) in diffs.items() if abs(paper) > 1.0 and not same_sign(ours, paper)]
     worst = max((abs(r.error_pct) for r in rows if r.error_pct is not None), default=float("nan"))
     lines.append("")
     lines.append(f"within ±5 %: {len(rows) - len(misses)}/{len(rows)} (worst {worst:.1f} %); "

@@ -7,7 +7,7 @@ reached so the marker gets removed. What *is* reached is asserted plainly.
 
 import pytest
 
-from scenarios.table3 import difference_with_open_loop, run_table3
+from scenarios.table3 import difference_with_open_loop, run_table3, same_sign
 
 
 @pytest.fixture(scope="module")
@@ -45,7 +45,7 @@ def test_all_36_within_5_percent(rows):
 def test_differences_with_open_loop_have_the_papers_sign(rows):
     for ours, paper in difference_with_open_loop(rows).values():
         if abs(paper) > 1.0:
-            assert ours is not None and (ours > 0) == (paper > 0)
+            assert same_sign(ours, paper)
 
 
 def test_durations_converge_when_the_step_is_ten_times_finer(rows, fine_rows):

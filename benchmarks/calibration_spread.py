@@ -1,0 +1,88 @@
+"""How much do Table 3's predicted rows depend on which open-loop calibration is shipped?
+
+    python benchmarks/calibration_spread.py [--fits K] [--evals N] [--workers N]
+
+The 12 open-loop rows do not pin the eight [CALIB] parameters down: differential evolution started from
+different seeds ends at different sets that fit about equally well. This runs K such fits
+(calibrate_table3.fit, seeds 1…K), then the whole Table 3 through the TCU for each (positions moved with
+X_C), and prints each fit's cost and counts, and per row the spread of our duration over the fits beside
+the paper's. A row whose paper value lies outside that spread is missed for a reason calibration within
+the plausible ranges does not reach. The shipped set is included as fit 0.
+"""
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).parent))
+
+import calibrate_table3 as cal  # noqa: E402
+
+from scenarios.table3 import difference_with_open_loop, same_sign  # noqa: E402
+
+#: the set in plant/params/*.toml, as calibrate_table3 names its values
+SHIPPED = {"hydraulics.supply_bar": 17.8, "hydraulics.solenoid_time_constant_ms": 9.0,
+           "hydraulics.orifice_active_mm": 2.6, "speeds.downshift_engaged_ratio": 0.865,
+           "wet:drag.clutch_viscous_Nms_per_rad": 0.063, "dry:drag.shaft_group_Nm": 2.65,
+           "sleeve.hub_contact_mm": 5.9, "chamfer.count": 50}
+
+
+def counts(rows) -> tuple[int, int, int]:
+    within = sum(1 for r in rows if r.error_pct is not None and abs(r.error_pct) <= 5.0)
+    signs = [(o, p) for o, p in difference_with_open_loop(rows).values() if abs(p) > 1.0]
+    same = sum(1 for o, p in signs if same_sign(o, p))
+    return within, same, len(signs)
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--fits", type=int, default=4)
+    ap.add_argument("--evals", type=int, default=2400)
+    ap.add_argument("--workers", type=int, default=1)
+    args = ap.parse_args()
+    fits = [("shipped", SHIPPED, float(cal._Cost(list(SHIPPED), *_bounds(SHIPPED), [])(_unit(SHIPPED))))]
+    for seed in range(1, args.fits + 1):
+        t0 = time.perf_counter()
+        values, cost = cal.fit(args.evals, seed=seed, workers=args.workers, fixed=[])
+        print(f"[fit {seed}/{args.fits}] cost {cost:.5f} in {time.perf_counter() - t0:.0f} s", file=sys.stderr)
+        fits.append((f"seed {seed}", values, cost))
+    tables = []
+    print(f"{'fit':8s} {'cost':>8s} {'max OL err':>10s} {'±5 %':>5s} {'signs':>6s}  " +
+          "  ".join(k.split(".")[-1][:12] for k in SHIPPED))
+    for name, values, cost in fits:
+        rows = cal.predict(values)
+        tables.append(rows)
+        ol = max(abs(r.error_pct) for r in rows if r.strategy == "open-loop")
+        within, same, n = counts(rows)
+        print(f"{name:8s} {cost:8.5f} {ol:9.1f}% {within:2d}/36 {same:2d}/{n}  " +
+              "  ".join(f"{values[k]:12.4g}" for k in SHIPPED))
+    print()
+    print(f"{'row':40s} {'paper':>7s} {'min':>7s} {'median':>7s} {'max':>7s}  paper inside")
+    inside = 0
+    for i, r in enumerate(tables[0]):
+        ours = [t[i].duration_ms for t in tables if t[i].duration_ms is not None]
+        lo, hi = min(ours), max(ours)
+        ok = lo * 0.95 <= r.paper_ms <= hi * 1.05
+        inside += ok
+        print(f"{r.clutch} {r.strategy:18s} θ_H={r.alignment:<4g} {r.shift:4s}  {r.paper_ms:7.2f} {lo:7.2f} "
+              f"{statistics.median(ours):7.2f} {hi:7.2f}  {'yes' if ok else 'NO'}")
+    print(f"\nthe paper within ±5 % of the spread over {len(tables)} calibrations: {inside}/36")
+
+
+def _bounds(values):
+    import numpy as np
+
+    return (np.array([cal.RANGES[k][0] for k in values]), np.array([cal.RANGES[k][1] for k in values]))
+
+
+def _unit(values):
+    import numpy as np
+
+    lo, hi = _bounds(values)
+    return (np.array([values[k] for k in values]) - lo) / (hi - lo)
+
+
+if __name__ == "__main__":
+    main()
