@@ -3,7 +3,8 @@
 One fixed-step, semi-implicit scheme for the whole plant (model-notes §1.9.12):
 - mechanics (sleeve, target gear, excitation tool) by symplectic Euler — energy-stable for the
   contact and hydraulic oscillations (≈ 0.7–1 kHz, ω·Δt ≈ 0.03 at Δt = 5 µs);
-- cylinder pressures by backward Euler (plant.hydraulics), because the orifices are stiff near Δp = 0;
+- cylinder pressures by the implicit trapezoidal rule (plant.hydraulics), because the orifices are stiff
+  near Δp = 0;
 - solenoid pressures exactly (first-order lag);
 - the discontinuities — cone contact, stick/slip, unblocking, hub contact, interlock, end of travel —
   as modes, with event times interpolated inside the step.

@@ -56,25 +56,35 @@ def seal_leak_flow(dp, discharge_coefficient, bore, clearance, density, regulari
 
 
 @jit
+def _net_inflow(pressure, solenoid, displacement_flow, k_orifice, k_leak, exhaust, regularisation):
+    """Q_o(P_S − P) − q_disp − Q_L(P − P_EX), m³/s: the bracket of eqs. (10)/(11)."""
+    return (k_orifice * signed_sqrt(solenoid - pressure, regularisation) - displacement_flow
+            - k_leak * signed_sqrt(pressure - exhaust, regularisation))
+
+
+@jit
 def cylinder_pressure_step(pressure, solenoid, displacement_flow, volume, orifice_area, dt, p):
-    """Cylinder pressure after one step, Pa — eqs. (10)/(11) integrated by implicit (backward) Euler.
+    """Cylinder pressure after one step, Pa — eqs. (10)/(11) integrated by the trapezoidal rule.
 
     dP/dt = β/V·[Q_o(P_S − P) − q_disp − Q_L(P − P_EX)]; ``displacement_flow`` q_disp = +A_S·ẋ for the
     active cylinder (it grows as the sleeve advances), −A_S·ẋ for the idle one (A.7: V₂ = V₂₀ − A_S·x).
-    Implicit because near Δp = 0 the orifice makes the equation very stiff (time constant ≪ 1 µs).
+    Implicit because near Δp = 0 the orifice makes the equation very stiff (time constant ≪ 1 µs);
+    trapezoidal (second order, A-stable) rather than backward Euler, whose first-order error in the
+    pressures added ≈ 0.17 ms to a 108 ms engagement that rides the chamfer flank for 30 ms at 5 µs steps.
     Newton on a monotone residual; converges in 2–3 iterations.
     """
     gain = dt * p.bulk_modulus / volume
     k_orifice = p.discharge_coefficient * orifice_area * math.sqrt(2.0 / p.oil_density)
     k_leak = p.discharge_coefficient * math.pi * p.bore * p.seal_clearance * math.sqrt(2.0 / p.oil_density)
     r = p.sqrt_regularisation
+    half_old = 0.5 * gain * _net_inflow(pressure, solenoid, displacement_flow, k_orifice, k_leak, p.exhaust_pressure, r)
     new = pressure
     for _ in range(6):
         dp_in = solenoid - new
         dp_leak = new - p.exhaust_pressure
-        residual = new - pressure - gain * (k_orifice * signed_sqrt(dp_in, r) - displacement_flow
-                                            - k_leak * signed_sqrt(dp_leak, r))
-        slope = 1.0 + gain * (k_orifice * signed_sqrt_slope(dp_in, r) + k_leak * signed_sqrt_slope(dp_leak, r))
+        residual = new - pressure - half_old - 0.5 * gain * _net_inflow(new, solenoid, displacement_flow, k_orifice,
+                                                                        k_leak, p.exhaust_pressure, r)
+        slope = 1.0 + 0.5 * gain * (k_orifice * signed_sqrt_slope(dp_in, r) + k_leak * signed_sqrt_slope(dp_leak, r))
         step = residual / slope
         new -= step
         if abs(step) < 1e-3:  # Pa

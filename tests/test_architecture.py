@@ -42,3 +42,20 @@ def test_importing_plant_loads_no_ecu_module_at_run_time():
     code = "import sys, plant, plant.io; print(any(m == 'ecu' or m.startswith('ecu.') for m in sys.modules))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "False"
+
+
+def test_the_numba_cache_is_dropped_when_a_plant_source_changes(tmp_path):
+    from plant._jit import drop_stale_cache
+
+    (tmp_path / "a.py").write_text("x = 1\n")
+    cache = tmp_path / "__pycache__"
+    cache.mkdir()
+    (cache / "a.f-1.py311.nbi").write_text("old")
+    drop_stale_cache(tmp_path)  # no stamp yet: whatever is cached may be stale
+    assert not (cache / "a.f-1.py311.nbi").exists() and (cache / "numba-sources.sha256").exists()
+    (cache / "a.f-1.py311.nbc").write_text("fresh")
+    drop_stale_cache(tmp_path)  # sources unchanged: kept
+    assert (cache / "a.f-1.py311.nbc").exists()
+    (tmp_path / "a.py").write_text("x = 2\n")
+    drop_stale_cache(tmp_path)  # a source changed: dropped
+    assert not (cache / "a.f-1.py311.nbc").exists()
