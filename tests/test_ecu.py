@@ -34,8 +34,10 @@ def test_override_not_fired_while_sleeve_keeps_moving_in_zone():
 
 
 def test_override_fires_on_reversal_in_zone_and_retracts_then_reengages():
-    path = _ramp(0, 6.6, 30) + _ramp(6.6, 6.3, 4) + _ramp(6.3, 5.2, 10) + _ramp(5.2, 9.0, 20)
-    ctl, out = _drive("sleeve-override", path)
+    cal = load_calibration()
+    zone, back = cal.hub_zone_mm, cal.hub_zone_mm - cal.retract_margin_mm - 0.1  # just past the retract target
+    path = _ramp(0, zone + 0.8, 30) + _ramp(zone + 0.8, zone + 0.5, 4) + _ramp(zone + 0.5, back, 10) + _ramp(back, 9.0, 20)
+    ctl, out = _drive("sleeve-override", path, cal)
     states = [s for s, _ in out]
     first = states.index(SyncState.OVERRIDE_RETRACT)
     assert 30 <= first <= 33  # within a sample or two of the reversal
@@ -76,7 +78,9 @@ def test_excitation_rises_when_sleeve_enters_zone_and_falls_when_engaged():
     on = [cmd.excitation for _, cmd in out]
     first = on.index(True)
     assert path[first] >= cal.excitation_trigger_mm > path[first - 1]
-    assert all(on[first:-3]) and not on[-1]
+    last = max(i for i, value in enumerate(on) if value)
+    assert all(on[first:last + 1]) and not any(on[last + 1:])  # on through the zone, off once engaged
+    assert path[last] < cal.engaged_mm <= path[last + 1]
 
 
 def test_engagement_timeout_fails_safely():
