@@ -23,10 +23,10 @@ import calibrate_table3 as cal  # noqa: E402
 from scenarios.table3 import difference_with_open_loop, same_sign  # noqa: E402
 
 #: the set in plant/params/*.toml, as calibrate_table3 names its values
-SHIPPED = {"hydraulics.supply_bar": 17.8, "hydraulics.solenoid_time_constant_ms": 9.0,
-           "hydraulics.orifice_active_mm": 2.6, "speeds.downshift_engaged_ratio": 0.865,
-           "wet:drag.clutch_viscous_Nms_per_rad": 0.063, "dry:drag.shaft_group_Nm": 2.65,
-           "sleeve.hub_contact_mm": 5.9, "chamfer.count": 50}
+SHIPPED = {"hydraulics.supply_bar": 18.77, "hydraulics.solenoid_time_constant_ms": 9.765,
+           "hydraulics.orifice_active_mm": 2.203, "speeds.downshift_engaged_ratio": 0.8844,
+           "wet:drag.clutch_viscous_Nms_per_rad": 0.05307, "dry:drag.shaft_group_Nm": 1.635,
+           "sleeve.hub_contact_mm": 5.227, "chamfer.count": 57}
 
 
 def counts(rows) -> tuple[int, int, int]:

@@ -22,8 +22,10 @@ def _ramp(x0, x1, n):
 
 
 def test_open_loop_holds_active_until_engaged():
-    ctl, out = _drive("open-loop", _ramp(0, 9.0, 40))
-    assert all(cmd.active and not cmd.idle for state, cmd in out[:-3])
+    cal = load_calibration()
+    path = _ramp(0, 9.0, 40)
+    ctl, out = _drive("open-loop", path, cal)
+    assert all(cmd.active and not cmd.idle for x, (state, cmd) in zip(path, out) if x < cal.engaged_mm)
     assert ctl.state == SyncState.ENGAGED and not out[-1][1].active
     assert ctl.engagement_time_s is not None
 
@@ -66,8 +68,9 @@ def test_override_ignores_short_stop_and_stops_outside_zone():
 
 def test_override_retries_are_bounded():
     cal = load_calibration()
-    bounce = _ramp(5.0, 6.5, 6) + _ramp(6.5, 5.0, 6)
-    ctl, _ = _drive("sleeve-override", _ramp(0, 5, 10) + bounce * 10, cal)
+    low, high = cal.hub_zone_mm - cal.retract_margin_mm - 0.3, cal.hub_zone_mm + 1.0  # past the retract target
+    bounce = _ramp(low, high, 6) + _ramp(high, low, 6)
+    ctl, _ = _drive("sleeve-override", _ramp(0, low, 10) + bounce * 10, cal)
     assert ctl.override_count == cal.max_retries
 
 

@@ -22,6 +22,7 @@ import pytest
 from dbc import DEFAULT_DBC, Codec
 from dbc.bus import open_bus
 from dbc.node import CLOCK_MESSAGES
+from ecu import load_calibration
 from scenarios.batch import run_scenario, run_sequence
 from scenarios.requester import Step
 from scenarios.runner import LocalBusServer, Runner, run
@@ -151,7 +152,7 @@ def test_an_ecu_written_from_the_dbc_alone_drives_dctsim_plant(tmp_path):
     result = json.loads(summary.read_text())
     assert result["engaged"] is True
     assert 0.05 < result["events"]["engaged"] < 0.2
-    assert positions[0] == pytest.approx(0.0, abs=0.01) and max(p for p in positions if p is not None) > 8.4
+    assert positions[0] == pytest.approx(0.0, abs=0.01) and max(p for p in positions if p is not None) > load_calibration().engaged_mm
 
 
 def test_a_node_that_dies_is_reported_by_name_and_everything_stops(tmp_path):

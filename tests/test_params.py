@@ -9,7 +9,7 @@ from plant.params import CLUTCH_FILES, SCHEMA
 def test_embedded_sets_load_with_si_units(wet, dry):
     assert wet.clutch_wet == 1.0 and dry.clutch_wet == 0.0
     assert wet.cone_radius == pytest.approx(0.0475)
-    assert wet.supply_pressure == pytest.approx(18.22e5)
+    assert wet.supply_pressure == pytest.approx(18.77e5)
     assert dry.drag_clutch_viscous == 0.0
     assert wet.tool_stiffness == 825 and dry.tool_stiffness == 1000
 
