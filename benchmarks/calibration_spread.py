@@ -47,6 +47,10 @@ def main():
         t0 = time.perf_counter()
         values, cost = cal.fit(args.evals, seed=seed, workers=args.workers, fixed=[])
         print(f"[fit {seed}/{args.fits}] cost {cost:.5f} in {time.perf_counter() - t0:.0f} s", file=sys.stderr)
+        if all(abs(values[k] - SHIPPED[k]) <= 1e-3 * abs(SHIPPED[k]) + (0.5 if k == "chamfer.count" else 0)
+               for k in SHIPPED):
+            fits[0] = (f"seed {seed}*", SHIPPED, fits[0][2])  # the shipped set is this fit, rounded
+            continue
         fits.append((f"seed {seed}", values, cost))
     tables = []
     print(f"{'fit':8s} {'cost':>8s} {'max OL err':>10s} {'±5 %':>5s} {'signs':>6s}  " +
@@ -68,7 +72,8 @@ def main():
         inside += ok
         print(f"{r.clutch} {r.strategy:18s} θ_H={r.alignment:<4g} {r.shift:4s}  {r.paper_ms:7.2f} {lo:7.2f} "
               f"{statistics.median(ours):7.2f} {hi:7.2f}  {'yes' if ok else 'NO'}")
-    print(f"\nthe paper within ±5 % of the spread over {len(tables)} calibrations: {inside}/36")
+    print(f"\nthe paper within ±5 % of the spread over {len(tables)} calibrations: {inside}/36"
+          + ("  (* = the shipped set)" if fits[0][0] != "shipped" else ""))
 
 
 def _bounds(values):
