@@ -32,7 +32,7 @@ RANGES = {
 FIXED: list[str] = []  # --set: parameters held at a value during the fit (both clutches)
 
 #: the TCU's positions follow the gearbox's X_C: hub zone and tool trigger 0.1 mm before it, "engaged"
-#: 0.2 mm short of full travel (X_C + 3 mm) — as shipped, 5.8 / 5.8 / 8.7 mm for X_C = 5.9 mm
+#: 0.2 mm short of full travel (X_C + 3 mm) — as shipped, 5.127 / 5.127 / 8.027 mm for X_C = 5.227 mm
 TCU_FROM_X_C = {"position.hub_zone_mm": -0.1, "excitation.trigger_mm": -0.1, "position.engaged_mm": 2.8}
 
 

@@ -53,6 +53,4 @@ def test_durations_converge_when_the_step_is_ten_times_finer(rows, fine_rows):
         assert (coarse.clutch, coarse.strategy, coarse.alignment, coarse.shift) == \
             (fine.clutch, fine.strategy, fine.alignment, fine.shift)
         delta = abs(fine.duration_ms - coarse.duration_ms)
-        # repeated clashing after a failed override (≈ 190 ms, chaotic tooth-by-tooth) converges more slowly
-        limit = 0.1 if coarse.duration_ms < 150 else 0.5
-        assert delta < limit, (coarse.clutch, coarse.strategy, coarse.alignment, coarse.shift, delta)
+        assert delta < 0.1, (coarse.clutch, coarse.strategy, coarse.alignment, coarse.shift, delta)
