@@ -75,6 +75,13 @@ def durations(values: dict, fixed=None) -> dict:
     return out
 
 
+def objective(values: dict, fixed=None) -> float:
+    """The fit's cost: mean squared relative error of the 12 open-loop rows, plus a penalty beyond ±4 %."""
+    d = durations(values, fixed)
+    rel = np.array([d[(c, s, i)] / PAPER_MS[(c, "open-loop", s)][i] - 1 for (c, s, i) in d])
+    return float(np.mean(rel**2) + 10 * np.maximum(np.abs(rel) - 0.04, 0).max() ** 2)
+
+
 def fit(evals: int, seed: int = 1, workers: int = 1, fixed=None) -> tuple[dict, float]:
     """Differential evolution over RANGES less the held parameters; the best values and their cost."""
     fixed = FIXED if fixed is None else list(fixed)
@@ -137,9 +144,7 @@ class _Cost:
         return {k: float(v) for k, v in zip(self.keys, self.lo + np.clip(z, 0, 1) * (self.hi - self.lo))}
 
     def __call__(self, z):
-        d = durations(self.unpack(z), self.fixed)
-        rel = np.array([d[(c, s, i)] / PAPER_MS[(c, "open-loop", s)][i] - 1 for (c, s, i) in d])
-        return float(np.mean(rel**2) + 10 * np.maximum(np.abs(rel) - 0.04, 0).max() ** 2)
+        return objective(self.unpack(z), self.fixed)
 
 
 if __name__ == "__main__":

@@ -42,7 +42,7 @@ def main():
     ap.add_argument("--evals", type=int, default=2400)
     ap.add_argument("--workers", type=int, default=1)
     args = ap.parse_args()
-    fits = [("shipped", SHIPPED, float(cal._Cost(list(SHIPPED), *_bounds(SHIPPED), [])(_unit(SHIPPED))))]
+    fits = [("shipped", SHIPPED, cal.objective(SHIPPED, fixed=[]))]
     for seed in range(1, args.fits + 1):
         t0 = time.perf_counter()
         values, cost = cal.fit(args.evals, seed=seed, workers=args.workers, fixed=[])
@@ -74,19 +74,6 @@ def main():
               f"{statistics.median(ours):7.2f} {hi:7.2f}  {'yes' if ok else 'NO'}")
     print(f"\nthe paper within ±5 % of the spread over {len(tables)} calibrations: {inside}/36"
           + ("  (* = the shipped set)" if fits[0][0] != "shipped" else ""))
-
-
-def _bounds(values):
-    import numpy as np
-
-    return (np.array([cal.RANGES[k][0] for k in values]), np.array([cal.RANGES[k][1] for k in values]))
-
-
-def _unit(values):
-    import numpy as np
-
-    lo, hi = _bounds(values)
-    return (np.array([values[k] for k in values]) - lo) / (hi - lo)
 
 
 if __name__ == "__main__":
