@@ -63,6 +63,7 @@ EPISODES = 6  # engagement episodes ended so far (sleeve withdrawn behind the co
 TAKE_ALIGNMENT = 7  # 1: set ψ from INITIAL_OFFSET at the next X_C crossing; 0: keep the physical ψ
 TOOL_STEPPED = 8  # 1 while the tool's inertia step ΔI is switched in (eq. 13)
 OVERRIDING = 9  # 1 from the idle solenoid's first command in an unfinished engagement until interlock
+# (or until the episode ends, the sleeve back behind the cone: it cannot tell a retreat from an abort)
 N_MODES = 10
 
 RING_FREE, RING_BLOCKING, RING_UNBLOCKING, RING_PASSED = 0, 1, 2, 3
@@ -285,7 +286,7 @@ def step(S, M, E, p, active, idle, excite, dt, decay_on, decay_off):
     # ---- hydraulics, eqs. (9)–(11)
     # The idle solenoid energised before this engagement has interlocked can only be an override (a
     # disengagement starts interlocked). The paper simulated the override "using ideal input pressures"
-    # (§2.2); override_inputs > 0 reproduces that from here until the splines interlock.
+    # (§2.2); override_inputs > 0 reproduces that from here until the splines interlock (or the episode ends).
     if p.override_inputs > 0.5 and idle > 0.5 and M[LOCKED] == 0 and M[RING] != RING_FREE \
             and math.isnan(E[EV_ENGAGED]):
         M[OVERRIDING] = 1
