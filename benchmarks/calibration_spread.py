@@ -20,20 +20,13 @@ sys.path.insert(0, str(Path(__file__).parent))
 
 import calibrate_table3 as cal  # noqa: E402
 
-from scenarios.table3 import difference_with_open_loop, same_sign  # noqa: E402
+from scenarios.table3 import match_counts  # noqa: E402
 
 #: the set in plant/params/*.toml, as calibrate_table3 names its values
 SHIPPED = {"hydraulics.supply_bar": 18.77, "hydraulics.solenoid_time_constant_ms": 9.765,
            "hydraulics.orifice_active_mm": 2.203, "speeds.downshift_engaged_ratio": 0.8844,
            "wet:drag.clutch_viscous_Nms_per_rad": 0.05307, "dry:drag.shaft_group_Nm": 1.635,
            "sleeve.hub_contact_mm": 5.227, "chamfer.count": 57}
-
-
-def counts(rows) -> tuple[int, int, int]:
-    within = sum(1 for r in rows if r.error_pct is not None and abs(r.error_pct) <= 5.0)
-    signs = [(o, p) for o, p in difference_with_open_loop(rows).values() if abs(p) > 1.0]
-    same = sum(1 for o, p in signs if same_sign(o, p))
-    return within, same, len(signs)
 
 
 def main():
@@ -59,7 +52,7 @@ def main():
         rows = cal.predict(values)
         tables.append(rows)
         ol = max(abs(r.error_pct) for r in rows if r.strategy == "open-loop")
-        within, same, n = counts(rows)
+        within, same, n = match_counts(rows)
         print(f"{name:8s} {cost:8.5f} {ol:9.1f}% {within:2d}/36 {same:2d}/{n}  " +
               "  ".join(f"{values[k]:12.4g}" for k in SHIPPED))
     print()

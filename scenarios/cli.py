@@ -88,6 +88,7 @@ def cmd_table3(args) -> int:
     from scenarios.table3 import PAPER_OVERRIDE_INPUTS, format_table, rows_json, run_table3
 
     cal = load_calibration(args.calibration)
+    args.override_inputs = args.override_inputs or PAPER_OVERRIDE_INPUTS
     start = time.perf_counter()
     tty = sys.stderr.isatty()
 
@@ -394,7 +395,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--json", action="store_true")
     t.add_argument("--out", metavar="DIR", help="write figures and the table here")
     t.add_argument("--quiet", action="store_true", help="no progress lines")
-    t.add_argument("--override-inputs", choices=OVERRIDE_INPUTS.choices, default="ideal-valve",
+    t.add_argument("--override-inputs", choices=OVERRIDE_INPUTS.choices, default=None,
                    help="hydraulics while the override acts: the paper's ideal input pressures (ideal-valve, "
                         "default), eq. 9's solenoid lags (solenoid) or ideal cylinder pressures")
     t.set_defaults(func=cmd_table3)

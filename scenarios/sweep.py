@@ -158,9 +158,10 @@ def _grid_values(path, where, axis, raw) -> tuple:
 
 
 def _check_value(path, where, axis, value):
-    if _categories(axis):
-        if value not in _categories(axis):
-            _fail(path, where, f"{value!r} is not one of {', '.join(_categories(axis))}")
+    categories = _categories(axis)
+    if categories:
+        if value not in categories:
+            _fail(path, where, f"{value!r} is not one of {', '.join(categories)}")
         return
     v = _number(path, where, value)
     if axis == "alignment" and not 0.0 <= v < 1.0:

@@ -104,6 +104,14 @@ def same_sign(ours: float | None, paper: float) -> bool:
     return ours is not None and ours != 0.0 and (ours > 0) == (paper > 0)
 
 
+def match_counts(rows: list[Row]) -> tuple[int, int, int]:
+    """The issue's two measures: rows within ±5 %, and of the paper's differences with open loop > 1 ms,
+    how many ours has with the same sign, out of how many."""
+    within = sum(1 for r in rows if r.error_pct is not None and abs(r.error_pct) <= 5.0)
+    signed = [(ours, paper) for ours, paper in difference_with_open_loop(rows).values() if abs(paper) > 1.0]
+    return within, sum(1 for ours, paper in signed if same_sign(ours, paper)), len(signed)
+
+
 def format_table(rows: list[Row]) -> str:
     diffs = difference_with_open_loop(rows)
     index = {(r.clutch, r.strategy, r.alignment, r.shift): r for r in rows}
@@ -125,13 +133,11 @@ def format_table(rows: list[Row]) -> str:
             for alignment in ALIGNMENTS:
                 lines.append(f"{clutch:6} {label:12} {ALIGNMENT_LABELS[alignment]:6} | "
                              f"{cell(clutch, strategy, alignment, 'up'):44} | {cell(clutch, strategy, alignment, 'down'):44}")
-    misses = [r for r in rows if r.error_pct is None or abs(r.error_pct) > 5.0]
-    sign_misses = [k for k, (ours, paper) in diffs.items() if abs(paper) > 1.0 and not same_sign(ours, paper)]
+    within, same, signed = match_counts(rows)
     worst = max((abs(r.error_pct) for r in rows if r.error_pct is not None), default=float("nan"))
     lines.append("")
-    lines.append(f"within ±5 %: {len(rows) - len(misses)}/{len(rows)} (worst {worst:.1f} %); "
-                 f"differences > 1 ms with the paper's sign: {len([d for d in diffs.values() if abs(d[1]) > 1.0]) - len(sign_misses)}"
-                 f"/{len([d for d in diffs.values() if abs(d[1]) > 1.0])}")
+    lines.append(f"within ±5 %: {within}/{len(rows)} (worst {worst:.1f} %); "
+                 f"differences > 1 ms with the paper's sign: {same}/{signed}")
     return "\n".join(lines)
 
 
