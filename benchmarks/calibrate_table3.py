@@ -23,7 +23,6 @@ RANGES = {
     "hydraulics.orifice_active_mm": (1.5, 4.0),  # high-flow on/off valve feeding a 20 mm bore
     "speeds.downshift_engaged_ratio": (0.80, 0.92),
     "wet:drag.clutch_viscous_Nms_per_rad": (0.053, 0.067),  # keeps γ₄·T_CL at 8–10 N·m (SEED §4.3)
-    "dry:drag.shaft_group_Nm": (0.2, 3.0),
     "sleeve.hub_contact_mm": (4.5, 6.5),  # X_C; full travel kept 3 mm beyond it
     "chamfer.count": (30, 60),
 }
@@ -32,7 +31,7 @@ RANGES = {
 FIXED: list[str] = []  # --set: parameters held at a value during the fit (both clutches)
 
 #: the TCU's positions follow the gearbox's X_C: hub zone and tool trigger 0.1 mm before it, "engaged"
-#: 0.2 mm short of full travel (X_C + 3 mm) — as shipped, 5.127 / 5.127 / 8.027 mm for X_C = 5.227 mm
+#: 0.2 mm short of full travel (X_C + 3 mm) — as shipped, 5.893 / 5.893 / 8.793 mm for X_C = 5.993 mm
 TCU_FROM_X_C = {"position.hub_zone_mm": -0.1, "excitation.trigger_mm": -0.1, "position.engaged_mm": 2.8}
 
 

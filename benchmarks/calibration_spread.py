@@ -20,13 +20,19 @@ sys.path.insert(0, str(Path(__file__).parent))
 
 import calibrate_table3 as cal  # noqa: E402
 
+from plant import load_params  # noqa: E402
+from plant.params import _BY_KEY  # noqa: E402
 from scenarios.table3 import match_counts  # noqa: E402
 
-#: the set in plant/params/*.toml, as calibrate_table3 names its values
-SHIPPED = {"hydraulics.supply_bar": 18.77, "hydraulics.solenoid_time_constant_ms": 9.765,
-           "hydraulics.orifice_active_mm": 2.203, "speeds.downshift_engaged_ratio": 0.8844,
-           "wet:drag.clutch_viscous_Nms_per_rad": 0.05307, "dry:drag.shaft_group_Nm": 1.635,
-           "sleeve.hub_contact_mm": 5.227, "chamfer.count": 57}
+def shipped() -> dict:
+    """The set in plant/params/*.toml, as calibrate_table3 names its values (read, not copied)."""
+    files = {c: load_params(clutch=c) for c in ("wet", "dry")}
+    out = {}
+    for key in cal.RANGES:
+        clutch, _, name = key.rpartition(":")
+        field = _BY_KEY[name]
+        out[key] = getattr(files[clutch or "wet"], field.attr) / field.factor
+    return out
 
 
 def main():
@@ -35,6 +41,7 @@ def main():
     ap.add_argument("--evals", type=int, default=2400)
     ap.add_argument("--workers", type=int, default=1)
     args = ap.parse_args()
+    SHIPPED = shipped()
     fits = [("shipped", SHIPPED, cal.objective(SHIPPED, fixed=[]))]
     for seed in range(1, args.fits + 1):
         t0 = time.perf_counter()

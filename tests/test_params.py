@@ -9,7 +9,7 @@ from plant.params import CLUTCH_FILES, SCHEMA
 def test_embedded_sets_load_with_si_units(wet, dry):
     assert wet.clutch_wet == 1.0 and dry.clutch_wet == 0.0
     assert wet.cone_radius == pytest.approx(0.0475)
-    assert wet.supply_pressure == pytest.approx(18.77e5)
+    assert wet.supply_pressure == pytest.approx(18.27e5)
     assert dry.drag_clutch_viscous == 0.0
     assert wet.tool_stiffness == 825 and dry.tool_stiffness == 1000
 
@@ -22,6 +22,14 @@ def test_every_schema_key_is_in_both_files():
         keys = {f"{s}.{k}" for s, body in doc.items() for k in body}
         assert keys == {f.key for f in SCHEMA}
 
+
+
+def test_the_dry_set_is_the_wet_set_less_the_clutch_pack(wet, dry):
+    """SEED §4.3: the dry model is eq. 7 without T_CL (8–10 N·m less drag), and Table 1 gives each its tool;
+    nothing else may differ, so a calibration cannot give the dry gearbox drags of its own."""
+    own = {"drag_clutch_viscous", "clutch_wet", "tool_stiffness", "tool_inertia_final"}
+    differ = {name for name in wet._fields if getattr(wet, name) != getattr(dry, name)}
+    assert differ == own
 
 def test_override(wet):
     p = load_params(clutch="wet", overrides=["hydraulics.supply_bar=15", "ring.unblocking=B"])

@@ -199,12 +199,17 @@ def test_excitation_tool_natural_frequency(clutch, final):
 
 
 def test_regenerated_slip_sign(wet, dry):
-    """After unblocking, wet-clutch drag pulls the shaft back towards drum speed: + for up-, − for down-shifts."""
+    """After unblocking, wet-clutch drag pulls the shaft back towards drum speed: + for up-, − for down-shifts;
+    without the clutch pack the gear's own drag wins and both dry shifts regenerate − slip."""
     up = _run(wet, "up").events()["slip_at_hub_contact_rad_s"]
     down = _run(wet, "down").events()["slip_at_hub_contact_rad_s"]
     assert up > 2.0 and down < -2.0
     dry_up = _run(dry, "up").events()["slip_at_hub_contact_rad_s"]
+    dry_down = _run(dry, "down").events()["slip_at_hub_contact_rad_s"]
     assert abs(dry_up) < 0.35 * abs(up)  # wet → dry: regenerated slip 'far less significant' (SEED §4.3)
+    # dry: θ_H > δ/2 is the (minor) negative alignment in both shifts (SEED §4.3, T3: the override fires
+    # there), so the gear-side drag outweighs the reflected shaft drag and both shifts regenerate − slip
+    assert dry_up < 0 and dry_down < 0
 
 
 def test_initial_conditions_follow_model_notes(wet):
