@@ -45,8 +45,8 @@ def test_bad_parameter_files(tmp_path, edit, needle):
 @pytest.mark.parametrize("edit, needle", [
     (lambda t: t.replace("[override]", "[override"), "TOML syntax error"),
     (lambda t: t.replace("[override]", "[override]\nbravery = 3"), "override.bravery"),
-    (lambda t: t.replace("max_retries = 3", 'max_retries = "three"'), "max_retries"),
-    (lambda t: t.replace("max_retries = 3", "max_retries = 99"), "max_retries"),
+    (lambda t: t.replace("max_retries = 1", 'max_retries = "three"'), "max_retries"),
+    (lambda t: t.replace("max_retries = 1", "max_retries = 99"), "max_retries"),
 ])
 def test_bad_calibration_files(tmp_path, edit, needle):
     bad = tmp_path / "c.toml"

@@ -66,12 +66,13 @@ def test_override_ignores_short_stop_and_stops_outside_zone():
     assert ctl.override_count == 0
 
 
-def test_override_retries_are_bounded():
-    cal = load_calibration()
+@pytest.mark.parametrize("retries", [None, 3])
+def test_override_retries_are_bounded(retries):
+    cal = load_calibration(None, {} if retries is None else {"override.max_retries": retries})
     low, high = cal.hub_zone_mm - cal.retract_margin_mm - 0.3, cal.hub_zone_mm + 1.0  # past the retract target
     bounce = _ramp(low, high, 6) + _ramp(high, low, 6)
     ctl, _ = _drive("sleeve-override", _ramp(0, low, 10) + bounce * 10, cal)
-    assert ctl.override_count == cal.max_retries
+    assert ctl.override_count == cal.max_retries == (retries or 1)
 
 
 def test_excitation_rises_when_sleeve_enters_zone_and_falls_when_engaged():
