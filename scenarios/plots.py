@@ -65,7 +65,8 @@ def plot_engagement(result, path: Path) -> None:
 def plot_table3(rows, out_dir: Path) -> list[Path]:
     """Per clutch and shift: sleeve travel of the three strategies at each alignment (like the paper's
     Figs. 9–12), and one chart of all 36 durations, ours against the paper's."""
-    from scenarios.table3 import ALIGNMENT_LABELS, ALIGNMENTS, CLUTCHES, SHIFTS, STRATEGY_NAMES
+    from scenarios.table3 import ALIGNMENT_LABELS, ALIGNMENTS, CLUTCHES, SHIFTS, STRATEGY_NAMES, match_counts, \
+        within_tolerance
 
     out_dir = Path(out_dir)
     written = []
@@ -86,16 +87,28 @@ def plot_table3(rows, out_dir: Path) -> list[Path]:
             axes[0].legend(fontsize=8)
             fig.suptitle(f"{clutch} clutch, {shift}-shift synchronisation of 4th gear", fontsize=10)
             written.append(_save(fig, out_dir / f"table3_{clutch}_{shift}.png"))
-    fig, ax = plt.subplots(figsize=(12, 4.5))
+    fig, (ax, ax_err) = plt.subplots(2, 1, figsize=(12, 6.5), sharex=True, gridspec_kw={"height_ratios": [3, 2]})
     labels = [f"{r.clutch[0]}{r.shift[0]}-{r.strategy.split('-')[0][:4]}-{r.alignment:g}" for r in rows]
     xs = range(len(rows))
     ax.bar([x - 0.2 for x in xs], [r.paper_ms for r in rows], width=0.4, label="paper")
     ax.bar([x + 0.2 for x in xs], [r.duration_ms or 0.0 for r in rows], width=0.4, label="dctsim")
-    ax.set_xticks(list(xs))
-    ax.set_xticklabels(labels, rotation=90, fontsize=7)
     ax.set_ylabel("duration of engagement (ms)")
-    ax.legend()
+    top = max([r.paper_ms for r in rows] + [r.duration_ms or 0.0 for r in rows])
+    ax.set_ylim(0, 1.2 * top)  # headroom for the legend
+    ax.legend(loc="upper left", ncols=2, fontsize=8)
     ax.grid(alpha=0.3, axis="y")
+    # the issue's measure at a glance: error against the paper, the ±5 % band shaded, misses in red
+    ax_err.axhspan(-5, 5, color="tab:green", alpha=0.12)
+    ax_err.bar(list(xs), [r.error_pct or 0.0 for r in rows], width=0.6,
+               color=["tab:green" if within_tolerance(r) else "tab:red" for r in rows])
+    ax_err.axhline(0, color="black", linewidth=0.6)
+    within, same, n = match_counts(rows)
+    ax_err.set_ylabel("ours vs paper (%)")
+    ax_err.set_title(f"{within}/{len(rows)} within ±5 % (shaded); differences with open loop > 1 ms with the "
+                     f"paper's sign: {same}/{n}", fontsize=9)
+    ax_err.grid(alpha=0.3, axis="y")
+    ax_err.set_xticks(list(xs))
+    ax_err.set_xticklabels(labels, rotation=90, fontsize=7)
     written.append(_save(fig, out_dir / "table3_comparison.png"))
     return written
 
