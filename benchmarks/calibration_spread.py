@@ -2,7 +2,7 @@
 
     python benchmarks/calibration_spread.py [--fits K] [--evals N] [--workers N]
 
-The 12 open-loop rows do not pin the eight [CALIB] parameters down: differential evolution started from
+The 12 open-loop rows do not pin the seven fitted [CALIB] parameters down: differential evolution started from
 different seeds ends at different sets that fit about equally well. This runs K such fits
 (calibrate_table3.fit, seeds 1…K), then the whole Table 3 through the TCU for each (positions moved with
 X_C), and prints each fit's cost and counts, and per row the spread of our duration over the fits beside
@@ -24,6 +24,7 @@ from plant import load_params  # noqa: E402
 from plant.params import _BY_KEY  # noqa: E402
 from scenarios.table3 import match_counts  # noqa: E402
 
+
 def shipped() -> dict:
     """The set in plant/params/*.toml, as calibrate_table3 names its values (read, not copied)."""
     files = {c: load_params(clutch=c) for c in ("wet", "dry")}
@@ -41,27 +42,27 @@ def main():
     ap.add_argument("--evals", type=int, default=2400)
     ap.add_argument("--workers", type=int, default=1)
     args = ap.parse_args()
-    SHIPPED = shipped()
-    fits = [("shipped", SHIPPED, cal.objective(SHIPPED, fixed=[]))]
+    shipped_set = shipped()
+    fits = [("shipped", shipped_set, cal.objective(shipped_set, fixed=[]))]
     for seed in range(1, args.fits + 1):
         t0 = time.perf_counter()
         values, cost = cal.fit(args.evals, seed=seed, workers=args.workers, fixed=[])
         print(f"[fit {seed}/{args.fits}] cost {cost:.5f} in {time.perf_counter() - t0:.0f} s", file=sys.stderr)
-        if all(abs(values[k] - SHIPPED[k]) <= 1e-3 * abs(SHIPPED[k]) + (0.5 if k == "chamfer.count" else 0)
-               for k in SHIPPED):
-            fits[0] = (f"seed {seed}*", SHIPPED, fits[0][2])  # the shipped set is this fit, rounded
+        if all(abs(values[k] - shipped_set[k]) <= 1e-3 * abs(shipped_set[k]) + (0.5 if k == "chamfer.count" else 0)
+               for k in shipped_set):
+            fits[0] = (f"seed {seed}*", shipped_set, fits[0][2])  # the shipped set is this fit, rounded
             continue
         fits.append((f"seed {seed}", values, cost))
     tables = []
     print(f"{'fit':8s} {'cost':>8s} {'max OL err':>10s} {'±5 %':>5s} {'signs':>6s}  " +
-          "  ".join(k.split(".")[-1][:12] for k in SHIPPED))
+          "  ".join(k.split(".")[-1][:12] for k in shipped_set))
     for name, values, cost in fits:
         rows = cal.predict(values)
         tables.append(rows)
         ol = max(abs(r.error_pct) for r in rows if r.strategy == "open-loop")
         within, same, n = match_counts(rows)
         print(f"{name:8s} {cost:8.5f} {ol:9.1f}% {within:2d}/36 {same:2d}/{n}  " +
-              "  ".join(f"{values[k]:12.4g}" for k in SHIPPED))
+              "  ".join(f"{values[k]:12.4g}" for k in shipped_set))
     print()
     print(f"{'row':40s} {'paper':>7s} {'min':>7s} {'median':>7s} {'max':>7s}  paper inside")
     inside = 0
