@@ -30,9 +30,10 @@ RANGES = {
 
 FIXED: list[str] = []  # --set: parameters held at a value during the fit (both clutches)
 
-#: the TCU's positions follow the gearbox's X_C: hub zone and tool trigger 0.1 mm before it, "engaged"
-#: 0.2 mm short of full travel (X_C + 3 mm) — as shipped, 5.893 / 5.893 / 8.793 mm for X_C = 5.993 mm
-TCU_FROM_X_C = {"position.hub_zone_mm": -0.1, "excitation.trigger_mm": -0.1, "position.engaged_mm": 2.8}
+#: the TCU's positions follow the gearbox's X_C: the override's hub zone 0.1 mm past it (past the chamfer
+#: tips), the tool trigger 0.1 mm before it, "engaged" 0.2 mm short of full travel (X_C + 3 mm) — as shipped,
+#: 6.093 / 5.893 / 8.793 mm for X_C = 5.993 mm
+TCU_FROM_X_C = {"position.hub_zone_mm": 0.1, "excitation.trigger_mm": -0.1, "position.engaged_mm": 2.8}
 
 
 def plant_overrides(values: dict, clutch: str, fixed=None) -> list[str]:

@@ -25,13 +25,15 @@ _SCHEMA = {
     "position.neutral_window_mm": ("neutral_window_mm", 0.01, 10, False),
     "position.velocity_span_ms": ("velocity_span_ms", 1, 50, True),
     "override.stop_speed_mm_s": ("stop_speed_mm_s", 0.0, 1000, False),
-    "override.stop_hold_ms": ("stop_hold_ms", 1, 1000, True),
+    "override.stop_hold_ms": ("stop_hold_ms", 0, 1000, True),
     "override.reversal_speed_mm_s": ("reversal_speed_mm_s", 0.0, 5000, False),
     "override.retract_margin_mm": ("retract_margin_mm", 0.0, 20, False),
     "override.max_retries": ("max_retries", 0, 15, True),
     "excitation.trigger_mm": ("excitation_trigger_mm", 0.0, 40, False),
     "disengage.release_mm": ("disengage_release_mm", 0.0, 40, False),
     "disengage.kick_ms": ("disengage_kick_ms", 1, 100, True),
+    "disengage.rest_speed_mm_s": ("rest_speed_mm_s", 0.0, 1000, False),
+    "disengage.rest_hold_ms": ("rest_hold_ms", 1, 1000, True),
     "monitoring.engagement_timeout_ms": ("engagement_timeout_ms", 10, 100000, True),
     "monitoring.input_timeout_cycles": ("input_timeout_cycles", 1, 1000, True),
     "monitoring.disengagement_timeout_ms": ("disengagement_timeout_ms", 10, 100000, True),
@@ -64,6 +66,8 @@ class Calibration:
     excitation_trigger_mm: float
     disengage_release_mm: float
     disengage_kick_ms: int
+    rest_speed_mm_s: float
+    rest_hold_ms: int
     engagement_timeout_ms: int
     input_timeout_cycles: int
     disengagement_timeout_ms: int

@@ -121,10 +121,10 @@ class SyncController:
         if t < self._kick_until - 1e-9:
             return Command(active=self._kick_active, idle=not self._kick_active)
         v = self.velocity_mm_s
-        if abs(x) >= cal.neutral_window_mm and v is not None and abs(v) < cal.stop_speed_mm_s:
+        if abs(x) >= cal.neutral_window_mm and v is not None and abs(v) < cal.rest_speed_mm_s:
             if self._stopped_since is None:
                 self._stopped_since = t
-            if t - self._stopped_since >= cal.stop_hold_ms * 1e-3 - 1e-9:
+            if t - self._stopped_since >= cal.rest_hold_ms * 1e-3 - 1e-9:
                 self._stopped_since = None
                 self._kick_active = x < 0.0
                 self._kick_until = t + cal.disengage_kick_ms * 1e-3
@@ -161,12 +161,13 @@ class SyncController:
             # the sleeve input failed while actuating: both solenoids off, until a new request
             self.state, self.fault = SyncState.SAFE_STATE, input_fault
             self._retry_pending = False
-        elif engaging and t - self._attempt_start > cal.engagement_timeout_ms * 1e-3:
+        elif engaging and t - self._attempt_start > cal.engagement_timeout_ms * 1e-3 + 1e-9:  # 1e-9: float time
             if self.retries < cal.engagement_retries:
                 self._retry_engagement(t)
             else:
                 self.state, self.fault = SyncState.FAILED, FaultCode.ENGAGEMENT_TIMEOUT
-        elif self.state == SyncState.DISENGAGING and t - self._disengage_time > cal.disengagement_timeout_ms * 1e-3:
+        elif self.state == SyncState.DISENGAGING and \
+                t - self._disengage_time > cal.disengagement_timeout_ms * 1e-3 + 1e-9:
             self.state, self.fault = SyncState.FAILED, FaultCode.DISENGAGEMENT_TIMEOUT
 
         x = position_mm
@@ -185,7 +186,7 @@ class SyncController:
             if x <= cal.hub_zone_mm - cal.retract_margin_mm:
                 state = SyncState.ENGAGING  # hub clear: re-engage
         elif state == SyncState.DISENGAGING and x is not None and abs(x) < cal.neutral_window_mm and \
-                self.velocity_mm_s is not None and abs(self.velocity_mm_s) < cal.stop_speed_mm_s:
+                self.velocity_mm_s is not None and abs(self.velocity_mm_s) < cal.rest_speed_mm_s:
             state = SyncState.IDLE  # in neutral and at rest: the detent holds it
             if self._retry_pending:  # back in neutral after a timed-out attempt: the next attempt
                 self._retry_pending = False

@@ -100,6 +100,16 @@ def test_override_never_fires_in_the_papers_non_triggered_cases():
             assert r.result.overrides == 0, (r.clutch, r.alignment, r.shift)
 
 
+def test_override_fires_in_every_case_where_the_papers_override_acted():
+    rows = run_table3()
+    diffs = difference_with_open_loop(rows)
+    acted = [r for r in rows if r.strategy == "sleeve-override"
+             and diffs[(r.clutch, r.strategy, r.alignment, r.shift)][1] > 1.0]
+    assert len(acted) == 4  # wet up θ_H < δ/2, wet down > δ/2, and the dry misfires at > δ/2 (paper §4.3)
+    for r in acted:
+        assert r.result.overrides >= 1, (r.clutch, r.alignment, r.shift)
+
+
 def test_table3_override_inputs_change_only_the_rows_where_the_override_fired(capsys):
     ideal = {(r.clutch, r.strategy, r.alignment, r.shift): r for r in run_table3()}
     assert main(["table3", "--json", "--quiet", "--override-inputs", "solenoid"]) == 0

@@ -48,22 +48,45 @@ def test_override_fires_on_reversal_in_zone_and_retracts_then_reengages():
     assert ctl.state == SyncState.ENGAGED
 
 
-def test_override_fires_on_stop_held_in_zone():
+def _crawl(x0, speed_mm_s, n):
+    """``n`` frames from ``x0`` onwards at ``speed_mm_s`` (1 ms frames)."""
+    return [x0 + speed_mm_s * 1e-3 * (k + 1) for k in range(n)]
+
+
+def test_override_fires_on_stop_in_zone():
     cal = load_calibration()
-    hold = cal.stop_hold_ms
-    path = _ramp(0, 6.5, 30) + [6.5] * (hold + 5)
+    x0 = cal.hub_zone_mm + 0.3
+    path = _ramp(0, x0, 30) + _crawl(x0, 0.5 * cal.stop_speed_mm_s, cal.stop_hold_ms + 5)
     ctl, out = _drive("sleeve-override", path, cal)
     assert ctl.override_count == 1
+    first = [s for s, _ in out].index(SyncState.OVERRIDE_RETRACT)
+    assert 30 <= first <= 30 + cal.stop_hold_ms + cal.velocity_span_ms  # the stall's first frames
+    assert out[first][1].idle and not out[first][1].active
 
 
-def test_override_ignores_short_stop_and_stops_outside_zone():
+def test_override_ignores_slowing_above_stop_speed_and_stops_outside_zone():
     cal = load_calibration()
-    short = _ramp(0, 6.5, 30) + [6.5] * (cal.stop_hold_ms - 1) + _ramp(6.5, 9, 10)
-    ctl, _ = _drive("sleeve-override", short, cal)
+    x0 = cal.hub_zone_mm + 0.1
+    slow = _ramp(0, x0, 30) + _crawl(x0, 1.5 * cal.stop_speed_mm_s, 40)  # slowed in the zone, never stopped
+    ctl, _ = _drive("sleeve-override", slow, cal)
+    assert ctl.override_count == 0
+    tips = cal.hub_zone_mm - 0.05  # resting tip-on-tip, short of the zone, then a small bounce
+    tip_on_tip = _ramp(0, tips, 30) + [tips] * 20 + _ramp(tips, tips - 0.03, 3) + _ramp(tips - 0.03, 9.0, 20)
+    ctl, _ = _drive("sleeve-override", tip_on_tip, cal)
     assert ctl.override_count == 0
     blocked_at_ring = _ramp(0, 2.5, 10) + [2.5] * 50 + _ramp(2.5, 2.3, 5)  # stop and reversal below the zone
     ctl, _ = _drive("sleeve-override", blocked_at_ring, cal)
     assert ctl.override_count == 0
+
+
+@pytest.mark.parametrize("hold", [2, 4])
+def test_a_stop_shorter_than_the_hold_is_ignored_and_one_as_long_fires(hold):
+    cal = load_calibration(overrides={"override.stop_hold_ms": hold})
+    x0 = cal.hub_zone_mm + 0.4
+    for frames_at_rest, fires in ((hold, 0), (hold + 1, 1)):  # n frames at rest span n − 1 ms
+        path = _ramp(0, x0, 30) + [x0] * (frames_at_rest - 1) + _ramp(x0, 9, 10)
+        ctl, _ = _drive("sleeve-override", path, cal)
+        assert ctl.override_count == fires, frames_at_rest
 
 
 @pytest.mark.parametrize("retries", [None, 3])

@@ -94,7 +94,7 @@ def test_a_sleeve_stuck_outside_neutral_gets_a_kick_towards_neutral():
     ctl.state = SyncState.ENGAGED
     cmds = [ctl.fast_task(k * 1e-3, 2.0, SyncRequest.DISENGAGE) for k in range(40)]
     first_kick = next(k for k, c in enumerate(cmds) if c.idle)
-    assert cal.stop_hold_ms <= first_kick <= cal.stop_hold_ms + cal.velocity_span_ms + 1
+    assert cal.rest_hold_ms <= first_kick <= cal.rest_hold_ms + cal.velocity_span_ms + 1
     kick = [c.idle for c in cmds[first_kick:first_kick + cal.disengage_kick_ms]]
     assert all(kick) and not cmds[first_kick + cal.disengage_kick_ms].idle
     ctl2, _ = _controller()
