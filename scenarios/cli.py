@@ -461,7 +461,7 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--scenario", metavar="FILE", help="the live nodes' case (default: scenario.toml beside LOG)")
     rp.add_argument("--calibration", metavar="FILE", help="another TCU calibration for the live TCU")
     rp.add_argument("--cal", action="append", default=[], metavar="KEY=VALUE",
-                    help="change one calibration value, e.g. override.stop_speed_mm_s=2 (repeatable)")
+                    help="change one calibration value, e.g. override.stop_speed_mm_s=20 (repeatable)")
     rp.add_argument("--params", metavar="FILE", help="another plant parameter file for the live GBX")
     rp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="change one plant parameter")
     rp.add_argument("--start", type=float, default=0.0, metavar="S", help="start this far into the recording")

@@ -21,7 +21,7 @@ A sweep file (TOML)::
     alignment = { uniform = [0.0, 1.0] }
     "plant.cone.friction_dynamic" = { normal = [0.12, 0.01] }
     "plant.drag.scale" = { uniform = [0.8, 1.2] }      # multiplies the three drag terms
-    "ecu.override.stop_speed_mm_s" = { uniform = [2.0, 8.0] }
+    "ecu.override.stop_speed_mm_s" = { uniform = [15.0, 35.0] }
 
 Axis names: ``alignment``, ``clutch``, ``shift``, ``strategy``, ``plant.<parameter key>`` (as in the
 parameter files), ``plant.drag.scale``, ``ecu.<calibration key>``. Distributions: ``uniform = [low, high]``,

@@ -28,7 +28,7 @@ strategy = ["open-loop", "sleeve-override"]
 alignment = { uniform = [0.0, 1.0] }
 "plant.cone.friction_dynamic" = { normal = [0.12, 0.01] }
 "plant.drag.scale" = { uniform = [0.8, 1.2] }
-"ecu.override.stop_speed_mm_s" = { uniform = [2.0, 8.0] }
+"ecu.override.stop_speed_mm_s" = { uniform = [15.0, 35.0] }
 """
 
 
