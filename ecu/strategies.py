@@ -68,14 +68,24 @@ class SleeveOverride(OpenLoop):
 
 class ExcitationTrigger(OpenLoop):
     """Excitation trigger (paper §3): switch the tool's inertia in when the sleeve reaches the
-    hub-contact zone (eq. 13's x ≥ X_C, as the TCU senses it), out again once engaged."""
+    hub-contact zone (eq. 13's x ≥ X_C, as the TCU senses it), out again once engaged.
+
+    Latched: a sleeve thrown back below the trigger by the chamfer keeps the tool in. Chattering the inertia
+    step as the sleeve crosses the trigger would pump energy into the tool (each step in at speed adds
+    ½·ΔI·θ̇_C² under eq. 13's velocity-continuous reading)."""
 
     name = "excitation-trigger"
     code = 2
 
+    def reset(self) -> None:
+        self._latched = False
+
     def excitation(self, ctl) -> bool:
-        return ctl.state in (SyncState.ENGAGING, SyncState.HUB_ZONE) and ctl.position_mm is not None and \
-            ctl.position_mm >= self.cal.excitation_trigger_mm
+        if ctl.state not in (SyncState.ENGAGING, SyncState.HUB_ZONE):
+            return False
+        if ctl.position_mm is not None and ctl.position_mm >= self.cal.excitation_trigger_mm:
+            self._latched = True
+        return self._latched
 
 
 def make_strategy(name: str, cal: Calibration):

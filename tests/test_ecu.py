@@ -110,6 +110,18 @@ def test_excitation_rises_when_sleeve_enters_zone_and_falls_when_engaged():
     assert path[last] < cal.engaged_mm <= path[last + 1]
 
 
+def test_excitation_stays_in_when_the_chamfer_throws_the_sleeve_back_below_the_trigger():
+    cal = load_calibration()
+    trig = cal.excitation_trigger_mm
+    path = _ramp(0, trig + 0.3, 30) + _ramp(trig + 0.3, trig - 0.2, 5) + _ramp(trig - 0.2, 9.0, 20)
+    _, out = _drive("excitation-trigger", path, cal)
+    on = [cmd.excitation for _, cmd in out]
+    first = on.index(True)
+    back_below = [i for i in range(first, len(path)) if path[i] < trig]
+    assert back_below and all(on[i] for i in back_below)  # latched: no chatter of the inertia step
+    assert not on[-1] and out[-1][0] == SyncState.ENGAGED
+
+
 def test_engagement_timeout_fails_safely():
     cal = load_calibration(overrides={"monitoring.engagement_retries": 0})
     ctl, out = _drive("open-loop", [2.5] * (cal.engagement_timeout_ms + 5), cal)
