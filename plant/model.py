@@ -50,6 +50,20 @@ def initial_speeds(p: PlantParams, shift: str) -> tuple[float, float, float]:
     return hub, engine, engine / p.target_ratio
 
 
+class PlantDiverged(RuntimeError):
+    """The state left its physical range: the run cannot go on (the message says when and what)."""
+
+
+def speed_bound(p: PlantParams) -> float:
+    """Largest physical |slip| or tool speed relative to the hub, rad/s: ten times the shaft speeds involved.
+
+    Drag and the cone only pull the gear towards the hub or the drum, so a real run stays well inside it.
+    """
+    hub = abs(p.output_speed)
+    drum = max(abs(p.upshift_ratio), abs(p.downshift_ratio)) * hub
+    return 10.0 * (hub + drum / abs(p.target_ratio) + 100.0)
+
+
 class Plant:
     """Synchroniser, solenoids, cylinders, drag and excitation tool, stepped with explicit time.
 
@@ -84,6 +98,7 @@ class Plant:
         self._episodes: list[dict] = []
         self.engine_ratio = params.upshift_ratio if shift == "up" else params.downshift_ratio
         self.dt = params.step
+        self._speed_bound = speed_bound(params)
         self._trace_every = max(1, int(round(params.trace_interval / params.step))) if trace else 0
         # preallocated for the expected run length: growing (a copy) mid-run would stall a real-time tick
         rows = int(trace_capacity_s / params.trace_interval) + 16 if trace else 1
@@ -160,6 +175,20 @@ class Plant:
                 self._set_alignment(self.alignments[k] if k < len(self.alignments) else None)
         # the time is the step count times dt, not a running sum, so ticks stay exact
         self.S[dyn.TIME] = self._steps * self.dt
+        self._check_range()
+
+    def _check_range(self) -> None:
+        """Raise PlantDiverged once the state is not finite or a speed is beyond ``speed_bound``."""
+        S = self.S
+        slip, tool = float(S[dyn.SLIP]), float(S[dyn.TOOL_SPEED])
+        bound = max(self._speed_bound, 10.0 * (abs(S[dyn.HUB_SPEED]) + abs(S[dyn.ENGINE_SPEED]) /
+                                               abs(self.params.target_ratio) + 100.0))  # the vehicle side moved
+        if np.isfinite(S).all() and abs(slip) < bound and abs(tool) < bound:
+            return
+        raise PlantDiverged(
+            f"plant diverged at t = {self.time * 1e3:.1f} ms: slip {slip:.4g} rad/s, tool {tool:.4g} rad/s "
+            f"(physical bound {bound:.0f} rad/s); an excitation command switched in and out while the tool "
+            f"swings pumps it (eq. 13's inertia step), else check the parameters")
 
     # -- outputs -------------------------------------------------------------------------------------
     @property

@@ -19,6 +19,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Iterable, NamedTuple
 
+from plant.excitation import natural_frequency
+
 DEG = math.pi / 180.0
 BAR = 1e5
 
@@ -270,6 +272,15 @@ def build(values: dict, where: str = "parameters") -> PlantParams:
         raise ParamError(f"{where}: drag.clutch_viscous_Nms_per_rad must be 0 for a dry clutch (eq. 8)")
     if p.trace_interval < p.step:
         raise ParamError(f"{where}: numerics.trace_interval_us must be ≥ numerics.step_us")
+    if p.tool_fitted > 0.5:
+        # the tool's fastest swing (I_C0 on K_C, eq. 12) must be resolved: ω·dt < 0.5, ≥ 12 steps a period
+        omega = 2.0 * math.pi * natural_frequency(p.tool_stiffness, p.tool_inertia_initial, p.gear_inertia,
+                                                  p.tool_ratio, p.tool_pinion_inertia)
+        if omega * p.step >= 0.5:
+            raise ParamError(
+                f"{where}: excitation.stiffness_Nm_per_rad on inertia_initial_kg_m2 swings at "
+                f"{omega / (2 * math.pi):.4g} Hz, too fast for numerics.step_us = {p.step * 1e6:g} "
+                f"(needs ω·dt < 0.5; now {omega * p.step:.3g}): raise the inertia or lower the step")
     return p
 
 

@@ -513,8 +513,8 @@ def main(argv=None) -> int:
     except (UserError, ParamError, CalibrationError, DbcError, ScenarioError, BusError, *_lazy_user_errors()) as exc:
         print(f"dctsim: error: {exc}", file=sys.stderr)
         return 2
-    except RuntimeError as exc:  # RunError / NodeError: the run could not complete (not a usage mistake)
-        if type(exc).__name__ not in ("RunError", "NodeError"):
+    except RuntimeError as exc:  # RunError / NodeError / PlantDiverged: the run could not complete
+        if type(exc).__name__ not in ("RunError", "NodeError", "PlantDiverged"):
             raise
         print(f"dctsim: error: {exc}", file=sys.stderr)
         return 1

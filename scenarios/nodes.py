@@ -50,6 +50,11 @@ def serve(node, codec: Codec, *, bus_spec: str, clock: str, wait_start: bool, pe
     except NodeError as exc:
         error, rc = str(exc), 1
         stats = None
+    except RuntimeError as exc:  # the plant's state left its physical range (plant.PlantDiverged)
+        if type(exc).__name__ != "PlantDiverged":
+            raise
+        error, rc, stats = str(exc), 1, None
+        print(f"dctsim: error: {exc}", file=sys.stderr, flush=True)  # the runner reports this last line
     finally:
         bus.shutdown()
     summary = node.summary()

@@ -303,7 +303,7 @@ def run_row(spec: Spec, index: int) -> dict:
     """One engagement: the row's inputs and its results (``error`` set if the drawn values are unusable)."""
     from dbc import Codec
     from ecu import CalibrationError, load_calibration
-    from plant import ParamError, load_params
+    from plant import ParamError, PlantDiverged, load_params
     from scenarios.batch import run_engagement
 
     codec = _WORKER_CACHE.get("codec") or _WORKER_CACHE.setdefault("codec", Codec())
@@ -327,8 +327,11 @@ def run_row(spec: Spec, index: int) -> dict:
         cal = load_calibration(b["calibration"], cal_over)
     except (ParamError, CalibrationError) as exc:
         return {**row, **dict.fromkeys(OUTPUT_COLUMNS), "engaged": False, "error": str(exc)}
-    result = run_engagement(params, case["shift"], float(case["alignment"]), case["strategy"], cal, codec,
-                            max_time_s=b["max_s"], settle_s=b["settle_s"])
+    try:
+        result = run_engagement(params, case["shift"], float(case["alignment"]), case["strategy"], cal, codec,
+                                max_time_s=b["max_s"], settle_s=b["settle_s"])
+    except PlantDiverged as exc:
+        return {**row, **dict.fromkeys(OUTPUT_COLUMNS), "engaged": False, "error": str(exc)}
     phases = result.phases
     return {**row, "engaged": result.engaged, "duration_ms": result.duration_ms,
             "cone_contact_ms": phases["cone_contact"], "synchronised_ms": phases["synchronised"],

@@ -80,6 +80,18 @@ def test_bad_input_is_one_line_exit_2(args, needle, tmp_path):
     assert not list(tmp_path.iterdir())
 
 
+def test_a_diverged_plant_is_one_line_exit_1(monkeypatch, capsys):
+    from plant import PlantDiverged
+
+    def diverge(*args, **kwargs):
+        raise PlantDiverged("plant diverged at t = 79.0 ms: slip 0 rad/s, tool -1.792e+04 rad/s")
+
+    monkeypatch.setattr("scenarios.batch.run_engagement", diverge)
+    assert main(["simulate", "--strategy", "excitation-trigger"]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("dctsim: error: plant diverged at t = 79.0 ms") and err.count("\n") == 1
+
+
 def test_table3_json_shape(capsys):
     assert main(["table3", "--json", "--quiet"]) == 0
     rows = json.loads(capsys.readouterr().out)["rows"]

@@ -49,6 +49,14 @@ def test_bad_override_names_key(text, message):
         load_params(clutch="wet", overrides=[text])
 
 
+def test_a_tool_too_stiff_for_the_step_is_refused_and_a_finer_step_takes_it():
+    stiff = ["excitation.stiffness_Nm_per_rad=1e6", "excitation.inertia_initial_kg_m2=1e-7"]  # ≈ 0.5 MHz
+    with pytest.raises(ParamError, match=r"swings at .* Hz, too fast for numerics.step_us = 5 .*ω·dt < 0.5"):
+        load_params(clutch="wet", overrides=stiff)
+    assert load_params(clutch="wet", overrides=stiff + ["numerics.step_us=0.05", "numerics.trace_interval_us=1"])
+    load_params(clutch="wet", overrides=stiff + ["excitation.fitted=false"])  # no tool, nothing to resolve
+
+
 def test_bad_files_name_the_file(tmp_path):
     base = CLUTCH_FILES["wet"].read_text()
     cases = {

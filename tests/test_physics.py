@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from plant import Plant, load_params
+from plant import Plant, PlantDiverged, load_params
 from plant import dynamics as dyn
 from plant.chamfer import blocking_torque
 from plant.cone import cone_friction_torque
@@ -138,6 +138,30 @@ def test_excitation_step_continuity(continuity):
     ratio = 1.0 if continuity == "velocity" else p.tool_inertia_initial / p.tool_inertia_final
     # the spring acts for that one step too: K·θ·dt/I_C is below 0.1 % of the slip here
     assert after == pytest.approx(before * ratio, rel=1e-3)
+
+
+@pytest.mark.parametrize("continuity", ["velocity", "momentum"])
+def test_a_chattering_excitation_command_pumps_the_velocity_step_and_is_reported(continuity):
+    """Eq. (13) with θ̇_C continuous adds ½·ΔI·θ̇_C² at every step in: switched in and out each
+    millisecond while the tool swings it pumps the tool without bound, and the plant stops with a clear
+    error instead of integrating nonsense. The momentum-conserving step only loses energy: bounded."""
+    p = load_params(clutch="wet", overrides=[f"excitation.step_continuity={continuity}"])
+    plant = Plant(p, "down", 0.75, trace=False)
+
+    def run():
+        fastest = 0.0
+        for k in range(1, 300):
+            in_zone = plant.sensors().sleeve_position_mm >= 5.9
+            plant.command(active=True, excitation=in_zone and k % 2 == 0)
+            plant.advance_to(k * 1e-3)
+            fastest = max(fastest, abs(plant.S[dyn.TOOL_SPEED]))
+        return fastest
+
+    if continuity == "velocity":
+        with pytest.raises(PlantDiverged, match=r"plant diverged at t = \d+\.\d ms: .*tool"):
+            run()
+    else:
+        assert run() < 200.0 and plant.engaged  # rad/s: the tool never swings faster than the slip it met
 
 
 def test_ring_always_blocks_while_slipping_with_the_papers_geometry():

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from scenarios.sweep import PARTIAL, SweepError, check_base, load_spec, read_rows, row_inputs, run_sweep
+from scenarios.sweep import PARTIAL, SweepError, check_base, load_spec, read_rows, row_inputs, run_row, run_sweep
 from scenarios.table3 import ALIGNMENTS, PAPER_MS
 
 SMALL = """
@@ -205,3 +205,15 @@ def test_every_shipped_sweep_spec_is_valid(path):
     assert spec.rows > 0
     for index in (0, spec.rows - 1):  # every axis value of the first and last row is one the runner accepts
         assert set(row_inputs(spec, index)) >= set(spec.axes())
+
+
+def test_a_row_whose_plant_diverges_is_an_error_row_not_a_crash(tmp_path, monkeypatch):
+    from plant import PlantDiverged
+
+    def diverge(*args, **kwargs):
+        raise PlantDiverged("plant diverged at t = 75.0 ms: slip -137 rad/s, tool -1.072e+04 rad/s")
+
+    monkeypatch.setattr("scenarios.batch.run_engagement", diverge)
+    row = run_row(_spec(tmp_path), 0)
+    assert row["engaged"] is False and row["error"].startswith("plant diverged at t = 75.0 ms")
+    assert row["duration_ms"] is None
