@@ -54,7 +54,6 @@ def serve(node, codec: Codec, *, bus_spec: str, clock: str, wait_start: bool, pe
         if type(exc).__name__ != "PlantDiverged":
             raise
         error, rc, stats = str(exc), 1, None
-        print(f"dctsim: error: {exc}", file=sys.stderr, flush=True)  # the runner reports this last line
     finally:
         bus.shutdown()
     summary = node.summary()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from concurrent.futures import ThreadPoolExecutor
 
 import pytest
@@ -138,3 +139,22 @@ def test_no_fault_is_detected_in_any_fault_free_shipped_scenario():
         _, (gbx, veh, tcu) = run_sequence(load_scenario(path))
         assert tcu.tcu.fault_log == [] and gbx.vents == [], (path.name, tcu.tcu.fault_log, gbx.vents)
         assert tcu.tcu.sleeve_status == "OK"
+
+
+def test_a_gearbox_process_whose_plant_diverges_exits_1_with_the_line_and_its_summary(tmp_path, capsys):
+    from plant import PlantDiverged
+    from scenarios.nodes import serve
+
+    gbx = GearboxNode(load_params(clutch="wet"), "up", 0.25, CODEC)
+
+    def diverge(t):
+        raise PlantDiverged(f"plant diverged at t = {t * 1e3:.1f} ms: slip nan rad/s, tool nan rad/s")
+
+    gbx.plant.advance_to = diverge  # the first tick's integration fails
+    summary = tmp_path / "GBX.json"
+    rc = serve(gbx, CODEC, bus_spec="virtual:dctsim-diverge-test", clock="realtime", wait_start=False,
+               period_s=1e-3, summary_path=str(summary))
+    assert rc == 1
+    assert capsys.readouterr().err.strip().splitlines()[-1] == \
+        "dctsim GBX: error: plant diverged at t = 0.0 ms: slip nan rad/s, tool nan rad/s"
+    assert "plant diverged" in json.loads(summary.read_text())["clock"]["error"]
