@@ -54,16 +54,6 @@ class PlantDiverged(RuntimeError):
     """The state left its physical range: the run cannot go on (the message says when and what)."""
 
 
-def speed_bound(p: PlantParams) -> float:
-    """Largest physical |slip| or tool speed relative to the hub, rad/s: ten times the shaft speeds involved.
-
-    Drag and the cone only pull the gear towards the hub or the drum, so a real run stays well inside it.
-    """
-    hub = abs(p.output_speed)
-    drum = max(abs(p.upshift_ratio), abs(p.downshift_ratio)) * hub
-    return 10.0 * (hub + drum / abs(p.target_ratio) + 100.0)
-
-
 class Plant:
     """Synchroniser, solenoids, cylinders, drag and excitation tool, stepped with explicit time.
 
@@ -98,7 +88,6 @@ class Plant:
         self._episodes: list[dict] = []
         self.engine_ratio = params.upshift_ratio if shift == "up" else params.downshift_ratio
         self.dt = params.step
-        self._speed_bound = speed_bound(params)
         self._trace_every = max(1, int(round(params.trace_interval / params.step))) if trace else 0
         # preallocated for the expected run length: growing (a copy) mid-run would stall a real-time tick
         rows = int(trace_capacity_s / params.trace_interval) + 16 if trace else 1
@@ -178,11 +167,12 @@ class Plant:
         self._check_range()
 
     def _check_range(self) -> None:
-        """Raise PlantDiverged once the state is not finite or a speed is beyond ``speed_bound``."""
+        """Raise PlantDiverged once the state is not finite, or |slip| or the tool's speed relative to the hub
+        exceeds ten times the shaft speeds (hub, and gear as the drum would drive it) plus 100 rad/s, rad/s:
+        drag and the cone only pull the gear towards the hub or the drum, so a real run stays well inside."""
         S = self.S
         slip, tool = float(S[dyn.SLIP]), float(S[dyn.TOOL_SPEED])
-        bound = max(self._speed_bound, 10.0 * (abs(S[dyn.HUB_SPEED]) + abs(S[dyn.ENGINE_SPEED]) /
-                                               abs(self.params.target_ratio) + 100.0))  # the vehicle side moved
+        bound = 10.0 * (abs(S[dyn.HUB_SPEED]) + abs(S[dyn.ENGINE_SPEED] / self.params.target_ratio) + 100.0)
         if np.isfinite(S).all() and abs(slip) < bound and abs(tool) < bound:
             return
         raise PlantDiverged(
