@@ -22,12 +22,9 @@ from pathlib import Path
 import can
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from dbc.bus import open_bus  # noqa: E402
-from scenarios.requester import Step  # noqa: E402
-from scenarios.runner import LocalBusServer, run  # noqa: E402
-from scenarios.scenario import load_scenario, shipped_scenarios  # noqa: E402
+from dctsim.scenarios.format import Step, load_scenario, shipped_scenarios
+from dctsim.scenarios.wirings import LocalBusServer, run
+from dctsim.scenarios.wirings.bus import open_bus
 
 
 def round_trip(url: str, n: int = 2000) -> tuple[float, float]:
@@ -100,7 +97,10 @@ def main(argv=None) -> int:
     server = LocalBusServer()
     try:
         med, p99 = round_trip(server.url)
-        print(f"local bus round trip (client A → B → A, each hop through the server): median {med:.0f} µs, p99 {p99:.0f} µs")
+        print(
+            f"local bus round trip (client A → B → A, each hop through the server): median {med:.0f} µs, "
+            f"p99 {p99:.0f} µs"
+        )
         for rate in (2000, 5000, 10000, 20000, None):
             n = 20000 if rate is None else int(rate * 2)
             achieved, sent, got = throughput(server.url, rate, n)
@@ -111,25 +111,35 @@ def main(argv=None) -> int:
 
     base = load_scenario(next(p for p in shipped_scenarios("table3") if p.stem == "wet_up_open_loop_a25"))
     with tempfile.TemporaryDirectory() as tmp:
-        long = base.with_(name="soak_rt", clock="realtime", max_s=seconds + 1.0,
-                          steps=(Step("engage"), Step("none", at_s=seconds)))
+        long = base.with_(
+            name="soak_rt",
+            clock="realtime",
+            max_s=seconds + 1.0,
+            steps=(Step("engage"), Step("none", at_s=seconds)),
+        )
         result = run(long, out=Path(tmp) / "long")
         print(f"\n{seconds:.0f} s real-time run (ok={result.ok}, {result.frames_logged} frames logged):")
         for name, fig in result.nodes.items():
-            print(f"  {name}: {fig['ticks']} ticks, lateness p50 {fig['lateness_p50_ms']:.3f} ms, "
-                  f"p99 {fig['lateness_p99_ms']:.3f} ms, max {fig['lateness_max_ms']:.3f} ms, "
-                  f"overruns {fig['overruns']}")
-        lock = run(base, out=Path(tmp) / "lock").engagements[0]["duration_ms"]
+            print(
+                f"  {name}: {fig['ticks']} ticks, lateness p50 {fig['lateness_p50_ms']:.3f} ms, "
+                f"p99 {fig['lateness_p99_ms']:.3f} ms, max {fig['lateness_max_ms']:.3f} ms, "
+                f"overruns {fig['overruns']}"
+            )
+        lock = run(base, out=Path(tmp) / "lock").engagements[0].duration_ms
         rt = []
         for i in range(repeats):
             r = run(base.with_(clock="realtime"), out=Path(tmp) / f"rt{i}")
-            rt.append(r.engagements[0]["duration_ms"] if r.ok else None)
+            rt.append(r.engagements[0].duration_ms if r.ok else None)
         deltas = [d - lock for d in rt if d is not None]
-        print(f"\n{base.name}: lockstep {lock:.2f} ms; real time over {repeats} runs: "
-              f"{', '.join('—' if d is None else f'{d:.2f}' for d in rt)} ms")
+        print(
+            f"\n{base.name}: lockstep {lock:.2f} ms; real time over {repeats} runs: "
+            f"{', '.join('—' if d is None else f'{d:.2f}' for d in rt)} ms"
+        )
         if deltas:
-            print(f"  real time − lockstep: median {statistics.median(deltas):+.2f} ms, "
-                  f"max |Δ| {max(abs(d) for d in deltas):.2f} ms, failed runs {rt.count(None)}")
+            print(
+                f"  real time − lockstep: median {statistics.median(deltas):+.2f} ms, "
+                f"max |Δ| {max(abs(d) for d in deltas):.2f} ms, failed runs {rt.count(None)}"
+            )
     return 0
 
 

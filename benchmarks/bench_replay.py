@@ -20,13 +20,11 @@ from pathlib import Path
 
 import can
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from dbc import Codec  # noqa: E402
-from scenarios.batch import build_nodes, run_direct  # noqa: E402
-from scenarios.replay import Selection, read_recording, replay  # noqa: E402
-from scenarios.requester import Step  # noqa: E402
-from scenarios.scenario import Scenario, dump_scenario  # noqa: E402
+from dctsim.dbc import Codec
+from dctsim.scenarios.format import Scenario, Step, dump_scenario
+from dctsim.scenarios.nodes import build_nodes
+from dctsim.scenarios.replay import Selection, read_recording, replay
+from dctsim.scenarios.wirings.batch import run_direct
 
 
 def long_sequence(seconds: float) -> Scenario:
@@ -35,12 +33,21 @@ def long_sequence(seconds: float) -> Scenario:
     k = 0
     while t < seconds - 1.0:
         up = k % 2 == 0
-        steps += [Step("engage", at_s=t), Step("disengage", after_s=0.1),
-                  Step("none", after_s=0.02, engaged_gear=5 if up else 3, output_rpm=rpm[up], ramp_s=0.3)]
+        steps += [
+            Step("engage", at_s=t),
+            Step("disengage", after_s=0.1),
+            Step("none", after_s=0.02, engaged_gear=5 if up else 3, output_rpm=rpm[up], ramp_s=0.3),
+        ]
         t += 1.0
         k += 1
-    return Scenario(name="bench_replay", clutch="wet", strategy="sleeve-override", max_s=seconds, settle_s=0.5,
-                    steps=tuple(steps))
+    return Scenario(
+        name="bench_replay",
+        clutch="wet",
+        strategy="sleeve-override",
+        max_s=seconds,
+        settle_s=0.5,
+        steps=tuple(steps),
+    )
 
 
 def main() -> int:
@@ -57,19 +64,33 @@ def main() -> int:
         t0 = time.perf_counter()
         nodes = build_nodes(sc, codec)
         with can.Logger(str(log)) as writer:
+
             def sink(t, frame_id, data):
-                writer.on_message_received(can.Message(timestamp=t, arbitration_id=frame_id, data=data,
-                                                       is_extended_id=False))
+                writer.on_message_received(
+                    can.Message(timestamp=t, arbitration_id=frame_id, data=data, is_extended_id=False)
+                )
+
             frames = run_direct(nodes, codec, 1e-3, sc.max_s, sink)
-        print(f"recorded {frames} frames over {args.seconds:.0f} s simulated (batch, {time.perf_counter() - t0:.1f} s)")
+        print(
+            f"recorded {frames} frames over {args.seconds:.0f} s simulated (batch, "
+            f"{time.perf_counter() - t0:.1f} s)"
+        )
         rec = read_recording(log, codec)
-        print(f"replaying {sum(1 for f in rec.frames if f.sender in ('GBX', 'VEH'))} GBX+VEH frames in real time "
-              f"against a live TCU …", flush=True)
-        result = replay(rec, sc, Selection(drive=("GBX", "VEH")), clock="realtime", codec=codec, out=tmp / "out")
+        print(
+            f"replaying {sum(1 for f in rec.frames if f.sender in ('GBX', 'VEH'))} GBX+VEH frames in real "
+            "time "
+            f"against a live TCU …",
+            flush=True,
+        )
+        result = replay(
+            rec, sc, Selection(drive=("GBX", "VEH")), clock="realtime", codec=codec, out=tmp / "out"
+        )
         st = result.send_timing
-        print(f"send time − log time over {st['frames']} frames: median {st['median_ms']:.3f} ms, "
-              f"p99 {st['p99_ms']:.3f} ms, max {st['max_ms']:.3f} ms; last frame (drift at the end) "
-              f"{st['drift_end_ms']:+.3f} ms")
+        print(
+            f"send time − log time over {st['frames']} frames: median {st['median_ms']:.3f} ms, "
+            f"p99 {st['p99_ms']:.3f} ms, max {st['max_ms']:.3f} ms; last frame (drift at the end) "
+            f"{st['drift_end_ms']:+.3f} ms"
+        )
         if result.run.errors:
             print("errors:", result.run.errors)
             return 1

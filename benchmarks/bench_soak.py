@@ -23,15 +23,19 @@ import time
 from collections import Counter
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from scenarios.faults import Fault  # noqa: E402
-from scenarios.requester import Step  # noqa: E402
-from scenarios.runner import Runner  # noqa: E402
-from scenarios.scenario import Scenario  # noqa: E402
+from dctsim.scenarios.format import Fault, Scenario, Step
+from dctsim.scenarios.wirings import Runner
 
 TARGETS = {  # message → fault kinds that make sense for it (unprotected frames are not corrupted)
-    "GBX_SleevePosition": ("drop", "delay", "corrupt", "freeze_counter", "skip_counter", "stuck", "out_of_range"),
+    "GBX_SleevePosition": (
+        "drop",
+        "delay",
+        "corrupt",
+        "freeze_counter",
+        "skip_counter",
+        "stuck",
+        "out_of_range",
+    ),
     "TCU_SyncCmd": ("drop", "delay", "corrupt", "freeze_counter", "skip_counter"),
     "GBX_Pressures": ("drop", "stuck", "out_of_range"),
     "VEH_ShiftRequest": ("drop", "delay"),
@@ -45,9 +49,17 @@ def build(minutes: float, seed: int) -> Scenario:
     steps, t, k = [], 0.3, 0
     while t < seconds - 2.0:
         up = k % 2 == 0
-        steps += [Step("engage", at_s=t), Step("disengage", after_s=0.1),
-                  Step("none", after_s=0.02, engaged_gear=5 if up else 3, output_rpm=2400.0 if up else 3000.0,
-                       ramp_s=0.2)]
+        steps += [
+            Step("engage", at_s=t),
+            Step("disengage", after_s=0.1),
+            Step(
+                "none",
+                after_s=0.02,
+                engaged_gear=5 if up else 3,
+                output_rpm=2400.0 if up else 3000.0,
+                ramp_s=0.2,
+            ),
+        ]
         t += 1.0
         k += 1
     faults, f = [], 1.0
@@ -55,13 +67,33 @@ def build(minutes: float, seed: int) -> Scenario:
         message = rng.choice(sorted(TARGETS))
         kind = rng.choice(TARGETS[message])
         length = rng.uniform(0.005, 0.06)
-        signal, value = SIGNALS.get(message, (None, None)) if kind in ("stuck", "out_of_range") else (None, None)
-        faults.append(Fault(kind, message, None, round(f, 3), round(f + length, 3),
-                            delay_s=0.008 if kind == "delay" else 0.0, byte=1 if message == "TCU_SyncCmd" else 2,
-                            signal=signal, value=value if kind == "out_of_range" else None))
+        signal, value = (
+            SIGNALS.get(message, (None, None)) if kind in ("stuck", "out_of_range") else (None, None)
+        )
+        faults.append(
+            Fault(
+                kind,
+                message,
+                None,
+                round(f, 3),
+                round(f + length, 3),
+                delay_s=0.008 if kind == "delay" else 0.0,
+                byte=1 if message == "TCU_SyncCmd" else 2,
+                signal=signal,
+                value=value if kind == "out_of_range" else None,
+            )
+        )
         f += rng.expovariate(0.5)
-    return Scenario(name="soak", clutch="wet", strategy="open-loop", clock="realtime", max_s=seconds + 30.0,
-                    settle_s=0.05, steps=tuple(steps), faults=tuple(faults))
+    return Scenario(
+        name="soak",
+        clutch="wet",
+        strategy="open-loop",
+        clock="realtime",
+        max_s=seconds + 30.0,
+        settle_s=0.05,
+        steps=tuple(steps),
+        faults=tuple(faults),
+    )
 
 
 def main() -> int:
@@ -73,8 +105,11 @@ def main() -> int:
     sc = build(args.minutes, args.seed)
     out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="dctsim-soak-"))
     engages = sum(1 for s in sc.steps if s.request == "engage")
-    print(f"soak: {args.minutes:g} min real time, {engages} engagements, {len(sc.faults)} faults "
-          f"({dict(Counter(f.kind for f in sc.faults))}), seed {args.seed}, out {out}", flush=True)
+    print(
+        f"soak: {args.minutes:g} min real time, {engages} engagements, {len(sc.faults)} faults "
+        f"({dict(Counter(f.kind for f in sc.faults))}), seed {args.seed}, out {out}",
+        flush=True,
+    )
     t0 = time.monotonic()
     result = Runner(sc, clock="realtime", out=out, node_timeout_s=60.0).run()
     wall = time.monotonic() - t0
@@ -86,22 +121,32 @@ def main() -> int:
     if any(o is None or o == "timeout" for o in outcomes):
         problems.append(f"unserved requests: {sum(1 for o in outcomes if o in (None, 'timeout'))}")
     engaged = sum(1 for r in records if r.get("state") == "ENGAGED")
-    reported = sum(1 for r in records if r.get("state") in ("FAILED", "SAFE_STATE") and r.get("fault") != "NONE")
+    reported = sum(
+        1 for r in records if r.get("state") in ("FAILED", "SAFE_STATE") and r.get("fault") != "NONE"
+    )
     silent = len(records) - engaged - reported
     if silent:
         problems.append(f"{silent} engagements neither engaged nor failed-and-reported")
     if len(records) != engages:
         problems.append(f"{engages} engage requests, {len(records)} TCU engage records")
-    print(f"wall {wall:.0f} s; engagements: {len(records)} = {engaged} engaged + {reported} failed and reported "
-          f"+ {silent} other")
+    print(
+        f"wall {wall:.0f} s; engagements: {len(records)} = {engaged} engaged + {reported} failed and "
+        "reported "
+        f"+ {silent} other"
+    )
     detected = Counter(e["fault"] for e in tcu["fault_log"])
-    print(f"TCU detected: {dict(detected)}; gearbox vents: {len(gbx['vents'])} "
-          f"({dict(Counter(v['reason'] for v in gbx['vents']))})")
+    print(
+        f"TCU detected: {dict(detected)}; gearbox vents: {len(gbx['vents'])} "
+        f"({dict(Counter(v['reason'] for v in gbx['vents']))})"
+    )
     for name, fig in result.nodes.items():
         sent = sum(fig.get("frames_sent", {}).values())
-        print(f"node {name}: {fig['ticks']} ticks, lateness p50 {fig['lateness_p50_ms']:.3f} / p99 "
-              f"{fig['lateness_p99_ms']:.3f} / max {fig['lateness_max_ms']:.3f} ms, {fig['overruns']} overruns; "
-              f"frames sent {sent}, logged {fig['frames_logged']}, missing {fig['frames_missing']}")
+        print(
+            f"node {name}: {fig['ticks']} ticks, lateness p50 {fig['lateness_p50_ms']:.3f} / p99 "
+            f"{fig['lateness_p99_ms']:.3f} / max {fig['lateness_max_ms']:.3f} ms, {fig['overruns']} "
+            "overruns; "
+            f"frames sent {sent}, logged {fig['frames_logged']}, missing {fig['frames_missing']}"
+        )
         if fig["frames_missing"]:
             problems.append(f"{name}: {fig['frames_missing']} frames missing from the log")
     print(f"log {result.log}: {result.frames_logged} frames")

@@ -16,9 +16,7 @@ import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from scenarios.sweep import load_spec, run_sweep  # noqa: E402
+from dctsim.scenarios.studies.sweep import load_spec, run_sweep
 
 SPEC = """
 [sweep]
@@ -50,15 +48,23 @@ def main() -> int:
         rates = {}
         for workers in (1, 2):
             t0 = time.perf_counter()
-            result = run_sweep(spec, tmp / f"w{workers}", workers=workers, progress=False, plots=False)
+            result = run_sweep(spec, tmp / f"w{workers}", workers=workers)
             wall = time.perf_counter() - t0
             rates[workers] = len(result.rows) / wall
             s = result.summary[0]
-            print(f"{workers} worker(s): {len(result.rows)} engagements in {wall:.1f} s = {rates[workers]:.1f}/s, "
-                  f"{rates[workers] / workers:.1f}/s per core (mean {s['mean_ms']:.1f} ms, p95 {s['p95_ms']:.1f} ms, "
-                  f"failures {100 * s['failure_rate']:.2f} %)", flush=True)
+            print(
+                f"{workers} worker(s): {len(result.rows)} engagements in {wall:.1f} s = "
+                f"{rates[workers]:.1f}/s, "
+                f"{rates[workers] / workers:.1f}/s per core (mean {s['mean_ms']:.1f} ms, p95 "
+                f"{s['p95_ms']:.1f} ms, "
+                f"failures {100 * s['failure_rate']:.2f} %)",
+                flush=True,
+            )
         same = (tmp / "w1" / "results.csv").read_bytes() == (tmp / "w2" / "results.csv").read_bytes()
-        print(f"speed-up 1 → 2 workers: {rates[2] / rates[1]:.2f}× ({os.cpu_count()} cores); tables identical: {same}")
+        print(
+            f"speed-up 1 → 2 workers: {rates[2] / rates[1]:.2f}× ({os.cpu_count()} cores); tables "
+            f"identical: {same}"
+        )
     return 0 if same else 1
 
 

@@ -1,8 +1,10 @@
 """Fit the [CALIB] plant parameters to the open-loop rows of the paper's Table 3 (done in the open).
 
-    python benchmarks/calibrate_table3.py [--evals N] [--seed N] [--set KEY=VALUE ...] [--workers N] [--predict]
+    python benchmarks/calibrate_table3.py [--evals N] [--seed N] [--set KEY=VALUE ...] [--workers N]
+                                          [--predict]
 
-Differential evolution (scipy, seeded) over the few parameters the paper does not give and that set the durations,
+Differential evolution (scipy, seeded) over the few parameters the paper does not give and that set the
+durations,
 each clipped to its physically plausible range (model-notes §2). Prints the best set and its errors;
 the chosen values are then written, by hand and with a [CALIB] tag, into plant/params/*.toml.
 Only the 12 open-loop cases are fitted: the strategies' rows are predictions, not fits.
@@ -13,8 +15,9 @@ import argparse
 import numpy as np
 from scipy.optimize import differential_evolution
 
-from plant import Plant, load_params
-from scenarios.table3 import ALIGNMENTS, PAPER_MS
+from dctsim.plant import Plant, load_params
+from dctsim.scenarios.cli.common import assignments
+from dctsim.scenarios.studies.table3 import ALIGNMENTS, PAPER_MS
 
 #: parameter → (low, high): plausible ranges from model-notes §2; "dry:" keys apply to the dry set only
 RANGES = {
@@ -28,7 +31,7 @@ RANGES = {
 }
 
 
-FIXED: list[str] = []  # --set: parameters held at a value during the fit (both clutches)
+FIXED: dict = {}  # --set: parameters held at a value during the fit (both clutches)
 
 #: the TCU's positions follow the gearbox's X_C: the override's hub zone 0.1 mm past it (past the chamfer
 #: tips), the tool trigger 0.1 mm before it, "engaged" 0.2 mm short of full travel (X_C + 3 mm) — as shipped,
@@ -36,24 +39,24 @@ FIXED: list[str] = []  # --set: parameters held at a value during the fit (both 
 TCU_FROM_X_C = {"position.hub_zone_mm": 0.1, "excitation.trigger_mm": -0.1, "position.engaged_mm": 2.8}
 
 
-def plant_overrides(values: dict, clutch: str, fixed=None) -> list[str]:
-    """``key=value`` overrides of one clutch's parameter set for fitted ``values`` (and the held ones)."""
+def plant_overrides(values: dict, clutch: str, fixed=None) -> dict:
+    """Overrides (key → value) of one clutch's parameter set for fitted ``values`` (and the held ones)."""
     fixed = FIXED if fixed is None else fixed
-    sets = [f"{k.split(':')[-1]}={v}" for k, v in values.items() if ":" not in k or k.startswith(clutch + ":")]
+    sets = {k.split(":")[-1]: v for k, v in values.items() if ":" not in k or k.startswith(clutch + ":")}
     # tied parameters follow the fitted one (a held one is as the user set it, ties and all)
     if "hydraulics.orifice_active_mm" in values:
-        sets.append(f"hydraulics.orifice_idle_mm={values['hydraulics.orifice_active_mm']}")
+        sets["hydraulics.orifice_idle_mm"] = values["hydraulics.orifice_active_mm"]
     if "sleeve.hub_contact_mm" in values:
-        sets.append(f"sleeve.full_travel_mm={values['sleeve.hub_contact_mm'] + 3.0}")
-    sets = [f"chamfer.count={round(values['chamfer.count'])}" if s.startswith("chamfer.count=") else s for s in sets]
-    return list(fixed) + sets
+        sets["sleeve.full_travel_mm"] = values["sleeve.hub_contact_mm"] + 3.0
+    if "chamfer.count" in sets:
+        sets["chamfer.count"] = round(values["chamfer.count"])
+    return {**fixed, **sets}
 
 
 def tcu_overrides(values: dict, fixed=None) -> dict:
     """The TCU calibration's positions moved with the fitted (or held) X_C."""
     fixed = FIXED if fixed is None else fixed
-    held = dict(item.split("=", 1) for item in fixed)
-    x_c = values.get("sleeve.hub_contact_mm", held.get("sleeve.hub_contact_mm"))
+    x_c = values.get("sleeve.hub_contact_mm", fixed.get("sleeve.hub_contact_mm"))
     return {} if x_c is None else {k: round(float(x_c) + d, 4) for k, d in TCU_FROM_X_C.items()}
 
 
@@ -84,22 +87,30 @@ def objective(values: dict, fixed=None) -> float:
 
 def fit(evals: int, seed: int = 1, workers: int = 1, fixed=None) -> tuple[dict, float]:
     """Differential evolution over RANGES less the held parameters; the best values and their cost."""
-    fixed = FIXED if fixed is None else list(fixed)
-    held = {item.split("=", 1)[0] for item in fixed}
+    fixed = FIXED if fixed is None else dict(fixed)
+    held = set(fixed)
     keys = [k for k in RANGES if k.split(":")[-1] not in held]  # a held parameter is not fitted
     lo = np.array([RANGES[k][0] for k in keys])
     hi = np.array([RANGES[k][1] for k in keys])
     cost = _Cost(keys, lo, hi, fixed)
-    res = differential_evolution(cost, [(0, 1)] * len(keys), seed=seed, popsize=5,
-                                 maxiter=max(1, evals // (5 * len(keys))), tol=1e-6, polish=False,
-                                 workers=workers, updating="deferred" if workers > 1 else "immediate")
+    res = differential_evolution(
+        cost,
+        [(0, 1)] * len(keys),
+        seed=seed,
+        popsize=5,
+        maxiter=max(1, evals // (5 * len(keys))),
+        tol=1e-6,
+        polish=False,
+        workers=workers,
+        updating="deferred" if workers > 1 else "immediate",
+    )
     return cost.unpack(res.x), float(res.fun)
 
 
 def predict(values: dict, fixed=None):
     """Table 3 through the TCU (positions moved with X_C) for a fitted set: the rows."""
-    from ecu import load_calibration
-    from scenarios.table3 import run_table3
+    from dctsim.ecu import load_calibration
+    from dctsim.scenarios.studies.table3 import run_table3
 
     per_clutch = {c: plant_overrides(values, c, fixed) for c in ("wet", "dry")}
     return run_table3(clutch_overrides=per_clutch, cal=load_calibration(None, tcu_overrides(values, fixed)))
@@ -109,14 +120,26 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--evals", type=int, default=2400)
     ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                    help="hold a plant parameter at this value during the fit (repeatable); a held one's "
-                         "tied parameter (orifice_idle_mm, full_travel_mm) is yours to set too")
-    ap.add_argument("--workers", type=int, default=1, help="processes for the population (scipy workers; "
-                                                           "> 1 updates the population in batches: another path)")
-    ap.add_argument("--predict", action="store_true", help="then run the whole Table 3 through the TCU with it")
+    ap.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="hold a plant parameter at this value during the fit (repeatable); a held one's "
+        "tied parameter (orifice_idle_mm, full_travel_mm) is yours to set too",
+    )
+    ap.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        help="processes for the population (scipy workers; "
+        "> 1 updates the population in batches: another path)",
+    )
+    ap.add_argument(
+        "--predict", action="store_true", help="then run the whole Table 3 through the TCU with it"
+    )
     args = ap.parse_args()
-    FIXED[:] = args.set
+    FIXED.update(assignments(args.set, "--set"))
     best, cost = fit(args.evals, args.seed, args.workers)
     d = durations(best)
     for k, v in best.items():
@@ -128,7 +151,7 @@ def main():
         print(f"{c} {s} {ALIGNMENTS[i]}: {v:7.2f} vs {paper:6.2f} ({100 * (v / paper - 1):+.1f} %)")
     print("cost", cost)
     if args.predict:
-        from scenarios.table3 import format_table
+        from dctsim.scenarios.reports.text import format_table
 
         print(format_table(predict(best)))
 
@@ -141,7 +164,10 @@ class _Cost:
 
     def unpack(self, z) -> dict:
         """Unit-cube point → parameter values in their ranges."""
-        return {k: float(v) for k, v in zip(self.keys, self.lo + np.clip(z, 0, 1) * (self.hi - self.lo))}
+        return {
+            k: float(v)
+            for k, v in zip(self.keys, self.lo + np.clip(z, 0, 1) * (self.hi - self.lo), strict=True)
+        }
 
     def __call__(self, z):
         return objective(self.unpack(z), self.fixed)

@@ -18,11 +18,11 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-import calibrate_table3 as cal  # noqa: E402
+import calibrate_table3 as cal
 
-from plant import load_params  # noqa: E402
-from plant.params import _BY_KEY  # noqa: E402
-from scenarios.table3 import match_counts  # noqa: E402
+from dctsim.plant import load_params
+from dctsim.plant.params import FIELDS
+from dctsim.scenarios.studies.table3 import match_counts
 
 
 def shipped() -> dict:
@@ -31,7 +31,7 @@ def shipped() -> dict:
     out = {}
     for key in cal.RANGES:
         clutch, _, name = key.rpartition(":")
-        field = _BY_KEY[name]
+        field = FIELDS[name]
         out[key] = getattr(files[clutch or "wet"], field.attr) / field.factor
     return out
 
@@ -43,26 +43,35 @@ def main():
     ap.add_argument("--workers", type=int, default=1)
     args = ap.parse_args()
     shipped_set = shipped()
-    fits = [("shipped", shipped_set, cal.objective(shipped_set, fixed=[]))]
+    fits = [("shipped", shipped_set, cal.objective(shipped_set, fixed={}))]
     for seed in range(1, args.fits + 1):
         t0 = time.perf_counter()
-        values, cost = cal.fit(args.evals, seed=seed, workers=args.workers, fixed=[])
-        print(f"[fit {seed}/{args.fits}] cost {cost:.5f} in {time.perf_counter() - t0:.0f} s", file=sys.stderr)
-        if all(abs(values[k] - shipped_set[k]) <= 1e-3 * abs(shipped_set[k]) + (0.5 if k == "chamfer.count" else 0)
-               for k in shipped_set):
+        values, cost = cal.fit(args.evals, seed=seed, workers=args.workers, fixed={})
+        print(
+            f"[fit {seed}/{args.fits}] cost {cost:.5f} in {time.perf_counter() - t0:.0f} s", file=sys.stderr
+        )
+        if all(
+            abs(values[k] - shipped_set[k])
+            <= 1e-3 * abs(shipped_set[k]) + (0.5 if k == "chamfer.count" else 0)
+            for k in shipped_set
+        ):
             fits[0] = (f"seed {seed}*", shipped_set, fits[0][2])  # the shipped set is this fit, rounded
             continue
         fits.append((f"seed {seed}", values, cost))
     tables = []
-    print(f"{'fit':8s} {'cost':>8s} {'max OL err':>10s} {'±5 %':>5s} {'signs':>6s}  " +
-          "  ".join(k.split(".")[-1][:12] for k in shipped_set))
+    print(
+        f"{'fit':8s} {'cost':>8s} {'max OL err':>10s} {'±5 %':>5s} {'signs':>6s}  "
+        + "  ".join(k.split(".")[-1][:12] for k in shipped_set)
+    )
     for name, values, cost in fits:
         rows = cal.predict(values)
         tables.append(rows)
         ol = max(abs(r.error_pct) for r in rows if r.strategy == "open-loop")
         within, same, n = match_counts(rows)
-        print(f"{name:8s} {cost:8.5f} {ol:9.1f}% {within:2d}/36 {same:2d}/{n}  " +
-              "  ".join(f"{values[k]:12.4g}" for k in shipped_set))
+        print(
+            f"{name:8s} {cost:8.5f} {ol:9.1f}% {within:2d}/36 {same:2d}/{n}  "
+            + "  ".join(f"{values[k]:12.4g}" for k in shipped_set)
+        )
     print()
     print(f"{'row':40s} {'paper':>7s} {'min':>7s} {'median':>7s} {'max':>7s}  paper inside")
     inside = 0
@@ -71,10 +80,14 @@ def main():
         lo, hi = min(ours), max(ours)
         ok = lo * 0.95 <= r.paper_ms <= hi * 1.05
         inside += ok
-        print(f"{r.clutch} {r.strategy:18s} θ_H={r.alignment:<4g} {r.shift:4s}  {r.paper_ms:7.2f} {lo:7.2f} "
-              f"{statistics.median(ours):7.2f} {hi:7.2f}  {'yes' if ok else 'NO'}")
-    print(f"\nthe paper within ±5 % of the spread over {len(tables)} calibrations: {inside}/36"
-          + ("  (* = the shipped set)" if fits[0][0] != "shipped" else ""))
+        print(
+            f"{r.clutch} {r.strategy:18s} θ_H={r.alignment:<4g} {r.shift:4s}  {r.paper_ms:7.2f} {lo:7.2f} "
+            f"{statistics.median(ours):7.2f} {hi:7.2f}  {'yes' if ok else 'NO'}"
+        )
+    print(
+        f"\nthe paper within ±5 % of the spread over {len(tables)} calibrations: {inside}/36"
+        + ("  (* = the shipped set)" if fits[0][0] != "shipped" else "")
+    )
 
 
 if __name__ == "__main__":

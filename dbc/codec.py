@@ -11,25 +11,40 @@ E2E: messages that carry an ``E2E_DataID`` attribute are protected with AUTOSAR 
 from __future__ import annotations
 
 import os
+from collections.abc import Mapping
 from dataclasses import dataclass
-from importlib import resources
 from pathlib import Path
-from typing import Mapping
+from typing import Any, cast
 
 import cantools
+from cantools.database.can import Database, Message
 from e2e import p01
 
-DEFAULT_DBC = Path(str(resources.files("dbc") / "dctsim.dbc"))
+from dctsim.errors import UserError
+
+DEFAULT_DBC = Path(__file__).with_name("dctsim.dbc")
 #: the messages dctsim's nodes exchange: a DBC given instead of the embedded one must define them all
-CONTRACT = ("SIM_Tick", "SIM_Control", "TCU_TickAck", "GBX_TickAck", "VEH_TickAck", "TCU_SyncCmd",
-            "GBX_SleevePosition", "GBX_Pressures", "GBX_Speeds", "GBX_Status", "VEH_ShiftRequest", "VEH_DriveState",
-            "TCU_SyncStatus")
+CONTRACT = (
+    "SIM_Tick",
+    "SIM_Control",
+    "TCU_TickAck",
+    "GBX_TickAck",
+    "VEH_TickAck",
+    "TCU_SyncCmd",
+    "GBX_SleevePosition",
+    "GBX_Pressures",
+    "GBX_Speeds",
+    "GBX_Status",
+    "VEH_ShiftRequest",
+    "VEH_DriveState",
+    "TCU_SyncStatus",
+)
 
 #: AUTOSAR E2E profile 1 counters run 0…14; 15 is reserved (invalid).
 E2E_COUNTER_MODULO = 15
 
 
-class DbcError(ValueError):
+class DbcError(UserError, ValueError):
     """A DBC file that cannot be used, or a frame/signal that does not fit it."""
 
 
@@ -38,7 +53,7 @@ class Decoded:
     """One received frame, decoded. Shared between receivers (and cached): treat it as read-only."""
 
     name: str
-    signals: dict
+    signals: dict[str, Any]
     #: True when the message is E2E-protected and its CRC checks, None when it is not protected.
     e2e_ok: bool | None
     counter: int | None
@@ -56,14 +71,18 @@ def frame_bits(dlc: int, extended: bool = False) -> int:
     return 47 + 8 * dlc + (34 + 8 * dlc - 1) // 4
 
 
-def bus_load(db, bitrate: int | None = None) -> dict:
+def bus_load(db: Database, bitrate: int | None = None) -> dict[str, Any]:
     """Bus load of every message with a declared cycle time (``GenMsgCycleTime``), worst-case stuffing.
 
     Returns ``{"bitrate": …, "messages": {name: fraction}, "total": fraction}``; fractions of the bit rate.
     Messages without a cycle time (event frames, e.g. the lockstep tick) are listed under ``event``.
     """
     if bitrate is None:
-        bitrate = int(db.dbc.attributes["Baudrate"].value) if db.dbc and "Baudrate" in db.dbc.attributes else 500_000
+        bitrate = (
+            int(db.dbc.attributes["Baudrate"].value)
+            if db.dbc and "Baudrate" in db.dbc.attributes
+            else 500_000
+        )
     per_message = {}
     event = []
     for msg in db.messages:
@@ -79,7 +98,8 @@ class Codec:
     """Encode and decode the frames of one DBC, with E2E protection where the DBC asks for it.
 
     >>> codec = Codec()
-    >>> data = codec.encode("TCU_SyncCmd", {"ActiveSolenoid": 1, "IdleSolenoid": 0, "ExcitationEngage": 0}, counter=3)
+    >>> command = {"ActiveSolenoid": 1, "IdleSolenoid": 0, "ExcitationEngage": 0}
+    >>> data = codec.encode("TCU_SyncCmd", command, counter=3)
     >>> codec.decode(codec.frame_id("TCU_SyncCmd"), data).signals["ActiveSolenoid"]
     1
     """
@@ -90,35 +110,42 @@ class Codec:
             path = os.environ["DCTSIM_DBC"]
         self.path = Path(path) if path is not None else DEFAULT_DBC
         try:
-            self.db = cantools.database.load_file(str(self.path), strict=True)
+            db = cantools.database.load_file(str(self.path), strict=True)
         except FileNotFoundError:
             raise DbcError(f"{self.path}: DBC file not found") from None
         except Exception as exc:  # cantools raises several parser error types
             first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
             raise DbcError(f"{self.path}: not a usable DBC: {first}") from None
+        if not isinstance(db, Database):
+            raise DbcError(f"{self.path}: not a CAN database (a diagnostics description?)")
+        self.db: Database = db
         self._by_name = {m.name: m for m in self.db.messages}
         missing = [name for name in CONTRACT if name not in self._by_name]
         if missing:
-            raise DbcError(f"{self.path}: lacks message {missing[0]}" + (f" (and {len(missing) - 1} more)"
-                                                                        if len(missing) > 1 else ""))
+            raise DbcError(
+                f"{self.path}: lacks message {missing[0]}"
+                + (f" (and {len(missing) - 1} more)" if len(missing) > 1 else "")
+            )
         self._signal_names = {m.name: frozenset(s.name for s in m.signals) for m in self.db.messages}
         # decoded payloads, by (frame ID, bytes): most frames repeat (commands, counters cycling 0…14)
         self._decoded: dict[tuple[int, bytes], Decoded] = {}
-        self._encoded: dict[tuple, bytes] = {}
+        self._encoded: dict[tuple[Any, ...], bytes] = {}
         self._by_id = {m.frame_id: m for m in self.db.messages}
-        self._data_id = {}
-        self._limits = {}
+        self._data_id: dict[str, int] = {}
+        self._limits: dict[str, dict[str, tuple[float | None, float | None]]] = {}
         for m in self.db.messages:
             attrs = m.dbc.attributes if m.dbc else {}
             if "E2E_DataID" in attrs and int(attrs["E2E_DataID"].value) > 0:
                 names = {s.name for s in m.signals}
                 if not {"CRC", "AliveCounter"} <= names:
-                    raise DbcError(f"{self.path}: message {m.name} has E2E_DataID but no CRC/AliveCounter signal")
+                    raise DbcError(
+                        f"{self.path}: message {m.name} has E2E_DataID but no CRC/AliveCounter signal"
+                    )
                 self._data_id[m.name] = int(attrs["E2E_DataID"].value)
             self._limits[m.name] = {s.name: (s.minimum, s.maximum) for s in m.signals}
 
     # -- look-ups ---------------------------------------------------------------------------------
-    def message(self, name: str):
+    def message(self, name: str) -> Message:
         try:
             return self._by_name[name]
         except KeyError:
@@ -135,6 +162,15 @@ class Codec:
         ct = self.message(name).cycle_time
         return ct / 1000.0 if ct else None
 
+    def period_s(self, name: str) -> float:
+        """The cycle time of a cyclic message, s; DbcError if the DBC gives it none (``GenMsgCycleTime``)."""
+        ct = self.cycle_time_s(name)
+        if ct is None:
+            raise DbcError(
+                f"{self.path}: message {name} has no cycle time (GenMsgCycleTime); dctsim sends it cyclically"
+            )
+        return ct
+
     def sender(self, name: str) -> str:
         return self.message(name).senders[0]
 
@@ -148,12 +184,18 @@ class Codec:
         attrs = self.db.dbc.attributes if self.db.dbc else {}
         return int(attrs["Baudrate"].value) if "Baudrate" in attrs else 500_000
 
-    def bus_load(self) -> dict:
+    def bus_load(self) -> dict[str, Any]:
         return bus_load(self.db, self.bitrate())
 
     # -- encode / decode ------------------------------------------------------------------------
-    def encode(self, name: str, signals: Mapping, counter: int | None = None, saturate: bool = False,
-               unchecked: bool = False) -> bytes:
+    def encode(
+        self,
+        name: str,
+        signals: Mapping[str, Any],
+        counter: int | None = None,
+        saturate: bool = False,
+        unchecked: bool = False,
+    ) -> bytes:
         """Pack ``signals`` (physical values) into the payload of message ``name``.
 
         For E2E-protected messages pass ``counter`` (0…14); the CRC is computed here and any
@@ -163,9 +205,9 @@ class Codec:
         what the signal's bits hold).
         """
         # command and status frames repeat (a held command, a counter cycling 0…14): look them up
-        key = None if saturate or unchecked else (name, counter, *signals.items())
-        if key is not None:
-            hit = self._encoded.get(key)
+        cache_key = None if saturate or unchecked else (name, counter, *signals.items())
+        if cache_key is not None:
+            hit = self._encoded.get(cache_key)
             if hit is not None:
                 return hit
         msg = self.message(name)
@@ -179,8 +221,9 @@ class Codec:
         # the checks cantools' strict mode makes (every signal given, none unknown, in range), done here
         # directly on the numbers: strict encoding was a third of a batch engagement's time
         if values.keys() != self._signal_names[name]:
-            raise DbcError(f"{name}: cannot encode {values}: signals must be exactly "
-                           f"{sorted(self._signal_names[name])}")
+            raise DbcError(
+                f"{name}: cannot encode {values}: signals must be exactly {sorted(self._signal_names[name])}"
+            )
         limits = self._limits[name] if not unchecked else {}
         for key, val in values.items():
             if not isinstance(val, (int, float)):
@@ -194,14 +237,14 @@ class Codec:
                 if not saturate:
                     raise DbcError(f"{name}: cannot encode {key}={val!r}: above the DBC maximum {hi}")
                 values[key] = hi
-        data = bytearray(msg.encode(values, strict=False))
+        buf = bytearray(msg.encode(values, strict=False))
         if protected:
-            p01.e2e_p01_protect(data, self._data_id[name], increment_counter=False)
-        data = bytes(data)
-        if key is not None:
+            p01.e2e_p01_protect(buf, self._data_id[name], increment_counter=False)
+        data = bytes(buf)
+        if cache_key is not None:
             if len(self._encoded) > 4096:
                 self._encoded.clear()
-            self._encoded[key] = data
+            self._encoded[cache_key] = data
         return data
 
     def decode(self, frame_id: int, data: bytes) -> Decoded | None:
@@ -219,7 +262,7 @@ class Codec:
             return None
         if len(data) < msg.length:
             raise DbcError(f"frame 0x{frame_id:03X} ({msg.name}): {len(data)} bytes, DBC says {msg.length}")
-        signals = msg.decode(bytes(data), decode_choices=False, scaling=True)
+        signals = cast(dict[str, Any], msg.decode(bytes(data), decode_choices=False, scaling=True))
         e2e_ok = None
         counter = None
         if msg.name in self._data_id:
@@ -229,6 +272,13 @@ class Codec:
         if len(self._decoded) > 4096:  # bounded: sensor frames rarely repeat
             self._decoded.clear()
         self._decoded[(frame_id, data)] = decoded
+        return decoded
+
+    def decode_message(self, name: str, data: bytes) -> Decoded:
+        """Unpack a payload of message ``name`` (a frame the caller knows is in the DBC); DbcError if it is
+        too short for it."""
+        decoded = self.decode(self.frame_id(name), data)
+        assert decoded is not None  # the ID is the DBC's own
         return decoded
 
     def choices(self, message: str, signal: str) -> dict[int, str]:
@@ -243,4 +293,3 @@ class Codec:
 
     def resolution(self, message: str, signal: str) -> float:
         return float(self.message(message).get_signal_by_name(signal).scale)
-

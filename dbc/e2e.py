@@ -12,9 +12,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from dbc.codec import E2E_COUNTER_MODULO, Decoded
+from dctsim.dbc.codec import E2E_COUNTER_MODULO, Decoded
 
-OK, OK_SOME_LOST, REPEATED, WRONG_SEQUENCE, WRONG_CRC = "OK", "OK_SOME_LOST", "REPEATED", "WRONG_SEQUENCE", "WRONG_CRC"
+OK, OK_SOME_LOST, REPEATED, WRONG_SEQUENCE, WRONG_CRC = (
+    "OK",
+    "OK_SOME_LOST",
+    "REPEATED",
+    "WRONG_SEQUENCE",
+    "WRONG_CRC",
+)
 INIT, VALID, INVALID = "INIT", "VALID", "INVALID"
 
 
@@ -25,8 +31,9 @@ class E2EReceiver:
     ok_debounce: int = 3
     state: str = INIT
     counter: int | None = None
-    counts: dict = field(default_factory=lambda: dict.fromkeys((OK, OK_SOME_LOST, REPEATED, WRONG_SEQUENCE,
-                                                                WRONG_CRC), 0))
+    counts: dict = field(
+        default_factory=lambda: dict.fromkeys((OK, OK_SOME_LOST, REPEATED, WRONG_SEQUENCE, WRONG_CRC), 0)
+    )
     _bad_run: int = 0
     _ok_run: int = 0
 

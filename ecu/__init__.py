@@ -3,10 +3,19 @@
 Knows the gearbox only through bus signals (``dbc``); never imports ``plant``.
 """
 
-from ecu.calibration import DEFAULT_CALIBRATION, Calibration, CalibrationError, load_calibration
-from ecu.states import FaultCode, SyncRequest, SyncState
-from ecu.strategies import STRATEGIES
-from ecu.tcu import Tcu
+from dctsim.ecu.calibration import DEFAULT_CALIBRATION, Calibration, CalibrationError, load_calibration
+from dctsim.ecu.states import FaultCode, SyncRequest, SyncState
+from dctsim.ecu.strategies import STRATEGIES
+from dctsim.ecu.tcu import Tcu
 
-__all__ = ["DEFAULT_CALIBRATION", "Calibration", "CalibrationError", "FaultCode", "STRATEGIES", "SyncRequest",
-           "SyncState", "Tcu", "load_calibration"]
+__all__ = [
+    "DEFAULT_CALIBRATION",
+    "STRATEGIES",
+    "Calibration",
+    "CalibrationError",
+    "FaultCode",
+    "SyncRequest",
+    "SyncState",
+    "Tcu",
+    "load_calibration",
+]

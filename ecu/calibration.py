@@ -5,19 +5,21 @@ from __future__ import annotations
 import functools
 import math
 import tomllib
+from collections.abc import Mapping
 from dataclasses import dataclass, fields
-from importlib import resources
 from pathlib import Path
 
-DEFAULT_CALIBRATION = Path(str(resources.files("ecu") / "calibration.toml"))
+from dctsim.errors import UserError
+
+DEFAULT_CALIBRATION = Path(__file__).with_name("calibration.toml")
 
 
-class CalibrationError(ValueError):
+class CalibrationError(UserError, ValueError):
     """A calibration file or value that cannot be used; the message names the file and key."""
 
 
-# key: (attribute, low, high, integer)
-_SCHEMA = {
+#: every calibration key ("section.name") → (Calibration attribute, low, high, whole number)
+KEYS: dict[str, tuple[str, float, float, bool]] = {
     "task.fast_period_ms": ("fast_period_ms", 0.1, 100, True),
     "task.slow_period_ms": ("slow_period_ms", 1, 1000, True),
     "position.hub_zone_mm": ("hub_zone_mm", 0.1, 40, False),
@@ -84,7 +86,7 @@ class Calibration:
 
 
 def _check(key: str, value, where: str):
-    attr, lo, hi, integer = _SCHEMA[key]
+    attr, lo, hi, integer = KEYS[key]
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise CalibrationError(f"{where}: {key} = {value!r}: must be a number")
     if integer and float(value) != int(value):
@@ -111,14 +113,17 @@ def _file_values(path: str, mtime_ns: int, size: int) -> dict:
             raise CalibrationError(f"{path}: {section!r}: expected a [section] of keys")
         for name, value in body.items():
             key = f"{section}.{name}"
-            if key not in _SCHEMA:
+            if key not in KEYS:
                 raise CalibrationError(f"{path}: unknown key {key!r}")
             flat[key] = value
     return flat
 
 
-def load_calibration(path: str | Path | None = None, overrides: dict | None = None) -> Calibration:
-    """Load and validate a calibration file (default: the embedded one); ``overrides`` maps key → value."""
+def load_calibration(
+    path: str | Path | None = None, overrides: Mapping[str, object] | None = None
+) -> Calibration:
+    """Load and validate a calibration file (default: the embedded one); ``overrides`` maps key → value
+    (``{"override.max_retries": 2}``), validated like the file."""
     path = Path(path) if path is not None else DEFAULT_CALIBRATION
     try:
         stat = path.stat()
@@ -130,7 +135,7 @@ def load_calibration(path: str | Path | None = None, overrides: dict | None = No
     flat.update(overrides or {})
     values = {}
     for key, value in flat.items():
-        if key not in _SCHEMA:
+        if key not in KEYS:
             raise CalibrationError(f"calibration override: unknown key {key!r}")
         attr, val = _check(key, value, str(path))
         values[attr] = val

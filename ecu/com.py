@@ -8,10 +8,11 @@ time. The status of an input is one of :data:`STATUS`, reported on the bus in ``
 
 from __future__ import annotations
 
+from collections.abc import Collection
 from dataclasses import dataclass, field
 
-from dbc import Decoded
-from dbc.e2e import INVALID, VALID, E2EReceiver
+from dctsim.dbc import Decoded
+from dctsim.dbc.e2e import INVALID, VALID, E2EReceiver
 
 #: input status → value of TCU_SyncStatus.SleeveInputStatus / PressureInputStatus (DBC choices)
 STATUS = {"OK": 0, "INIT": 1, "E2E_ERROR": 2, "TIMEOUT": 3, "IMPLAUSIBLE": 4}
@@ -26,10 +27,23 @@ class InputStatus:
 
 
 class ComLayer:
-    def __init__(self, cycle_times_s: dict[str, float | None], timeout_cycles: int, protected: set[str] = (),
-                 e2e_max_delta: int = 2, e2e_error_debounce: int = 3, e2e_ok_debounce: int = 3):
-        self.inputs = {name: InputStatus(e2e=E2EReceiver(e2e_max_delta, e2e_error_debounce, e2e_ok_debounce)
-                                         if name in protected else None) for name in cycle_times_s}
+    def __init__(
+        self,
+        cycle_times_s: dict[str, float | None],
+        timeout_cycles: int,
+        protected: Collection[str] = (),
+        e2e_max_delta: int = 2,
+        e2e_error_debounce: int = 3,
+        e2e_ok_debounce: int = 3,
+    ):
+        self.inputs = {
+            name: InputStatus(
+                e2e=E2EReceiver(e2e_max_delta, e2e_error_debounce, e2e_ok_debounce)
+                if name in protected
+                else None
+            )
+            for name in cycle_times_s
+        }
         self._timeout = {name: (ct * timeout_cycles if ct else None) for name, ct in cycle_times_s.items()}
 
     def receive(self, frame: Decoded, t: float) -> bool:

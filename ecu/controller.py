@@ -8,9 +8,10 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass
+from typing import TypedDict
 
-from ecu.calibration import Calibration
-from ecu.states import FaultCode, SyncRequest, SyncState
+from dctsim.ecu.calibration import Calibration
+from dctsim.ecu.states import FaultCode, SyncRequest, SyncState
 
 
 @dataclass(frozen=True)
@@ -18,6 +19,20 @@ class Command:
     active: bool = False
     idle: bool = False
     excitation: bool = False
+
+
+class RequestRecord(TypedDict, total=False):
+    """One request the TCU served: what, when (s), and how it ended (state and fault names, overrides and
+    retries of an engagement, the TCU's own engagement time in s). ``completed_s`` is absent while open."""
+
+    request: str
+    requested_s: float
+    completed_s: float
+    state: str
+    fault: str
+    overrides: int | None
+    retries: int | None
+    engagement_time_s: float | None
 
 
 class SyncController:
@@ -32,16 +47,16 @@ class SyncController:
         self.request_time: float | None = None
         self.engagement_time_s: float | None = None
         self._last_request = SyncRequest.NONE
-        span = max(1, int(round(cal.velocity_span_ms / cal.fast_period_ms)))
+        span = max(1, round(cal.velocity_span_ms / cal.fast_period_ms))
         self._history: deque = deque(maxlen=span + 1)
         #: one record per request served: request, requested_s, completed_s, state, fault, overrides, …
-        self.records: list[dict] = []
-        self._disengage_time: float | None = None
+        self.records: list[RequestRecord] = []
+        self._disengage_time = 0.0  # s: when the current disengagement began (set before DISENGAGING)
         self._stopped_since: float | None = None  # disengaging: sleeve standing still since (s)
         self._kick_until = -1.0
         self._kick_active = False
         self.retries = 0  # engagement attempts repeated after a timeout, this request
-        self._attempt_start: float | None = None
+        self._attempt_start = 0.0  # s: when the current engagement attempt began (set before ENGAGING)
         self._retry_pending = False
 
     @property
@@ -96,7 +111,8 @@ class SyncController:
 
     def _open_record(self, request: str, t: float) -> None:
         if self.records and "completed_s" not in self.records[-1]:
-            self.records[-1].update(completed_s=t, state="Superseded")
+            self.records[-1]["completed_s"] = t
+            self.records[-1]["state"] = "Superseded"
         self.records.append({"request": request, "requested_s": t})
 
     def _close_record(self, t: float) -> None:
@@ -106,10 +122,13 @@ class SyncController:
         rec = self.records[-1]
         ends = (SyncState.ENGAGED,) if rec["request"] == "engage" else (SyncState.IDLE,)
         if self.state in ends or self.state in (SyncState.FAILED, SyncState.SAFE_STATE):
-            rec.update(completed_s=t, state=SyncState(self.state).name, fault=FaultCode(self.fault).name,
-                       overrides=self.override_count if rec["request"] == "engage" else None,
-                       retries=self.retries if rec["request"] == "engage" else None,
-                       engagement_time_s=self.engagement_time_s if rec["request"] == "engage" else None)
+            engage = rec["request"] == "engage"
+            rec["completed_s"] = t
+            rec["state"] = SyncState(self.state).name
+            rec["fault"] = FaultCode(self.fault).name
+            rec["overrides"] = self.override_count if engage else None
+            rec["retries"] = self.retries if engage else None
+            rec["engagement_time_s"] = self.engagement_time_s if engage else None
 
     def _disengage_command(self, t: float, x: float) -> Command:
         """Back to neutral (production practice): idle cylinder on until the sleeve is out of the gear
@@ -133,8 +152,9 @@ class SyncController:
             self._stopped_since = None
         return Command()
 
-    def fast_task(self, t: float, position_mm: float | None, request: SyncRequest,
-                  input_fault: FaultCode | None = None) -> Command:
+    def fast_task(
+        self, t: float, position_mm: float | None, request: SyncRequest, input_fault: FaultCode | None = None
+    ) -> Command:
         """One 1 ms step at time ``t`` (s). ``position_mm`` None = no valid sleeve position; ``input_fault``:
         why not, once the sleeve input has failed (timeout, E2E, implausible) rather than not yet arrived."""
         cal = self.cal
@@ -142,8 +162,12 @@ class SyncController:
         if request != self._last_request:  # act on request edges
             pending = False
             # a new request also leaves SafeState/Failed, once the sleeve input is valid again (healed)
-            if request == SyncRequest.ENGAGE and self.state in (SyncState.IDLE, SyncState.FAILED,
-                                                                 SyncState.DISENGAGING, SyncState.SAFE_STATE):
+            if request == SyncRequest.ENGAGE and self.state in (
+                SyncState.IDLE,
+                SyncState.FAILED,
+                SyncState.DISENGAGING,
+                SyncState.SAFE_STATE,
+            ):
                 if position_mm is None:
                     pending = True  # precondition: a valid sleeve position (e.g. at start-up); wait for it
                 else:
@@ -161,13 +185,17 @@ class SyncController:
             # the sleeve input failed while actuating: both solenoids off, until a new request
             self.state, self.fault = SyncState.SAFE_STATE, input_fault
             self._retry_pending = False
-        elif engaging and t - self._attempt_start > cal.engagement_timeout_ms * 1e-3 + 1e-9:  # 1e-9: float time
+        elif (
+            engaging and t - self._attempt_start > cal.engagement_timeout_ms * 1e-3 + 1e-9
+        ):  # 1e-9: float time
             if self.retries < cal.engagement_retries:
                 self._retry_engagement(t)
             else:
                 self.state, self.fault = SyncState.FAILED, FaultCode.ENGAGEMENT_TIMEOUT
-        elif self.state == SyncState.DISENGAGING and \
-                t - self._disengage_time > cal.disengagement_timeout_ms * 1e-3 + 1e-9:
+        elif (
+            self.state == SyncState.DISENGAGING
+            and t - self._disengage_time > cal.disengagement_timeout_ms * 1e-3 + 1e-9
+        ):
             self.state, self.fault = SyncState.FAILED, FaultCode.DISENGAGEMENT_TIMEOUT
 
         x = position_mm
@@ -177,6 +205,7 @@ class SyncController:
         if state == SyncState.HUB_ZONE and x is not None:
             if x >= cal.engaged_mm:
                 state = SyncState.ENGAGED
+                assert self.request_time is not None  # set with ENGAGING
                 self.engagement_time_s = t - self.request_time
             elif x < cal.hub_zone_mm:
                 state = SyncState.ENGAGING
@@ -185,8 +214,13 @@ class SyncController:
         elif state == SyncState.OVERRIDE_RETRACT and x is not None:
             if x <= cal.hub_zone_mm - cal.retract_margin_mm:
                 state = SyncState.ENGAGING  # hub clear: re-engage
-        elif state == SyncState.DISENGAGING and x is not None and abs(x) < cal.neutral_window_mm and \
-                self.velocity_mm_s is not None and abs(self.velocity_mm_s) < cal.rest_speed_mm_s:
+        elif (
+            state == SyncState.DISENGAGING
+            and x is not None
+            and abs(x) < cal.neutral_window_mm
+            and self.velocity_mm_s is not None
+            and abs(self.velocity_mm_s) < cal.rest_speed_mm_s
+        ):
             state = SyncState.IDLE  # in neutral and at rest: the detent holds it
             if self._retry_pending:  # back in neutral after a timed-out attempt: the next attempt
                 self._retry_pending = False

@@ -1,14 +1,39 @@
 """The TCU as a bus node: wraps :class:`ecu.tcu.Tcu` with the alive counters of the frames it sends.
 
-Pure and time-stepped (see :mod:`dbc.node`): the same object runs in batch, lockstep and real time.
+Pure and time-stepped (the node contract of :mod:`dbc.lockstep`): the same object runs in batch, lockstep
+and real time.
 """
 
 from __future__ import annotations
 
-from dbc import Codec, Decoded
-from ecu.calibration import Calibration
-from ecu.states import SyncState
-from ecu.tcu import INPUTS, Tcu
+from typing import TypedDict
+
+from dctsim.dbc import Codec, Decoded
+from dctsim.ecu.calibration import Calibration
+from dctsim.ecu.controller import RequestRecord
+from dctsim.ecu.states import SyncState
+from dctsim.ecu.tcu import INPUTS, FaultCount, FaultLogEntry, Tcu
+
+
+class TcuSummary(TypedDict, total=False):
+    """What the TCU node reports when it stops (``TCU.json`` of a run). Times in s of its own clock; states
+    and faults by their ``SyncState`` / ``FaultCode`` names."""
+
+    node: str
+    strategy: str
+    sync_state: str
+    fault_code: str
+    overrides: int
+    engagement_time_s: float | None
+    requests: list[RequestRecord]
+    faults: dict[str, FaultCount]
+    fault_log: list[FaultLogEntry]
+    e2e: dict[str, dict[str, int]]
+    sleeve_input: str
+    pressure_input: str
+    clock: dict  # added by the node runner: the node's clock figures
+    faults_injected: dict[str, int]  # added by fault injection
+    killed_s: float | None
 
 
 class TcuNode:
@@ -30,8 +55,8 @@ class TcuNode:
         request = self.codec.encode("VEH_ShiftRequest", {"SyncRequest": 1, "TargetGear": 4})
         for k in range(12):
             t = k * 1e-3
-            scratch.on_frame(self.codec.decode(self.codec.frame_id("GBX_SleevePosition"), sleeve), t)
-            scratch.on_frame(self.codec.decode(self.codec.frame_id("VEH_ShiftRequest"), request), t)
+            scratch.on_frame(self.codec.decode_message("GBX_SleevePosition", sleeve), t)
+            scratch.on_frame(self.codec.decode_message("VEH_ShiftRequest", request), t)
             scratch.step(t)
 
     def on_frame(self, frame: Decoded, t: float) -> None:
@@ -48,10 +73,19 @@ class TcuNode:
             out.append((name, self.codec.encode(name, signals, counter)))
         return out
 
-    def summary(self) -> dict:
+    def summary(self) -> TcuSummary:
         ctl = self.tcu.controller
-        return {"node": self.name, "strategy": self.strategy, "sync_state": SyncState(ctl.state).name,
-                "fault_code": self.tcu.fault.name, "overrides": ctl.override_count,
-                "engagement_time_s": ctl.engagement_time_s, "requests": ctl.records,
-                "faults": self.tcu.faults, "fault_log": self.tcu.fault_log, "e2e": self.tcu.com.counters(),
-                "sleeve_input": self.tcu.sleeve_status, "pressure_input": self.tcu.pressure_status}
+        return {
+            "node": self.name,
+            "strategy": self.strategy,
+            "sync_state": SyncState(ctl.state).name,
+            "fault_code": self.tcu.fault.name,
+            "overrides": ctl.override_count,
+            "engagement_time_s": ctl.engagement_time_s,
+            "requests": ctl.records,
+            "faults": self.tcu.faults,
+            "fault_log": self.tcu.fault_log,
+            "e2e": self.tcu.com.counters(),
+            "sleeve_input": self.tcu.sleeve_status,
+            "pressure_input": self.tcu.pressure_status,
+        }

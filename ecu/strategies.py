@@ -7,14 +7,15 @@ slip or the plant's phase.
 
 from __future__ import annotations
 
-from ecu.calibration import Calibration
-from ecu.states import SyncState
+from dctsim.ecu.calibration import Calibration
+from dctsim.ecu.states import SyncState
 
 STRATEGIES = ("open-loop", "sleeve-override", "excitation-trigger")
 
 
 class OpenLoop:
-    """Energise the active solenoid on Engage and hold it until the sleeve is engaged (paper §2.2, first para)."""
+    """Energise the active solenoid on Engage and hold it until the sleeve is engaged (paper §2.2, first
+    para)."""
 
     name = "open-loop"
     code = 0
@@ -40,6 +41,10 @@ class SleeveOverride(OpenLoop):
 
     name = "sleeve-override"
     code = 1
+
+    def __init__(self, cal: Calibration):
+        super().__init__(cal)
+        self._stopped_since: float | None = None  # the sleeve stopped in the hub zone at (s)
 
     def reset(self) -> None:
         self._stopped_since = None
@@ -76,6 +81,10 @@ class ExcitationTrigger(OpenLoop):
 
     name = "excitation-trigger"
     code = 2
+
+    def __init__(self, cal: Calibration):
+        super().__init__(cal)
+        self._latched = False  # the tool is switched in until engaged
 
     def reset(self) -> None:
         self._latched = False

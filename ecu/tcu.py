@@ -13,17 +13,38 @@ Every fault is logged with its time, counted, and shown in TCU_SyncStatus.FaultC
 
 from __future__ import annotations
 
-from dbc import Codec, Decoded
-from dbc.codec import E2E_COUNTER_MODULO
-from ecu.calibration import Calibration
-from ecu.com import STATUS, ComLayer
-from ecu.controller import Command, SyncController
-from ecu.states import FaultCode, SyncRequest, SyncState
-from ecu.strategies import make_strategy
+from typing import TypedDict
+
+from dctsim.dbc import Codec, Decoded
+from dctsim.dbc.codec import E2E_COUNTER_MODULO
+from dctsim.ecu.calibration import Calibration
+from dctsim.ecu.com import STATUS, ComLayer
+from dctsim.ecu.controller import Command, SyncController
+from dctsim.ecu.states import FaultCode, SyncRequest, SyncState
+from dctsim.ecu.strategies import make_strategy
 
 INPUTS = ("GBX_SleevePosition", "GBX_Pressures", "GBX_Speeds", "VEH_ShiftRequest")
-SLEEVE_FAULT = {"TIMEOUT": FaultCode.SLEEVE_SIGNAL_TIMEOUT, "E2E_ERROR": FaultCode.SLEEVE_SIGNAL_E2E,
-                "IMPLAUSIBLE": FaultCode.SLEEVE_IMPLAUSIBLE}
+SLEEVE_FAULT = {
+    "TIMEOUT": FaultCode.SLEEVE_SIGNAL_TIMEOUT,
+    "E2E_ERROR": FaultCode.SLEEVE_SIGNAL_E2E,
+    "IMPLAUSIBLE": FaultCode.SLEEVE_IMPLAUSIBLE,
+}
+
+
+class FaultCount(TypedDict):
+    """How often a fault occurred (rising edges) and when first and last (s)."""
+
+    count: int
+    first_s: float
+    last_s: float
+
+
+class FaultLogEntry(TypedDict):
+    """One occurrence of a fault: when (s), which (FaultCode name), in which SyncState (name)."""
+
+    t: float
+    fault: str
+    state: str
 
 
 class _Debounce:
@@ -48,9 +69,14 @@ class Tcu:
         self.codec = codec
         self.strategy = make_strategy(strategy, cal)
         self.controller = SyncController(self.strategy, cal)
-        self.com = ComLayer({name: codec.cycle_time_s(name) for name in INPUTS}, cal.input_timeout_cycles,
-                            protected={n for n in INPUTS if codec.is_protected(n)}, e2e_max_delta=cal.e2e_max_delta,
-                            e2e_error_debounce=cal.e2e_error_debounce, e2e_ok_debounce=cal.e2e_ok_debounce)
+        self.com = ComLayer(
+            {name: codec.cycle_time_s(name) for name in INPUTS},
+            cal.input_timeout_cycles,
+            protected={n for n in INPUTS if codec.is_protected(n)},
+            e2e_max_delta=cal.e2e_max_delta,
+            e2e_error_debounce=cal.e2e_error_debounce,
+            e2e_ok_debounce=cal.e2e_ok_debounce,
+        )
         self.command = Command()
         self._fast_tick = 0
         self._sent: tuple | None = None  # (SyncState, FaultCode) of the last status sent
@@ -61,13 +87,13 @@ class Tcu:
         self._sample_plausible = True
         self._cycles_since_plausible = 0
         self._last_counter: int | None = None
-        self._sleeve_cycle_s = codec.cycle_time_s("GBX_SleevePosition")
+        self._sleeve_cycle_s = codec.period_s("GBX_SleevePosition")
         self._seen_pressure: float | None = None
         self.sleeve_status = "INIT"
         self.pressure_status = "INIT"
         #: fault → {"count", "first_s", "last_s"}; the log has one entry per occurrence (rising edge)
-        self.faults: dict[str, dict] = {}
-        self.fault_log: list[dict] = []
+        self.faults: dict[str, FaultCount] = {}
+        self.fault_log: list[FaultLogEntry] = []
         self._active: set[FaultCode] = set()
 
     def receive(self, frame: Decoded, t: float) -> None:
@@ -105,8 +131,11 @@ class Tcu:
             return None
         self.sleeve_status = "OK"
         # while an implausible sample is being debounced, control with the last plausible one
-        return self.com.value("GBX_SleevePosition", "SleevePosition") if self._sample_plausible \
+        return (
+            self.com.value("GBX_SleevePosition", "SleevePosition")
+            if self._sample_plausible
             else self._last_plausible
+        )
 
     def _monitor(self, t: float) -> None:
         cal = self.cal
@@ -120,8 +149,9 @@ class Tcu:
                 self._seen_pressure = arrived
                 p1 = self.com.value("GBX_Pressures", "Cylinder1Pressure")
                 p2 = self.com.value("GBX_Pressures", "Cylinder2Pressure")
-                self._pressure_implausible.sample(not all(cal.pressure_min_bar <= p <= cal.pressure_max_bar
-                                                          for p in (p1, p2)))
+                self._pressure_implausible.sample(
+                    not all(cal.pressure_min_bar <= p <= cal.pressure_max_bar for p in (p1, p2))
+                )
             if self._pressure_implausible.active:
                 status = "IMPLAUSIBLE"
                 active.add(FaultCode.PRESSURE_IMPLAUSIBLE)
@@ -134,7 +164,9 @@ class Tcu:
             entry = self.faults.setdefault(code.name, {"count": 0, "first_s": t, "last_s": t})
             entry["count"] += 1
             entry["last_s"] = t
-            self.fault_log.append({"t": t, "fault": code.name, "state": SyncState(self.controller.state).name})
+            self.fault_log.append(
+                {"t": t, "fault": code.name, "state": SyncState(self.controller.state).name}
+            )
         self._active = active
 
     def _log_controller_fault(self, before: FaultCode, t: float) -> None:
@@ -158,9 +190,16 @@ class Tcu:
         before = ctl.fault
         self.command = ctl.fast_task(t, position, request, SLEEVE_FAULT.get(self.sleeve_status))
         self._log_controller_fault(before, t)
-        out.append(("TCU_SyncCmd", {"ActiveSolenoid": int(self.command.active),
-                                    "IdleSolenoid": int(self.command.idle),
-                                    "ExcitationEngage": int(self.command.excitation)}))
+        out.append(
+            (
+                "TCU_SyncCmd",
+                {
+                    "ActiveSolenoid": int(self.command.active),
+                    "IdleSolenoid": int(self.command.idle),
+                    "ExcitationEngage": int(self.command.excitation),
+                },
+            )
+        )
         # cyclic in the slow task, and at once when the state or the fault changes (production "cyclic and
         # on change"): the requester hears of Engaged / Failed within the tick, not up to 10 ms later
         now = (ctl.state, self.active_fault)
@@ -180,12 +219,18 @@ class Tcu:
     def status_signals(self) -> dict:
         ctl = self.controller
         eng_ms = (ctl.engagement_time_s or 0.0) * 1e3
-        return {"SyncState": int(ctl.state), "OverrideCount": min(ctl.override_count, 15),
-                "EngagementTime": min(round(eng_ms, 2), 655.35), "FaultCode": int(self.active_fault),
-                "Strategy": self.strategy.code, "SleeveInputStatus": STATUS[self.sleeve_status],
-                "PressureInputStatus": STATUS[self.pressure_status], "RetryCount": min(ctl.retries, 15),
-                "ServedRequest": int(ctl.last_request),
-                "FaultOccurrences": min(sum(f["count"] for f in self.faults.values()), 255)}
+        return {
+            "SyncState": int(ctl.state),
+            "OverrideCount": min(ctl.override_count, 15),
+            "EngagementTime": min(round(eng_ms, 2), 655.35),
+            "FaultCode": int(self.active_fault),
+            "Strategy": self.strategy.code,
+            "SleeveInputStatus": STATUS[self.sleeve_status],
+            "PressureInputStatus": STATUS[self.pressure_status],
+            "RetryCount": min(ctl.retries, 15),
+            "ServedRequest": int(ctl.last_request),
+            "FaultOccurrences": min(sum(f["count"] for f in self.faults.values()), 255),
+        }
 
     @property
     def state(self) -> SyncState:

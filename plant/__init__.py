@@ -5,8 +5,17 @@ clutch transmissions" (the seed paper), with the corrections of ``shared/referen
 Pure and stepped with explicit time: no wall-clock reads, no I/O.
 """
 
-from plant.model import SHIFTS, Plant, PlantDiverged, Sensors, initial_speeds
-from plant.params import CLUTCH_FILES, ParamError, PlantParams, load_params
+from dctsim.plant.model import SHIFTS, Plant, PlantDiverged, Sensors, initial_speeds
+from dctsim.plant.params import CLUTCH_FILES, ParamError, PlantParams, load_params
 
-__all__ = ["CLUTCH_FILES", "SHIFTS", "ParamError", "Plant", "PlantDiverged", "PlantParams", "Sensors", "initial_speeds",
-           "load_params"]
+__all__ = [
+    "CLUTCH_FILES",
+    "SHIFTS",
+    "ParamError",
+    "Plant",
+    "PlantDiverged",
+    "PlantParams",
+    "Sensors",
+    "initial_speeds",
+    "load_params",
+]

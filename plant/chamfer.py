@@ -6,7 +6,7 @@ angles rad.
 
 import math
 
-from plant._jit import jit
+from dctsim.plant.jit import jit
 
 
 @jit

@@ -7,7 +7,7 @@ gives the two magnitudes those lines need.
 
 import math
 
-from plant._jit import jit
+from dctsim.plant.jit import jit
 
 
 @jit

@@ -9,7 +9,7 @@ bearing drag and for the blocking torque; here they are different names.
 
 import math
 
-from plant._jit import jit
+from dctsim.plant.jit import jit
 
 
 @jit
@@ -20,12 +20,15 @@ def smooth_sign(value, width):
 
 @jit
 def clutch_viscous_drag(clutch_slip, coefficient):
-    """Open wet clutch pack drag magnitude at the input shaft, N·m: T_CL = c_CL·|Δω_CL| (model-notes §1.5 [EST])."""
+    """Open wet clutch pack drag magnitude at the input shaft, N·m: T_CL = c_CL·|Δω_CL| (model-notes §1.5
+    [EST])."""
     return coefficient * abs(clutch_slip)
 
 
 @jit
-def drag_torque(gear_speed, clutch_slip, target_ratio, gear_group, shaft_group, clutch_viscous, wet, sign_width):
+def drag_torque(
+    gear_speed, clutch_slip, target_ratio, gear_group, shaft_group, clutch_viscous, wet, sign_width
+):
     """Total drag torque on the target gear, N·m — eq. (7) (wet) or eq. (8) (dry, no clutch pack term).
 
     T_D = −sgn(ω_G)(T_W + T_F + T_B,G) − γ₄·sgn(Δω_CL)(T_CL + T_SH + T_B,S)      (7)
@@ -35,5 +38,7 @@ def drag_torque(gear_speed, clutch_slip, target_ratio, gear_group, shaft_group, 
     shaft = shaft_group
     if wet:
         shaft += clutch_viscous_drag(clutch_slip, clutch_viscous)
-    return (-smooth_sign(gear_speed, sign_width) * gear_group
-            - target_ratio * smooth_sign(clutch_slip, sign_width) * shaft)
+    return (
+        -smooth_sign(gear_speed, sign_width) * gear_group
+        - target_ratio * smooth_sign(clutch_slip, sign_width) * shaft
+    )

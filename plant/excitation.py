@@ -11,7 +11,7 @@ coordinates the pinion inertia I_P appears as I_P/γ² on the gear.
 
 import math
 
-from plant._jit import jit
+from dctsim.plant.jit import jit
 
 
 @jit

@@ -5,7 +5,7 @@ Pressures in Pa (gauge), flows in m³/s, volumes in m³, areas in m², times in 
 
 import math
 
-from plant._jit import jit
+from dctsim.plant.jit import jit
 
 
 @jit
@@ -51,15 +51,26 @@ def orifice_flow(dp, discharge_coefficient, area, density, regularisation):
 
 @jit
 def seal_leak_flow(dp, discharge_coefficient, bore, clearance, density, regularisation):
-    """Piston seal leakage to exhaust, m³/s — eqs. (10)–(11), leak term: Q_L = C_D·π·D_S·C_RS·√(2/ρ)·ssqrt(Δp)."""
-    return discharge_coefficient * math.pi * bore * clearance * math.sqrt(2.0 / density) * signed_sqrt(dp, regularisation)
+    """Piston seal leakage to exhaust, m³/s — eqs. (10)–(11), leak term: Q_L =
+    C_D·π·D_S·C_RS·√(2/ρ)·ssqrt(Δp)."""
+    return (
+        discharge_coefficient
+        * math.pi
+        * bore
+        * clearance
+        * math.sqrt(2.0 / density)
+        * signed_sqrt(dp, regularisation)
+    )
 
 
 @jit
 def _net_inflow(pressure, solenoid, displacement_flow, k_orifice, k_leak, exhaust, regularisation):
     """Q_o(P_S − P) − q_disp − Q_L(P − P_EX), m³/s: the bracket of eqs. (10)/(11)."""
-    return (k_orifice * signed_sqrt(solenoid - pressure, regularisation) - displacement_flow
-            - k_leak * signed_sqrt(pressure - exhaust, regularisation))
+    return (
+        k_orifice * signed_sqrt(solenoid - pressure, regularisation)
+        - displacement_flow
+        - k_leak * signed_sqrt(pressure - exhaust, regularisation)
+    )
 
 
 @jit
@@ -77,14 +88,26 @@ def cylinder_pressure_step(pressure, solenoid, displacement_flow, volume, orific
     k_orifice = p.discharge_coefficient * orifice_area * math.sqrt(2.0 / p.oil_density)
     k_leak = p.discharge_coefficient * math.pi * p.bore * p.seal_clearance * math.sqrt(2.0 / p.oil_density)
     r = p.sqrt_regularisation
-    half_old = 0.5 * gain * _net_inflow(pressure, solenoid, displacement_flow, k_orifice, k_leak, p.exhaust_pressure, r)
+    half_old = (
+        0.5
+        * gain
+        * _net_inflow(pressure, solenoid, displacement_flow, k_orifice, k_leak, p.exhaust_pressure, r)
+    )
     new = pressure
     for _ in range(6):
         dp_in = solenoid - new
         dp_leak = new - p.exhaust_pressure
-        residual = new - pressure - half_old - 0.5 * gain * _net_inflow(new, solenoid, displacement_flow, k_orifice,
-                                                                        k_leak, p.exhaust_pressure, r)
-        slope = 1.0 + 0.5 * gain * (k_orifice * signed_sqrt_slope(dp_in, r) + k_leak * signed_sqrt_slope(dp_leak, r))
+        residual = (
+            new
+            - pressure
+            - half_old
+            - 0.5
+            * gain
+            * _net_inflow(new, solenoid, displacement_flow, k_orifice, k_leak, p.exhaust_pressure, r)
+        )
+        slope = 1.0 + 0.5 * gain * (
+            k_orifice * signed_sqrt_slope(dp_in, r) + k_leak * signed_sqrt_slope(dp_leak, r)
+        )
         step = residual / slope
         new -= step
         if abs(step) < 1e-3:  # Pa

@@ -5,7 +5,7 @@ No framing here: the ``dbc`` codec packs and unpacks. Message and signal names a
 
 from __future__ import annotations
 
-from plant.model import Sensors
+from dctsim.plant.model import Sensors
 
 #: messages the gearbox sends, with the sensor fields behind each signal
 SENSOR_MESSAGES = ("GBX_SleevePosition", "GBX_Pressures", "GBX_Speeds")
@@ -17,8 +17,11 @@ def sensor_signals(sensors: Sensors, message: str) -> dict:
     if message == "GBX_Pressures":
         return {"Cylinder1Pressure": sensors.cylinder1_bar, "Cylinder2Pressure": sensors.cylinder2_bar}
     if message == "GBX_Speeds":
-        return {"TargetGearSpeed": sensors.target_gear_rpm, "OutputShaftSpeed": sensors.output_shaft_rpm,
-                "InputShaftSpeed": sensors.input_shaft_rpm}
+        return {
+            "TargetGearSpeed": sensors.target_gear_rpm,
+            "OutputShaftSpeed": sensors.output_shaft_rpm,
+            "InputShaftSpeed": sensors.input_shaft_rpm,
+        }
     raise KeyError(message)
 
 

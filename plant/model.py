@@ -1,6 +1,6 @@
 """The plant as the rest of dctsim sees it: actuator command in, sensor values out, time passed in.
 
->>> from plant import Plant, load_params
+>>> from dctsim.plant import Plant, load_params
 >>> plant = Plant(load_params(clutch="wet"), shift="up", alignment=0.25)
 >>> plant.command(active=True)
 >>> plant.advance_to(0.001)
@@ -11,13 +11,17 @@ True
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TypedDict
 
 import numpy as np
 
-from plant import dynamics as dyn
-from plant._jit import direct
-from plant.params import PlantParams
+from dctsim.errors import RunFailure
+from dctsim.plant import dynamics
+from dctsim.plant import state as st
+from dctsim.plant.jit import direct
+from dctsim.plant.params import PlantParams
 
 RPM = 60.0 / (2.0 * math.pi)
 SHIFTS = ("up", "down")
@@ -50,7 +54,20 @@ def initial_speeds(p: PlantParams, shift: str) -> tuple[float, float, float]:
     return hub, engine, engine / p.target_ratio
 
 
-class PlantDiverged(RuntimeError):
+class Episode(TypedDict):
+    """One engagement episode's phase event times (s from the plant's t = 0, None if not reached) and the
+    regenerated slip at hub contact (rad/s)."""
+
+    cone_contact: float | None
+    synchronised: float | None
+    unblocked: float | None
+    hub_contact: float | None
+    interlocked: float | None
+    engaged: float | None
+    slip_at_hub_contact_rad_s: float | None
+
+
+class PlantDiverged(RunFailure, RuntimeError):
     """The state left its physical range: the run cannot go on (the message says when and what)."""
 
 
@@ -66,48 +83,55 @@ class Plant:
     :meth:`episodes` gives the phase events of each.
     """
 
-    def __init__(self, params: PlantParams, shift: str = "up", alignment: float = 0.25, trace: bool = True,
-                 trace_capacity_s: float = 0.05, later_alignments: tuple = ()):
+    def __init__(
+        self,
+        params: PlantParams,
+        shift: str = "up",
+        alignment: float = 0.25,
+        trace: bool = True,
+        trace_capacity_s: float = 0.05,
+        later_alignments: tuple = (),
+    ):
         for value in (alignment, *later_alignments):
             if value is not None and not (0.0 <= value < 1.0):
                 raise ValueError(f"alignment must be in [0, 1), not {value}")
         self.params = params
         self.shift = shift
         self.alignment = alignment
-        self.S, self.M, self.E = dyn.new_state()
+        self.S, self.M, self.E = st.new_state()
         hub, engine, gear = initial_speeds(params, shift)
-        self.S[dyn.HUB_SPEED] = hub
-        self.S[dyn.ENGINE_SPEED] = engine
-        self.S[dyn.SLIP] = gear - hub
-        self.S[dyn.TOOL_SPEED] = gear - hub  # the tool turns with the gear, spring unwound
-        self.S[dyn.P_ACTIVE] = self.S[dyn.P_IDLE] = params.exhaust_pressure
-        self.S[dyn.PS_ACTIVE] = self.S[dyn.PS_IDLE] = params.exhaust_pressure
+        self.S[st.HUB_SPEED] = hub
+        self.S[st.ENGINE_SPEED] = engine
+        self.S[st.SLIP] = gear - hub
+        self.S[st.TOOL_SPEED] = gear - hub  # the tool turns with the gear, spring unwound
+        self.S[st.P_ACTIVE] = self.S[st.P_IDLE] = params.exhaust_pressure
+        self.S[st.PS_ACTIVE] = self.S[st.PS_IDLE] = params.exhaust_pressure
         self.alignments = (alignment, *later_alignments)
         self._engagements = 0  # episodes ended, less the override retreats
         self._set_alignment(alignment)
-        self._episodes: list[dict] = []
+        self._episodes: list[Episode] = []
         self.engine_ratio = params.upshift_ratio if shift == "up" else params.downshift_ratio
         self.dt = params.step
-        self._trace_every = max(1, int(round(params.trace_interval / params.step))) if trace else 0
+        self._trace_every = max(1, round(params.trace_interval / params.step)) if trace else 0
         # preallocated for the expected run length: growing (a copy) mid-run would stall a real-time tick
         rows = int(trace_capacity_s / params.trace_interval) + 16 if trace else 1
-        self._trace = np.zeros((max(rows, 1024) if trace else 1, dyn.N_TRACE))
+        self._trace = np.zeros((max(rows, 1024) if trace else 1, st.N_TRACE))
         self._trace.fill(0.0)  # touch the pages now, not as page faults during the run
         self._rows = 0
         self._steps = 0
-        self._active = self._idle = self._excite = 0.0
-        self._advance = None
+        self._active = self._idle = self._excite = False
+        self._advance: Callable[..., int] | None = None  # the compiled step loop, resolved on first use
         if trace:
-            dyn._record(self.S, self.M, self._trace, 0)
+            dynamics.record(self.S, self.M, self._trace, 0)
             self._rows = 1
 
     def _set_alignment(self, alignment: float | None) -> None:
         """ψ₀ for the next arrival at X_C; None keeps the physical ψ (model-notes §1.9.6)."""
         if alignment is None:
-            self.M[dyn.TAKE_ALIGNMENT] = 0
+            self.M[st.TAKE_ALIGNMENT] = 0
         else:
-            self.M[dyn.TAKE_ALIGNMENT] = 1
-            self.S[dyn.INITIAL_OFFSET] = (alignment - 0.5) * self.params.chamfer_pitch  # ψ₀ = θ_H − δ/2
+            self.M[st.TAKE_ALIGNMENT] = 1
+            self.S[st.INITIAL_OFFSET] = (alignment - 0.5) * self.params.chamfer_pitch  # ψ₀ = θ_H − δ/2
 
     # -- inputs --------------------------------------------------------------------------------------
     def set_drive(self, hub_speed: float, engine_ratio: float | None) -> None:
@@ -118,41 +142,54 @@ class Plant:
         an interlocked gear, or a gear held by a stuck cone, turns with the hub (s stays 0).
         """
         S, M = self.S, self.M
-        step = hub_speed - S[dyn.HUB_SPEED]
-        held = M[dyn.LOCKED] == 1 or (M[dyn.RING] == dyn.RING_BLOCKING and M[dyn.CONE_STUCK] == 1)
+        step = hub_speed - S[st.HUB_SPEED]
+        held = M[st.LOCKED] == 1 or (M[st.RING] == st.RING_BLOCKING and M[st.CONE_STUCK] == 1)
         if not held:
-            S[dyn.SLIP] -= step
-        S[dyn.TOOL_SPEED] -= step if not held else 0.0
-        S[dyn.HUB_SPEED] = hub_speed
+            S[st.SLIP] -= step
+        S[st.TOOL_SPEED] -= step if not held else 0.0
+        S[st.HUB_SPEED] = hub_speed
         if engine_ratio is not None:
             self.engine_ratio = engine_ratio
-            S[dyn.ENGINE_SPEED] = engine_ratio * hub_speed
+            S[st.ENGINE_SPEED] = engine_ratio * hub_speed
 
     def command(self, active: bool = False, idle: bool = False, excitation: bool = False) -> None:
         """Set the actuator command (held until changed): the two solenoids and the excitation tool."""
-        self._active = 1.0 if active else 0.0
-        self._idle = 1.0 if idle else 0.0
-        self._excite = 1.0 if excitation else 0.0
+        self._active = bool(active)
+        self._idle = bool(idle)
+        self._excite = bool(excitation)
 
     def advance_to(self, t_end: float) -> None:
         """Integrate from the current time to ``t_end`` (s) with the current command held."""
-        n = int(round(t_end / self.dt)) - self._steps
+        n = round(t_end / self.dt) - self._steps
         if n <= 0:
             return
         if self._trace_every:
             need = self._rows + n // self._trace_every + 2
             if need > self._trace.shape[0]:
-                grown = np.zeros((max(need, 2 * self._trace.shape[0]), dyn.N_TRACE))
+                grown = np.zeros((max(need, 2 * self._trace.shape[0]), st.N_TRACE))
                 grown[: self._rows] = self._trace[: self._rows]
                 self._trace = grown
-        args = (self.S, self.M, self.E, self.params, self._active, self._idle, self._excite, n, self.dt,
-                self._trace, self._rows, self._trace_every)
+        args = (
+            self.S,
+            self.M,
+            self.E,
+            self.params,
+            self._active,
+            self._idle,
+            self._excite,
+            n,
+            self.dt,
+            self._trace,
+            self._rows,
+            self._trace_every,
+        )
         if self._advance is None:  # resolved once: every later call has the same argument types
-            self._advance = direct(dyn.advance, *args)
-        self._rows = self._advance(*args)
+            self._advance = direct(dynamics.advance, *args)
+        advance = self._advance
+        self._rows = advance(*args)
         self._steps += n
-        if self.M[dyn.EPISODES] > len(self._episodes):  # an episode ended: keep its events, aim the next
-            ended = self._events(dyn.N_EVENTS)
+        if self.M[st.EPISODES] > len(self._episodes):  # an episode ended: keep its events, aim the next
+            ended = self._events(st.N_EVENTS)
             self._episodes.append(ended)
             if ended["hub_contact"] is not None and ended["engaged"] is None:
                 # pulled back from the hub behind the cone (an override's retreat): the same engagement goes
@@ -163,7 +200,7 @@ class Plant:
                 k = self._engagements
                 self._set_alignment(self.alignments[k] if k < len(self.alignments) else None)
         # the time is the step count times dt, not a running sum, so ticks stay exact
-        self.S[dyn.TIME] = self._steps * self.dt
+        self.S[st.TIME] = self._steps * self.dt
         self._check_range()
 
     def _check_range(self) -> None:
@@ -171,20 +208,26 @@ class Plant:
         exceeds ten times the shaft speeds (hub, and gear as the drum would drive it) plus 100 rad/s, rad/s:
         drag and the cone only pull the gear towards the hub or the drum, so a real run stays well inside."""
         S = self.S
-        slip, tool = float(S[dyn.SLIP]), float(S[dyn.TOOL_SPEED])
-        bound = 10.0 * (abs(S[dyn.HUB_SPEED]) + abs(S[dyn.ENGINE_SPEED] / self.params.target_ratio) + 100.0)
+        slip, tool = float(S[st.SLIP]), float(S[st.TOOL_SPEED])
+        bound = 10.0 * (abs(S[st.HUB_SPEED]) + abs(S[st.ENGINE_SPEED] / self.params.target_ratio) + 100.0)
         if np.isfinite(S).all() and abs(slip) < bound and abs(tool) < bound:
             return
         raise PlantDiverged(
             f"plant diverged at t = {self.time * 1e3:.1f} ms: slip {slip:.4g} rad/s, tool {tool:.4g} rad/s "
             f"(physical bound {bound:.0f} rad/s); an excitation command switched in and out while the tool "
-            f"swings pumps it (eq. 13's inertia step), else check the parameters")
+            f"swings pumps it (eq. 13's inertia step), else check the parameters"
+        )
 
     # -- outputs -------------------------------------------------------------------------------------
     @property
+    def traced(self) -> bool:
+        """The plant keeps its internal trace (see :meth:`trace`)."""
+        return self._trace_every > 0
+
+    @property
     def hub_speed(self) -> float:
         """ω_H, rad/s."""
-        return float(self.S[dyn.HUB_SPEED])
+        return float(self.S[st.HUB_SPEED])
 
     @property
     def time(self) -> float:
@@ -192,52 +235,53 @@ class Plant:
 
     def sensors(self) -> Sensors:
         S = self.S
-        hub = S[dyn.HUB_SPEED]
-        gear = hub + S[dyn.SLIP]
+        hub = S[st.HUB_SPEED]
+        gear = hub + S[st.SLIP]
         return Sensors(
-            sleeve_position_mm=S[dyn.POSITION] * 1e3,
+            sleeve_position_mm=S[st.POSITION] * 1e3,
             target_gear_rpm=gear * RPM,
             output_shaft_rpm=hub * RPM,
             input_shaft_rpm=self.params.target_ratio * gear * RPM,
-            cylinder1_bar=S[dyn.P_ACTIVE] / 1e5,
-            cylinder2_bar=S[dyn.P_IDLE] / 1e5,
+            cylinder1_bar=S[st.P_ACTIVE] / 1e5,
+            cylinder2_bar=S[st.P_IDLE] / 1e5,
         )
 
     @property
     def phase(self) -> str:
-        return dyn.PHASE_NAMES[int(self.M[dyn.PHASE])]
+        return st.PHASE_NAMES[int(self.M[st.PHASE])]
 
     @property
     def engaged(self) -> bool:
         """The sleeve is in the gear now (interlocked, full travel reached)."""
-        return bool(self.M[dyn.LOCKED] == 1) and not math.isnan(self.E[dyn.EV_ENGAGED])
+        return bool(self.M[st.LOCKED] == 1) and not math.isnan(self.E[st.EV_ENGAGED])
 
-    def events(self) -> dict:
-        """The current episode's phase event times in s (None if not reached), slip at hub contact in rad/s."""
+    def events(self) -> Episode:
+        """The current episode's phase event times in s (None if not reached), slip at hub contact in
+        rad/s."""
         return self._events(0)
 
-    def episodes(self) -> list[dict]:
+    def episodes(self) -> list[Episode]:
         """The events of every episode so far, the current one last (if the sleeve has left neutral)."""
         current = self.events()
         return self._episodes + ([current] if any(v is not None for v in current.values()) else [])
 
-    def _events(self, base: int) -> dict:
+    def _events(self, base: int) -> Episode:
         E = self.E
 
         def val(i):
             return None if math.isnan(E[base + i]) else float(E[base + i])
 
         return {
-            "cone_contact": val(dyn.EV_CONE_CONTACT),
-            "synchronised": val(dyn.EV_SYNCHRONISED),
-            "unblocked": val(dyn.EV_UNBLOCKED),
-            "hub_contact": val(dyn.EV_HUB_CONTACT),
-            "interlocked": val(dyn.EV_INTERLOCKED),
-            "engaged": val(dyn.EV_ENGAGED),
-            "slip_at_hub_contact_rad_s": val(dyn.EV_SLIP_AT_HUB),
+            "cone_contact": val(st.EV_CONE_CONTACT),
+            "synchronised": val(st.EV_SYNCHRONISED),
+            "unblocked": val(st.EV_UNBLOCKED),
+            "hub_contact": val(st.EV_HUB_CONTACT),
+            "interlocked": val(st.EV_INTERLOCKED),
+            "engaged": val(st.EV_ENGAGED),
+            "slip_at_hub_contact_rad_s": val(st.EV_SLIP_AT_HUB),
         }
 
     def trace(self) -> dict[str, np.ndarray]:
-        """The internal trace as columns (SI units, see plant.dynamics.TRACE_COLUMNS)."""
+        """The internal trace as columns (SI units, see plant.state.TRACE_COLUMNS)."""
         data = self._trace[: self._rows]
-        return {name: data[:, i].copy() for i, name in enumerate(dyn.TRACE_COLUMNS)}
+        return {name: data[:, i].copy() for i, name in enumerate(st.TRACE_COLUMNS)}

@@ -1,17 +1,19 @@
-"""The gearbox as a bus node (``GBX``): takes TCU_SyncCmd, publishes its sensor frames at their DBC cycle times.
+"""The gearbox as a bus node (``GBX``): takes TCU_SyncCmd, publishes its sensor frames at their DBC cycle
+times.
 
-Pure and time-stepped (see :mod:`dbc.node` for the protocol): the same object runs in batch, lockstep and
-real time. Anything that speaks the DBC can drive it.
+Pure and time-stepped (the node contract of :mod:`dbc.lockstep`): the same object runs in batch, lockstep
+and real time. Anything that speaks the DBC can drive it.
 """
 
 from __future__ import annotations
 
-from dbc import Codec, Decoded
-from dbc.e2e import INVALID, E2EReceiver
-from plant.io import SENSOR_MESSAGES, command_from_signals, sensor_signals
-from plant.model import RPM, Plant
-from plant.params import PlantParams, clutch_name
+from typing import TypedDict
 
+from dctsim.dbc import Codec, Decoded
+from dctsim.dbc.e2e import INVALID, E2EReceiver
+from dctsim.plant.io import SENSOR_MESSAGES, command_from_signals, sensor_signals
+from dctsim.plant.model import RPM, Episode, Plant
+from dctsim.plant.params import PlantParams, clutch_name
 
 #: the gearbox's own receive protection for TCU_SyncCmd (a smart actuator's: not TCU calibration)
 COMMAND_TIMEOUT_CYCLES = 5  # no valid command for 5 × 1 ms → vent
@@ -19,21 +21,67 @@ VENTED_FRACTION = 0.1  # "vented": both cylinders below this fraction of the sup
 STATUS_CHOICES = {"OK": 0, "INIT": 1, "E2E_ERROR": 2, "TIMEOUT": 3}
 
 
+class Vent(TypedDict, total=False):
+    """One loss of the solenoid command: when (s), why, when both cylinders were vented, when it recovered."""
+
+    t: float
+    reason: str
+    vented_s: float | None
+    recovered_s: float
+
+
+class GearboxSummary(TypedDict, total=False):
+    """What the gearbox node reports when it stops (``GBX.json`` of a run). Times in s of its own clock."""
+
+    node: str
+    clutch: str
+    shift: str
+    alignment: float
+    engaged: bool
+    phase: str
+    time_s: float
+    events: Episode
+    episodes: list[Episode]
+    drive_changes: list[list[float]]  # [t, output rpm, other-shaft gear]
+    command_status: str
+    vents: list[Vent]
+    command_e2e: dict[str, int]
+    ignored_engaged_gears: list[int]
+    clock: dict  # added by the node runner: the node's clock figures
+    faults_injected: dict[str, int]  # added by fault injection
+    killed_s: float | None
+
+
 class GearboxNode:
     name = "GBX"
     phase = 0  # inputs: sensors are sampled before the TCU's control task of the same tick
     receives = ("TCU_SyncCmd", "VEH_DriveState")
 
-    def __init__(self, params: PlantParams, shift: str, alignment: float, codec: Codec, *,
-                 trace: bool = False, period_s: float = 1e-3, expected_duration_s: float = 0.4,
-                 later_alignments: tuple = ()):
+    def __init__(
+        self,
+        params: PlantParams,
+        shift: str,
+        alignment: float,
+        codec: Codec,
+        *,
+        trace: bool = False,
+        period_s: float = 1e-3,
+        expected_duration_s: float = 0.4,
+        later_alignments: tuple = (),
+    ):
         self.codec = codec
         self.params = params
         self.shift = shift
         self.alignment = alignment
         self.later_alignments = tuple(later_alignments)
-        self.plant = Plant(params, shift, alignment, trace=trace, trace_capacity_s=expected_duration_s,
-                           later_alignments=self.later_alignments)
+        self.plant = Plant(
+            params,
+            shift,
+            alignment,
+            trace=trace,
+            trace_capacity_s=expected_duration_s,
+            later_alignments=self.later_alignments,
+        )
         #: other-shaft gear → ratio (the two the parameter set knows); 0 = neutral
         self.ratios = {3: params.upshift_ratio, 5: params.downshift_ratio}
         self.engaged_gear = 3 if shift == "up" else 5
@@ -41,14 +89,14 @@ class GearboxNode:
         self.drive_changes: list[tuple[float, float, int]] = []
         self.ignored_gears: set[int] = set()
         self.e2e = E2EReceiver()
-        self._command_timeout = COMMAND_TIMEOUT_CYCLES * codec.cycle_time_s("TCU_SyncCmd")
+        self._command_timeout = COMMAND_TIMEOUT_CYCLES * codec.period_s("TCU_SyncCmd")
         self._last_command_s: float | None = None
         self._pending = (False, False, False)  # the latest valid command (taken again after a vent)
         self.command_status = "INIT"
-        self.vents: list[dict] = []  # {"t", "reason", "vented_s"}: each loss of the command
-        self.status_every = max(1, int(round(codec.cycle_time_s("GBX_Status") / period_s)))
+        self.vents: list[Vent] = []  # each loss of the command
+        self.status_every = max(1, round(codec.period_s("GBX_Status") / period_s))
         self.period = period_s
-        self.every = {name: max(1, int(round(codec.cycle_time_s(name) / period_s))) for name in SENSOR_MESSAGES}
+        self.every = {name: max(1, round(codec.period_s(name) / period_s)) for name in SENSOR_MESSAGES}
         self.counters = dict.fromkeys(SENSOR_MESSAGES, 0)
         self.commands: list[tuple[float, bool, bool, bool]] = []
         self.done = False  # the gearbox never finishes by itself
@@ -76,7 +124,9 @@ class GearboxNode:
             rpm = float(frame.signals["OutputShaftSpeed"])
             gear = int(frame.signals["EngagedGear"])
             if gear != 0 and gear not in self.ratios:
-                self.ignored_gears.add(gear)  # a ratio the parameter set does not know: keep the drum as it is
+                self.ignored_gears.add(
+                    gear
+                )  # a ratio the parameter set does not know: keep the drum as it is
                 gear = self.engaged_gear
             hub_rpm = self.plant.hub_speed * RPM
             if abs(rpm - hub_rpm) > self._speed_tolerance_rpm or gear != self.engaged_gear:
@@ -107,7 +157,7 @@ class GearboxNode:
         """Integrate to ``t`` (s) and return the sensor frames due at ``t``."""
         self._supervise(t)
         self.plant.advance_to(t)
-        k = int(round(t / self.period))
+        k = round(t / self.period)
         sensors = self.plant.sensors()
         if self.vents and self.vents[-1]["vented_s"] is None and self.command_status != "OK":
             limit = VENTED_FRACTION * self.params.supply_pressure / 1e5
@@ -115,22 +165,42 @@ class GearboxNode:
                 self.vents[-1]["vented_s"] = t  # both cylinders below 10 % of supply
         out = []
         if k % self.status_every == 0:
-            out.append(("GBX_Status", self.codec.encode("GBX_Status", {
-                "CommandStatus": STATUS_CHOICES[self.command_status],
-                "Vented": int(self.command_status in ("E2E_ERROR", "TIMEOUT"))})))
+            out.append(
+                (
+                    "GBX_Status",
+                    self.codec.encode(
+                        "GBX_Status",
+                        {
+                            "CommandStatus": STATUS_CHOICES[self.command_status],
+                            "Vented": int(self.command_status in ("E2E_ERROR", "TIMEOUT")),
+                        },
+                    ),
+                )
+            )
         for name in SENSOR_MESSAGES:
             if k % self.every[name] == 0:
                 counter = self.counters[name] if self.codec.is_protected(name) else None
-                out.append((name, self.codec.encode(name, sensor_signals(sensors, name), counter, saturate=True)))
+                out.append(
+                    (name, self.codec.encode(name, sensor_signals(sensors, name), counter, saturate=True))
+                )
                 self.counters[name] += 1
         return out
 
-    def summary(self) -> dict:
+    def summary(self) -> GearboxSummary:
         """Phase event times (s, None if not reached) and the end state, JSON-ready."""
-        return {"node": self.name, "clutch": clutch_name(self.params), "shift": self.shift,
-                "alignment": self.alignment, "engaged": self.plant.engaged, "phase": self.plant.phase,
-                "time_s": self.plant.time, "events": self.plant.events(), "episodes": self.plant.episodes(),
-                "drive_changes": [list(c) for c in self.drive_changes],
-                "command_status": self.command_status, "vents": self.vents,
-                "command_e2e": dict(self.e2e.counts),
-                "ignored_engaged_gears": sorted(self.ignored_gears)}
+        return {
+            "node": self.name,
+            "clutch": clutch_name(self.params),
+            "shift": self.shift,
+            "alignment": self.alignment,
+            "engaged": self.plant.engaged,
+            "phase": self.plant.phase,
+            "time_s": self.plant.time,
+            "events": self.plant.events(),
+            "episodes": self.plant.episodes(),
+            "drive_changes": [list(c) for c in self.drive_changes],
+            "command_status": self.command_status,
+            "vents": self.vents,
+            "command_e2e": dict(self.e2e.counts),
+            "ignored_engaged_gears": sorted(self.ignored_gears),
+        }

@@ -1,4 +1,5 @@
-"""Forces on the sleeve other than hydraulics and chamfers: detent and end stops (model-notes §1.9.1, §1.9.10).
+"""Forces on the sleeve other than hydraulics and chamfers: detent and end stops (model-notes §1.9.1,
+§1.9.10).
 
 Positions m, velocities m/s, forces N (positive = pushing towards the target gear is *not* the
 convention here: these functions return the force that *resists*, to be subtracted).
@@ -6,7 +7,7 @@ convention here: these functions return the force that *resists*, to be subtract
 
 import math
 
-from plant._jit import jit
+from dctsim.plant.jit import jit
 
 
 @jit

@@ -1,8 +1,8 @@
 import pytest
 
-from dbc import Codec
-from ecu import load_calibration
-from plant import load_params
+from dctsim.dbc import Codec
+from dctsim.ecu import load_calibration
+from dctsim.plant import load_params
 
 
 @pytest.fixture(scope="session")

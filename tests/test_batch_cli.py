@@ -6,11 +6,11 @@ import sys
 
 import pytest
 
-from scenarios.batch import run_engagement
-from scenarios.cli import main
-from scenarios.table3 import difference_with_open_loop, run_table3
+from dctsim.scenarios.cli import main
+from dctsim.scenarios.studies.table3 import difference_with_open_loop, run_table3
+from dctsim.scenarios.wirings.batch import run_engagement
 
-DCTSIM = [sys.executable, "-m", "scenarios.cli"]
+DCTSIM = [sys.executable, "-m", "dctsim"]
 
 
 def test_batch_exchanges_frames_and_engages(wet, cal, codec):
@@ -33,15 +33,17 @@ def test_batch_is_deterministic(wet, cal, codec):
 def test_an_override_that_retreats_behind_the_cone_still_reports_the_engagement(cal, codec):
     """Ideal cylinder pressures throw the sleeve back behind the cone: the plant's episode ends there, and the
     request is served by the next one (its engagement time is the result, the first attempt's phases stay)."""
-    from plant import load_params
+    from dctsim.plant import load_params
 
-    p = load_params(clutch="wet", overrides=["hydraulics.override_inputs=ideal-cylinder"])
+    p = load_params(clutch="wet", overrides={"hydraulics.override_inputs": "ideal-cylinder"})
     r = run_engagement(p, "down", 0.1, "sleeve-override", cal, codec, trace=True)
     assert r.overrides >= 1
     retreat = r.trace["position_m"][r.trace["time_s"] > r.phases["hub_contact"] * 1e-3].min()
     assert retreat < p.cone_contact - 0.2e-3  # behind the cone by more than the plant's withdraw margin
     assert r.engaged and r.sync_state == "ENGAGED"
-    assert r.duration_ms > r.phases["hub_contact"] + 10.0 and r.duration_ms == pytest.approx(r.phases["engaged"])
+    assert r.duration_ms > r.phases["hub_contact"] + 10.0 and r.duration_ms == pytest.approx(
+        r.phases["engaged"]
+    )
 
 
 def test_simulate_json_keys(capsys):
@@ -50,7 +52,12 @@ def test_simulate_json_keys(capsys):
     for key in ("duration_ms", "engaged", "phases", "overrides", "strategy", "clutch", "shift", "alignment"):
         assert key in out
     assert set(out["phases"]) >= {"cone_contact", "synchronised", "unblocked", "hub_contact", "engaged"}
-    assert out["clutch"] == "dry" and out["shift"] == "down" and out["alignment"] == 0.5 and out["engaged"] is True
+    assert (
+        out["clutch"] == "dry"
+        and out["shift"] == "down"
+        and out["alignment"] == 0.5
+        and out["engaged"] is True
+    )
 
 
 def test_simulate_writes_trace_and_plot(tmp_path, capsys):
@@ -62,15 +69,18 @@ def test_simulate_writes_trace_and_plot(tmp_path, capsys):
     assert not [p for p in tmp_path.iterdir() if p.suffix == ".tmp"]
 
 
-@pytest.mark.parametrize("args, needle", [
-    (["simulate", "--set", "cone.angle_deg=90"], "cone.angle_deg"),
-    (["simulate", "--set", "nothing=1"], "unknown key"),
-    (["simulate", "--params", "/nonexistent/p.toml"], "/nonexistent/p.toml"),
-    (["simulate", "--calibration", "/nonexistent/c.toml"], "/nonexistent/c.toml"),
-    (["simulate", "--trace", "out.txt"], "--trace"),
-    (["simulate", "--alignment", "1.5"], "alignment"),
-    (["simulate", "--strategy", "magic"], "strategy"),
-])
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["simulate", "--set", "cone.angle_deg=90"], "cone.angle_deg"),
+        (["simulate", "--set", "nothing=1"], "unknown key"),
+        (["simulate", "--params", "/nonexistent/p.toml"], "/nonexistent/p.toml"),
+        (["simulate", "--calibration", "/nonexistent/c.toml"], "/nonexistent/c.toml"),
+        (["simulate", "--trace", "out.txt"], "--trace"),
+        (["simulate", "--alignment", "1.5"], "alignment"),
+        (["simulate", "--strategy", "magic"], "strategy"),
+    ],
+)
 def test_bad_input_is_one_line_exit_2(args, needle, tmp_path):
     proc = subprocess.run(DCTSIM + args, capture_output=True, text=True, cwd=tmp_path)
     assert proc.returncode == 2
@@ -81,12 +91,12 @@ def test_bad_input_is_one_line_exit_2(args, needle, tmp_path):
 
 
 def test_a_diverged_plant_is_one_line_exit_1(monkeypatch, capsys):
-    from plant import PlantDiverged
+    from dctsim.plant import PlantDiverged
 
     def diverge(*args, **kwargs):
         raise PlantDiverged("plant diverged at t = 79.0 ms: slip 0 rad/s, tool -1.792e+04 rad/s")
 
-    monkeypatch.setattr("scenarios.batch.run_engagement", diverge)
+    monkeypatch.setattr("dctsim.scenarios.wirings.batch.run_engagement", diverge)
     assert main(["simulate", "--strategy", "excitation-trigger"]) == 1
     err = capsys.readouterr().err
     assert err.startswith("dctsim: error: plant diverged at t = 79.0 ms") and err.count("\n") == 1
@@ -96,8 +106,22 @@ def test_table3_json_shape(capsys):
     assert main(["table3", "--json", "--quiet"]) == 0
     rows = json.loads(capsys.readouterr().out)["rows"]
     assert len(rows) == 36
-    assert {tuple(sorted(r)) for r in rows} == {tuple(sorted(
-        ["clutch", "strategy", "alignment", "shift", "duration_ms", "paper_ms", "overrides", "engaged"]))}
+    assert {tuple(sorted(r)) for r in rows} == {
+        tuple(
+            sorted(
+                [
+                    "clutch",
+                    "strategy",
+                    "alignment",
+                    "shift",
+                    "duration_ms",
+                    "paper_ms",
+                    "overrides",
+                    "engaged",
+                ]
+            )
+        )
+    }
     assert len({(r["clutch"], r["strategy"], r["alignment"], r["shift"]) for r in rows}) == 36
 
 
@@ -115,8 +139,11 @@ def test_override_never_fires_in_the_papers_non_triggered_cases():
 def test_override_fires_in_every_case_where_the_papers_override_acted():
     rows = run_table3()
     diffs = difference_with_open_loop(rows)
-    acted = [r for r in rows if r.strategy == "sleeve-override"
-             and diffs[(r.clutch, r.strategy, r.alignment, r.shift)][1] > 1.0]
+    acted = [
+        r
+        for r in rows
+        if r.strategy == "sleeve-override" and diffs[(r.clutch, r.strategy, r.alignment, r.shift)][1] > 1.0
+    ]
     assert len(acted) == 4  # wet up θ_H < δ/2, wet down > δ/2, and the dry misfires at > δ/2 (paper §4.3)
     for r in acted:
         assert r.result.overrides >= 1, (r.clutch, r.alignment, r.shift)

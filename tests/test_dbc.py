@@ -2,7 +2,7 @@ import cantools
 import pytest
 from e2e import p01
 
-from dbc import Codec, DbcError, frame_bits
+from dctsim.dbc import Codec, DbcError, frame_bits
 
 REQUIRED = {
     "TCU_SyncCmd": ("TCU", {"ActiveSolenoid", "IdleSolenoid", "ExcitationEngage", "AliveCounter", "CRC"}),
@@ -36,7 +36,7 @@ def test_cycle_times_bitrate_and_units(codec):
 
 def test_choices(codec):
     assert set(codec.choices("VEH_ShiftRequest", "SyncRequest").values()) == {"None", "Engage", "Disengage"}
-    from ecu import SyncState
+    from dctsim.ecu import SyncState
 
     labels = codec.choices("TCU_SyncStatus", "SyncState")
     assert set(labels) == {int(s) for s in SyncState}
@@ -59,14 +59,19 @@ def test_e2e_layout_matches_autosar_profile1(codec):
 
 
 def test_corrupted_frame_fails_crc(codec):
-    payload = bytearray(codec.encode("TCU_SyncCmd", {"ActiveSolenoid": 1, "IdleSolenoid": 0, "ExcitationEngage": 0},
-                                     counter=3))
+    payload = bytearray(
+        codec.encode(
+            "TCU_SyncCmd", {"ActiveSolenoid": 1, "IdleSolenoid": 0, "ExcitationEngage": 0}, counter=3
+        )
+    )
     payload[1] ^= 0x10  # flip a command bit
     assert codec.decode(codec.frame_id("TCU_SyncCmd"), bytes(payload)).e2e_ok is False
 
 
 def test_counter_wraps_at_15(codec):
-    payload = codec.encode("TCU_SyncCmd", {"ActiveSolenoid": 0, "IdleSolenoid": 0, "ExcitationEngage": 0}, counter=15)
+    payload = codec.encode(
+        "TCU_SyncCmd", {"ActiveSolenoid": 0, "IdleSolenoid": 0, "ExcitationEngage": 0}, counter=15
+    )
     assert payload[1] & 0x0F == 0
 
 
@@ -78,8 +83,12 @@ def test_protected_message_needs_counter(codec):
 def test_saturation_and_range_check(codec):
     with pytest.raises(DbcError):
         codec.encode("GBX_Pressures", {"Cylinder1Pressure": 500.0, "Cylinder2Pressure": 0.0})
-    data = codec.encode("GBX_Pressures", {"Cylinder1Pressure": 500.0, "Cylinder2Pressure": 0.0}, saturate=True)
-    assert codec.decode(codec.frame_id("GBX_Pressures"), data).signals["Cylinder1Pressure"] == pytest.approx(100.0)
+    data = codec.encode(
+        "GBX_Pressures", {"Cylinder1Pressure": 500.0, "Cylinder2Pressure": 0.0}, saturate=True
+    )
+    assert codec.decode(codec.frame_id("GBX_Pressures"), data).signals["Cylinder1Pressure"] == pytest.approx(
+        100.0
+    )
 
 
 def test_bus_load_under_60_percent(codec):
@@ -94,7 +103,7 @@ def test_bus_load_under_60_percent(codec):
 def test_bad_dbc_is_a_clear_error(tmp_path):
     bad = tmp_path / "broken.dbc"
     bad.write_text("BO_ this is not a dbc\n")
-    with pytest.raises(DbcError, match="broken.dbc"):
+    with pytest.raises(DbcError, match=r"broken\.dbc"):
         Codec(bad)
     with pytest.raises(DbcError, match="not found"):
         Codec(tmp_path / "missing.dbc")
@@ -105,13 +114,22 @@ def test_short_frame_is_rejected(codec):
         codec.decode(codec.frame_id("GBX_SleevePosition"), b"\x00")
 
 
-@pytest.mark.parametrize("signals, needle", [
-    ({"ActiveSolenoid": 1, "IdleSolenoid": 0}, "signals must be exactly"),  # one missing
-    ({"ActiveSolenoid": 1, "IdleSolenoid": 0, "ExcitationEngage": 0, "Bogus": 1}, "signals must be exactly"),
-    ({"ActiveSolenoid": 2, "IdleSolenoid": 0, "ExcitationEngage": 0}, "ActiveSolenoid=2: above the DBC maximum"),
-    ({"ActiveSolenoid": -1, "IdleSolenoid": 0, "ExcitationEngage": 0}, "below the DBC minimum"),
-    ({"ActiveSolenoid": "on", "IdleSolenoid": 0, "ExcitationEngage": 0}, "not a number"),
-])
+@pytest.mark.parametrize(
+    "signals, needle",
+    [
+        ({"ActiveSolenoid": 1, "IdleSolenoid": 0}, "signals must be exactly"),  # one missing
+        (
+            {"ActiveSolenoid": 1, "IdleSolenoid": 0, "ExcitationEngage": 0, "Bogus": 1},
+            "signals must be exactly",
+        ),
+        (
+            {"ActiveSolenoid": 2, "IdleSolenoid": 0, "ExcitationEngage": 0},
+            "ActiveSolenoid=2: above the DBC maximum",
+        ),
+        ({"ActiveSolenoid": -1, "IdleSolenoid": 0, "ExcitationEngage": 0}, "below the DBC minimum"),
+        ({"ActiveSolenoid": "on", "IdleSolenoid": 0, "ExcitationEngage": 0}, "not a number"),
+    ],
+)
 def test_encode_checks_signals_as_strictly_as_cantools(codec, signals, needle):
     with pytest.raises(DbcError, match=needle):
         codec.encode("TCU_SyncCmd", signals, counter=0)

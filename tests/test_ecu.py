@@ -2,9 +2,9 @@
 
 import pytest
 
-from ecu import FaultCode, SyncRequest, SyncState, load_calibration
-from ecu.controller import SyncController
-from ecu.strategies import make_strategy
+from dctsim.ecu import FaultCode, SyncRequest, SyncState, load_calibration
+from dctsim.ecu.controller import SyncController
+from dctsim.ecu.strategies import make_strategy
 
 
 def _drive(strategy, positions_mm, cal=None):
@@ -25,7 +25,9 @@ def test_open_loop_holds_active_until_engaged():
     cal = load_calibration()
     path = _ramp(0, 9.0, 40)
     ctl, out = _drive("open-loop", path, cal)
-    assert all(cmd.active and not cmd.idle for x, (state, cmd) in zip(path, out) if x < cal.engaged_mm)
+    assert all(
+        cmd.active and not cmd.idle for x, (state, cmd) in zip(path, out, strict=True) if x < cal.engaged_mm
+    )
     assert ctl.state == SyncState.ENGAGED and not out[-1][1].active
     assert ctl.engagement_time_s is not None
 
@@ -37,8 +39,16 @@ def test_override_not_fired_while_sleeve_keeps_moving_in_zone():
 
 def test_override_fires_on_reversal_in_zone_and_retracts_then_reengages():
     cal = load_calibration()
-    zone, back = cal.hub_zone_mm, cal.hub_zone_mm - cal.retract_margin_mm - 0.1  # just past the retract target
-    path = _ramp(0, zone + 0.8, 30) + _ramp(zone + 0.8, zone + 0.5, 4) + _ramp(zone + 0.5, back, 10) + _ramp(back, 9.0, 20)
+    zone, back = (
+        cal.hub_zone_mm,
+        cal.hub_zone_mm - cal.retract_margin_mm - 0.1,
+    )  # just past the retract target
+    path = (
+        _ramp(0, zone + 0.8, 30)
+        + _ramp(zone + 0.8, zone + 0.5, 4)
+        + _ramp(zone + 0.5, back, 10)
+        + _ramp(back, 9.0, 20)
+    )
     ctl, out = _drive("sleeve-override", path, cal)
     states = [s for s, _ in out]
     first = states.index(SyncState.OVERRIDE_RETRACT)
@@ -92,7 +102,10 @@ def test_a_stop_shorter_than_the_hold_is_ignored_and_one_as_long_fires(hold):
 @pytest.mark.parametrize("retries", [None, 3])
 def test_override_retries_are_bounded(retries):
     cal = load_calibration(None, {} if retries is None else {"override.max_retries": retries})
-    low, high = cal.hub_zone_mm - cal.retract_margin_mm - 0.3, cal.hub_zone_mm + 1.0  # past the retract target
+    low, high = (
+        cal.hub_zone_mm - cal.retract_margin_mm - 0.3,
+        cal.hub_zone_mm + 1.0,
+    )  # past the retract target
     bounce = _ramp(low, high, 6) + _ramp(high, low, 6)
     ctl, _ = _drive("sleeve-override", _ramp(0, low, 10) + bounce * 10, cal)
     assert ctl.override_count == cal.max_retries == (retries or 1)
@@ -106,7 +119,7 @@ def test_excitation_rises_when_sleeve_enters_zone_and_falls_when_engaged():
     first = on.index(True)
     assert path[first] >= cal.excitation_trigger_mm > path[first - 1]
     last = max(i for i, value in enumerate(on) if value)
-    assert all(on[first:last + 1]) and not any(on[last + 1:])  # on through the zone, off once engaged
+    assert all(on[first : last + 1]) and not any(on[last + 1 :])  # on through the zone, off once engaged
     assert path[last] < cal.engaged_mm <= path[last + 1]
 
 
@@ -154,7 +167,9 @@ def test_lost_sleeve_signal_goes_to_safe_state():
     ctl = SyncController(make_strategy("open-loop", cal), cal)
     ctl.fast_task(0.0, 0.0, SyncRequest.ENGAGE)
     cmd = ctl.fast_task(0.001, None, SyncRequest.ENGAGE, FaultCode.SLEEVE_SIGNAL_TIMEOUT)
-    assert ctl.state == SyncState.SAFE_STATE and not cmd.active and ctl.fault == FaultCode.SLEEVE_SIGNAL_TIMEOUT
+    assert (
+        ctl.state == SyncState.SAFE_STATE and not cmd.active and ctl.fault == FaultCode.SLEEVE_SIGNAL_TIMEOUT
+    )
 
 
 def test_engage_request_waits_for_a_valid_sleeve_position():

@@ -7,13 +7,23 @@ from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 
-from dbc import Codec
-from dbc.e2e import INIT, INVALID, OK, OK_SOME_LOST, REPEATED, VALID, WRONG_CRC, WRONG_SEQUENCE, E2EReceiver
-from plant import load_params
-from plant.node import GearboxNode
-from scenarios.batch import run_sequence, scenario_checks
-from scenarios.runner import run
-from scenarios.scenario import ScenarioError, load_scenario, shipped_scenarios
+from dctsim.dbc import Codec
+from dctsim.dbc.e2e import (
+    INIT,
+    INVALID,
+    OK,
+    OK_SOME_LOST,
+    REPEATED,
+    VALID,
+    WRONG_CRC,
+    WRONG_SEQUENCE,
+    E2EReceiver,
+)
+from dctsim.plant import load_params
+from dctsim.plant.node import GearboxNode
+from dctsim.scenarios.format import ScenarioError, load_scenario, shipped_scenarios
+from dctsim.scenarios.wirings import run
+from dctsim.scenarios.wirings.batch import run_sequence, scenario_checks
 
 CODEC = Codec()
 FAULTS = shipped_scenarios("faults")
@@ -35,7 +45,9 @@ def test_e2e_check_status_of_each_frame_and_debounced_state():
     assert rx.receive(_frame(2))  # one frame lost: accepted
     assert not rx.receive(_frame(2)) and rx.state == VALID  # repeated: discarded, not yet a fault
     assert not rx.receive(_frame(3, corrupt=True)) and rx.state == VALID
-    assert not rx.receive(_frame(9)) and rx.state == INVALID  # third bad frame in a row (re-synchronised on 9)
+    assert (
+        not rx.receive(_frame(9)) and rx.state == INVALID
+    )  # third bad frame in a row (re-synchronised on 9)
     assert not rx.receive(_frame(10)) and not rx.receive(_frame(11)) and rx.state == INVALID
     assert rx.receive(_frame(12)) and rx.state == VALID  # third good frame in a row: healed
     assert rx.counts == {OK: 4, OK_SOME_LOST: 1, REPEATED: 1, WRONG_SEQUENCE: 1, WRONG_CRC: 1}
@@ -50,8 +62,15 @@ def test_the_gearbox_vents_when_the_command_stops_and_takes_it_again_when_it_ret
     cmd = CODEC.frame_id("TCU_SyncCmd")
 
     def send(k, t):
-        gbx.on_frame(CODEC.decode(cmd, CODEC.encode("TCU_SyncCmd", {"ActiveSolenoid": 1, "IdleSolenoid": 0,
-                                                                    "ExcitationEngage": 0}, counter=k)), t)
+        gbx.on_frame(
+            CODEC.decode(
+                cmd,
+                CODEC.encode(
+                    "TCU_SyncCmd", {"ActiveSolenoid": 1, "IdleSolenoid": 0, "ExcitationEngage": 0}, counter=k
+                ),
+            ),
+            t,
+        )
 
     for k in range(20):
         send(k, k * 1e-3)
@@ -83,8 +102,8 @@ def test_every_fault_scenario_detects_and_reacts_as_expected_in_lockstep(tmp_pat
     for sc, result in results:
         assert sc.expect is not None and sc.faults, sc.name
         assert result.checks, sc.name
-        if not (result.ok and all(c["ok"] for c in result.checks)):
-            failures.append((sc.name, result.errors, [c for c in result.checks if not c["ok"]]))
+        if not (result.ok and all(c.ok for c in result.checks)):
+            failures.append((sc.name, result.errors, [c for c in result.checks if not c.ok]))
         kills = [f.node for f in sc.faults if f.kind == "kill"]
         assert result.killed == kills, sc.name  # a killed node is expected, not an error
     assert not failures, failures
@@ -100,23 +119,31 @@ def test_fault_scenarios_in_batch_give_the_same_verdicts():
 
 def test_without_the_fault_the_same_scenario_engages_normally():
     sc = load_scenario(next(p for p in FAULTS if p.stem == "sleeve_frames_dropped"))
-    results, (gbx, veh, tcu) = run_sequence(sc.with_(faults=(), expect=None))
+    results, (gbx, _veh, tcu) = run_sequence(sc.with_(faults=(), expect=None))
     assert results[0].engaged and tcu.tcu.fault_log == [] and gbx.vents == []
 
 
-@pytest.mark.parametrize("fault, needle", [
-    ('kind = "melt"\nmessage = "TCU_SyncCmd"', "'melt' is not one of drop, delay"),
-    ('kind = "drop"\nmessage = "NoSuchFrame"', "no message 'NoSuchFrame' in the DBC"),
-    ('kind = "drop"', "fault[0].message: missing"),
-    ('kind = "kill"', "a kill needs the node"),
-    ('kind = "freeze_counter"\nmessage = "GBX_Pressures"', "GBX_Pressures has no alive counter"),
-    ('kind = "stuck"\nmessage = "GBX_Pressures"\nsignal = "Nope"', "'Nope' is not a signal of GBX_Pressures"),
-    ('kind = "out_of_range"\nmessage = "GBX_SleevePosition"\nsignal = "SleevePosition"\nvalue = 99.0',
-     "does not fit the signal's 16 bits"),
-    ('kind = "drop"\nmessage = "SIM_Tick"', "clock frames cannot be faulted"),
-    ('kind = "drop"\nmessage = "TCU_SyncCmd"\nfrom_ms = 50\nto_ms = 40', "to_ms: must be after from_ms"),
-    ('kind = "corrupt"\nmessage = "TCU_SyncCmd"\nbyte = 2', "fault[0].byte: must be 0…1"),
-])
+@pytest.mark.parametrize(
+    "fault, needle",
+    [
+        ('kind = "melt"\nmessage = "TCU_SyncCmd"', "'melt' is not one of drop, delay"),
+        ('kind = "drop"\nmessage = "NoSuchFrame"', "no message 'NoSuchFrame' in the DBC"),
+        ('kind = "drop"', "fault[0].message: missing"),
+        ('kind = "kill"', "a kill needs the node"),
+        ('kind = "freeze_counter"\nmessage = "GBX_Pressures"', "GBX_Pressures has no alive counter"),
+        (
+            'kind = "stuck"\nmessage = "GBX_Pressures"\nsignal = "Nope"',
+            "'Nope' is not a signal of GBX_Pressures",
+        ),
+        (
+            'kind = "out_of_range"\nmessage = "GBX_SleevePosition"\nsignal = "SleevePosition"\nvalue = 99.0',
+            "does not fit the signal's 16 bits",
+        ),
+        ('kind = "drop"\nmessage = "SIM_Tick"', "clock frames cannot be faulted"),
+        ('kind = "drop"\nmessage = "TCU_SyncCmd"\nfrom_ms = 50\nto_ms = 40', "to_ms: must be after from_ms"),
+        ('kind = "corrupt"\nmessage = "TCU_SyncCmd"\nbyte = 2', "fault[0].byte: must be 0…1"),
+    ],
+)
 def test_bad_fault_specs_are_named(tmp_path, fault, needle):
     path = tmp_path / "f.toml"
     path.write_text(f'[plant]\nclutch = "wet"\n[[fault]]\n{fault}\n')
@@ -128,7 +155,9 @@ def test_bad_fault_specs_are_named(tmp_path, fault, needle):
 def test_bad_expectations_are_named(tmp_path):
     path = tmp_path / "e.toml"
     path.write_text('[plant]\nclutch = "wet"\n[expect]\nfault_code = "Gremlins"\n')
-    with pytest.raises(ScenarioError, match="expect.fault_code: 'Gremlins' is not one of None, EngagementTimeout"):
+    with pytest.raises(
+        ScenarioError, match=r"expect\.fault_code: 'Gremlins' is not one of None, EngagementTimeout"
+    ):
         load_scenario(path)
 
 
@@ -136,14 +165,14 @@ def test_no_fault_is_detected_in_any_fault_free_shipped_scenario():
     """The monitoring must not cry wolf: Table 3, the realistic cases and the sequences run clean."""
     paths = shipped_scenarios("table3") + shipped_scenarios("realistic") + shipped_scenarios("sequences")
     for path in paths:
-        _, (gbx, veh, tcu) = run_sequence(load_scenario(path))
+        _, (gbx, _veh, tcu) = run_sequence(load_scenario(path))
         assert tcu.tcu.fault_log == [] and gbx.vents == [], (path.name, tcu.tcu.fault_log, gbx.vents)
         assert tcu.tcu.sleeve_status == "OK"
 
 
 def test_a_gearbox_process_whose_plant_diverges_exits_1_with_the_line_and_its_summary(tmp_path, capsys):
-    from plant import PlantDiverged
-    from scenarios.nodes import serve
+    from dctsim.plant import PlantDiverged
+    from dctsim.scenarios.wirings.process import serve
 
     gbx = GearboxNode(load_params(clutch="wet"), "up", 0.25, CODEC)
 
@@ -152,9 +181,18 @@ def test_a_gearbox_process_whose_plant_diverges_exits_1_with_the_line_and_its_su
 
     gbx.plant.advance_to = diverge  # the first tick's integration fails
     summary = tmp_path / "GBX.json"
-    rc = serve(gbx, CODEC, bus_spec="virtual:dctsim-diverge-test", clock="realtime", wait_start=False,
-               period_s=1e-3, summary_path=str(summary))
+    rc = serve(
+        gbx,
+        CODEC,
+        bus_spec="virtual:dctsim-diverge-test",
+        clock="realtime",
+        wait_start=False,
+        period_s=1e-3,
+        summary_path=str(summary),
+    )
     assert rc == 1
-    assert capsys.readouterr().err.strip().splitlines()[-1] == \
-        "dctsim GBX: error: plant diverged at t = 0.0 ms: slip nan rad/s, tool nan rad/s"
+    assert (
+        capsys.readouterr().err.strip().splitlines()[-1]
+        == "dctsim GBX: error: plant diverged at t = 0.0 ms: slip nan rad/s, tool nan rad/s"
+    )
     assert "plant diverged" in json.loads(summary.read_text())["clock"]["error"]

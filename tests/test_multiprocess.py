@@ -7,8 +7,9 @@ loops are bounded by tick counts and timeouts. Only 127.0.0.1 is used.
 from __future__ import annotations
 
 import collections
-import os
+import contextlib
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -19,17 +20,16 @@ from pathlib import Path
 import can
 import pytest
 
-from dbc import DEFAULT_DBC, Codec
-from dbc.bus import open_bus
-from dbc.node import CLOCK_MESSAGES
-from ecu import load_calibration
-from scenarios.batch import run_scenario, run_sequence
-from scenarios.requester import Step
-from scenarios.runner import LocalBusServer, Runner, run
-from scenarios.scenario import load_scenario, shipped_scenarios
+from dctsim.dbc import DEFAULT_DBC, Codec
+from dctsim.dbc.lockstep import CLOCK_MESSAGES
+from dctsim.ecu import load_calibration
+from dctsim.scenarios.format import Step, load_scenario, shipped_scenarios
+from dctsim.scenarios.wirings import LocalBusServer, Runner, run
+from dctsim.scenarios.wirings.batch import run_scenario, run_sequence
+from dctsim.scenarios.wirings.bus import open_bus
 
 sys.path.insert(0, str(Path(__file__).parent / "clients"))
-import dbc_only_ecu  # noqa: E402
+import dbc_only_ecu
 
 TABLE3 = shipped_scenarios("table3")
 CODEC = Codec()
@@ -37,7 +37,11 @@ CLOCK_IDS = {CODEC.frame_id(n) for n in CLOCK_MESSAGES}
 
 
 def _node_frames(path):
-    return [(m.arbitration_id, bytes(m.data)) for m in can.LogReader(str(path)) if m.arbitration_id not in CLOCK_IDS]
+    return [
+        (m.arbitration_id, bytes(m.data))
+        for m in can.LogReader(str(path))
+        if m.arbitration_id not in CLOCK_IDS
+    ]
 
 
 def test_lockstep_over_the_bus_equals_batch_for_all_36_table3_cases(tmp_path):
@@ -54,7 +58,7 @@ def test_lockstep_over_the_bus_equals_batch_for_all_36_table3_cases(tmp_path):
     mismatches = []
     for name, lock, batch in results:
         assert not lock.errors, (name, lock.errors)
-        live = dict(lock.engagements[0])
+        live = lock.engagements[0].to_json()
         if live != batch:
             diff = {k: (live[k], batch[k]) for k in batch if live[k] != batch[k]}
             mismatches.append((name, diff))
@@ -64,14 +68,19 @@ def test_lockstep_over_the_bus_equals_batch_for_all_36_table3_cases(tmp_path):
 
 
 def test_a_shift_sequence_in_lockstep_equals_batch_in_one_run_and_one_log(tmp_path):
-    sc = load_scenario(next(p for p in shipped_scenarios("sequences") if p.stem == "preselect_cancel_then_downshift_wet"))
+    sc = load_scenario(
+        next(p for p in shipped_scenarios("sequences") if p.stem == "preselect_cancel_then_downshift_wet")
+    )
     lock = run(sc, out=tmp_path / "seq")
-    batch, (gbx, veh, tcu) = run_sequence(sc)
+    batch, (_gbx, veh, _tcu) = run_sequence(sc)
     assert lock.ok and not lock.errors
-    assert lock.engagements == [r.to_json() for r in batch] and len(batch) == 2
+    assert [e.to_json() for e in lock.engagements] == [r.to_json() for r in batch] and len(batch) == 2
     assert lock.requests == veh.summary()["steps"]
-    requests = [CODEC.decode(m.arbitration_id, bytes(m.data)).signals["SyncRequest"]
-                for m in can.LogReader(str(lock.log)) if m.arbitration_id == CODEC.frame_id("VEH_ShiftRequest")]
+    requests = [
+        CODEC.decode(m.arbitration_id, bytes(m.data)).signals["SyncRequest"]
+        for m in can.LogReader(str(lock.log))
+        if m.arbitration_id == CODEC.frame_id("VEH_ShiftRequest")
+    ]
     assert {1, 2} <= set(requests)  # engage and disengage, one log
 
 
@@ -85,18 +94,41 @@ def test_lockstep_log_is_deterministic_and_decodes_with_cantools(tmp_path):
     assert Path(again.log).read_text() == log_a  # byte-identical candump log, simulated timestamps
     frames = _node_frames(a.log)
     assert frames == _node_frames(b.log)  # the .asc holds the same frames
-    assert len(frames) == a.engagements[0]["frames"]
+    assert len(frames) == a.engagements[0].frames
     # and the literal `dctsim simulate --json` of the same case prints the same engagement
     sc0 = load_scenario(TABLE3[0])
-    sim = subprocess.run([sys.executable, "-m", "scenarios.cli", "simulate", "--json", "--clutch", sc0.clutch,
-                          "--shift", sc0.shift, "--alignment", str(sc0.alignment), "--strategy", sc0.strategy],
-                         capture_output=True, text=True, timeout=120)
-    live = dict(a.engagements[0])
+    sim = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "dctsim",
+            "simulate",
+            "--json",
+            "--clutch",
+            sc0.clutch,
+            "--shift",
+            sc0.shift,
+            "--alignment",
+            str(sc0.alignment),
+            "--strategy",
+            sc0.strategy,
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    live = a.engagements[0].to_json()
     assert json.loads(sim.stdout) == live
     first = next(iter(can.LogReader(a.log)))
     assert first.timestamp == 0.0  # lockstep: log time is simulated time
-    out = subprocess.run([sys.executable, "-m", "cantools", "decode", str(DEFAULT_DBC)], input=log_a,
-                         capture_output=True, text=True, timeout=120, check=True).stdout
+    out = subprocess.run(
+        [sys.executable, "-m", "cantools", "decode", str(DEFAULT_DBC)],
+        input=log_a,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=True,
+    ).stdout
     assert out.count("TCU_SyncCmd(") == sum(1 for i, _ in frames if i == CODEC.frame_id("TCU_SyncCmd"))
     assert "SleevePosition: 8." in out and "SyncState: Engaged" in out
 
@@ -104,8 +136,12 @@ def test_lockstep_log_is_deterministic_and_decodes_with_cantools(tmp_path):
 def test_can_logger_attached_to_the_local_bus_records_the_run(tmp_path):
     server = LocalBusServer()
     log = tmp_path / "external.log"
-    logger = subprocess.Popen([sys.executable, "-m", "can.logger", "-i", "dctsim", "-c", server.url, "-f", str(log)],
-                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    logger = subprocess.Popen(
+        [sys.executable, "-m", "can.logger", "-i", "dctsim", "-c", server.url, "-f", str(log)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     try:
         # can.logger prints its bus once connected; wait for that (bounded) before the run starts
         deadline = time.monotonic() + 60
@@ -125,19 +161,43 @@ def test_can_logger_attached_to_the_local_bus_records_the_run(tmp_path):
         server.stop()
     ours = collections.Counter(_node_frames(result.log))
     theirs = collections.Counter(_node_frames(log))
-    assert sum(ours.values()) == result.engagements[0]["frames"] > 100
+    assert sum(ours.values()) == result.engagements[0].frames > 100
     assert theirs == ours
 
 
 def test_an_ecu_written_from_the_dbc_alone_drives_dctsim_plant(tmp_path):
     source = (Path(__file__).parent / "clients" / "dbc_only_ecu.py").read_text()
-    assert "import dbc\n" not in source and "from dbc" not in source and "ecu" not in source.split('"""')[2].split(
-        "ENGAGED_MM")[0]
+    assert (
+        "import dbc\n" not in source
+        and "from dbc" not in source
+        and "ecu" not in source.split('"""')[2].split("ENGAGED_MM")[0]
+    )
     server = LocalBusServer()
     summary = tmp_path / "gbx.json"
-    plant = subprocess.Popen([sys.executable, "-m", "scenarios.cli", "plant", "--bus", server.url, "--clock",
-                              "lockstep", "--clutch", "wet", "--shift", "up", "--alignment", "0.25",
-                              "--summary", str(summary), "--idle-timeout", "30"], stderr=subprocess.PIPE, text=True)
+    plant = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "dctsim",
+            "plant",
+            "--bus",
+            server.url,
+            "--clock",
+            "lockstep",
+            "--clutch",
+            "wet",
+            "--shift",
+            "up",
+            "--alignment",
+            "0.25",
+            "--summary",
+            str(summary),
+            "--idle-timeout",
+            "30",
+        ],
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     bus = open_bus(server.url)
     try:
         positions = dbc_only_ecu.drive(bus, str(DEFAULT_DBC))
@@ -152,7 +212,10 @@ def test_an_ecu_written_from_the_dbc_alone_drives_dctsim_plant(tmp_path):
     result = json.loads(summary.read_text())
     assert result["engaged"] is True
     assert 0.05 < result["events"]["engaged"] < 0.2
-    assert positions[0] == pytest.approx(0.0, abs=0.01) and max(p for p in positions if p is not None) > load_calibration().engaged_mm
+    assert (
+        positions[0] == pytest.approx(0.0, abs=0.01)
+        and max(p for p in positions if p is not None) > load_calibration().engaged_mm
+    )
 
 
 def test_a_node_that_dies_is_reported_by_name_and_everything_stops(tmp_path):
@@ -162,7 +225,7 @@ def test_a_node_that_dies_is_reported_by_name_and_everything_stops(tmp_path):
     def progress(text):
         if text.startswith("t =") and float(text.split()[2]) >= 200 and "killed" not in holder:
             holder["killed"] = True
-            holder["runner"].procs["GBX"].send_signal(signal.SIGKILL)
+            holder["runner"].supervisor.procs["GBX"].send_signal(signal.SIGKILL)
 
     runner = Runner(sc, out=tmp_path, progress=progress)
     holder["runner"] = runner
@@ -170,8 +233,8 @@ def test_a_node_that_dies_is_reported_by_name_and_everything_stops(tmp_path):
     assert holder.get("killed")
     assert not result.ok
     assert any("node GBX died" in e for e in result.errors), result.errors
-    assert all(p.poll() is not None for p in runner.procs.values())
-    assert runner.server is not None and not runner.server.alive()
+    assert all(p.poll() is not None for p in runner.supervisor.procs.values())
+    assert runner.supervisor.server is not None and not runner.supervisor.server.alive()
 
 
 def test_realtime_multiprocess_run_completes_and_reports_node_clocks(tmp_path):
@@ -197,8 +260,9 @@ def first_is_absolute(path) -> bool:
 
 
 def test_dctsim_bus_prints_its_url_and_serves_clients():
-    proc = subprocess.Popen([sys.executable, "-m", "scenarios.cli", "bus"], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "dctsim", "bus"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
     try:
         line = proc.stdout.readline()
         assert line.startswith("BUS ws://127.0.0.1:")
@@ -218,10 +282,16 @@ def test_dctsim_bus_prints_its_url_and_serves_clients():
 
 def test_sigterm_stops_a_run_cleanly_with_the_log_whole_and_no_process_left(tmp_path):
     scenario = tmp_path / "long.toml"
-    scenario.write_text('name = "long"\n[run]\nmax_ms = 20000\n[[sequence]]\nrequest = "engage"\n'
-                        '[[sequence]]\nrequest = "none"\nat_ms = 15000\n')
-    proc = subprocess.Popen([sys.executable, "-m", "scenarios.cli", "run", str(scenario), "--out", str(tmp_path / "o")],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    scenario.write_text(
+        'name = "long"\n[run]\nmax_ms = 20000\n[[sequence]]\nrequest = "engage"\n'
+        '[[sequence]]\nrequest = "none"\nat_ms = 15000\n'
+    )
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "dctsim", "run", str(scenario), "--out", str(tmp_path / "o")],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     pids = []
     try:
         for _ in range(200):  # progress lines: the node pids, then every 100 simulated ms
@@ -242,7 +312,9 @@ def test_sigterm_stops_a_run_cleanly_with_the_log_whole_and_no_process_left(tmp_
     frames = list(can.LogReader(str(tmp_path / "o" / "bus.log")))
     assert len(frames) > 300 * 2  # at least the 300 simulated ms before the signal
     for pid in pids:  # every node process is gone
-        assert not Path(f"/proc/{pid}").exists() or "zombie" in Path(f"/proc/{pid}/status").read_text().lower()
+        assert (
+            not Path(f"/proc/{pid}").exists() or "zombie" in Path(f"/proc/{pid}/status").read_text().lower()
+        )
 
 
 def test_local_bus_binds_loopback_only_unless_explicitly_allowed():
@@ -252,11 +324,17 @@ def test_local_bus_binds_loopback_only_unless_explicitly_allowed():
         port = int(server.url.rsplit(":", 1)[1].strip("/"))
         listening = [ln.split()[1] for ln in proc_net.splitlines()[1:] if ln.split()[3] == "0A"]
         assert f"0100007F:{port:04X}" in listening  # 127.0.0.1:port, LISTEN
-        assert not any(addr.endswith(f":{port:04X}") and not addr.startswith("0100007F") for addr in listening)
+        assert not any(
+            addr.endswith(f":{port:04X}") and not addr.startswith("0100007F") for addr in listening
+        )
     finally:
         server.stop()
-    refused = subprocess.run([sys.executable, "-m", "scenarios.cli", "bus", "--host", "0.0.0.0"],
-                             capture_output=True, text=True, timeout=60)
+    refused = subprocess.run(
+        [sys.executable, "-m", "dctsim", "bus", "--host", "0.0.0.0"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert refused.returncode == 2 and "needs --allow-remote" in refused.stderr
 
 
@@ -279,15 +357,30 @@ def test_sigkill_of_the_runner_leaves_a_readable_log_missing_at_most_one_second(
     runner, its log must hold at least every frame that was on the bus one second before the kill."""
     import threading
 
-    from scenarios.scenario import dump_scenario
+    from dctsim.scenarios.format import dump_scenario
 
     sc = load_scenario(TABLE3[0]).with_(steps=(Step("none"), Step("engage", at_s=8.0)), max_s=9.0)
     sc_path = tmp_path / "long.toml"
     sc_path.write_text(dump_scenario(sc))
     log = tmp_path / f"bus{suffix}"
-    proc = subprocess.Popen([sys.executable, "-m", "scenarios.cli", "run", str(sc_path), "--clock", "lockstep",
-                             "--out", str(tmp_path / "out"), "--log", str(log)],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "dctsim",
+            "run",
+            str(sc_path),
+            "--clock",
+            "lockstep",
+            "--out",
+            str(tmp_path / "out"),
+            "--log",
+            str(log),
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     children, seen, stop = [], [], threading.Event()
     listener = None
     try:
@@ -323,10 +416,8 @@ def test_sigkill_of_the_runner_leaves_a_readable_log_missing_at_most_one_second(
         if listener is not None:
             listener.join(5)
         for pid in reversed(children):  # the orphaned bus server and nodes: stop them all
-            try:
+            with contextlib.suppress(ProcessLookupError):
                 os.kill(pid, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
         if proc.poll() is None:
             proc.kill()
             proc.wait(10)
@@ -335,5 +426,8 @@ def test_sigkill_of_the_runner_leaves_a_readable_log_missing_at_most_one_second(
     frames = list(can.LogReader(str(log)))  # readable after the kill
     before = sum(1 for t in seen if t <= killed_at - 1.0)
     assert before > 1000 and len(frames) >= before, (len(frames), before, len(seen))
-    print(f"\nSIGKILL {suffix}: {len(frames)} frames in the log, {len(seen)} seen on the bus, the log holds all "
-          f"but the last {killed_at - sorted(seen)[min(len(frames), len(seen)) - 1]:.3f} s")
+    print(
+        f"\nSIGKILL {suffix}: {len(frames)} frames in the log, {len(seen)} seen on the bus, the log holds "
+        "all "
+        f"but the last {killed_at - sorted(seen)[min(len(frames), len(seen)) - 1]:.3f} s"
+    )

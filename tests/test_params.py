@@ -2,8 +2,8 @@ import re
 
 import pytest
 
-from plant import ParamError, load_params
-from plant.params import CLUTCH_FILES, SCHEMA
+from dctsim.plant import ParamError, load_params
+from dctsim.plant.params import CLUTCH_FILES, SCHEMA
 
 
 def test_embedded_sets_load_with_si_units(wet, dry):
@@ -23,7 +23,6 @@ def test_every_schema_key_is_in_both_files():
         assert keys == {f.key for f in SCHEMA}
 
 
-
 def test_the_dry_set_is_the_wet_set_less_the_clutch_pack(wet, dry):
     """SEED §4.3: the dry model is eq. 7 without T_CL (8–10 N·m less drag), and Table 1 gives each its tool;
     nothing else may differ, so a calibration cannot give the dry gearbox drags of its own."""
@@ -31,30 +30,64 @@ def test_the_dry_set_is_the_wet_set_less_the_clutch_pack(wet, dry):
     differ = {name for name in wet._fields if getattr(wet, name) != getattr(dry, name)}
     assert differ == own
 
+
 def test_override(wet):
-    p = load_params(clutch="wet", overrides=["hydraulics.supply_bar=15", "ring.unblocking=B"])
+    p = load_params(clutch="wet", overrides={"hydraulics.supply_bar": 15, "ring.unblocking": "B"})
     assert p.supply_pressure == pytest.approx(15e5) and p.unblocking_option == 1.0
 
 
-@pytest.mark.parametrize("text, message", [
-    ("nope.key=1", "unknown key"),
-    ("cone.angle_deg=0", "plausible range"),
-    ("cone.count=1.5", "whole number"),
-    ("ring.unblocking=C", "must be one of"),
-    ("excitation.fitted=3", "true or false"),
-    ("hydraulics.supply_bar", "section.key=value"),
-])
-def test_bad_override_names_key(text, message):
-    with pytest.raises(ParamError, match=message):
-        load_params(clutch="wet", overrides=[text])
+@pytest.mark.parametrize(
+    "key, value, message",
+    [
+        ("nope.key", 1, "unknown key"),
+        ("cone.angle_deg", 0, "plausible range"),
+        ("cone.count", 1.5, "whole number"),
+        ("ring.unblocking", "C", "must be one of"),
+        ("excitation.fitted", 3, "true or false"),
+        ("hydraulics.supply_bar", "high", "must be a number"),
+    ],
+)
+def test_bad_override_names_key(key, value, message):
+    with pytest.raises(ParamError, match=message) as err:
+        load_params(clutch="wet", overrides={key: value})
+    assert key in str(err.value)
+
+
+@pytest.mark.parametrize(
+    "text, value",
+    [
+        ("hydraulics.supply_bar=15", 15),
+        ("numerics.step_us=0.5", 0.5),
+        ("ring.unblocking=B", "B"),
+        ('ring.unblocking="B"', "B"),
+        ("excitation.fitted=false", False),
+        ("cone.friction_dynamic=1e-1", 0.1),
+    ],
+)
+def test_set_is_parsed_once_on_the_command_line_into_typed_values(text, value):
+    from dctsim.scenarios.cli.common import assignments
+
+    key = text.split("=")[0]
+    parsed = assignments([text], "--set")
+    assert parsed == {key: value} and type(parsed[key]) is type(value)
+
+
+def test_a_set_without_a_value_is_a_usage_error():
+    from dctsim.errors import UserError
+    from dctsim.scenarios.cli.common import assignments
+
+    with pytest.raises(UserError, match=r"--set hydraulics\.supply_bar: expected KEY=VALUE"):
+        assignments(["hydraulics.supply_bar"], "--set")
 
 
 def test_a_tool_too_stiff_for_the_step_is_refused_and_a_finer_step_takes_it():
-    stiff = ["excitation.stiffness_Nm_per_rad=1e6", "excitation.inertia_initial_kg_m2=1e-7"]  # ≈ 0.5 MHz
+    stiff = {"excitation.stiffness_Nm_per_rad": 1e6, "excitation.inertia_initial_kg_m2": 1e-7}  # ≈ 0.5 MHz
     with pytest.raises(ParamError, match=r"swings at .* Hz, too fast for numerics.step_us = 5 .*ω·dt < 0.5"):
         load_params(clutch="wet", overrides=stiff)
-    assert load_params(clutch="wet", overrides=stiff + ["numerics.step_us=0.05", "numerics.trace_interval_us=1"])
-    load_params(clutch="wet", overrides=stiff + ["excitation.fitted=false"])  # no tool, nothing to resolve
+    assert load_params(
+        clutch="wet", overrides={**stiff, "numerics.step_us": 0.05, "numerics.trace_interval_us": 1}
+    )
+    load_params(clutch="wet", overrides={**stiff, "excitation.fitted": False})  # no tool, nothing to resolve
 
 
 def test_bad_files_name_the_file(tmp_path):
@@ -77,4 +110,21 @@ def test_bad_files_name_the_file(tmp_path):
 
 def test_dry_clutch_cannot_have_clutch_pack_drag():
     with pytest.raises(ParamError, match="dry clutch"):
-        load_params(clutch="dry", overrides=["drag.clutch_viscous_Nms_per_rad=0.05"])
+        load_params(clutch="dry", overrides={"drag.clutch_viscous_Nms_per_rad": 0.05})
+
+
+@pytest.mark.parametrize("clutch", ["wet", "dry"])
+def test_the_tcu_positions_follow_the_gearbox_geometry(clutch):
+    """The TCU's calibrated positions are the plant's geometry as the TCU senses it (docs/calibration.md): a
+    refit of X_C or the travel must move them too, or the override arms in the wrong place."""
+    from dctsim.ecu import load_calibration
+
+    p, cal = load_params(clutch=clutch), load_calibration()
+    x_c, full, chamfer = p.hub_contact * 1e3, p.full_travel * 1e3, p.hub_chamfer_length * 1e3
+    assert cal.hub_zone_mm == pytest.approx(x_c + 0.1, abs=1e-9)  # past the chamfer tips: not tip-on-tip
+    assert cal.excitation_trigger_mm == pytest.approx(x_c - 0.1, abs=1e-9)  # just before the hub chamfers
+    assert cal.engaged_mm == pytest.approx(full - 0.2, abs=1e-9)  # short of full travel
+    # and the order the strategies rely on: the zone lies on the chamfers, "engaged" is past them
+    assert x_c < cal.hub_zone_mm < x_c + chamfer < cal.engaged_mm < full
+    assert p.cone_contact * 1e3 < cal.disengage_release_mm < x_c  # released before the hub, behind the cone
+    assert cal.position_min_mm < -full and full < cal.position_max_mm  # the end stops are plausible positions

@@ -5,12 +5,12 @@ import math
 import numpy as np
 import pytest
 
-from plant import Plant, PlantDiverged, load_params
-from plant import dynamics as dyn
-from plant.chamfer import blocking_torque
-from plant.cone import cone_friction_torque
-from plant.excitation import natural_frequency
-from plant.hydraulics import steady_pressure
+from dctsim.plant import Plant, PlantDiverged, load_params
+from dctsim.plant import state as dyn
+from dctsim.plant.chamfer import blocking_torque
+from dctsim.plant.cone import cone_friction_torque
+from dctsim.plant.excitation import natural_frequency
+from dctsim.plant.hydraulics import steady_pressure
 
 
 def _run(p, shift="up", alignment=0.25, t_max=0.3, active=True):
@@ -27,8 +27,15 @@ def _run(p, shift="up", alignment=0.25, t_max=0.3, active=True):
 def test_synchronisation_time_matches_closed_form_under_constant_force(cones):
     """Cone contact → synchronised equals I·Δω/(T_C − T_D) for a constant axial force (eq. 1, line 2)."""
     force = 500.0
-    p = load_params(clutch="dry", overrides=[f"actuator.ideal_force_N={force}", "excitation.fitted=false",
-                                             f"cone.count={cones}", "numerics.trace_interval_us=5"])
+    p = load_params(
+        clutch="dry",
+        overrides={
+            "actuator.ideal_force_N": force,
+            "excitation.fitted": False,
+            "cone.count": cones,
+            "numerics.trace_interval_us": 5,
+        },
+    )
     plant = _run(p)
     ev = plant.events()
     tr = plant.trace()
@@ -54,7 +61,9 @@ def test_steady_cylinder_pressure_is_the_orifice_leak_balance(dry):
     plant.advance_to(0.045)  # sleeve held at X₀ since ~11 ms, solenoid at 99.6 % of P_IN
     assert plant.phase == "synchronising"
     ps = plant.S[dyn.PS_ACTIVE]
-    expected = steady_pressure(ps, dry.exhaust_pressure, dry.orifice_active_area, dry.bore, dry.seal_clearance)
+    expected = steady_pressure(
+        ps, dry.exhaust_pressure, dry.orifice_active_area, dry.bore, dry.seal_clearance
+    )
     assert plant.S[dyn.P_ACTIVE] == pytest.approx(expected, rel=0.002)
     assert expected < 0.99 * ps  # the leak costs a visible pressure drop, so the check is not vacuous
 
@@ -74,11 +83,13 @@ def test_solenoid_follows_eq9_on_and_off(dry):
 @pytest.mark.parametrize("release_ms", [3.0, 0.0])
 def test_solenoid_release_time_constant(release_ms):
     """τ_off sets the release lag alone; 0 is eq. (9)'s idle line taken literally: P_S = P_EX at once."""
-    p = load_params(clutch="dry", overrides=[f"hydraulics.solenoid_release_time_constant_ms={release_ms}"])
+    p = load_params(clutch="dry", overrides={"hydraulics.solenoid_release_time_constant_ms": release_ms})
     plant = Plant(p, "up", 0.25)
     plant.command(active=True)
     plant.advance_to(0.004)
-    assert plant.S[dyn.PS_ACTIVE] == pytest.approx(p.supply_pressure * (1 - math.exp(-0.004 / p.solenoid_tau)), rel=1e-9)
+    assert plant.S[dyn.PS_ACTIVE] == pytest.approx(
+        p.supply_pressure * (1 - math.exp(-0.004 / p.solenoid_tau)), rel=1e-9
+    )
     plant.command(active=False)
     p_off = plant.S[dyn.PS_ACTIVE]
     plant.advance_to(0.005)
@@ -91,7 +102,7 @@ def test_solenoid_release_time_constant(release_ms):
 def test_override_inputs_idealise_only_an_override(inputs):
     """Idle solenoid energised before interlock (an override): eq. (9)'s lag is skipped (ideal-valve) or the
     cylinder pressures step too (ideal-cylinder); a disengagement from the engaged gear always lags."""
-    p = load_params(clutch="wet", overrides=[f"hydraulics.override_inputs={inputs}"])
+    p = load_params(clutch="wet", overrides={"hydraulics.override_inputs": inputs})
     plant = Plant(p, "up", 0.25)
     plant.command(active=True)
     plant.advance_to(0.030)  # the ring is blocking: an engagement under way
@@ -127,7 +138,7 @@ def test_override_inputs_idealise_only_an_override(inputs):
 @pytest.mark.parametrize("continuity", ["velocity", "momentum"])
 def test_excitation_step_continuity(continuity):
     """Eq. (13) step: θ̇_C continuous, or ΔI joining at rest relative to the hub (I_C0·θ̇_C = I_C·θ̇_C⁺)."""
-    p = load_params(clutch="dry", overrides=[f"excitation.step_continuity={continuity}"])
+    p = load_params(clutch="dry", overrides={"excitation.step_continuity": continuity})
     plant = Plant(p, "up", 0.25)
     plant.advance_to(0.001)
     before = plant.S[dyn.TOOL_SPEED]
@@ -145,7 +156,7 @@ def test_a_chattering_excitation_command_pumps_the_velocity_step_and_is_reported
     """Eq. (13) with θ̇_C continuous adds ½·ΔI·θ̇_C² at every step in: switched in and out each
     millisecond while the tool swings it pumps the tool without bound, and the plant stops with a clear
     error instead of integrating nonsense. The momentum-conserving step only loses energy: bounded."""
-    p = load_params(clutch="wet", overrides=[f"excitation.step_continuity={continuity}"])
+    p = load_params(clutch="wet", overrides={"excitation.step_continuity": continuity})
     plant = Plant(p, "down", 0.75, trace=False)
 
     def run():
@@ -167,11 +178,14 @@ def test_a_chattering_excitation_command_pumps_the_velocity_step_and_is_reported
 def test_ring_always_blocks_while_slipping_with_the_papers_geometry():
     """T_C > T_B (eq. 4) for every force; the sleeve stays at X₀ until synchronised."""
     p = load_params(clutch="wet")
-    margin = cone_friction_torque(1.0, p.cone_friction, p.cone_radius, p.cone_angle, 1) / \
-        blocking_torque(1.0, p.chamfer_radius, p.chamfer_friction, p.chamfer_angle)
+    margin = cone_friction_torque(1.0, p.cone_friction, p.cone_radius, p.cone_angle, 1) / blocking_torque(
+        1.0, p.chamfer_radius, p.chamfer_friction, p.chamfer_angle
+    )
     assert margin == pytest.approx(1.86, abs=0.01)
     for supply in (12, 18, 25):
-        q = load_params(clutch="wet", overrides=[f"hydraulics.supply_bar={supply}", "numerics.trace_interval_us=5"])
+        q = load_params(
+            clutch="wet", overrides={"hydraulics.supply_bar": supply, "numerics.trace_interval_us": 5}
+        )
         for shift in ("up", "down"):
             plant = _run(q, shift)
             ev = plant.events()
@@ -185,17 +199,19 @@ def test_ring_always_blocks_while_slipping_with_the_papers_geometry():
 def test_block_out_when_drag_exceeds_the_unblocking_torque():
     """SEED §1: block-out when drag exceeds the chamfer torque that would unblock the ring (eq. 5 fails).
     At 8 bar the wet up-shift's drag at synchronisation (≈ 9 N·m) exceeds T_B ≈ 6 N·m."""
-    p = load_params(clutch="wet", overrides=["hydraulics.supply_bar=8"])
+    p = load_params(clutch="wet", overrides={"hydraulics.supply_bar": 8})
     plant = _run(p, "up", t_max=0.3)
     ev = plant.events()
     assert ev["synchronised"] is not None and ev["unblocked"] is None and not plant.engaged
-    assert abs(plant.S[dyn.DRAG_TORQUE]) > blocking_torque(plant.S[dyn.RING_FORCE], p.chamfer_radius,
-                                                           p.chamfer_friction, p.chamfer_angle)
+    assert abs(plant.S[dyn.DRAG_TORQUE]) > blocking_torque(
+        plant.S[dyn.RING_FORCE], p.chamfer_radius, p.chamfer_friction, p.chamfer_angle
+    )
 
 
 def test_ring_fails_to_block_when_cone_friction_is_too_low():
-    """Negative control for eq. (4): μ_C = 0.05 < 0.065 ⇒ T_B > T_C, the sleeve passes before synchronisation."""
-    p = load_params(clutch="wet", overrides=["cone.friction_dynamic=0.05", "cone.friction_static=0.06"])
+    """Negative control for eq. (4): μ_C = 0.05 < 0.065 ⇒ T_B > T_C, the sleeve passes before
+    synchronisation."""
+    p = load_params(clutch="wet", overrides={"cone.friction_dynamic": 0.05, "cone.friction_static": 0.06})
     plant = Plant(p, "up", 0.25)
     plant.command(active=True)
     plant.advance_to(0.05)
@@ -206,8 +222,15 @@ def test_ring_fails_to_block_when_cone_friction_is_too_low():
 @pytest.mark.parametrize("clutch, final", [("wet", 0.02), ("dry", 0.06)])
 def test_excitation_tool_natural_frequency(clutch, final):
     """Free vibration of eq. (12) with the final inertia: ω² = K_C(1/I_C + 1/I_FW) (semi-definite 2-DOF)."""
-    p = load_params(clutch=clutch, overrides=["numerics.trace_interval_us=5", "drag.gear_group_Nm=0",
-                                              "drag.shaft_group_Nm=0", "drag.clutch_viscous_Nms_per_rad=0"])
+    p = load_params(
+        clutch=clutch,
+        overrides={
+            "numerics.trace_interval_us": 5,
+            "drag.gear_group_Nm": 0,
+            "drag.shaft_group_Nm": 0,
+            "drag.clutch_viscous_Nms_per_rad": 0,
+        },
+    )
     plant = Plant(p, "up", 0.25)
     plant.S[dyn.TOOL_DEFLECTION] = 1e-3  # wind the spring, release
     plant.command(excitation=True)
@@ -223,7 +246,8 @@ def test_excitation_tool_natural_frequency(clutch, final):
 
 
 def test_regenerated_slip_sign(wet, dry):
-    """After unblocking, wet-clutch drag pulls the shaft back towards drum speed: + for up-, − for down-shifts;
+    """After unblocking, wet-clutch drag pulls the shaft back towards drum speed: + for up-, − for
+    down-shifts;
     without the clutch pack the gear's own drag wins and both dry shifts regenerate − slip."""
     up = _run(wet, "up").events()["slip_at_hub_contact_rad_s"]
     down = _run(wet, "down").events()["slip_at_hub_contact_rad_s"]
@@ -237,7 +261,7 @@ def test_regenerated_slip_sign(wet, dry):
 
 
 def test_initial_conditions_follow_model_notes(wet):
-    from plant import initial_speeds
+    from dctsim.plant import initial_speeds
 
     hub, engine, gear = initial_speeds(wet, "up")
     assert hub == pytest.approx(3000 * math.pi / 30)

@@ -10,11 +10,11 @@ import sys
 import can
 import pytest
 
-from dbc import Codec
-from scenarios.batch import run_sequence
-from scenarios.replay import ReplayError, Selection, read_recording, replay
-from scenarios.runner import run
-from scenarios.scenario import load_scenario, shipped_scenarios
+from dctsim.dbc import Codec
+from dctsim.scenarios.format import load_scenario, shipped_scenarios
+from dctsim.scenarios.replay import ReplayError, Selection, read_recording, replay
+from dctsim.scenarios.wirings import run
+from dctsim.scenarios.wirings.batch import run_sequence
 
 CODEC = Codec()
 SENSORS = ("GBX_SleevePosition", "GBX_Pressures", "GBX_Speeds")
@@ -28,8 +28,10 @@ def _scenario(sub, stem):
 def recordings(tmp_path_factory):
     root = tmp_path_factory.mktemp("rec")
     out = {}
-    for key, sc in (("sequence", _scenario("sequences", "preselect_cancel_then_downshift_wet")),
-                    ("override", _scenario("table3", "wet_up_sleeve_override_a25"))):
+    for key, sc in (
+        ("sequence", _scenario("sequences", "preselect_cancel_then_downshift_wet")),
+        ("override", _scenario("table3", "wet_up_sleeve_override_a25")),
+    ):
         result = run(sc, out=root / key)
         assert result.ok, result.errors
         out[key] = (sc, root / key / "bus.log")
@@ -38,15 +40,25 @@ def recordings(tmp_path_factory):
 
 def _frames(path, names):
     ids = {CODEC.frame_id(n) for n in names}
-    return [(round(m.timestamp, 6), m.arbitration_id, bytes(m.data)) for m in can.LogReader(str(path))
-            if m.arbitration_id in ids]
+    return [
+        (round(m.timestamp, 6), m.arbitration_id, bytes(m.data))
+        for m in can.LogReader(str(path))
+        if m.arbitration_id in ids
+    ]
 
 
 def _replay(tmp_path, recordings, key, drive, **kw):
     sc, log = recordings[key]
     rec = read_recording(log, CODEC)
-    return replay(rec, kw.pop("scenario", sc), Selection(drive=drive, **kw.pop("sel", {})), compare_live=True,
-                  codec=CODEC, out=tmp_path / "-".join(drive), **kw)
+    return replay(
+        rec,
+        kw.pop("scenario", sc),
+        Selection(drive=drive, **kw.pop("sel", {})),
+        compare_live=True,
+        codec=CODEC,
+        out=tmp_path / "-".join(drive),
+        **kw,
+    )
 
 
 def test_replay_driving_veh_repeats_the_whole_sequence_with_zero_divergence(tmp_path, recordings):
@@ -55,7 +67,7 @@ def test_replay_driving_veh_repeats_the_whole_sequence_with_zero_divergence(tmp_
     assert result.ok and not cmp.diverged, cmp.table()
     assert all(r.max_error == 0 for r in cmp.signals.values())
     assert cmp.signals["GBX_SleevePosition.SleevePosition"].compared > 900  # the whole sequence, every tick
-    assert [e["engaged"] for e in result.run.engagements] == [True, True]
+    assert [e.engaged for e in result.run.engagements] == [True, True]
 
 
 def test_replay_driving_gbx_gives_the_ecu_the_same_inputs_and_identical_syncmd_frames(tmp_path, recordings):
@@ -80,7 +92,9 @@ def test_a_changed_calibration_is_found_at_the_right_time_and_signal(tmp_path, r
     # the expected answer, independently: batch runs of both calibrations, the first command that differs
     _, (gbx0, _, _) = run_sequence(sc)
     _, (gbx1, _, _) = run_sequence(changed)
-    t_expected, old, new = next((a[0], a, b) for a, b in zip(gbx0.commands, gbx1.commands) if a != b)
+    t_expected, old, new = next(
+        (a[0], a, b) for a, b in zip(gbx0.commands, gbx1.commands, strict=False) if a != b
+    )
     result = _replay(tmp_path, recordings, "override", ("GBX", "VEH"), scenario=changed)
     cmp = result.comparison
     assert cmp.diverged and not result.ok
@@ -95,13 +109,13 @@ def test_a_changed_calibration_is_found_at_the_right_time_and_signal(tmp_path, r
 
 
 def test_replay_options_window_speed_filter_loop(tmp_path, recordings):
-    sc, log = recordings["sequence"]
+    _sc, log = recordings["sequence"]
     rec = read_recording(log, CODEC)
     assert rec.clock == "lockstep" and rec.duration_s > 0.9
     full = [f for f in rec.frames if f.sender == "VEH"]
-    from scenarios.replay import select
+    from dctsim.scenarios.replay import select
 
-    played, ref, end = select(rec, Selection(drive=("VEH",), start_s=0.3, window_s=0.2), CODEC)
+    played, _ref, end = select(rec, Selection(drive=("VEH",), start_s=0.3, window_s=0.2), CODEC)
     assert all(0 <= f.t < 0.2 for f in played) and end == pytest.approx(0.2)
     assert len(played) == sum(1 for f in full if 0.3 <= f.t < 0.5)
     played, _, end = select(rec, Selection(drive=("VEH",), speed=2.0), CODEC)
@@ -130,62 +144,117 @@ def test_replay_reads_other_log_formats(tmp_path, recordings):
 
 
 def _cli(*args, timeout=120):
-    return subprocess.run([sys.executable, "-m", "scenarios.cli", *args], capture_output=True, text=True,
-                          timeout=timeout)
+    return subprocess.run(
+        [sys.executable, "-m", "dctsim", *args], capture_output=True, text=True, timeout=timeout
+    )
 
 
 def test_replay_cli_json_and_exit_codes(tmp_path, recordings):
     _, log = recordings["override"]
-    ok = _cli("replay", str(log), "--drive", "GBX", "VEH", "--compare", "--json", "--out", str(tmp_path / "a"))
+    ok = _cli(
+        "replay", str(log), "--drive", "GBX", "VEH", "--compare", "--json", "--out", str(tmp_path / "a")
+    )
     assert ok.returncode == 0, ok.stderr
     doc = json.loads(ok.stdout)
     assert doc["ok"] and not doc["comparison"]["diverged"] and doc["played_frames"] > 0
-    bad = _cli("replay", str(log), "--drive", "GBX", "VEH", "--compare", "--cal", "position.hub_zone_mm=6.2",
-               "--out", str(tmp_path / "b"))
+    bad = _cli(
+        "replay",
+        str(log),
+        "--drive",
+        "GBX",
+        "VEH",
+        "--compare",
+        "--cal",
+        "position.hub_zone_mm=6.2",
+        "--out",
+        str(tmp_path / "b"),
+    )
     # where exactly is checked against independent batch runs elsewhere; here: the CLI says it, exit 1
-    assert bad.returncode == 1 and re.search(r"DIVERGED: first TCU_SyncCmd.ActiveSolenoid at \d+\.\d ms", bad.stdout)
+    assert bad.returncode == 1 and re.search(
+        r"DIVERGED: first TCU_SyncCmd.ActiveSolenoid at \d+\.\d ms", bad.stdout
+    )
     # a slightly weaker pump, plant live against the recorded commands: physical signals move a little;
     # with tolerances above the errors the strict run reports, the same replay passes
-    strict = _cli("replay", str(log), "--drive", "TCU", "VEH", "--compare", "--set", "hydraulics.supply_bar=17.0",
-                  "--json", "--out", str(tmp_path / "c"))
+    strict = _cli(
+        "replay",
+        str(log),
+        "--drive",
+        "TCU",
+        "VEH",
+        "--compare",
+        "--set",
+        "hydraulics.supply_bar=17.0",
+        "--json",
+        "--out",
+        str(tmp_path / "c"),
+    )
     assert strict.returncode == 1, strict.stderr
     report = json.loads(strict.stdout)["comparison"]
-    diverged = {k: r["max_error"] for k, r in report["signals"].items() if r["first_divergence_s"] is not None}
+    diverged = {
+        k: r["max_error"] for k, r in report["signals"].items() if r["first_divergence_s"] is not None
+    }
     assert "GBX_Pressures.Cylinder1Pressure" in diverged and not report["missing_frames"]
-    ok2 = _cli("replay", str(log), "--drive", "TCU", "VEH", "--compare", "--set", "hydraulics.supply_bar=17.0",
-               *[x for k, v in diverged.items() for x in ("--tolerance", f"{k}={v * 1.1 + 1e-6}")],
-               "--out", str(tmp_path / "d"))
+    ok2 = _cli(
+        "replay",
+        str(log),
+        "--drive",
+        "TCU",
+        "VEH",
+        "--compare",
+        "--set",
+        "hydraulics.supply_bar=17.0",
+        *[x for k, v in diverged.items() for x in ("--tolerance", f"{k}={v * 1.1 + 1e-6}")],
+        "--out",
+        str(tmp_path / "d"),
+    )
     assert ok2.returncode == 0, ok2.stdout
 
 
-@pytest.mark.parametrize("make, args, needle", [
-    (lambda p: p.write_bytes(b"\x00garbage" * 10), ["x.blf"], "x.blf"),
-    (lambda p: p.write_text("hello"), ["x.unknownfmt"], "x.unknownfmt"),
-    (lambda p: None, ["missing.log"], "missing.log: log file not found"),
-    (lambda p: p.write_text("(0.0) vcan0 0B0#01\n"), ["short.log"], "frame 1 (GBX_SleevePosition, 0x0B0): 1 bytes"),
-])
+@pytest.mark.parametrize(
+    "make, args, needle",
+    [
+        (lambda p: p.write_bytes(b"\x00garbage" * 10), ["x.blf"], "x.blf"),
+        (lambda p: p.write_text("hello"), ["x.unknownfmt"], "x.unknownfmt"),
+        (lambda p: None, ["missing.log"], "missing.log: log file not found"),
+        (
+            lambda p: p.write_text("(0.0) vcan0 0B0#01\n"),
+            ["short.log"],
+            "frame 1 (GBX_SleevePosition, 0x0B0): 1 bytes",
+        ),
+    ],
+)
 def test_bad_logs_are_one_line_errors_with_exit_2(tmp_path, make, args, needle):
     path = tmp_path / args[0]
     make(path)
     (tmp_path / "scenario.toml").write_text('[plant]\nclutch = "wet"\n')
     res = _cli("replay", str(path), "--out", str(tmp_path / "out"))
     assert res.returncode == 2, (res.stdout, res.stderr)
-    assert needle in res.stderr and "Traceback" not in res.stderr and len(res.stderr.strip().splitlines()) == 1
+    assert (
+        needle in res.stderr and "Traceback" not in res.stderr and len(res.stderr.strip().splitlines()) == 1
+    )
     assert not (tmp_path / "out").exists()  # nothing half-written
 
 
 def test_bad_replay_options_are_named(tmp_path, recordings):
     _, log = recordings["override"]
-    for args, needle in ((["--drive", "ABS"], "--drive: invalid choice"),
-                         (["--compare", "--tolerance", "NoSuchSignal=1"], "no signal 'NoSuchSignal'"),
-                         (["--filter", "NoSuchMessage"], "--filter NoSuchMessage"),
-                         (["--speed", "0"], "--speed 0.0: must be > 0"),
-                         (["--scenario", str(tmp_path / "none.toml")], "none.toml"),
-                         (["--cal", "override.bogus=1"], "override.bogus")):
+    for args, needle in (
+        (["--drive", "ABS"], "--drive: invalid choice"),
+        (["--compare", "--tolerance", "NoSuchSignal=1"], "no signal 'NoSuchSignal'"),
+        (["--filter", "NoSuchMessage"], "--filter NoSuchMessage"),
+        (["--speed", "0"], "--speed 0.0: must be > 0"),
+        (["--scenario", str(tmp_path / "none.toml")], "none.toml"),
+        (["--cal", "override.bogus=1"], "override.bogus"),
+    ):
         res = _cli("replay", str(log), *args, "--out", str(tmp_path / "o"))
-        assert res.returncode == 2 and needle in res.stderr and "Traceback" not in res.stderr, (args, res.stderr)
+        assert res.returncode == 2 and needle in res.stderr and "Traceback" not in res.stderr, (
+            args,
+            res.stderr,
+        )
     with pytest.raises(ReplayError, match="no frames from TCU"):
-        from scenarios.replay import Recorded, Recording, select
+        from dctsim.scenarios.replay import Recorded, Recording, select
 
-        select(Recording(log, [Recorded(0.0, 0x200, b"\x01", "VEH_ShiftRequest", "VEH")], 0.0, "lockstep"),
-               Selection(drive=("TCU",)), CODEC)
+        select(
+            Recording(log, [Recorded(0.0, 0x200, b"\x01", "VEH_ShiftRequest", "VEH")], 0.0, "lockstep"),
+            Selection(drive=("TCU",)),
+            CODEC,
+        )

@@ -7,9 +7,8 @@ import sys
 
 import pytest
 
-from scenarios.batch import run_scenario
-from scenarios.requester import Step
-from scenarios.scenario import ScenarioError, dump_scenario, load_scenario, shipped_scenarios
+from dctsim.scenarios.format import ScenarioError, Step, dump_scenario, load_scenario, shipped_scenarios
+from dctsim.scenarios.wirings.batch import run_scenario
 
 GOOD = """
 name = "t"
@@ -38,7 +37,7 @@ def test_shipped_scenarios_load_and_the_realistic_ones_engage_in_batch():
 
 def test_a_late_request_delays_the_engagement_by_the_requester_schedule():
     sc = load_scenario(next(p for p in shipped_scenarios("realistic") if p.stem == "preselect_wet_up"))
-    result, (gbx, veh, tcu) = run_scenario(sc)
+    result, (gbx, veh, _tcu) = run_scenario(sc)
     assert veh.records[0]["request"] == "none" and veh.records[1]["requested_s"] == pytest.approx(0.05)
     assert gbx.plant.events()["cone_contact"] > 0.05  # nothing moves before the Engage request (plant clock)
     at_once, _ = run_scenario(sc.with_(steps=(Step("engage", 4, 0.0),)))
@@ -54,18 +53,24 @@ def test_dump_and_load_round_trip(tmp_path):
         assert load_scenario(out).with_(path=None) == sc.with_(path=None)
 
 
-@pytest.mark.parametrize("text, needle", [
-    (GOOD + "bogus = 1\n", "bogus: unknown field"),
-    (GOOD.replace('clutch = "wet"', 'clutch = "damp"'), "plant.clutch: 'damp' is not one of wet, dry"),
-    (GOOD.replace("alignment = 0.25", "alignment = 1.5"), "plant.alignment: 1.5 is outside [0, 1)"),
-    (GOOD.replace("alignment = 0.25", 'alignment = "half"'), "plant.alignment: expected float, got str"),
-    (GOOD.replace('strategy = "open-loop"', 'strategy = "magic"'), "ecu.strategy: 'magic' is not one of"),
-    (GOOD.replace("max_ms = 300", "max_ms = -1"), "run.max_ms: must be > 0"),
-    (GOOD.replace('request = "engage"', 'request = "jump"'), "sequence[0].request: 'jump' is not one of"),
-    (GOOD.replace('request = "engage"', 'request = "engage"\nspeed = 3'), "sequence[0].speed: unknown field"),
-    (GOOD.replace("[run]", "[run]\nclock = 3"), "run.clock: expected str, got int"),
-    (GOOD + "[[", "TOML syntax error"),
-])
+@pytest.mark.parametrize(
+    "text, needle",
+    [
+        (GOOD + "bogus = 1\n", "bogus: unknown field"),
+        (GOOD.replace('clutch = "wet"', 'clutch = "damp"'), "plant.clutch: 'damp' is not one of wet, dry"),
+        (GOOD.replace("alignment = 0.25", "alignment = 1.5"), "plant.alignment: 1.5 is outside [0, 1)"),
+        (GOOD.replace("alignment = 0.25", 'alignment = "half"'), "plant.alignment: expected float, got str"),
+        (GOOD.replace('strategy = "open-loop"', 'strategy = "magic"'), "ecu.strategy: 'magic' is not one of"),
+        (GOOD.replace("max_ms = 300", "max_ms = -1"), "run.max_ms: must be > 0"),
+        (GOOD.replace('request = "engage"', 'request = "jump"'), "sequence[0].request: 'jump' is not one of"),
+        (
+            GOOD.replace('request = "engage"', 'request = "engage"\nspeed = 3'),
+            "sequence[0].speed: unknown field",
+        ),
+        (GOOD.replace("[run]", "[run]\nclock = 3"), "run.clock: expected str, got int"),
+        (GOOD + "[[", "TOML syntax error"),
+    ],
+)
 def test_bad_scenario_names_file_and_field(tmp_path, text, needle):
     path = tmp_path / "bad.toml"
     path.write_text(text)
@@ -77,25 +82,39 @@ def test_bad_scenario_names_file_and_field(tmp_path, text, needle):
 def test_bad_scenario_on_the_command_line_is_one_line_exit_2(tmp_path):
     path = tmp_path / "bad.toml"
     path.write_text(GOOD.replace('shift = "up"', 'shift = "sideways"'))
-    proc = subprocess.run([sys.executable, "-m", "scenarios.cli", "run", str(path)], capture_output=True, text=True,
-                          timeout=60)
+    proc = subprocess.run(
+        [sys.executable, "-m", "dctsim", "run", str(path)], capture_output=True, text=True, timeout=60
+    )
     assert proc.returncode == 2
     assert proc.stderr.strip().count("\n") == 0 and "plant.shift" in proc.stderr and str(path) in proc.stderr
     assert not (tmp_path / "dctsim-out").exists()
 
 
-@pytest.mark.parametrize("args, needle", [
-    (["plant"], "no bus: give --bus"),
-    (["plant", "--bus", "ws://10.0.0.1:5000/"], "only loopback addresses"),
-    (["plant", "--bus", "nosuchcan:0"], "unknown python-can interface 'nosuchcan'"),
-    (["ecu", "--bus", "ws://127.0.0.1:9/"], "cannot open"),
-    (["run", "scenarios/files/table3/wet_up_open_loop_a25.toml", "--bus", "virtual"], "in-process only"),
-    (["run", "scenarios/files/table3/wet_up_open_loop_a25.toml", "--log", "x.pdf"], "unknown log format"),
-])
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["plant"], "no bus: give --bus"),
+        (["plant", "--bus", "ws://10.0.0.1:5000/"], "only loopback addresses"),
+        (["plant", "--bus", "nosuchcan:0"], "unknown python-can interface 'nosuchcan'"),
+        (["ecu", "--bus", "ws://127.0.0.1:9/"], "cannot open"),
+        (["run", "scenarios/files/table3/wet_up_open_loop_a25.toml", "--bus", "virtual"], "in-process only"),
+        (["run", "scenarios/files/table3/wet_up_open_loop_a25.toml", "--log", "x.pdf"], "unknown log format"),
+    ],
+)
 def test_bad_bus_and_node_options_are_one_line_exit_2(args, needle, tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "scenarios.cli", *args, *(["--out", str(tmp_path / "o")]
-                                                                          if args[0] == "run" else [])],
-                          capture_output=True, text=True, timeout=60, env={"PATH": "/usr/bin:/bin"} | _pyenv())
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "dctsim",
+            *args,
+            *(["--out", str(tmp_path / "o")] if args[0] == "run" else []),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env={"PATH": "/usr/bin:/bin"} | _pyenv(),
+    )
     assert proc.returncode == 2, proc.stderr
     assert needle in proc.stderr and proc.stderr.strip().count("\n") == 0, proc.stderr
 

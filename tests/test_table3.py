@@ -7,7 +7,7 @@ reached so the marker gets removed. What *is* reached is asserted plainly.
 
 import pytest
 
-from scenarios.table3 import difference_with_open_loop, run_table3, same_sign
+from dctsim.scenarios.studies.table3 import difference_with_open_loop, run_table3, same_sign
 
 
 @pytest.fixture(scope="module")
@@ -17,7 +17,7 @@ def rows():
 
 @pytest.fixture(scope="module")
 def fine_rows():
-    return run_table3(overrides=["numerics.step_us=0.5"])
+    return run_table3(overrides={"numerics.step_us": 0.5})
 
 
 def test_open_loop_rows_within_7_percent(rows):
@@ -30,9 +30,13 @@ def test_open_loop_rows_within_7_percent(rows):
 def test_qualitative_findings_of_the_paper(rows):
     ol = {(r.clutch, r.shift, r.alignment): r.duration_ms for r in rows if r.strategy == "open-loop"}
     for clutch in ("wet", "dry"):  # down-shift faster than up-shift for this gear (SEED T3)
-        assert max(ol[(clutch, "down", a)] for a in (0.25, 0.5)) < min(ol[(clutch, "up", a)] for a in (0.25, 0.5, 0.75))
+        assert max(ol[(clutch, "down", a)] for a in (0.25, 0.5)) < min(
+            ol[(clutch, "up", a)] for a in (0.25, 0.5, 0.75)
+        )
     assert ol[("wet", "up", 0.25)] - ol[("wet", "up", 0.75)] > 5.0  # θ_H < δ/2 detrimental in wet up-shifts
-    assert ol[("wet", "down", 0.75)] - ol[("wet", "down", 0.25)] > 5.0  # θ_H > δ/2 detrimental in wet down-shifts
+    assert (
+        ol[("wet", "down", 0.75)] - ol[("wet", "down", 0.25)] > 5.0
+    )  # θ_H > δ/2 detrimental in wet down-shifts
     assert all(54 < d < 102 for d in ol.values())  # ≈ 100 ms or less (SEED §1)
 
 
@@ -49,8 +53,12 @@ def test_differences_with_open_loop_have_the_papers_sign(rows):
 
 
 def test_durations_converge_when_the_step_is_ten_times_finer(rows, fine_rows):
-    for coarse, fine in zip(rows, fine_rows):
-        assert (coarse.clutch, coarse.strategy, coarse.alignment, coarse.shift) == \
-            (fine.clutch, fine.strategy, fine.alignment, fine.shift)
+    for coarse, fine in zip(rows, fine_rows, strict=True):
+        assert (coarse.clutch, coarse.strategy, coarse.alignment, coarse.shift) == (
+            fine.clutch,
+            fine.strategy,
+            fine.alignment,
+            fine.shift,
+        )
         delta = abs(fine.duration_ms - coarse.duration_ms)
         assert delta < 0.1, (coarse.clutch, coarse.strategy, coarse.alignment, coarse.shift, delta)

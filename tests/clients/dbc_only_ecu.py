@@ -40,28 +40,46 @@ def drive(bus: can.BusABC, dbc_path: str, max_ticks: int = 400, timeout_s: float
     wait_for(is_ready, "GBX Ready")
     positions = []
     engaged_ticks = 0
-    counter = 0
     for k in range(max_ticks):
-        bus.send(can.Message(arbitration_id=tick.frame_id, is_extended_id=False,
-                             data=tick.encode({"SimTime": k * 1000, "TickCounter": k, "Phase": 0})))
+        bus.send(
+            can.Message(
+                arbitration_id=tick.frame_id,
+                is_extended_id=False,
+                data=tick.encode({"SimTime": k * 1000, "TickCounter": k, "Phase": 0}),
+            )
+        )
         position = None
         while True:
             msg = wait_for(lambda m: True, f"GBX frames of tick {k}")
             if msg.arbitration_id == sleeve.frame_id and p01.e2e_p01_check(bytearray(msg.data), sleeve_id):
                 position = sleeve.decode(msg.data)["SleevePosition"]
-            if msg.arbitration_id == ack.frame_id and ack.decode(msg.data)["TickCounter"] == k \
-                    and ack.decode(msg.data)["Ready"] == 0:
+            if (
+                msg.arbitration_id == ack.frame_id
+                and ack.decode(msg.data)["TickCounter"] == k
+                and ack.decode(msg.data)["Ready"] == 0
+            ):
                 break
         positions.append(position)
         engaged_ticks = engaged_ticks + 1 if position is not None and position >= ENGAGED_MM else 0
         active = int(engaged_ticks == 0)
-        data = bytearray(cmd.encode({"CRC": 0, "AliveCounter": counter % 15, "ActiveSolenoid": active,
-                                     "IdleSolenoid": 0, "ExcitationEngage": 0}))
+        data = bytearray(
+            cmd.encode(
+                {
+                    "CRC": 0,
+                    "AliveCounter": k % 15,
+                    "ActiveSolenoid": active,
+                    "IdleSolenoid": 0,
+                    "ExcitationEngage": 0,
+                }
+            )
+        )
         p01.e2e_p01_protect(data, cmd_id, increment_counter=False)
         bus.send(can.Message(arbitration_id=cmd.frame_id, is_extended_id=False, data=bytes(data)))
-        counter += 1
         if engaged_ticks >= 10:
             break
-    bus.send(can.Message(arbitration_id=control.frame_id, is_extended_id=False,
-                         data=control.encode({"Command": 2})))
+    bus.send(
+        can.Message(
+            arbitration_id=control.frame_id, is_extended_id=False, data=control.encode({"Command": 2})
+        )
+    )
     return positions

@@ -1,0 +1,7 @@
+"""``python -m dctsim``: the command line (the same as the ``dctsim`` script)."""
+
+import sys
+
+from dctsim.scenarios.cli import main
+
+sys.exit(main())

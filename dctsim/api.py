@@ -1,0 +1,63 @@
+"""The functions of the public API (``import dctsim``): what a user scripting dctsim needs."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from pathlib import Path
+
+from dctsim.ecu import load_calibration
+from dctsim.plant import load_params
+from dctsim.scenarios.format import Scenario, Value, load_scenario
+from dctsim.scenarios.results import EngagementResult
+from dctsim.scenarios.wirings import RunResult, batch
+from dctsim.scenarios.wirings.runner import Runner
+
+
+def simulate(
+    clutch: str = "wet",
+    shift: str = "up",
+    alignment: float = 0.25,
+    strategy: str = "open-loop",
+    *,
+    params: str | Path | None = None,
+    set: Mapping[str, Value] | None = None,
+    calibration: str | Path | None = None,
+    cal: Mapping[str, Value] | None = None,
+    trace: bool = False,
+) -> EngagementResult:
+    """One engagement in batch (plant and TCU in this process, frames through the codec), as
+    ``dctsim simulate``: an Engage request at t = 0, run until the TCU reports Engaged, Failed or 400 ms.
+
+    ``clutch`` picks the embedded parameter set (or ``params`` a file); ``set`` overrides parameters
+    (``{"hydraulics.supply_bar": 16}``), ``calibration`` / ``cal`` the TCU's. ``alignment`` is θ_H/δ in
+    [0, 1); ``strategy`` one of ``open-loop``, ``sleeve-override``, ``excitation-trigger``. With ``trace``
+    the result carries the plant's internal trace (SI columns)."""
+    p = load_params(params, set, clutch=None if params else clutch)
+    return batch.run_engagement(
+        p, shift, alignment, strategy, load_calibration(calibration, cal), trace=trace
+    )
+
+
+def _scenario(scenario: str | Path | Scenario) -> Scenario:
+    return scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+
+
+def run_batch(scenario: str | Path | Scenario) -> list[EngagementResult]:
+    """A scenario (a file or a :class:`Scenario`) in batch: one result per Engage request of its sequence."""
+    results, _ = batch.run_sequence(_scenario(scenario))
+    return results
+
+
+def run(
+    scenario: str | Path | Scenario,
+    *,
+    clock: str | None = None,
+    bus: str | None = None,
+    log: str | Path | None = None,
+    out: str | Path | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> RunResult:
+    """A scenario with the bus, GBX, TCU and VEH as separate processes, as ``dctsim run``: ``clock``
+    ``lockstep`` (deterministic) or ``realtime`` (default: the scenario's), ``bus`` ``local`` (start one) or
+    any ``--bus`` value, the log and summaries in ``out`` (default ``dctsim-out/NAME``)."""
+    return Runner(_scenario(scenario), clock=clock, bus=bus, log=log, out=out, progress=progress).run()

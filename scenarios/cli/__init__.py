@@ -1,0 +1,57 @@
+"""The ``dctsim`` command line: one module per command (as cantools' ``subparsers/``), assembled here.
+
+Errors map by class, never by name: a :class:`~dctsim.errors.UserError` (a file, an option, a value that
+cannot be used) is one line and exit status 2; a :class:`~dctsim.errors.RunFailure` (a run that could not
+complete) is one line and exit status 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+from dctsim.errors import RunFailure, UserError
+from dctsim.scenarios.cli import nodes, replay, run, simulate, sweep, table3
+from dctsim.scenarios.cli.common import Parser
+
+COMMANDS = (simulate, table3, nodes, run, replay, sweep)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = Parser(prog="dctsim", description="Virtual DCT synchroniser plant and TCU over CAN.")
+    parser.add_argument(
+        "--dbc",
+        metavar="FILE",
+        help="use this DBC instead of the embedded one (same message and "
+        "signal names; also $DCTSIM_DBC, passed on to node processes)",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
+    for command in COMMANDS:
+        command.add(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        if args.dbc:
+            os.environ["DCTSIM_DBC"] = str(Path(args.dbc).resolve())
+            from dctsim.dbc import Codec
+
+            Codec()  # a missing or malformed DBC: one line now, before anything runs
+        return int(args.func(args))
+    except UserError as exc:
+        print(f"dctsim: error: {exc}", file=sys.stderr)
+        return 2
+    except RunFailure as exc:
+        print(f"dctsim: error: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("dctsim: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

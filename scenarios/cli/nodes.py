@@ -1,0 +1,142 @@
+"""``dctsim plant``, ``dctsim ecu``, ``dctsim veh``: one node on a bus, and ``dctsim bus``: the local bus."""
+
+from __future__ import annotations
+
+import argparse
+import socket
+import sys
+from pathlib import Path
+from typing import Any
+
+from dctsim.dbc import Codec
+from dctsim.ecu import STRATEGIES
+from dctsim.scenarios.cli.common import UsageError, alignment, assignments, bus_default
+from dctsim.scenarios.format.scenario import Scenario, load_scenario
+
+
+def add(sub: Any) -> None:
+    def node_options(p: argparse.ArgumentParser, clock_default: str = "realtime") -> None:
+        p.add_argument(
+            "--bus",
+            metavar="BUS",
+            help="ws://127.0.0.1:PORT/, socketcan:vcan0, INTERFACE[:CHANNEL][,k=v…] (default: $DCTSIM_BUS)",
+        )
+        p.add_argument("--clock", choices=("realtime", "lockstep"), default=clock_default)
+        p.add_argument("--scenario", metavar="FILE", help="take the case from a scenario file")
+        p.add_argument(
+            "--wait-start", action="store_true", help="real time: start the clock on SIM_Control Start"
+        )
+        p.add_argument("--summary", metavar="FILE.json", help="write the node's summary here when it stops")
+        p.add_argument(
+            "--idle-timeout",
+            type=float,
+            default=60.0,
+            metavar="S",
+            help="lockstep: give up when no SIM_Tick comes for S seconds (default 60)",
+        )
+        p.add_argument(
+            "--task-offset-ms",
+            type=float,
+            default=0.5,
+            metavar="MS",
+            help="real time: the TCU's task runs this long after the sensor tick (default 0.5)",
+        )
+
+    pl = sub.add_parser("plant", help="the gearbox (GBX) as a node on a bus")
+    node_options(pl)
+    pl.add_argument("--clutch", choices=("wet", "dry"), default=None)
+    pl.add_argument("--shift", choices=("up", "down"), default=None)
+    pl.add_argument("--alignment", type=alignment, default=None, metavar="F")
+    pl.add_argument("--params", metavar="FILE")
+    pl.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    pl.add_argument("--trace", metavar="FILE.csv", help="write the internal trace when the node stops")
+    pl.set_defaults(func=run_node)
+
+    ec = sub.add_parser("ecu", help="the TCU as a node on a bus")
+    node_options(ec)
+    ec.add_argument("--strategy", choices=STRATEGIES, default=None)
+    ec.add_argument("--calibration", metavar="FILE")
+    ec.set_defaults(func=run_node)
+
+    vh = sub.add_parser("veh", help="the shift requester (VEH) as a node, driven by a scenario's sequence")
+    node_options(vh)
+    vh.set_defaults(func=run_node)
+
+    b = sub.add_parser("bus", help="start the local bus (127.0.0.1) and run until stopped")
+    b.add_argument("--port", type=int, default=0, help="TCP port (default: a free one)")
+    b.add_argument(
+        "--host", default="127.0.0.1", help="bind address (default 127.0.0.1; others need --allow-remote)"
+    )
+    b.add_argument(
+        "--allow-remote",
+        action="store_true",
+        help="allow a non-loopback --host (prints a warning: the bus has no authentication)",
+    )
+    b.set_defaults(func=run_bus)
+
+
+def node_scenario(args: argparse.Namespace) -> Scenario:
+    """The scenario a node runs: a scenario file, with any command-line options on top."""
+    sc = load_scenario(args.scenario) if args.scenario else Scenario(name="cli")
+    changes: dict[str, Any] = {}
+    for key in ("clutch", "shift", "alignment", "strategy"):
+        value = getattr(args, key, None)
+        if value is not None:
+            changes[key] = value
+    if getattr(args, "params", None):
+        changes["params"] = Path(args.params)
+    if getattr(args, "set", None):
+        changes["param_set"] = {**sc.param_set, **assignments(args.set, "--set")}
+    if getattr(args, "calibration", None):
+        changes["calibration"] = Path(args.calibration)
+    return sc.with_(**changes)
+
+
+def run_node(args: argparse.Namespace) -> int:
+    from dctsim.scenarios.nodes.assembly import build_nodes
+    from dctsim.scenarios.wirings.process import serve
+
+    bus = bus_default(args)
+    sc = node_scenario(args)
+    codec = Codec()
+    nodes = build_nodes(sc, codec, trace=bool(getattr(args, "trace", None)), self_kill=True)
+    node = {"plant": nodes.gbx, "ecu": nodes.tcu, "veh": nodes.veh}[args.command]
+    return serve(
+        node,
+        codec,
+        bus_spec=bus,
+        clock=args.clock,
+        wait_start=args.wait_start,
+        period_s=nodes.period_s,
+        summary_path=args.summary,
+        trace_path=getattr(args, "trace", None),
+        idle_timeout_s=args.idle_timeout,
+        phase_offset_s=args.task_offset_ms * 1e-3,
+    )
+
+
+def run_bus(args: argparse.Namespace) -> int:
+    from dctsim.scenarios.wirings.bus import is_loopback
+    from dctsim.scenarios.wirings.localbus import main as localbus_main
+
+    if args.port and (
+        is_loopback(args.host) or args.allow_remote
+    ):  # a busy port: one line, before anything else
+        try:
+            with socket.socket(socket.AF_INET6 if ":" in args.host else socket.AF_INET) as probe:
+                probe.bind((args.host, args.port))
+        except OSError as exc:
+            raise UsageError(
+                f"--port {args.port}: cannot bind {args.host}:{args.port}: {exc.strerror or exc}"
+            ) from None
+    print(
+        "dctsim local bus on 127.0.0.1; attach with --bus (URL below), or from any python-can tool:",
+        file=sys.stderr,
+    )
+    print(
+        "  python -m can.logger -i dctsim -c URL -f run.blf      python -m can.viewer -i dctsim -c URL",
+        file=sys.stderr,
+    )
+    print("  cantools monitor -i dctsim -c URL dbc/dctsim.dbc      (Ctrl-C stops the bus)", file=sys.stderr)
+    argv = ["--port", str(args.port), "--host", args.host] + (["--allow-remote"] if args.allow_remote else [])
+    return localbus_main(argv)

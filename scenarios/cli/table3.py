@@ -1,0 +1,86 @@
+"""``dctsim table3``: the paper's Table 3 — 36 engagements, ours beside the paper's."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from dctsim.ecu import load_calibration
+from dctsim.plant.params import OVERRIDE_INPUTS
+from dctsim.scenarios.cli.common import assignments, plant_options
+from dctsim.scenarios.format.files import write_atomic
+from dctsim.scenarios.studies.table3 import PAPER_OVERRIDE_INPUTS, Row, rows_json, run_table3
+
+
+def add(sub: Any) -> None:
+    t = sub.add_parser("table3", help="the paper's Table 3: 36 engagements, ours beside the paper's")
+    plant_options(t)
+    t.add_argument("--json", action="store_true")
+    t.add_argument("--out", metavar="DIR", help="write figures and the table here")
+    t.add_argument("--quiet", action="store_true", help="no progress lines")
+    t.add_argument(
+        "--override-inputs",
+        choices=OVERRIDE_INPUTS,
+        default=None,
+        help="hydraulics while the override acts: the paper's ideal input pressures (ideal-valve, "
+        "default), eq. 9's solenoid lags (solenoid) or ideal cylinder pressures",
+    )
+    t.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from dctsim.scenarios.reports.text import format_table
+
+    cal = load_calibration(args.calibration)
+    override_inputs = args.override_inputs or PAPER_OVERRIDE_INPUTS
+    start = time.perf_counter()
+    tty = sys.stderr.isatty()
+
+    def progress(n: int, total: int, row: Row) -> None:
+        if args.quiet:
+            return
+        msg = (
+            f"[{n:2d}/{total}] {row.clutch} {row.shift:4s} {row.strategy:18s} θ_H={row.alignment:g}δ "
+            f"{'—' if row.duration_ms is None else f'{row.duration_ms:6.2f}'} ms"
+        )
+        print(("\r" + msg.ljust(70)) if tty else msg, end="" if tty else "\n", file=sys.stderr, flush=True)
+
+    rows = run_table3(
+        assignments(args.set, "--set"),
+        cal,
+        trace=bool(args.out),
+        progress=progress,
+        override_inputs=override_inputs,
+    )
+    if tty and not args.quiet:
+        print(file=sys.stderr)
+    elapsed = time.perf_counter() - start
+    written: list[Path] = []
+    if args.out:
+        from dctsim.scenarios.reports.plots import plot_table3
+
+        out = Path(args.out)
+        written = plot_table3(rows, out)
+        write_atomic(out / "table3.json", json.dumps(rows_json(rows), indent=2))
+        write_atomic(out / "table3.txt", format_table(rows) + "\n")
+        written += [out / "table3.json", out / "table3.txt"]
+    if args.json:
+        print(json.dumps(rows_json(rows), indent=2))
+    else:
+        print(format_table(rows))
+        print(
+            f"closed-loop rows: override inputs {override_inputs}"
+            + (
+                " (the paper's ideal input pressures, §2.2)"
+                if override_inputs == PAPER_OVERRIDE_INPUTS
+                else ""
+            )
+        )
+        print(f"\n36 engagements in {elapsed:.2f} s")
+        if args.out:
+            print(f"wrote {len(written)} files to {args.out}")
+    return 0

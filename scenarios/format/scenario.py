@@ -1,0 +1,172 @@
+"""Scenario files (TOML): what to run — the plant case, the TCU strategy, the timed requests, bus and clock.
+
+::
+
+    name = "wet_up_open_loop_a0.25"
+    description = "Table 3: wet clutch, up-shift, open loop, θ_H < δ/2"
+    [plant]
+    clutch = "wet"            # embedded parameter set, or params = "my_params.toml" (relative to this file)
+    shift = "up"              # up (3rd engaged) or down (5th engaged)
+    alignment = 0.25          # θ_H/δ in [0, 1)
+    set = { "hydraulics.supply_bar" = 16.0 }   # parameter overrides
+    [ecu]
+    strategy = "open-loop"    # open-loop, sleeve-override, excitation-trigger
+    calibration = "cal.toml"  # optional; set = { "override.max_retries" = 2 }
+    [run]
+    clock = "lockstep"        # lockstep or realtime
+    bus = "local"             # local (start our bus) or any --bus value
+    max_ms = 400              # the run ends here at the latest
+    settle_ms = 10            # after the last step completes
+    [[sequence]]              # requests, in order
+    request = "engage"        # engage, disengage or none
+    gear = 4
+    at_ms = 0                 # not before this time …
+    after_ms = 0              # … and this long after the previous step completed
+    alignment = 0.6           # engage only: θ_H/δ for this engagement (default: the 1st [plant]'s,
+                              # later ones where the slip has turned the gear)
+    output_rpm = 2500         # the vehicle side changes with the step: output shaft speed …
+    ramp_ms = 200             # … reached over this long (default at once)
+    engaged_gear = 5          # … and the gear engaged on the other input shaft (3, 5; 0 = neutral)
+    [[fault]]                       # faults injected on a sender's frames (scenarios.nodes.faults)
+    kind = "drop"                   # drop, delay, corrupt, freeze_counter, skip_counter, stuck,
+                                    # out_of_range, kill
+    message = "GBX_SleevePosition"  # the frames it acts on (kill: node = "TCU" instead)
+    from_ms = 60                    # active in [from_ms, to_ms) of the sender's clock
+    to_ms = 200                     # default: to the end
+    delay_ms = 5                    # delay: how long each frame is held back
+    byte = 2                        # corrupt: which payload byte is inverted (default 2)
+    signal = "SleevePosition"       # stuck / out_of_range: which signal
+    value = 25.0                    # out_of_range: the value sent (may lie outside the DBC range)
+    skip = 3                        # skip_counter: extra counter steps per frame (default 3)
+    [expect]                        # checked after the run; the run's exit status says whether they held
+    fault_code = "SleeveSignalTimeout"   # the TCU logs this fault (DBC choice of TCU_SyncStatus.FaultCode)
+    detected_within_ms = 10              # … at most this long after from_ms
+    final_state = "SafeState"            # TCU state at the end (DBC choice of SyncState)
+    vented_within_ms = 40                # the plant vents (both cylinders < 10 % supply) within this long
+    engaged = false                      # whether the first engagement completed
+
+Every field is checked on load; a mistake raises :class:`ScenarioError` naming the file and the field.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+from dctsim.ecu.strategies import STRATEGIES
+from dctsim.scenarios.format.files import read_toml
+from dctsim.scenarios.format.sections import (
+    ScenarioError,
+    fail,
+    known,
+    one_of,
+    parse_expect,
+    parse_faults,
+    parse_steps,
+    section,
+    take,
+)
+from dctsim.scenarios.format.spec import Expect, Fault, Step, Value
+
+SCENARIO_DIR = Path(__file__).parents[1] / "files"
+CLOCKS = ("lockstep", "realtime")
+
+__all__ = ["CLOCKS", "SCENARIO_DIR", "Scenario", "ScenarioError", "load_scenario", "shipped_scenarios"]
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """What to run. ``param_set`` / ``calibration_set``: overrides of the plant parameters and the TCU
+    calibration, key → value in the file's units (``{"hydraulics.supply_bar": 16.0}``)."""
+
+    name: str
+    description: str = ""
+    clutch: str = "wet"
+    shift: str = "up"
+    alignment: float = 0.25
+    params: Path | None = None
+    param_set: dict[str, Value] = field(default_factory=dict)
+    strategy: str = "open-loop"
+    calibration: Path | None = None
+    calibration_set: dict[str, Value] = field(default_factory=dict)
+    clock: str = "lockstep"
+    bus: str = "local"
+    max_s: float = 0.4
+    settle_s: float = 0.01
+    steps: tuple[Step, ...] = (Step("engage"),)
+    faults: tuple[Fault, ...] = ()
+    expect: Expect | None = None
+    path: Path | None = None
+
+    def with_(self, **changes: Any) -> Scenario:
+        return replace(self, **changes)
+
+    def alignments(self) -> tuple[float | None, ...]:
+        """θ_H/δ for each engage step in order (the first defaults to ``alignment``, later ones to None)."""
+        engages = [s for s in self.steps if s.request == "engage"] or [Step("engage")]
+        first = engages[0].alignment if engages[0].alignment is not None else self.alignment
+        return (first, *(s.alignment for s in engages[1:]))
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario file. Relative ``params``/``calibration`` paths are relative to it."""
+    path = Path(path)
+    doc = read_toml(path, ScenarioError, "scenario")
+    known(doc, {"name", "description", "plant", "ecu", "run", "sequence", "fault", "expect"}, path, "")
+    plant, ecu, run = (section(doc, k, path) for k in ("plant", "ecu", "run"))
+    known(plant, {"clutch", "shift", "alignment", "params", "set"}, path, "plant")
+    known(ecu, {"strategy", "calibration", "set"}, path, "ecu")
+    known(run, {"clock", "bus", "max_ms", "settle_ms"}, path, "run")
+
+    def rel(value):
+        p = Path(value)
+        return p if p.is_absolute() else path.parent / p
+
+    params = take(plant, "params", str, path, "plant")
+    param_set = take(plant, "set", dict, path, "plant", {})
+    for key, value in param_set.items():
+        if isinstance(value, bool) or not isinstance(value, (int, float, str)):
+            fail(path, f"plant.set.{key}", f"expected a number or a name, got {value!r}")
+    cal_set = take(ecu, "set", dict, path, "ecu", {})
+    return Scenario(
+        name=take(doc, "name", str, path, "", path.stem) if "name" in doc else path.stem,
+        description=take(doc, "description", str, path, "", ""),
+        clutch=take(plant, "clutch", str, path, "plant", "wet", one_of(("wet", "dry"))),
+        shift=take(plant, "shift", str, path, "plant", "up", one_of(("up", "down"))),
+        alignment=take(
+            plant,
+            "alignment",
+            float,
+            path,
+            "plant",
+            0.25,
+            lambda v: None if 0 <= v < 1 else f"{v} is outside [0, 1) (θ_H/δ)",
+        ),
+        params=rel(params) if params else None,
+        param_set=dict(param_set),
+        strategy=take(ecu, "strategy", str, path, "ecu", "open-loop", one_of(STRATEGIES)),
+        calibration=rel(take(ecu, "calibration", str, path, "ecu")) if "calibration" in ecu else None,
+        calibration_set=dict(cal_set),
+        clock=take(run, "clock", str, path, "run", "lockstep", one_of(CLOCKS)),
+        bus=take(run, "bus", str, path, "run", "local", lambda v: None if v.strip() else "empty"),
+        max_s=take(run, "max_ms", float, path, "run", 400.0, lambda v: None if v > 0 else "must be > 0")
+        * 1e-3,
+        settle_s=take(run, "settle_ms", float, path, "run", 10.0, lambda v: None if v >= 0 else "must be ≥ 0")
+        * 1e-3,
+        steps=parse_steps(doc, path),
+        faults=parse_faults(doc, path),
+        expect=parse_expect(doc, path),
+        path=path,
+    )
+
+
+def shipped_scenarios(subdir: str | None = None) -> list[Path]:
+    """The scenario files that ship with dctsim (``table3/`` holds the paper's 36 cases; ``sweeps/`` holds
+    sweep files, not scenarios)."""
+    root = SCENARIO_DIR / subdir if subdir else SCENARIO_DIR
+    return sorted(
+        p
+        for p in root.rglob("*.toml")
+        if subdir == "sweeps" or "sweeps" not in p.relative_to(SCENARIO_DIR).parts
+    )

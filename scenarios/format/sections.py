@@ -1,0 +1,251 @@
+"""The sections of a scenario file and the checks every field goes through (one-line errors naming the file
+and the field). :mod:`scenarios.format.scenario` reads the file; the format is documented there."""
+
+from __future__ import annotations
+
+import functools
+from pathlib import Path
+from typing import NoReturn
+
+from dctsim.dbc import Codec
+from dctsim.errors import UserError
+from dctsim.scenarios.format.spec import FAULT_KINDS, Expect, Fault, Step
+
+STEP_REQUESTS = ("engage", "disengage", "none")
+STEP_FIELDS = {"request", "gear", "at_ms", "after_ms", "alignment", "output_rpm", "ramp_ms", "engaged_gear"}
+
+
+class ScenarioError(UserError, ValueError):
+    """A scenario file that cannot be used; the message names the file and field."""
+
+
+def fail(path: Path, where: str, message: str) -> NoReturn:
+    raise ScenarioError(f"{path}: {where}: {message}")
+
+
+def take(table: dict, key: str, kind, path, where, default=None, check=None):
+    if key not in table:
+        return default
+    value = table[key]
+    kinds = kind if isinstance(kind, tuple) else (kind,)
+    if float in kinds and isinstance(value, int) and not isinstance(value, bool):
+        value = float(value)
+    if not isinstance(value, kinds) or (isinstance(value, bool) and bool not in kinds):
+        names = " or ".join(k.__name__ for k in kinds)
+        fail(path, f"{where}.{key}", f"expected {names}, got {type(value).__name__} {value!r}")
+    if check is not None:
+        problem = check(value)
+        if problem:
+            fail(path, f"{where}.{key}", problem)
+    return value
+
+
+def known(table: dict, keys: set, path, where):
+    for key in table:
+        if key not in keys:
+            fail(
+                path, f"{where}.{key}" if where else key, f"unknown field (known: {', '.join(sorted(keys))})"
+            )
+
+
+def nonneg(value):
+    return None if value >= 0 else "must be ≥ 0"
+
+
+def one_of(options):
+    return lambda v: None if v in options else f"{v!r} is not one of {', '.join(options)}"
+
+
+def section(doc, key, path):
+    body = doc.get(key, {})
+    if not isinstance(body, dict):
+        fail(path, key, "expected a [table]")
+    return body
+
+
+def parse_steps(doc, path) -> tuple[Step, ...]:
+    raw = doc.get("sequence")
+    if raw is None:
+        return (Step("engage"),)
+    if not isinstance(raw, list) or not raw or not all(isinstance(s, dict) for s in raw):
+        fail(path, "sequence", "expected one or more [[sequence]] tables")
+    steps = []
+    for i, item in enumerate(raw):
+        where = f"sequence[{i}]"
+        known(item, STEP_FIELDS, path, where)
+        if "request" not in item:
+            fail(path, f"{where}.request", f"missing ({', '.join(STEP_REQUESTS)})")
+        request = take(item, "request", str, path, where, check=one_of(STEP_REQUESTS))
+        gear = take(item, "gear", int, path, where, 4, lambda v: None if 1 <= v <= 7 else "must be 1…7")
+        at_ms = take(item, "at_ms", float, path, where, 0.0, nonneg)
+        after_ms = take(item, "after_ms", float, path, where, 0.0, nonneg)
+        alignment = take(
+            item,
+            "alignment",
+            float,
+            path,
+            where,
+            None,
+            lambda v: None if 0 <= v < 1 else f"{v} is outside [0, 1) (θ_H/δ)",
+        )
+        if alignment is not None and request != "engage":
+            fail(path, f"{where}.alignment", "only an engage step has an alignment")
+        output_rpm = take(
+            item,
+            "output_rpm",
+            float,
+            path,
+            where,
+            None,
+            lambda v: None if 0 <= v <= 16000 else "must be in [0, 16000] rpm",
+        )
+        ramp_ms = take(item, "ramp_ms", float, path, where, 0.0, nonneg)
+        if ramp_ms and output_rpm is None:
+            fail(path, f"{where}.ramp_ms", "needs output_rpm (the speed to ramp to)")
+        engaged_gear = take(
+            item,
+            "engaged_gear",
+            int,
+            path,
+            where,
+            None,
+            lambda v: None if v in (0, 3, 5) else "must be 3, 5 (the ratios the plant knows) or 0",
+        )
+        steps.append(
+            Step(
+                request,
+                gear,
+                at_ms * 1e-3,
+                after_ms * 1e-3,
+                output_rpm,
+                engaged_gear,
+                ramp_ms * 1e-3,
+                alignment,
+            )
+        )
+    return tuple(steps)
+
+
+@functools.cache
+def _codec() -> Codec:
+    """The DBC the fault and expectation fields are checked against (loaded once)."""
+    return Codec()
+
+
+FAULT_FIELDS = {"kind", "message", "node", "from_ms", "to_ms", "delay_ms", "byte", "signal", "value", "skip"}
+EXPECT_FIELDS = {"fault_code", "detected_within_ms", "final_state", "vented_within_ms", "engaged"}
+
+
+def parse_faults(doc, path) -> tuple[Fault, ...]:
+    raw = doc.get("fault", [])
+    if not isinstance(raw, list) or not all(isinstance(f, dict) for f in raw):
+        fail(path, "fault", "expected [[fault]] tables")
+    codec = _codec()
+    out = []
+    for i, item in enumerate(raw):
+        where = f"fault[{i}]"
+        known(item, FAULT_FIELDS, path, where)
+        if "kind" not in item:
+            fail(path, f"{where}.kind", f"missing ({', '.join(FAULT_KINDS)})")
+        kind = take(item, "kind", str, path, where, check=one_of(FAULT_KINDS))
+        from_s = take(item, "from_ms", float, path, where, 0.0, nonneg) * 1e-3
+        to_s = take(item, "to_ms", float, path, where, float("inf"), nonneg) * 1e-3
+        if to_s <= from_s:
+            fail(path, f"{where}.to_ms", "must be after from_ms")
+        node: str | None = None
+        message: str | None = None
+        signal: str | None = None
+        value: float | None = None
+        if kind == "kill":
+            node = take(item, "node", str, path, where, None, one_of(("GBX", "TCU", "VEH")))
+            if node is None:
+                fail(path, f"{where}.node", "a kill needs the node (GBX, TCU or VEH)")
+        else:
+            message = take(item, "message", str, path, where)
+            if message is None:
+                fail(path, f"{where}.message", "missing (the message the fault acts on)")
+            try:
+                msg = codec.message(message)
+            except Exception:
+                fail(path, f"{where}.message", f"no message {message!r} in the DBC")
+            if message.startswith("SIM_") or message.endswith("_TickAck"):
+                fail(path, f"{where}.message", "the simulation clock frames cannot be faulted")
+            if kind in ("freeze_counter", "skip_counter") and not codec.is_protected(message):
+                fail(path, f"{where}.kind", f"{message} has no alive counter")
+            if kind in ("stuck", "out_of_range"):
+                signal = take(item, "signal", str, path, where)
+                names = [sg.name for sg in msg.signals if sg.name not in ("CRC", "AliveCounter")]
+                if signal not in names:
+                    fail(
+                        path,
+                        f"{where}.signal",
+                        f"{signal!r} is not a signal of {message} ({', '.join(names)})",
+                    )
+            if kind == "out_of_range":
+                value = take(item, "value", float, path, where)
+                if value is None:
+                    fail(path, f"{where}.value", "missing (the value to force)")
+                assert signal is not None  # checked just above
+                sg = msg.get_signal_by_name(signal)
+                bits = 2 ** (sg.length - 1) if sg.is_signed else 2**sg.length
+                lo = sg.offset + sg.scale * (-bits if sg.is_signed else 0)
+                hi = sg.offset + sg.scale * (bits - 1)
+                if not lo <= value <= hi:
+                    fail(
+                        path,
+                        f"{where}.value",
+                        f"{value} does not fit the signal's {sg.length} bits ([{lo:g}, {hi:g}])",
+                    )
+        byte = take(item, "byte", int, path, where, 2)
+        if kind == "corrupt" and message is not None and not 0 <= byte < codec.message(message).length:
+            fail(path, f"{where}.byte", f"must be 0…{codec.message(message).length - 1}")
+        out.append(
+            Fault(
+                kind,
+                message,
+                node,
+                from_s,
+                to_s,
+                take(item, "delay_ms", float, path, where, 0.0, nonneg) * 1e-3,
+                byte,
+                signal,
+                value,
+                take(item, "skip", int, path, where, 3, lambda v: None if 1 <= v <= 13 else "must be 1…13"),
+            )
+        )
+    return tuple(out)
+
+
+def parse_expect(doc, path) -> Expect | None:
+    raw = doc.get("expect")
+    if raw is None:
+        return None
+    if not isinstance(raw, dict):
+        fail(path, "expect", "expected an [expect] table")
+    known(raw, EXPECT_FIELDS, path, "expect")
+    codec = _codec()
+    fault_code = take(
+        raw,
+        "fault_code",
+        str,
+        path,
+        "expect",
+        None,
+        one_of(tuple(codec.choices("TCU_SyncStatus", "FaultCode").values())),
+    )
+    final_state = take(
+        raw,
+        "final_state",
+        str,
+        path,
+        "expect",
+        None,
+        one_of(tuple(codec.choices("TCU_SyncStatus", "SyncState").values())),
+    )
+    return Expect(
+        fault_code,
+        take(raw, "detected_within_ms", float, path, "expect", None, nonneg),
+        final_state,
+        take(raw, "vented_within_ms", float, path, "expect", None, nonneg),
+        take(raw, "engaged", bool, path, "expect", None),
+    )

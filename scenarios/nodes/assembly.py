@@ -1,0 +1,88 @@
+"""The three nodes of a scenario — GBX, VEH, TCU — with their parameters, calibration and faults."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+from dctsim.dbc import Codec
+from dctsim.dbc.lockstep import Node
+from dctsim.ecu import Calibration, load_calibration
+from dctsim.ecu.node import TcuNode
+from dctsim.plant import PlantParams, load_params
+from dctsim.plant.model import RPM
+from dctsim.plant.node import GearboxNode
+from dctsim.scenarios.format.scenario import Scenario
+from dctsim.scenarios.nodes.faults import wrap
+from dctsim.scenarios.nodes.requester import RequesterNode
+
+
+@dataclass(frozen=True)
+class RigNodes:
+    """The nodes of a scenario as the wirings step them (``gbx``, ``veh``, ``tcu``: wrapped in their faults,
+    if the scenario has any; iterating gives these three), and the nodes themselves underneath."""
+
+    gbx: Node
+    veh: Node
+    tcu: Node
+    gearbox: GearboxNode
+    requester: RequesterNode
+    ecu: TcuNode
+    period_s: float  # the tick: the TCU's fast task period
+
+    def __iter__(self) -> Iterator[Node]:
+        return iter((self.gbx, self.veh, self.tcu))
+
+    def by_name(self, name: str) -> Node:
+        return {"GBX": self.gbx, "VEH": self.veh, "TCU": self.tcu}[name]
+
+
+def build_nodes(
+    scenario: Scenario,
+    codec: Codec,
+    *,
+    params: PlantParams | None = None,
+    cal: Calibration | None = None,
+    trace: bool = False,
+    self_kill: bool = False,
+) -> RigNodes:
+    """The GBX, VEH and TCU nodes of a scenario (parameters and calibration loaded and validated), each with
+    the scenario's faults that live in it (``self_kill``: a kill fault SIGKILLs this process)."""
+    if params is None:
+        params = load_params(
+            scenario.params, scenario.param_set, clutch=None if scenario.params else scenario.clutch
+        )
+    if cal is None:
+        cal = load_calibration(scenario.calibration, scenario.calibration_set)
+    period = cal.fast_period_ms * 1e-3
+    first, *later = scenario.alignments()
+    assert first is not None  # the first engagement's defaults to the scenario's
+    gbx = GearboxNode(
+        params,
+        scenario.shift,
+        first,
+        codec,
+        trace=trace,
+        period_s=period,
+        expected_duration_s=scenario.max_s,
+        later_alignments=tuple(later),
+    )
+    drive = (params.output_speed * RPM, 3 if scenario.shift == "up" else 5)
+    veh = RequesterNode(
+        list(scenario.steps),
+        codec,
+        max_s=scenario.max_s,
+        settle_s=scenario.settle_s,
+        period_s=period,
+        drive=drive,
+    )
+    tcu = TcuNode(scenario.strategy, cal, codec)
+    return RigNodes(
+        wrap(gbx, scenario.faults, codec, self_kill),
+        wrap(veh, scenario.faults, codec, self_kill),
+        wrap(tcu, scenario.faults, codec, self_kill),
+        gbx,
+        veh,
+        tcu,
+        period,
+    )

@@ -1,0 +1,145 @@
+"""``dctsim replay``: play some nodes from a recorded bus log, run the others live, compare back to back.
+
+The frames of the log whose DBC sender is one of the driven nodes are put on the bus with their recorded
+timing; the other nodes (GBX, TCU, VEH) run live as processes, configured from the recording's scenario.
+
+- Lockstep: recorded times map onto simulated ticks (tick k holds the frames recorded in [k, k+1) ms after
+  the recording's origin) and each is delivered in its sender's phase, so the replay is deterministic.
+- Real time: the frames are sent from a second bus connection through python-can's ``MessageSync``
+  against absolute deadlines from the log timestamps; send-time errors are measured.
+
+The recording's origin is its ``SIM_Control`` Start frame (real-time recordings), else its first
+``SIM_Tick`` (lockstep), else its first frame. Clock frames are never replayed. Counters and CRCs go out as
+recorded. ``--compare`` matches every frame the live nodes send with the recorded frame of the same
+message in the same slot (tick, or cycle-time slot in real time) and compares signal by signal.
+
+Rooms: :mod:`.recording` (reading the log), :mod:`.selection` (what is played), :mod:`.source` (the frame
+source a run plays them from), :mod:`.compare` (back to back); the run itself is the wirings' Runner.
+"""
+
+from __future__ import annotations
+
+import statistics
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import can
+
+from dctsim.dbc import Codec
+from dctsim.dbc.lockstep import CLOCK_MESSAGES
+from dctsim.scenarios.format.scenario import Scenario
+from dctsim.scenarios.replay.compare import Comparison, compare, default_tolerances, parse_tolerances
+from dctsim.scenarios.replay.recording import Recorded, Recording, ReplayError, read_recording
+from dctsim.scenarios.replay.selection import NODES, Selection, parse_filter, requests_from_frames, select
+from dctsim.scenarios.replay.source import RecordedSource
+from dctsim.scenarios.wirings.runner import Runner, RunResult
+
+__all__ = [
+    "Comparison",
+    "Recorded",
+    "RecordedSource",
+    "Recording",
+    "ReplayError",
+    "ReplayResult",
+    "Selection",
+    "compare",
+    "parse_filter",
+    "read_recording",
+    "replay",
+    "requests_from_frames",
+    "select",
+]
+
+
+def _stats_ms(errors: list[float]) -> dict[str, float]:
+    if not errors:
+        return {}
+    ordered = sorted(errors)
+    return {
+        "frames": len(ordered),
+        "median_ms": statistics.median(ordered) * 1e3,
+        "p99_ms": ordered[min(len(ordered) - 1, int(0.99 * len(ordered)))] * 1e3,
+        "max_ms": max(abs(ordered[0]), abs(ordered[-1])) * 1e3,
+        "drift_end_ms": errors[-1] * 1e3,
+    }
+
+
+@dataclass
+class ReplayResult:
+    """A replay: the run, the comparison (if asked for), the real-time send timing (ms), what was played."""
+
+    run: RunResult
+    comparison: Comparison | None
+    send_timing: dict
+    drive: tuple[str, ...]
+    played: int
+
+    @property
+    def ok(self) -> bool:
+        return not self.run.errors and (self.comparison is None or not self.comparison.diverged)
+
+    def to_json(self) -> dict[str, Any]:
+        out: dict[str, Any] = {
+            "ok": self.ok,
+            "drive": list(self.drive),
+            "live": [n for n in NODES if n not in self.drive],
+            "played_frames": self.played,
+            "send_timing": self.send_timing,
+            "run": self.run.to_json(),
+        }
+        if self.comparison is not None:
+            out["comparison"] = self.comparison.to_json()
+        return out
+
+
+def replay(
+    recording: Recording,
+    scenario: Scenario,
+    sel: Selection,
+    *,
+    clock: str = "lockstep",
+    compare_live: bool = False,
+    tolerances: Sequence[str] = (),
+    codec: Codec | None = None,
+    **runner_kwargs: Any,
+) -> ReplayResult:
+    """Replay ``recording``: the frames ``sel`` selects played, the other nodes of ``scenario`` live, on
+    ``clock``; with ``compare_live``, every live frame compared with the recording (``tolerances``:
+    ``SIGNAL=VALUE`` items over the defaults). ``runner_kwargs`` go to the :class:`Runner` (bus, out,
+    log …)."""
+    codec = codec or Codec()
+    frames, reference, end_s = select(recording, sel, codec)
+    live_names = sorted({f.name for f in reference})
+    tol = parse_tolerances(tolerances, default_tolerances(codec, live_names)) if compare_live else {}
+    if compare_live and not reference:
+        raise ReplayError(
+            f"{recording.path}: nothing to compare: the recording has no frames from the live nodes"
+        )
+    source = RecordedSource(frames, reference, end_s, sel.drive, codec)
+    live_ids = {
+        codec.frame_id(m.name)
+        for m in codec.db.messages
+        if m.senders
+        and m.senders[0] in NODES
+        and m.senders[0] not in sel.drive
+        and m.name not in CLOCK_MESSAGES
+    }
+    live_frames: list[tuple[float, int, bytes]] = []
+
+    def observe(msg: can.Message, t: float) -> None:
+        if msg.arbitration_id in live_ids:
+            live_frames.append((t, msg.arbitration_id, bytes(msg.data)))
+
+    result = Runner(scenario, clock=clock, source=source, observer=observe, **runner_kwargs).run()
+    comparison = None
+    if compare_live:
+        comparison = compare(
+            reference,
+            live_frames,
+            codec,
+            tol,
+            lockstep=clock == "lockstep",
+            end_s=min(end_s, reference[-1].t + 1e-3) if reference else end_s,
+        )
+    return ReplayResult(result, comparison, _stats_ms(source.send_errors), sel.drive, len(frames))

@@ -1,0 +1,20 @@
+"""What runs produce: each engagement's result, the node summaries and clock figures, the checks of a fault
+scenario's expectations, the plant trace file. Imported by every wiring, replay, study and report."""
+
+from dctsim.scenarios.results.checks import Check, check
+from dctsim.scenarios.results.engagement import PHASE_KEYS, EngagementResult, engagement_results
+from dctsim.scenarios.results.run import RunResult
+from dctsim.scenarios.results.summaries import ClockFigures, NodeSummaries
+from dctsim.scenarios.results.trace import write_trace_csv
+
+__all__ = [
+    "PHASE_KEYS",
+    "Check",
+    "ClockFigures",
+    "EngagementResult",
+    "NodeSummaries",
+    "RunResult",
+    "check",
+    "engagement_results",
+    "write_trace_csv",
+]

@@ -1,0 +1,115 @@
+"""The checks a fault scenario makes of the rig's reaction: its ``[expect]`` against the node summaries."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from enum import IntEnum
+
+from dctsim.dbc import Codec
+from dctsim.ecu.states import FaultCode, SyncState
+from dctsim.scenarios.format.spec import Expect, Fault
+from dctsim.scenarios.results.summaries import NodeSummaries
+
+
+@dataclass
+class Check:
+    """One expectation of a fault scenario, checked: what was expected, whether it held, what was seen."""
+
+    what: str
+    ok: bool
+    detail: str = ""
+
+    def to_json(self) -> dict:
+        return {"check": self.what, "ok": self.ok, "detail": self.detail}
+
+
+def _label_to_name(codec: Codec, message: str, signal: str, label: str, enum: type[IntEnum]) -> str:
+    return enum(codec.choice_value(message, signal, label)).name
+
+
+def check(
+    expect: Expect | None,
+    faults: tuple[Fault, ...],
+    summaries: NodeSummaries,
+    codec: Codec,
+    clock_offsets: Mapping[str, float] | None = None,
+) -> list[Check]:
+    """The expectations of a fault scenario against the node summaries (a killed node has none).
+    Times are mapped onto one clock by ``clock_offsets`` (node → its start minus the reference node's, s)."""
+    if expect is None:
+        return []
+    offsets = clock_offsets or {}
+    start = min((f.from_s + offsets.get(f.target(codec), 0.0) for f in faults), default=0.0)
+    tcu, gbx, veh = summaries.tcu, summaries.gbx, summaries.veh
+    checks = []
+    if expect.fault_code is not None:
+        name = _label_to_name(codec, "TCU_SyncStatus", "FaultCode", expect.fault_code, FaultCode)
+        hits = [
+            e["t"] for e in (tcu or {}).get("fault_log", []) if e["fault"] == name and e["t"] >= start - 1e-9
+        ]
+        if not hits:
+            seen = sorted({e["fault"] for e in (tcu or {}).get("fault_log", [])})
+            checks.append(
+                Check(
+                    f"TCU reports {expect.fault_code}",
+                    False,
+                    f"not logged after {start * 1e3:.1f} ms (logged: {', '.join(seen) or 'none'})",
+                )
+            )
+        else:
+            took = (hits[0] - start) * 1e3
+            checks.append(
+                Check(
+                    f"TCU reports {expect.fault_code}",
+                    True,
+                    f"at {hits[0] * 1e3:.1f} ms, {took:.1f} ms after the fault",
+                )
+            )
+            if expect.detected_within_ms is not None:
+                checks.append(
+                    Check(
+                        f"detected within {expect.detected_within_ms:g} ms",
+                        took <= expect.detected_within_ms + 1e-6,
+                        f"{took:.1f} ms",
+                    )
+                )
+    if expect.final_state is not None:
+        want = _label_to_name(codec, "TCU_SyncStatus", "SyncState", expect.final_state, SyncState)
+        got = (tcu or {}).get("sync_state")
+        checks.append(Check(f"TCU ends in {expect.final_state}", got == want, f"ends in {got}"))
+    if expect.vented_within_ms is not None:
+        vents = [
+            v
+            for v in (gbx or {}).get("vents", [])
+            if v.get("vented_s") is not None and v["t"] + offsets.get("GBX", 0.0) >= start - 1e-9
+        ]  # a vent before the fault is not its answer
+        if not vents:
+            checks.append(Check(f"plant vents within {expect.vented_within_ms:g} ms", False, "did not vent"))
+        else:
+            vented_s = vents[0]["vented_s"]
+            assert vented_s is not None  # only vents that vented were kept
+            took = (vented_s + offsets.get("GBX", 0.0) - start) * 1e3
+            loss = (vents[0]["t"] + offsets.get("GBX", 0.0) - start) * 1e3
+            checks.append(
+                Check(
+                    f"plant vents within {expect.vented_within_ms:g} ms",
+                    took <= expect.vented_within_ms + 1e-6,
+                    f"command lost ({vents[0]['reason']}) after {loss:.1f} ms, both cylinders < 10 % "
+                    f"supply after {took:.1f} ms",
+                )
+            )
+    if expect.engaged is not None:
+        steps = (veh or {}).get("steps", [])
+        outcome = next((s.get("outcome") for s in steps if s["request"] == "engage"), None)
+        engaged = outcome == "engaged"
+        if veh is None and gbx is not None:  # the requester was the node killed: ask the plant
+            engaged = any(e.get("engaged") is not None for e in gbx.get("episodes", []))
+        checks.append(
+            Check(
+                "engaged" if expect.engaged else "not engaged",
+                engaged == expect.engaged,
+                f"first engagement: {outcome or ('engaged' if engaged else 'not engaged')}",
+            )
+        )
+    return checks

@@ -1,0 +1,130 @@
+"""The result of each engagement of a run, from the node summaries: durations and phase times from the Engage
+request, the TCU's verdict, the regenerated slip — the same record in batch, lockstep and real time."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, cast
+
+from dctsim.ecu.controller import RequestRecord
+from dctsim.ecu.node import TcuSummary
+from dctsim.plant.model import Episode
+from dctsim.plant.node import GearboxSummary
+from dctsim.scenarios.nodes.requester import RequesterSummary, RequestStep
+
+PHASE_KEYS = ("cone_contact", "synchronised", "unblocked", "hub_contact", "engaged")
+
+
+@dataclass
+class EngagementResult:
+    """One engagement: times in ms from its Engage request; ``sync_state`` / ``fault_code`` the TCU's verdict
+    on the request (names); ``frames`` the node frames exchanged in the run; ``trace`` / ``commands`` the
+    plant's internal trace and the commands it took, when asked for (batch, first engagement)."""
+
+    clutch: str
+    shift: str
+    alignment: float | None
+    strategy: str
+    engaged: bool
+    duration_ms: float | None
+    phases: dict[str, float | None]
+    overrides: int
+    sync_state: str
+    fault_code: str
+    ecu_engagement_time_ms: float | None
+    slip_at_hub_contact_rad_s: float | None
+    frames: int
+    trace: dict[str, Any] | None = field(default=None, repr=False)
+    commands: list[tuple[float, bool, bool, bool]] | None = field(default=None, repr=False)
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "duration_ms": self.duration_ms,
+            "engaged": self.engaged,
+            "phases": self.phases,
+            "overrides": self.overrides,
+            "strategy": self.strategy,
+            "clutch": self.clutch,
+            "shift": self.shift,
+            "alignment": self.alignment,
+            "sync_state": self.sync_state,
+            "fault_code": self.fault_code,
+            "ecu_engagement_time_ms": self.ecu_engagement_time_ms,
+            "slip_at_hub_contact_rad_s": self.slip_at_hub_contact_rad_s,
+            "frames": self.frames,
+        }
+
+
+def _ms(value: float | None) -> float | None:
+    return None if value is None else round(value * 1e3, 4)
+
+
+def _since(value: float | None, start: float) -> float | None:
+    """An event time (s) as ms after the request at ``start`` (s)."""
+    return None if value is None else _ms(value - start)
+
+
+def engagement_results(
+    gbx: GearboxSummary, tcu: TcuSummary, veh: RequesterSummary, frames: int, veh_to_plant_s: float = 0.0
+) -> list[EngagementResult]:
+    """One result per Engage request of a run, from the GBX, TCU and VEH node summaries (batch objects'
+    ``summary()`` or the JSON the node processes wrote).
+
+    The k-th Engage request of the requester is the k-th engage record of the TCU; its plant episode is
+    the first one that starts (cone contact) after the request and before the next request. Durations and
+    phase times count from the request; ``veh_to_plant_s`` maps the requester's clock onto the plant's
+    (0 in batch and lockstep, the clock start difference in real time).
+    """
+    requests: list[RequestStep] = veh.get("steps") or [{"request": "engage", "requested_s": 0.0}]
+    served = [r for r in requests if r["request"] != "none"]
+    tcu_engages = [r for r in tcu.get("requests", []) if r["request"] == "engage"]
+    episodes: list[Episode] = list(gbx.get("episodes", [gbx["events"]]))
+    results = []
+    for k, req in enumerate(r for r in served if r["request"] == "engage"):
+        start = req["requested_s"] + veh_to_plant_s
+        later = [r["requested_s"] + veh_to_plant_s for r in served if r["requested_s"] > req["requested_s"]]
+        end = min(later, default=math.inf)
+        window = [
+            e for e in episodes if e["cone_contact"] is not None and start - 1e-9 <= e["cone_contact"] < end
+        ]
+        events: dict[str, float | None] = (
+            cast(dict[str, float | None], dict(window[0]))
+            if window
+            else dict.fromkeys((*PHASE_KEYS, "interlocked", "slip_at_hub_contact_rad_s"))
+        )
+        if window and events["engaged"] is None:
+            # an override that pulled the sleeve back behind the cone ends the plant's episode; the request
+            # is served by the later episode that engaged (its phases before that stay the first attempt's)
+            done = next((e for e in window[1:] if e["engaged"] is not None), None)
+            if done is not None:
+                events["engaged"], events["interlocked"] = done["engaged"], done["interlocked"]
+        record: RequestRecord = tcu_engages[k] if k < len(tcu_engages) else {}
+        if "completed_s" not in record:  # still open when the run ended: the TCU's state then
+            record = {
+                **record,
+                "state": tcu["sync_state"],
+                "fault": tcu["fault_code"],
+                "overrides": tcu["overrides"],
+                "engagement_time_s": tcu["engagement_time_s"],
+            }
+        phases = {key: _since(events[key], start) for key in PHASE_KEYS}
+        phases["interlocked"] = _since(events["interlocked"], start)
+        results.append(
+            EngagementResult(
+                clutch=gbx["clutch"],
+                shift=gbx["shift"],
+                alignment=gbx["alignment"] if k == 0 else None,
+                strategy=tcu["strategy"],
+                engaged=events["engaged"] is not None,
+                duration_ms=_since(events["engaged"], start),
+                phases=phases,
+                overrides=record.get("overrides") or 0,
+                sync_state=record.get("state", tcu["sync_state"]),
+                fault_code=record.get("fault", tcu["fault_code"]),
+                ecu_engagement_time_ms=_ms(record.get("engagement_time_s")),
+                slip_at_hub_contact_rad_s=events["slip_at_hub_contact_rad_s"],
+                frames=frames,
+            )
+        )
+    return results

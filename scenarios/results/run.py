@@ -1,0 +1,61 @@
+"""The result of a run over a bus: what it did, per engagement and per node, and what went wrong."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from dctsim.scenarios.nodes.requester import RequestStep
+from dctsim.scenarios.results.checks import Check
+from dctsim.scenarios.results.engagement import EngagementResult
+from dctsim.scenarios.results.summaries import ClockFigures
+
+
+@dataclass
+class RunResult:
+    """What a run did: one result per Engage request, each node's clock figures, the requests with their
+    outcomes, a fault scenario's checks, where the log and files are, and the errors that ended it."""
+
+    scenario: str
+    clock: str
+    engagements: list[EngagementResult]
+    nodes: dict[str, ClockFigures]
+    log: str
+    frames_logged: int
+    out: str
+    wall_s: float
+    errors: list[str] = field(default_factory=list)
+    requests: list[RequestStep] = field(default_factory=list)
+    checks: list[Check] = field(default_factory=list)
+    killed: list[str] = field(default_factory=list)  # nodes the scenario killed
+
+    @property
+    def ok(self) -> bool:
+        """No error, and: a fault scenario's expectations all held; otherwise every request of the sequence
+        served as asked (engaged, back in neutral, done)."""
+        if self.errors:
+            return False
+        if self.checks:
+            return all(c.ok for c in self.checks)
+        return (
+            bool(self.engagements)
+            and all(e.engaged for e in self.engagements)
+            and all(r.get("outcome") in ("engaged", "neutral", "done") for r in self.requests)
+        )
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "scenario": self.scenario,
+            "clock": self.clock,
+            "ok": self.ok,
+            "engagements": [e.to_json() for e in self.engagements],
+            "requests": self.requests,
+            "checks": [c.to_json() for c in self.checks],
+            "killed": self.killed,
+            "nodes": self.nodes,
+            "log": self.log,
+            "frames_logged": self.frames_logged,
+            "out": self.out,
+            "wall_s": round(self.wall_s, 3),
+            "errors": self.errors,
+        }

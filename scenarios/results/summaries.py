@@ -1,0 +1,71 @@
+"""What the nodes of a run report: each node's summary record, and the clock figures the node runner adds.
+
+The records are TypedDicts because they are JSON: a node process writes its summary to ``NODE.json`` and
+the runner reads it back; in batch the same records come straight from the node objects. The gearbox's and
+the TCU's record types live beside the nodes that make them (``plant.node``, ``ecu.node``).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TypedDict, cast
+
+from dctsim.ecu.node import TcuSummary
+from dctsim.plant.node import GearboxSummary
+from dctsim.scenarios.nodes.requester import RequesterSummary
+
+
+class ClockFigures(TypedDict, total=False):
+    """What a node measured of its own clock (lateness in ms) and what it sent; the runner adds what of that
+    reached its log. ``error`` replaces the figures when the node's clock failed."""
+
+    clock: str
+    ticks: int
+    overruns: int
+    frames_sent: dict[str, int]
+    start_wall_s: float  # real time: wall-clock time of the node's t = 0 (s since the epoch)
+    lateness_p50_ms: float
+    lateness_p99_ms: float
+    lateness_max_ms: float
+    error: str | None
+    frames_logged: int
+    frames_missing: int
+
+
+@dataclass
+class NodeSummaries:
+    """The summaries of one run's nodes; a node that was killed, or is played from a recording, has none."""
+
+    gbx: GearboxSummary | None = None
+    tcu: TcuSummary | None = None
+    veh: RequesterSummary | None = None
+
+    def present(self) -> dict[str, dict]:
+        """The summaries there are, by node name."""
+        return {
+            name: dict(s)
+            for name, s in (("GBX", self.gbx), ("TCU", self.tcu), ("VEH", self.veh))
+            if s is not None
+        }
+
+    def clock(self, name: str) -> ClockFigures:
+        """A node's clock figures (empty if it has no summary)."""
+        summary = {"GBX": self.gbx, "TCU": self.tcu, "VEH": self.veh}[name]
+        return cast(ClockFigures, summary.get("clock", {})) if summary is not None else {}
+
+    @classmethod
+    def read(cls, folder: Path, names: tuple[str, ...]) -> NodeSummaries:
+        """The summaries the node processes wrote (``NAME.json`` in ``folder``) for those of ``names`` that
+        did."""
+        found: dict[str, dict] = {}
+        for name in names:
+            path = Path(folder) / f"{name}.json"
+            if path.exists():
+                found[name] = json.loads(path.read_text(encoding="utf-8"))
+        return cls(
+            gbx=cast(GearboxSummary, found["GBX"]) if "GBX" in found else None,
+            tcu=cast(TcuSummary, found["TCU"]) if "TCU" in found else None,
+            veh=cast(RequesterSummary, found["VEH"]) if "VEH" in found else None,
+        )

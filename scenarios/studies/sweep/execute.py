@@ -1,0 +1,203 @@
+"""Running a sweep: its rows on an executor — a local process pool or a Dask cluster's, one code path over
+``concurrent.futures`` — appended to ``OUT/rows.partial.csv`` as chunks finish (an interrupted sweep keeps
+them and the same call resumes), then the table and summary written."""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from collections.abc import Callable
+from concurrent.futures import FIRST_COMPLETED, Executor, ProcessPoolExecutor, wait
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+from urllib.parse import urlparse
+
+from dctsim.scenarios.format.files import write_atomic
+from dctsim.scenarios.studies.sweep.rows import columns, normalise, read_rows, rows_csv, run_chunk
+from dctsim.scenarios.studies.sweep.spec import Spec, SweepError
+from dctsim.scenarios.studies.sweep.stats import sensitivity, summarise
+from dctsim.scenarios.wirings.bus import is_loopback
+
+PARTIAL = "rows.partial.csv"
+
+
+def _chunks(indices: list[int], size: int) -> list[list[int]]:
+    return [indices[i : i + size] for i in range(0, len(indices), size)]
+
+
+def _loopback_scheduler(address: str, allow_remote: bool) -> None:
+    host = urlparse(address).hostname if "://" in address else address.rsplit(":", 1)[0]
+    if not host:
+        raise SweepError(f"--scheduler {address}: expected tcp://HOST:PORT")
+    if not is_loopback(host) and not allow_remote:
+        raise SweepError(
+            f"--scheduler {address}: not a loopback address; dctsim talks to other hosts only with "
+            f"--allow-remote"
+        )
+
+
+@dataclass
+class SweepResult:
+    spec: Spec
+    rows: list[dict]
+    summary: list[dict]
+    sensitivity: list[dict]
+    out: Path
+    files: list[Path] = field(default_factory=list)
+    resumed: int = 0
+    wall_s: float = 0.0
+    workers: int = 1
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "name": self.spec.name,
+            "rows": len(self.rows),
+            "resumed_rows": self.resumed,
+            "summary": self.summary,
+            "sensitivity": self.sensitivity,
+            "out": str(self.out),
+            "files": [str(p) for p in self.files],
+            "wall_s": round(self.wall_s, 3),
+            "workers": self.workers,
+            "engagements_per_s": round(len(self.rows) / self.wall_s, 2) if self.wall_s else None,
+        }
+
+
+def make_executor(
+    workers: int | None, scheduler: str | None, allow_remote: bool = False
+) -> tuple[Executor, Callable[[], None], int]:
+    """(executor, close, worker count): a local process pool, or a Dask cluster's executor."""
+    if scheduler:
+        _loopback_scheduler(scheduler, allow_remote)
+        try:
+            from dask.distributed import Client
+        except ImportError:
+            raise SweepError("--scheduler needs Dask: pip install 'dctsim[dask]'") from None
+        try:
+            client = Client(scheduler, timeout=10)
+        except (OSError, TimeoutError) as exc:
+            raise SweepError(f"--scheduler {scheduler}: cannot connect: {exc}") from None
+        n = max(1, sum(w.get("nthreads", 1) for w in client.scheduler_info()["workers"].values()))
+        executor = client.get_executor(pure=False)
+        return executor, client.close, n
+    n = workers or os.cpu_count() or 1
+    pool = ProcessPoolExecutor(max_workers=n)
+    return pool, lambda: pool.shutdown(wait=True, cancel_futures=True), n
+
+
+def run_sweep(
+    spec: Spec,
+    out: str | Path,
+    *,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    allow_remote: bool = False,
+    executor: Executor | None = None,
+    fresh: bool = False,
+    chunk: int | None = None,
+    on_start: Callable[[int], None] | None = None,
+    on_progress: Callable[[int, int, int], None] | None = None,
+) -> SweepResult:
+    """Run every row not yet in ``OUT/rows.partial.csv`` (resume), then write the table and summary.
+    Nothing is written before the executor is up (a scheduler that cannot be reached leaves no files);
+    ``on_start(workers)`` is called then, ``on_progress(done, total, done_before)`` as rows finish
+    (``done_before``: the rows resumed)."""
+    out = Path(out)
+    partial, meta = out / PARTIAL, out / "sweep.meta.json"
+    fingerprint = spec.fingerprint()
+    done: dict[int, dict] = {}
+    resume = partial.exists() and not fresh
+    if resume:
+        old = json.loads(meta.read_text()) if meta.exists() else {}
+        if old.get("fingerprint") != fingerprint:
+            raise SweepError(
+                f"{partial}: rows of a different sweep (the file changed); use --fresh to start over"
+            )
+        done = {r["index"]: r for r in read_rows(partial) if r["index"] < spec.rows}
+    todo = [i for i in range(spec.rows) if i not in done]
+    close = None
+    n_workers = 1
+    if executor is None and todo:
+        executor, close, n_workers = make_executor(workers, scheduler, allow_remote)
+    if on_start is not None:
+        on_start(n_workers)
+    start = time.perf_counter()
+    resumed = len(done)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        if not resume:
+            write_atomic(meta, json.dumps({"name": spec.name, "fingerprint": fingerprint, "rows": spec.rows}))
+            write_atomic(partial, rows_csv(spec, []))
+        if todo:
+            assert executor is not None
+            size = chunk or max(1, min(64, len(todo) // (n_workers * 8) or 1))
+            with open(partial, "a", encoding="utf-8") as sink:
+                pending = {executor.submit(run_chunk, spec, c) for c in _chunks(todo, size)}
+                while pending:
+                    finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+                    for fut in finished:
+                        rows = fut.result()
+                        sink.write(rows_csv(spec, rows, header=False))
+                        sink.flush()
+                        for r in rows:
+                            done[r["index"]] = r
+                        if on_progress is not None:
+                            on_progress(len(done), spec.rows, resumed)
+    finally:
+        if close is not None:
+            close()
+    rows = [normalise(done[i]) for i in range(spec.rows)]
+    result = SweepResult(
+        spec,
+        rows,
+        summarise(spec, rows),
+        sensitivity(spec, rows),
+        out,
+        resumed=spec.rows - len(todo),
+        wall_s=time.perf_counter() - start,
+        workers=n_workers,
+    )
+    result.files = write_outputs(result)
+    partial.unlink(missing_ok=True)
+    meta.unlink(missing_ok=True)
+    return result
+
+
+def write_outputs(result: SweepResult) -> list[Path]:
+    """``results.csv``, ``summary.json`` and (with pyarrow) ``results.parquet`` of a sweep; their paths."""
+    out, spec = result.out, result.spec
+    files = [out / "results.csv", out / "summary.json"]
+    write_atomic(files[0], rows_csv(spec, result.rows))
+    write_atomic(
+        files[1],
+        json.dumps(
+            {
+                "name": spec.name,
+                "rows": len(result.rows),
+                "summary": result.summary,
+                "sensitivity": result.sensitivity,
+            },
+            indent=2,
+        ),
+    )
+    try:
+        import pyarrow  # noqa: F401
+    except ImportError:
+        pass
+    else:
+        files.append(_write_parquet(result, out / "results.parquet"))
+    return files
+
+
+def _write_parquet(result: SweepResult, path: Path) -> Path:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    cols = columns(result.spec)
+    table = pa.table({c: [r.get(c) for r in result.rows] for c in cols})
+    tmp = path.with_suffix(".parquet.tmp")
+    pq.write_table(table, tmp)
+    os.replace(tmp, path)
+    return path

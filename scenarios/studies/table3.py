@@ -1,0 +1,158 @@
+"""The seed paper's Table 3: 36 engagements (clutch × strategy × alignment × shift), ours beside the
+paper's."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from dctsim.dbc import Codec
+from dctsim.ecu import Calibration, load_calibration
+from dctsim.plant import load_params
+from dctsim.plant.params import Value
+from dctsim.scenarios.results.engagement import EngagementResult
+from dctsim.scenarios.wirings.batch import run_engagement
+
+#: the paper's three alignment cases θ_H < δ/2, = δ/2, > δ/2, read as δ/4, δ/2, 3δ/4 (model-notes §1.9.6)
+ALIGNMENTS = (0.25, 0.5, 0.75)
+ALIGNMENT_LABELS = {0.25: "< δ/2", 0.5: "= δ/2", 0.75: "> δ/2"}
+#: paper strategy names → ours
+STRATEGY_NAMES = {
+    "open-loop": "Open loop",
+    "sleeve-override": "Closed loop",
+    "excitation-trigger": "Control tool",
+}
+CLUTCHES = ("wet", "dry")
+SHIFTS = ("up", "down")
+
+#: Table 3 of the seed paper, duration of engagement in ms: (clutch, strategy, shift) → (<δ/2, =δ/2, >δ/2)
+PAPER_MS = {
+    ("wet", "open-loop", "up"): (89.57, 83.09, 81.84),
+    ("wet", "open-loop", "down"): (56.57, 57.89, 62.62),
+    ("wet", "sleeve-override", "up"): (101.49, 83.03, 81.79),
+    ("wet", "sleeve-override", "down"): (56.52, 57.84, 73.28),
+    ("wet", "excitation-trigger", "up"): (86.05, 82.54, 83.93),
+    ("wet", "excitation-trigger", "down"): (56.58, 83.46, 76.51),
+    ("dry", "open-loop", "up"): (83.53, 86.80, 84.18),
+    ("dry", "open-loop", "down"): (57.65, 60.02, 58.72),
+    ("dry", "sleeve-override", "up"): (83.53, 86.80, 92.37),
+    ("dry", "sleeve-override", "down"): (57.65, 60.02, 67.04),
+    ("dry", "excitation-trigger", "up"): (80.58, 79.77, 79.06),
+    ("dry", "excitation-trigger", "down"): (56.01, 54.14, 54.07),
+}
+
+
+@dataclass
+class Row:
+    clutch: str
+    strategy: str
+    alignment: float
+    shift: str
+    duration_ms: float | None
+    paper_ms: float
+    result: EngagementResult
+
+    @property
+    def error_pct(self) -> float | None:
+        return None if self.duration_ms is None else 100.0 * (self.duration_ms / self.paper_ms - 1.0)
+
+
+def cases():
+    for clutch in CLUTCHES:
+        for strategy in STRATEGY_NAMES:
+            for i, alignment in enumerate(ALIGNMENTS):
+                for shift in SHIFTS:
+                    yield clutch, strategy, alignment, shift, PAPER_MS[(clutch, strategy, shift)][i]
+
+
+#: The paper's method for its closed-loop rows: the override simulated "using ideal input pressures" (§2.2).
+#: Read as eq. (9)'s lag skipped while eqs. (10)–(11) still fill the cylinders through the orifices: §4
+#: describes "a delay as the pressures are released in the second cylinder and the active cylinder is again
+#: pressurised" at the low point of the override. It changes nothing until an override fires.
+PAPER_OVERRIDE_INPUTS = "ideal-valve"
+
+
+def run_table3(
+    overrides: Mapping[str, Value] | None = None,
+    cal: Calibration | None = None,
+    trace: bool = False,
+    progress: Callable[[int, int, Row], None] | None = None,
+    override_inputs: str = PAPER_OVERRIDE_INPUTS,
+    clutch_overrides: Mapping[str, Mapping[str, Value]] | None = None,
+) -> list[Row]:
+    """The 36 engagements. Plant overrides (key → value) apply in this order, the last winning:
+    ``clutch_overrides`` (clutch → overrides of that clutch's set only), ``override_inputs``, ``overrides``
+    (both clutches)."""
+    codec = Codec()
+    cal = cal or load_calibration()
+    params = {
+        clutch: load_params(
+            clutch=clutch,
+            overrides={
+                **(clutch_overrides or {}).get(clutch, {}),
+                "hydraulics.override_inputs": override_inputs,
+                **(overrides or {}),
+            },
+            source="--set",
+        )
+        for clutch in CLUTCHES
+    }
+    rows = []
+    all_cases = list(cases())
+    for n, (clutch, strategy, alignment, shift, paper) in enumerate(all_cases, 1):
+        result = run_engagement(params[clutch], shift, alignment, strategy, cal, codec, trace=trace)
+        row = Row(clutch, strategy, alignment, shift, result.duration_ms, paper, result)
+        rows.append(row)
+        if progress:
+            progress(n, len(all_cases), row)
+    return rows
+
+
+def difference_with_open_loop(rows: list[Row]) -> dict:
+    """(clutch, strategy, alignment, shift) → (ours, paper) difference with the same case in open loop, ms."""
+    base = {(r.clutch, r.alignment, r.shift): r for r in rows if r.strategy == "open-loop"}
+    out = {}
+    for r in rows:
+        if r.strategy == "open-loop":
+            continue
+        b = base[(r.clutch, r.alignment, r.shift)]
+        ours = None if r.duration_ms is None or b.duration_ms is None else r.duration_ms - b.duration_ms
+        out[(r.clutch, r.strategy, r.alignment, r.shift)] = (ours, r.paper_ms - b.paper_ms)
+    return out
+
+
+def same_sign(ours: float | None, paper: float) -> bool:
+    """Our difference with open loop has the paper's sign (no difference has none)."""
+    return ours is not None and ours != 0.0 and (ours > 0) == (paper > 0)
+
+
+def within_tolerance(r: Row) -> bool:
+    """The row's duration is within ±5 % of the paper's (the issue's first measure)."""
+    return r.error_pct is not None and abs(r.error_pct) <= 5.0
+
+
+def match_counts(rows: list[Row]) -> tuple[int, int, int]:
+    """The issue's two measures: rows within ±5 %, and of the paper's differences with open loop > 1 ms,
+    how many ours has with the same sign, out of how many."""
+    within = sum(1 for r in rows if within_tolerance(r))
+    signed = [(ours, paper) for ours, paper in difference_with_open_loop(rows).values() if abs(paper) > 1.0]
+    return within, sum(1 for ours, paper in signed if same_sign(ours, paper)), len(signed)
+
+
+def rows_json(rows: list[Row]) -> dict[str, Any]:
+    return {
+        "rows": [
+            {
+                "clutch": r.clutch,
+                "strategy": r.strategy,
+                "alignment": r.alignment,
+                "shift": r.shift,
+                "duration_ms": r.duration_ms,
+                "paper_ms": r.paper_ms,
+                "overrides": r.result.overrides,
+                "engaged": r.result.engaged,
+            }
+            for r in rows
+        ]
+    }

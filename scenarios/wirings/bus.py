@@ -1,0 +1,97 @@
+"""Opening a bus from one ``--bus`` value: the local bus, python-can's ``virtual``, SocketCAN, hardware.
+
+Accepted forms::
+
+    ws://127.0.0.1:PORT/            the local bus (python-can-remote server, see scenarios.wirings.localbus)
+    virtual[:CHANNEL]               python-can's in-process bus (threads of one process only)
+    socketcan:vcan0                 Linux SocketCAN (vcan or a real interface)
+    INTERFACE[:CHANNEL][,key=value…]  any python-can interface, e.g. pcan:PCAN_USBBUS1,bitrate=500000
+
+Only loopback addresses are accepted for the local bus: dctsim never talks to another host.
+"""
+
+from __future__ import annotations
+
+import ipaddress
+from typing import Any
+from urllib.parse import urlparse
+
+import can
+
+from dctsim.errors import UserError
+
+LOOPBACK_NAMES = {"localhost", "127.0.0.1", "::1"}
+
+
+class BusError(UserError, ValueError):
+    """A --bus value that cannot be parsed or opened (message names the value)."""
+
+
+def is_local_bus(spec: str) -> bool:
+    return spec.startswith(("ws://", "wss://"))
+
+
+def is_loopback(host: str) -> bool:
+    """``host`` (a name or an address) is this machine's loopback: the only place dctsim talks to."""
+    if host in LOOPBACK_NAMES:
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def parse_bus(spec: str) -> dict[str, Any]:
+    """``--bus`` value → keyword arguments for :class:`can.Bus` (``interface``, ``channel``, extras)."""
+    spec = (spec or "").strip()
+    if not spec:
+        raise BusError("--bus: empty value (examples: ws://127.0.0.1:54701/, virtual:dct, socketcan:vcan0)")
+    if is_local_bus(spec):
+        url = urlparse(spec)
+        if not url.hostname or url.port is None:
+            raise BusError(
+                f"--bus {spec}: a local bus URL needs a host and a port, e.g. ws://127.0.0.1:54701/"
+            )
+        if not is_loopback(url.hostname):
+            raise BusError(f"--bus {spec}: only loopback addresses (127.0.0.1, ::1) are allowed")
+        return {"interface": "dctsim", "channel": spec}
+    head, *extras = spec.split(",")
+    interface, _, channel = head.partition(":")
+    interface = interface.strip()
+    if interface == "dctsim":
+        return parse_bus(channel)
+    if interface not in can.VALID_INTERFACES:
+        raise BusError(
+            f"--bus {spec}: unknown python-can interface {interface!r} "
+            f"(known: {', '.join(sorted(can.VALID_INTERFACES))})"
+        )
+    kwargs: dict[str, Any] = {"interface": interface}
+    if channel:
+        kwargs["channel"] = channel
+    elif interface == "virtual":
+        kwargs["channel"] = "dctsim"
+    for item in extras:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise BusError(f"--bus {spec}: option {item!r} is not key=value")
+        value = value.strip()
+        kwargs[key.strip()] = int(value) if value.isdigit() else value
+    return kwargs
+
+
+def open_bus(spec: str, **extra: Any) -> can.BusABC:
+    """Open the bus that ``spec`` names; raises :class:`BusError` with a one-line reason."""
+    kwargs = parse_bus(spec)
+    kwargs.update(extra)
+    try:
+        if kwargs["interface"] == "dctsim":
+            from dctsim.scenarios.wirings.remote import LocalBus  # the class behind the `dctsim` entry point
+
+            kwargs.pop("interface")
+            return LocalBus(**kwargs)
+        return can.Bus(**kwargs)
+    except BusError:
+        raise
+    except Exception as exc:  # python-can backends raise many types (OSError, CanError, ImportError, …)
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise BusError(f"--bus {spec}: cannot open: {first}") from None

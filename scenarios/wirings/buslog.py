@@ -1,0 +1,106 @@
+"""The run's bus log: every frame the runner sees, in any python-can format, ordered and pushed to disk.
+
+Lockstep: the frames of one phase of a tick are held and written in a fixed sender order (GBX, VEH, TCU;
+stable within a sender), stamped with the tick's simulated time, so the log is byte-identical run to run.
+Real time: frames are written as they arrive, stamped with the wall clock. Either way the log reaches the
+file at least every ``FLUSH_S`` of wall time, so a SIGKILL of the runner loses at most that much.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import can
+
+from dctsim.dbc import Codec
+from dctsim.dbc.lockstep import CLOCK_MESSAGES, NODE_ORDER
+
+FLUSH_S = 0.25  # the bus log reaches the file at least this often (SIGKILL-safe to within it)
+#: BLF: python-can compresses and writes a container once this much is buffered (its default is 128 kB,
+#: which at the rig's traffic is ≈ 1 s); 16 kB is ≈ 0.1 s, and a container boundary that does not depend
+#: on the wall clock
+BLF_CONTAINER_BYTES = 16 * 1024
+
+
+def open_writer(path: Path) -> can.io.generic.MessageWriter:
+    """A python-can writer for ``path``, its format chosen by the suffix (``.blf`` with small containers)."""
+    if path.suffix.lower() == ".blf":
+        return can.Logger(str(path), max_container_size=BLF_CONTAINER_BYTES)
+    return can.Logger(str(path))
+
+
+class BusLog:
+    """Writes the frames of a run to ``path`` and counts them (per message, node frames apart)."""
+
+    def __init__(self, path: Path, codec: Codec):
+        self.path = path
+        self.codec = codec
+        self.writer = open_writer(path)
+        self.frames_logged = 0  # every frame written, clock frames included
+        self.node_frames = 0  # the nodes' own frames (not the clock protocol's)
+        self.logged: dict[str, int] = {}  # node frames logged, per message
+        #: frames are logged once the nodes are up (the Ready handshake before is not part of the run)
+        self.started = False
+        #: called with every frame logged and its time (simulated, or s since the start in real time)
+        self.observers: list[Callable[[can.Message, float | None], None]] = []
+        self._clock_ids = {codec.frame_id(n) for n in CLOCK_MESSAGES}
+        self._buffer: list[tuple[int, int, can.Message]] = []
+        self._sender_rank: dict[int, int] = {}
+        self._flushed_at = time.monotonic()
+
+    def _rank(self, arbitration_id: int) -> int:
+        rank = self._sender_rank.get(arbitration_id)
+        if rank is None:
+            name = self.codec.name_of(arbitration_id)
+            sender = self.codec.sender(name) if name else None
+            rank = NODE_ORDER.index(sender) if sender in NODE_ORDER else len(NODE_ORDER)
+            self._sender_rank[arbitration_id] = rank
+        return rank
+
+    def record(self, msg: can.Message, sim_time: float | None) -> None:
+        """A frame the runner received (or sent); ``sim_time`` in lockstep, None in real time."""
+        if not self.started:
+            return
+        for observe in self.observers:
+            observe(msg, sim_time)
+        if sim_time is not None:
+            msg.timestamp = sim_time
+            self._buffer.append((self._rank(msg.arbitration_id), len(self._buffer), msg))
+        else:
+            self.writer.on_message_received(msg)
+            self.frames_logged += 1
+        if msg.arbitration_id not in self._clock_ids:
+            self.node_frames += 1
+            name = self.codec.name_of(msg.arbitration_id)
+            if name is not None:
+                self.logged[name] = self.logged.get(name, 0) + 1
+
+    def write_now(self, msg: can.Message) -> None:
+        """A frame of the runner's own (the lockstep tick), written at once, ahead of the phase it opens."""
+        self.writer.on_message_received(msg)
+        self.frames_logged += 1
+
+    def end_phase(self) -> None:
+        """Write the frames of one lockstep phase in a fixed sender order (stable within a sender)."""
+        self._buffer.sort(key=lambda item: (item[0], item[1]))
+        for _, _, msg in self._buffer:
+            self.writer.on_message_received(msg)
+        self.frames_logged += len(self._buffer)
+        self._buffer.clear()
+
+    def flush_if_due(self) -> None:
+        """Push what the writer holds to the file every FLUSH_S of wall time (text formats buffer ≈ 8 kB)."""
+        now = time.monotonic()
+        if now - self._flushed_at < FLUSH_S:
+            return
+        self._flushed_at = now
+        stream = getattr(self.writer, "file", None)
+        if stream is not None:
+            stream.flush()
+
+    def close(self) -> None:
+        if self._buffer:
+            self.end_phase()
+        self.writer.stop()

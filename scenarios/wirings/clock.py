@@ -1,0 +1,262 @@
+"""Running one node on a bus: the lockstep clock (SIM_Tick, the protocol of :mod:`dbc.lockstep`) and the
+real-time clock (absolute deadlines).
+
+The same node object runs in all three wirings; only this module (or the batch loop) knows about clocks.
+Real time: each node paces itself with absolute ``perf_counter`` deadlines, measures its lateness at
+every tick and counts overruns (ticks started more than one period late).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import math
+import signal
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+
+import can
+import numpy as np
+
+from dctsim.dbc.codec import Codec, DbcError
+from dctsim.dbc.lockstep import CONTROL_START, CONTROL_STOP, Node
+from dctsim.errors import RunFailure
+from dctsim.scenarios.results.summaries import ClockFigures
+
+
+class NodeError(RunFailure, RuntimeError):
+    """A node cannot go on (bus closed, clock master gone); the message says why in one line."""
+
+
+@dataclass
+class ClockStats:
+    """What a node measured of its own clock. Lateness in seconds."""
+
+    clock: str
+    ticks: int = 0
+    overruns: int = 0
+    lateness: list[float] = field(default_factory=list, repr=False)
+    #: real time: wall-clock time (time.time(), s) of the node's t = 0, to relate nodes' clocks afterwards
+    start_wall_s: float | None = None
+    #: frames the node put on the bus, per message (clock frames not counted)
+    sent: dict[str, int] = field(default_factory=dict)
+
+    def to_json(self) -> ClockFigures:
+        out: ClockFigures = {
+            "clock": self.clock,
+            "ticks": self.ticks,
+            "overruns": self.overruns,
+            "frames_sent": dict(self.sent),
+        }
+        if self.start_wall_s is not None:
+            out["start_wall_s"] = self.start_wall_s
+        if self.lateness:
+            late = np.asarray(self.lateness) * 1e3
+            out["lateness_p50_ms"] = round(float(np.percentile(late, 50)), 4)
+            out["lateness_p99_ms"] = round(float(np.percentile(late, 99)), 4)
+            out["lateness_max_ms"] = round(float(late.max()), 4)
+        return out
+
+
+def frame(codec: Codec, name: str, data: bytes, timestamp: float = 0.0) -> can.Message:
+    return can.Message(
+        arbitration_id=codec.frame_id(name), data=data, is_extended_id=False, timestamp=timestamp
+    )
+
+
+def low_timer_slack() -> None:
+    """Ask Linux for 1 ns timer slack: halves sleep lateness (README, bus notes). No-op elsewhere."""
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(OSError, AttributeError):
+            ctypes.CDLL(None).prctl(29, 1, 0, 0, 0)  # PR_SET_TIMERSLACK
+
+
+class NodeRunner:
+    """Runs ``node`` on ``bus`` with the lockstep or the real-time clock."""
+
+    def __init__(
+        self,
+        node: Node,
+        bus: can.BusABC,
+        codec: Codec,
+        *,
+        period_s: float = 1e-3,
+        idle_timeout_s: float = 60.0,
+        stop_event: threading.Event | None = None,
+    ):
+        self.node = node
+        self.bus = bus
+        self.codec = codec
+        self.period = period_s
+        self.idle_timeout = idle_timeout_s
+        self.stop = stop_event or threading.Event()
+        self.tick_id = codec.frame_id("SIM_Tick")
+        self.control_id = codec.frame_id("SIM_Control")
+        self.ack_name = f"{node.name}_TickAck"
+        self.now = 0.0  # simulated time of the latest tick seen (lockstep) / since start (real time)
+        wanted = {codec.frame_id(n) for n in node.receives} | {self.tick_id, self.control_id}
+        self.wanted = wanted
+        self.stats: ClockStats | None = None
+        bus.set_filters([{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in sorted(wanted)])
+
+    # -- helpers ----------------------------------------------------------------------------------
+    def _send(self, name: str, data: bytes) -> None:
+        try:
+            self.bus.send(frame(self.codec, name, data))
+        except can.CanError as exc:
+            raise NodeError(f"{self.node.name}: cannot send {name}: {exc}") from None
+        if name != self.ack_name and self.stats is not None:
+            self.stats.sent[name] = self.stats.sent.get(name, 0) + 1
+
+    def _ack(self, tick: int, ready: bool = False) -> None:
+        self._send(
+            self.ack_name,
+            self.codec.encode(
+                self.ack_name,
+                {"TickCounter": tick & 0xFFFFFF, "Ready": int(ready), "Done": int(self.node.done)},
+            ),
+        )
+
+    def _recv(self, timeout: float):
+        try:
+            return self.bus.recv(timeout)
+        except can.CanError as exc:
+            raise NodeError(f"{self.node.name}: bus lost: {exc}") from None
+
+    def _deliver(self, msg: can.Message, t: float) -> None:
+        if msg.arbitration_id not in self.wanted or msg.is_error_frame or msg.is_remote_frame:
+            return
+        try:
+            decoded = self.codec.decode(msg.arbitration_id, bytes(msg.data))
+        except DbcError:
+            decoded = None  # a malformed frame is the COM layer's business: it simply never arrives
+        if decoded is not None:
+            self.node.on_frame(decoded, t)
+
+    def _control(self, msg: can.Message) -> int:
+        return int(self.codec.decode_message("SIM_Control", bytes(msg.data)).signals["Command"])
+
+    def _wait(self, predicate, what: str, announce: bool) -> None:
+        """Receive (delivering frames) until ``predicate(msg)``; announce Ready every 0.2 s meanwhile."""
+        deadline = time.monotonic() + self.idle_timeout
+        next_announce = 0.0
+        while not self.stop.is_set():
+            if announce and time.monotonic() >= next_announce:
+                self._ack(0, ready=True)
+                next_announce = time.monotonic() + 0.2
+            msg = self._recv(0.05)
+            if msg is None:
+                if time.monotonic() > deadline:
+                    raise NodeError(f"{self.node.name}: no {what} within {self.idle_timeout:.0f} s")
+                continue
+            if predicate(msg):
+                return
+            if msg.arbitration_id == self.control_id and self._control(msg) == CONTROL_STOP:
+                self.stop.set()
+                return
+            if msg.arbitration_id != self.tick_id:
+                self._deliver(msg, self.now)
+
+    # -- lockstep -----------------------------------------------------------------------------------
+    def run_lockstep(self) -> ClockStats:
+        stats = self.stats = ClockStats("lockstep")
+        first = []
+
+        def is_tick(msg):
+            if msg.arbitration_id == self.tick_id:
+                first.append(msg)
+                return True
+            return False
+
+        self._wait(is_tick, "SIM_Tick", announce=True)
+        pending = first[:1]
+        last_seen = time.monotonic()
+        while not self.stop.is_set():
+            msg = pending.pop() if pending else self._recv(0.1)
+            if msg is None:
+                if time.monotonic() - last_seen > self.idle_timeout:
+                    raise NodeError(f"{self.node.name}: time master silent for {self.idle_timeout:.0f} s")
+                continue
+            last_seen = time.monotonic()
+            if msg.arbitration_id == self.tick_id:
+                sig = self.codec.decode_message("SIM_Tick", bytes(msg.data)).signals
+                self.now = sig["SimTime"] * 1e-6
+                if int(sig["Phase"]) == self.node.phase:
+                    for name, data in self.node.step(self.now):
+                        self._send(name, data)
+                    stats.ticks += 1
+                    self._ack(int(sig["TickCounter"]))
+            elif msg.arbitration_id == self.control_id:
+                if self._control(msg) == CONTROL_STOP:
+                    break
+            else:
+                self._deliver(msg, self.now)
+        return stats
+
+    # -- real time ------------------------------------------------------------------------------------
+    def run_realtime(self, wait_start: bool = False, phase_offset_s: float = 0.5e-3) -> ClockStats:
+        """Tick every period against absolute deadlines. Nodes of phase 1 (control) run ``phase_offset_s``
+        after the tick, as production schedulers offset a task from the sampling task: the inputs of the
+        same tick have arrived by then, so real time follows the lockstep order whenever the bus is faster
+        than the offset."""
+        low_timer_slack()
+        stats = self.stats = ClockStats("realtime")
+        if wait_start:
+            self._wait(
+                lambda m: m.arbitration_id == self.control_id and self._control(m) == CONTROL_START,
+                "SIM_Control Start",
+                announce=True,
+            )
+        else:
+            self._ack(0, ready=True)
+        t0 = time.perf_counter() + self.node.phase * phase_offset_s
+        stats.start_wall_s = time.time() + (t0 - time.perf_counter())
+        k = 0
+        done_sent_at = -math.inf
+        while not self.stop.is_set():
+            deadline = t0 + k * self.period
+            while True:  # receive until this tick's deadline
+                remaining = deadline - time.perf_counter()
+                msg = self._recv(remaining if remaining > 0 else 0.0)
+                if msg is None:
+                    if remaining <= 0:
+                        break
+                    continue
+                if msg.arbitration_id == self.control_id:
+                    if self._control(msg) == CONTROL_STOP:
+                        self.stop.set()
+                        break
+                    continue
+                self._deliver(msg, time.perf_counter() - t0)
+                if time.perf_counter() >= deadline:
+                    break
+            if self.stop.is_set():
+                break
+            lateness = time.perf_counter() - deadline
+            stats.lateness.append(lateness)
+            if lateness > self.period:
+                stats.overruns += 1
+            self.now = k * self.period
+            for name, data in self.node.step(self.now):
+                self._send(name, data)
+            stats.ticks += 1
+            if self.node.done and self.now - done_sent_at >= 0.01:  # tell the runner, at 100 Hz
+                self._ack(k)
+                done_sent_at = self.now
+            k += 1
+        return stats
+
+    def run(self, clock: str, wait_start: bool = False, phase_offset_s: float = 0.5e-3) -> ClockStats:
+        if clock == "lockstep":
+            return self.run_lockstep()
+        if clock == "realtime":
+            return self.run_realtime(wait_start, phase_offset_s)
+        raise ValueError(f"unknown clock {clock!r} (lockstep, realtime)")
+
+
+def stop_on_signals(stop: threading.Event) -> None:
+    """SIGINT/SIGTERM set ``stop``: the node finishes its tick, writes its summary and exits."""
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())

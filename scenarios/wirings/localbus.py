@@ -1,0 +1,72 @@
+"""The local bus: a python-can-remote server on 127.0.0.1, in a process of its own.
+
+``python -m dctsim.scenarios.wirings.localbus --port 0`` binds a free port and prints one line ``BUS ws://127.0.0.1:PORT/``
+when it is accepting clients (the runner reads that line; ``dctsim bus`` prints it for the user).
+The server's own defects (default bind 0.0.0.0, server-side cyclic tasks) are avoided here and in
+:mod:`scenarios.wirings.remote`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+
+from can_remote.server import RemoteServer
+
+from dctsim.scenarios.wirings.bus import is_loopback
+
+
+def make_server(host: str = "127.0.0.1", port: int = 0) -> RemoteServer:
+    """A server whose clients all share one python-can ``virtual`` channel private to this server."""
+    server = RemoteServer(host=host, port=port, interface="virtual", channel=f"dctsim-{id(object())}")
+    return server
+
+
+def url_of(server: RemoteServer) -> str:
+    host, port = server.server_address[:2]
+    host = f"[{host}]" if ":" in host else host
+    return f"ws://{host}:{port}/"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m dctsim.scenarios.wirings.localbus")
+    ap.add_argument("--host", default="127.0.0.1")
+    ap.add_argument("--port", type=int, default=0)
+    ap.add_argument("--allow-remote", action="store_true")
+    args = ap.parse_args(argv)
+    if not is_loopback(args.host):
+        if not args.allow_remote:
+            print(
+                f"error: local bus: --host {args.host} is not a loopback address; binding it makes the bus "
+                f"reachable from other hosts and needs --allow-remote",
+                file=sys.stderr,
+            )
+            return 2
+        print(
+            f"warning: local bus bound to {args.host}: reachable from other hosts, no authentication",
+            file=sys.stderr,
+            flush=True,
+        )
+    try:
+        server = make_server(args.host, args.port)
+    except OSError as exc:
+        print(
+            f"error: local bus: cannot bind {args.host}:{args.port}: {exc.strerror or exc}", file=sys.stderr
+        )
+        return 2
+    stop = threading.Event()
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, lambda *_: stop.set())
+    thread = threading.Thread(target=server.serve_forever, kwargs={"poll_interval": 0.1}, daemon=True)
+    thread.start()
+    print(f"BUS {url_of(server)}", flush=True)
+    stop.wait()
+    server.shutdown()
+    server.server_close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

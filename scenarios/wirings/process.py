@@ -1,0 +1,75 @@
+"""One node as a process: ``dctsim plant``, ``dctsim ecu``, ``dctsim veh`` — open the bus, run the node's
+clock until Stop (or SIGINT/SIGTERM), write its summary (JSON) and trace, report clock figures.
+"""
+
+from __future__ import annotations
+
+import gc
+import json
+import sys
+import threading
+from pathlib import Path
+
+from dctsim.dbc import Codec
+from dctsim.dbc.lockstep import Node
+from dctsim.plant.model import PlantDiverged
+from dctsim.scenarios.format.files import write_atomic
+from dctsim.scenarios.results.summaries import ClockFigures
+from dctsim.scenarios.results.trace import write_trace_csv
+from dctsim.scenarios.wirings.bus import open_bus
+from dctsim.scenarios.wirings.clock import ClockStats, NodeError, NodeRunner, stop_on_signals
+
+
+def serve(
+    node: Node,
+    codec: Codec,
+    *,
+    bus_spec: str,
+    clock: str,
+    wait_start: bool,
+    period_s: float,
+    summary_path: str | None,
+    trace_path: str | None = None,
+    idle_timeout_s: float = 60.0,
+    phase_offset_s: float = 0.5e-3,
+) -> int:
+    """Run ``node`` on the bus until stopped. Exit status 0 on a clean stop, 1 if the bus or clock failed
+    or the plant left its physical range."""
+    stop = threading.Event()
+    stop_on_signals(stop)
+    node.warm_up()
+    gc.collect()
+    gc.freeze()  # start-up objects (DBC, compiled code) out of the collector's way: shorter GC pauses
+    bus = open_bus(bus_spec)
+    rc = 0
+    error = None
+    stats: ClockStats | None = None
+    runner = NodeRunner(node, bus, codec, period_s=period_s, idle_timeout_s=idle_timeout_s, stop_event=stop)
+    try:
+        stats = runner.run(clock, wait_start, phase_offset_s)
+    except (NodeError, PlantDiverged) as exc:
+        error, rc = str(exc), 1
+    finally:
+        bus.shutdown()
+    summary = dict(node.summary())
+    figures: ClockFigures = stats.to_json() if stats else {"clock": clock, "error": error}
+    summary["clock"] = figures
+    if summary_path:
+        write_atomic(Path(summary_path), json.dumps(summary, indent=2))
+    plant = getattr(node, "plant", None)
+    if trace_path and plant is not None and plant.traced:
+        write_trace_csv(plant.trace(), Path(trace_path))
+    if error:
+        print(f"dctsim {node.name}: error: {error}", file=sys.stderr)
+    elif stats:
+        late = (
+            (
+                f", lateness p50 {figures['lateness_p50_ms']:.3f} / p99 {figures['lateness_p99_ms']:.3f} "
+                "/ max "
+                f"{figures['lateness_max_ms']:.3f} ms, {stats.overruns} overruns"
+            )
+            if stats.lateness
+            else ""
+        )
+        print(f"dctsim {node.name}: stopped after {stats.ticks} ticks ({clock}){late}", file=sys.stderr)
+    return rc

@@ -1,0 +1,379 @@
+"""``dctsim run``: the bus, GBX, TCU and VEH as separate processes, the runner as the time master (SIM) and
+the bus logger.
+
+A run is four parts, each a class of its own: the :class:`~scenarios.wirings.supervisor.Supervisor` (the
+bus server and node processes), the :class:`~scenarios.wirings.buslog.BusLog`, the
+:class:`~scenarios.wirings.timemaster.TimeMaster` (lockstep ticks or the real-time start) and the results,
+collected here from the summaries the nodes write when they stop. Both clocks end when VEH reports its
+sequence done; the runner then sends Stop, waits for every node to write its summary and exit, and stops the
+bus. A replay is a run in which some nodes are played from a recording by a :class:`FrameSource` instead of
+started as processes.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import replace
+from pathlib import Path
+from typing import Any, Protocol
+
+import can
+
+from dctsim.dbc import Codec
+from dctsim.dbc.lockstep import CONTROL_STOP, NODE_ORDER
+from dctsim.scenarios.format.dump import dump_scenario
+from dctsim.scenarios.format.files import write_atomic
+from dctsim.scenarios.format.scenario import Scenario
+from dctsim.scenarios.nodes.requester import RequesterSummary, RequestStep
+from dctsim.scenarios.results.checks import Check, check
+from dctsim.scenarios.results.engagement import EngagementResult, engagement_results
+from dctsim.scenarios.results.run import RunResult
+from dctsim.scenarios.results.summaries import ClockFigures, NodeSummaries
+from dctsim.scenarios.wirings.bus import BusError, open_bus, parse_bus
+from dctsim.scenarios.wirings.buslog import BusLog
+from dctsim.scenarios.wirings.supervisor import RunError, Supervisor
+from dctsim.scenarios.wirings.timemaster import TimeMaster
+
+__all__ = ["PREROLL_S", "FrameSource", "RunError", "RunResult", "Runner", "run"]
+
+PREROLL_S = 0.1  # real time: every node ticks steadily this long before the first request
+TRACE_MAX_S = 30.0  # longer runs keep no plant trace (50 µs rows: 30 s ≈ 80 MB in memory)
+
+
+class FrameSource(Protocol):
+    """Nodes a run plays itself from recorded frames instead of starting them (a replay)."""
+
+    #: the nodes played (not started as processes)
+    nodes: tuple[str, ...]
+    #: the run ends after this much time (s): the last recorded frame played
+    end_s: float
+
+    def as_run(self, scenario: Scenario, clock: str) -> Scenario:
+        """The scenario the live nodes get."""
+        ...
+
+    def lockstep_frames(self, tick: int, phase: int, t: float) -> Sequence[can.Message]:
+        """Lockstep: the frames to put on the bus in this tick and phase, stamped ``t``."""
+        ...
+
+    def start(self, url: str) -> None:
+        """Real time: start sending, from a bus connection of its own, now."""
+        ...
+
+    def finished(self) -> bool:
+        """Real time: every frame has been sent (or sending failed)."""
+        ...
+
+    def close(self) -> str | None:
+        """Real time: sending is over; the error that ended it, if any."""
+        ...
+
+    def requests(self) -> list[RequestStep]:
+        """The requester's steps as the played frames show them (used when VEH is played)."""
+        ...
+
+
+class Runner:
+    """One run of ``scenario`` with its nodes as processes (those of ``source`` played by the runner)."""
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        *,
+        clock: str | None = None,
+        bus: str | None = None,
+        log: str | Path | None = None,
+        out: str | Path | None = None,
+        progress: Callable[[str], None] | None = None,
+        node_timeout_s: float = 30.0,
+        extra_node_args: dict[str, list[str]] | None = None,
+        source: FrameSource | None = None,
+        observer: Callable[[can.Message, float], None] | None = None,
+    ):
+        self.scenario = scenario
+        self.source = source
+        self.observer = observer
+        played = source.nodes if source is not None else ()
+        self.clock = clock or scenario.clock
+        self.bus_spec = bus or scenario.bus
+        self.out = Path(out) if out else Path("dctsim-out") / scenario.name
+        self.log_path = Path(log) if log else self.out / "bus.log"
+        self.progress = progress or (lambda text: None)
+        self.node_timeout = node_timeout_s
+        self.extra_node_args = extra_node_args or {}
+        self.codec = Codec()
+        self.period = 1e-3
+        #: the nodes started as processes, and those the scenario kills (expected to die)
+        self.supervisor = Supervisor(
+            self.out,
+            tuple(n for n in NODE_ORDER if n not in played),
+            {f.node for f in scenario.faults if f.kind == "kill" and f.node},
+            self.progress,
+        )
+        self.bus: can.BusABC | None = None
+        self.buslog: BusLog | None = None
+        self.master: TimeMaster | None = None
+        self.scenario_file = self.out / "scenario.toml"
+        self.as_run = scenario  # what the nodes get (set by run())
+        #: set (to the signal's name) by a SIGINT/SIGTERM handler: the run stops cleanly at the next frame
+        self.interrupted: str | None = None
+
+    # -- set-up ---------------------------------------------------------------------------------------
+    def _bus_url(self) -> str:
+        if self.bus_spec == "local":
+            return self.supervisor.start_server()
+        kwargs = parse_bus(self.bus_spec)
+        if kwargs["interface"] == "virtual":
+            raise BusError(
+                f"--bus {self.bus_spec}: python-can's virtual bus is in-process only; nodes in separate "
+                f"processes need the local bus (--bus local), a ws:// URL or socketcan"
+            )
+        return self.bus_spec
+
+    def _as_run(self) -> Scenario:
+        """The scenario the nodes get. Real time: the sequence starts after a pre-roll of PREROLL_S, so every
+        node ticks steadily before the first request (durations are counted from the request anyway)."""
+        if self.source is not None:
+            return self.source.as_run(self.scenario, self.clock)
+        sc = self.scenario.with_(clock=self.clock)
+        if self.clock != "realtime":
+            return sc
+        steps = tuple(replace(step, at_s=step.at_s + PREROLL_S) for step in sc.steps)
+        faults = tuple(replace(f, from_s=f.from_s + PREROLL_S, to_s=f.to_s + PREROLL_S) for f in sc.faults)
+        return sc.with_(steps=steps, faults=faults, max_s=sc.max_s + PREROLL_S)
+
+    def _node_args(self, name: str, url: str) -> list[str]:
+        args = [
+            "--scenario",
+            str(self.scenario_file),
+            "--bus",
+            url,
+            "--clock",
+            self.clock,
+            "--summary",
+            str(self.out / f"{name}.json"),
+        ]
+        if self.clock == "realtime":
+            args.append("--wait-start")
+        if name == "GBX" and self.scenario.max_s <= TRACE_MAX_S:
+            args += ["--trace", str(self.out / "trace.csv")]
+        return args + self.extra_node_args.get(name, [])
+
+    def _observe(self, msg: can.Message, sim_time: float | None) -> None:
+        if self.observer is None:
+            return
+        if sim_time is not None:
+            self.observer(msg, sim_time)
+        else:
+            start = self.master.start_wall if self.master is not None else None
+            self.observer(msg, time.time() - start if start is not None else 0.0)
+
+    # -- the run ---------------------------------------------------------------------------------------
+    def run(self) -> RunResult:
+        start = time.perf_counter()
+        errors: list[str] = []
+        try:  # a bus that cannot be opened is the user's mistake: raise it before anything is written
+            url = self._bus_url()
+            self.bus = open_bus(url)
+        except (BusError, RunError):
+            self.supervisor.stop_server()
+            raise
+        try:
+            self.out.mkdir(parents=True, exist_ok=True)
+            self.log_path.parent.mkdir(parents=True, exist_ok=True)
+            # the nodes read the scenario as run (in-memory changes included) from the output directory
+            self.as_run = self._as_run()
+            write_atomic(self.scenario_file, dump_scenario(self.as_run))
+            self.buslog = BusLog(self.log_path, self.codec)
+            self.buslog.observers.append(self._observe)
+            self.master = TimeMaster(
+                self.bus,
+                self.codec,
+                self.buslog,
+                self.supervisor,
+                clock=self.clock,
+                period_s=self.period,
+                node_timeout_s=self.node_timeout,
+                progress=self.progress,
+            )
+            for name in self.supervisor.live:
+                self.supervisor.start_node(name, self._node_args(name, url))
+            self.progress(
+                f"bus {url}; nodes "
+                f"{', '.join(f'{n} (pid {p.pid})' for n, p in self.supervisor.procs.items())}"
+            )
+            self._forward_interrupt()
+            self.master.wait_ready(self.node_timeout + 30)
+            self.buslog.started = True
+            if self.clock == "lockstep":
+                self._run_lockstep(self.master)
+            else:
+                self._run_realtime(self.master, url)
+        except RunError as exc:
+            errors.append(str(exc))
+        finally:
+            errors += self._shutdown()
+        summaries, nodes = self._collect(errors)
+        engagements, requests, checks = self._results(summaries)
+        return RunResult(
+            self.scenario.name,
+            self.clock,
+            engagements,
+            nodes,
+            str(self.log_path),
+            self.buslog.frames_logged if self.buslog else 0,
+            str(self.out),
+            time.perf_counter() - start,
+            errors,
+            requests,
+            checks,
+            sorted(self.supervisor.killed),
+        )
+
+    def _forward_interrupt(self) -> None:
+        if self.master is not None and self.interrupted is not None:
+            self.master.interrupted = self.interrupted
+
+    def interrupt(self, signal_name: str) -> None:
+        """Stop the run cleanly at the next frame (from a SIGINT/SIGTERM handler)."""
+        self.interrupted = signal_name
+        if self.master is not None:
+            self.master.interrupted = signal_name
+
+    def _run_lockstep(self, master: TimeMaster) -> None:
+        source = self.source
+        if source is None:
+            master.run_lockstep(
+                round(self.scenario.max_s / self.period) + 2, lambda tick, t, acks_done: acks_done
+            )
+            return
+        end = source.end_s
+        master.run_lockstep(
+            math.ceil(end / self.period) + 1,
+            lambda tick, t, acks_done: t >= end - self.period - 1e-9,  # the last recorded tick
+            source.lockstep_frames,
+        )
+
+    def _run_realtime(self, master: TimeMaster, url: str) -> None:
+        master.start_realtime()
+        t0 = time.monotonic()
+        source = self.source
+        if source is None:
+            limit = self.scenario.max_s + PREROLL_S + 5.0
+            master.acks["VEH"] = (0, False, False)
+            end = time.monotonic() + self.scenario.max_s + PREROLL_S
+            master.pump(
+                lambda: (
+                    master.acks["VEH"][2] or ("VEH" in self.supervisor.killed and time.monotonic() >= end)
+                ),
+                "VEH to finish its sequence",
+                None,
+                limit,
+            )
+        else:
+            source.start(url)
+            deadline = time.monotonic() + source.end_s + 0.05
+            try:
+                master.pump(
+                    lambda: source.finished() and time.monotonic() >= deadline,
+                    "the replay to finish",
+                    None,
+                    source.end_s + 10.0,
+                )
+            finally:
+                error = source.close()
+            if error:
+                raise RunError(error)
+        self.progress(f"sequence done after {time.monotonic() - t0:.3f} s")
+
+    def _shutdown(self) -> list[str]:
+        errors: list[str] = []
+        if self.bus is not None and self.master is not None:
+            with contextlib.suppress(RunError):  # the bus may be gone already
+                self.master.send(
+                    "SIM_Control",
+                    {"Command": CONTROL_STOP},
+                    self.master.final_time_s if self.clock == "lockstep" else None,
+                )
+            # drain what the nodes still send while they stop (real time), bounded
+            end = time.monotonic() + 10
+            while time.monotonic() < end and self.supervisor.any_running():
+                try:
+                    msg = self.bus.recv(0.05)
+                except can.CanError:
+                    break
+                if msg is not None and self.clock == "realtime" and self.buslog is not None:
+                    self.buslog.record(msg, None)
+        errors += self.supervisor.wait_all()
+        if self.buslog is not None:
+            self.buslog.close()
+        if self.bus is not None:
+            self.bus.shutdown()
+        self.supervisor.stop_server()
+        return errors
+
+    def _collect(self, errors: list[str]) -> tuple[NodeSummaries, dict[str, ClockFigures]]:
+        """The summaries the nodes wrote, and each node's clock figures with its frames checked against the
+        log."""
+        sup = self.supervisor
+        names = (*sup.live, *sup.killed)
+        summaries = NodeSummaries.read(self.out, names)
+        present = summaries.present()
+        for name in names:
+            if name not in present and name in sup.procs and name not in sup.killed:
+                errors.append(f"node {name} wrote no summary")
+        nodes: dict[str, ClockFigures] = {}
+        logged = self.buslog.logged if self.buslog is not None else {}
+        for name in names:  # every frame a node sent is in the log?
+            if name not in present:
+                continue
+            fig = summaries.clock(name)
+            sent = sum(fig.get("frames_sent", {}).values())
+            mine = sum(n for msg, n in logged.items() if self.codec.sender(msg) == name)
+            fig["frames_logged"] = mine
+            fig["frames_missing"] = sent - mine
+            nodes[name] = fig
+        return summaries, nodes
+
+    def _results(
+        self, summaries: NodeSummaries
+    ) -> tuple[list[EngagementResult], list[RequestStep], list[Check]]:
+        veh: RequesterSummary
+        if summaries.veh is not None:
+            veh = summaries.veh
+        elif self.source is not None and "VEH" in self.source.nodes:
+            veh = {"steps": self.source.requests()}
+        else:
+            veh = {}
+        engagements: list[EngagementResult] = []
+        if summaries.gbx is not None and summaries.tcu is not None:
+            offset = 0.0
+            gbx_start = summaries.clock("GBX").get("start_wall_s")
+            veh_start = summaries.clock("VEH").get("start_wall_s") if summaries.veh is not None else None
+            if gbx_start is not None and veh_start is not None:  # real time: requester clock → plant clock
+                offset = veh_start - gbx_start
+            node_frames = self.buslog.node_frames if self.buslog is not None else 0
+            engagements = engagement_results(summaries.gbx, summaries.tcu, veh, node_frames, offset)
+        requests = veh.get("steps", [])
+        checks: list[Check] = []
+        if self.scenario.expect is not None:
+            # real time: node clocks related by their start times, on the TCU's (the GBX's if it was killed)
+            present = summaries.present()
+            ref = next((n for n in ("TCU", "GBX", "VEH") if n in present), None)
+            ref_start = summaries.clock(ref).get("start_wall_s") if ref is not None else None
+            offsets = {}
+            for name in present:
+                start_wall = summaries.clock(name).get("start_wall_s")
+                if start_wall is not None and ref_start is not None:
+                    offsets[name] = start_wall - ref_start
+            # the faults as the nodes ran them (real time: shifted by the pre-roll)
+            checks = check(self.scenario.expect, self.as_run.faults, summaries, self.codec, offsets)
+        return engagements, requests, checks
+
+
+def run(scenario: Scenario, **kwargs: Any) -> RunResult:
+    """Run ``scenario`` with its nodes as processes on a bus (see :class:`Runner` for the options)."""
+    return Runner(scenario, **kwargs).run()

@@ -1,0 +1,176 @@
+"""The time master (SIM): the runner's one connection to the bus, which paces the nodes and hears everything.
+
+Lockstep: for every tick it sends SIM_Tick for phase 0 (GBX, VEH), waits for their acks, then for phase 1
+(TCU); the frames of each phase go to the bus log in a fixed order. Real time: it sends SIM_Control Start
+and listens while the nodes pace themselves. Either way every frame it receives is logged, and a silent
+bus is a reason to look for dead nodes.
+"""
+
+from __future__ import annotations
+
+import functools
+import time
+from collections.abc import Callable, Sequence
+
+import can
+
+from dctsim.dbc import Codec
+from dctsim.dbc.lockstep import CONTROL_START
+from dctsim.scenarios.wirings.buslog import BusLog
+from dctsim.scenarios.wirings.clock import frame
+from dctsim.scenarios.wirings.supervisor import RunError, Supervisor
+
+
+class TimeMaster:
+    """Sends the clock frames of a run, receives and logs every frame, keeps the nodes' latest acks.
+
+    ``interrupted`` is set (to the signal's name) by a SIGINT/SIGTERM handler: the run then stops cleanly at
+    the next frame."""
+
+    def __init__(
+        self,
+        bus: can.BusABC,
+        codec: Codec,
+        log: BusLog,
+        supervisor: Supervisor,
+        *,
+        clock: str,
+        period_s: float = 1e-3,
+        node_timeout_s: float = 30.0,
+        progress=None,
+    ):
+        self.bus = bus
+        self.codec = codec
+        self.log = log
+        self.supervisor = supervisor
+        self.clock = clock
+        self.period = period_s
+        self.node_timeout = node_timeout_s
+        self.progress = progress or (lambda text: None)
+        self.acks: dict[str, tuple[int, bool, bool]] = {}  # node → (tick, ready, done) of its latest ack
+        self._ack_ids = {codec.frame_id(f"{n}_TickAck"): n for n in supervisor.live}
+        self.interrupted: str | None = None
+        self.final_time_s = 0.0  # lockstep: the simulated time of the last tick
+        self.start_wall: float | None = None  # real time: wall-clock time of SIM_Control Start
+
+    # -- frames ---------------------------------------------------------------------------------------
+    def send(self, name: str, signals: dict, sim_time: float | None) -> None:
+        """Send one clock frame; lockstep frames (``sim_time``) go to the log at once, ahead of their
+        phase."""
+        msg = frame(
+            self.codec,
+            name,
+            self.codec.encode(name, signals),
+            timestamp=sim_time if sim_time is not None else time.time(),
+        )
+        try:
+            self.bus.send(msg)
+        except can.CanError as exc:
+            raise RunError(f"cannot send {name}: {exc}") from None
+        if sim_time is not None:
+            self.log.write_now(msg)
+        else:
+            self.log.record(msg, None)
+
+    def inject(self, msgs: Sequence[can.Message], sim_time: float) -> None:
+        """Put frames of nodes the runner plays itself on the bus (a replay), logged like the nodes' own."""
+        for msg in msgs:
+            try:
+                self.bus.send(msg)
+            except can.CanError as exc:
+                name = self.codec.name_of(msg.arbitration_id) or hex(msg.arbitration_id)
+                raise RunError(f"cannot send recorded {name}: {exc}") from None
+            self.log.record(msg, sim_time)
+
+    def pump(self, until: Callable[[], bool], what: str, sim_time: float | None, timeout_s: float) -> None:
+        """Receive and log frames until ``until()``; a silent bus is checked for dead nodes every 50 ms."""
+        deadline = time.monotonic() + timeout_s
+        checked = time.monotonic()
+        while not until():
+            self.log.flush_if_due()
+            if self.interrupted is not None:
+                raise RunError(f"interrupted by {self.interrupted}; stopped cleanly")
+            try:
+                msg = self.bus.recv(0.05)
+            except can.CanError as exc:
+                raise RunError(f"bus lost: {exc}") from None
+            now = time.monotonic()
+            if msg is None or now - checked > 0.5:
+                self.supervisor.check_alive()
+                checked = now
+                if now > deadline:
+                    raise RunError(f"timed out after {timeout_s:.0f} s waiting for {what}")
+            if msg is None:
+                continue
+            node = self._ack_ids.get(msg.arbitration_id)
+            if node is not None:
+                decoded = self.codec.decode(msg.arbitration_id, bytes(msg.data))
+                assert decoded is not None
+                sig = decoded.signals
+                self.acks[node] = (int(sig["TickCounter"]), bool(sig["Ready"]), bool(sig["Done"]))
+                if sig["Ready"] and self.clock == "lockstep":
+                    continue  # a node's Ready announce (every 0.2 s until it sees the first tick) can cross
+                    # the start: part of the handshake, never logged, so lockstep logs stay deterministic
+            self.log.record(msg, sim_time)
+
+    # -- the clocks -------------------------------------------------------------------------------------
+    def wait_ready(self, timeout_s: float) -> None:
+        """Wait until every live node has announced itself (Ready)."""
+        live = self.supervisor
+        self.pump(
+            lambda: all(self.acks.get(n, (0, False, False))[1] for n in live.live),
+            "the nodes to come up (Ready)",
+            0.0 if self.clock == "lockstep" else None,
+            timeout_s,
+        )
+
+    def run_lockstep(
+        self,
+        max_ticks: int,
+        done: Callable[[int, float, bool], bool],
+        played: Callable[[int, int, float], Sequence[can.Message]] | None = None,
+    ) -> None:
+        """Tick phase by phase until ``done(tick, t, any node said Done)``; ``played(tick, phase, t)`` gives
+        the
+        frames of played nodes for that phase. Ends with ``final_time_s`` set; RunError after ``max_ticks``
+        unless the requester was killed (nobody is left to say the sequence is over: it ends at max_ms)."""
+        report_every = 100
+        for k in range(max_ticks + 1):
+            t = k * self.period
+            any_done = False
+            for phase, phase_nodes in ((0, ("GBX", "VEH")), (1, ("TCU",))):
+                nodes = tuple(n for n in phase_nodes if n in self.supervisor.live)
+                if nodes:
+                    self.send("SIM_Tick", {"SimTime": round(t * 1e6), "TickCounter": k, "Phase": phase}, t)
+                if played is not None:
+                    self.inject(played(k, phase, t), t)
+                self.pump(
+                    functools.partial(self._acked, k, nodes),
+                    f"{'/'.join(nodes)} to finish tick {k} phase {phase}",
+                    t,
+                    self.node_timeout,
+                )
+                self.log.end_phase()
+                any_done = any_done or any(self.acks[n][2] for n in nodes if n in self.supervisor.live)
+            if k % report_every == 0:
+                self.progress(f"t = {t * 1e3:6.0f} ms")
+            if done(k, t, any_done):
+                self.final_time_s = t
+                return
+        if "VEH" in self.supervisor.killed:
+            self.final_time_s = max_ticks * self.period
+            return
+        raise RunError(f"VEH did not finish within {max_ticks} ticks")
+
+    def _acked(self, tick: int, nodes: tuple[str, ...]) -> bool:
+        """Every one of ``nodes`` still live has acknowledged ``tick`` (a Ready announce is no ack)."""
+        return all(
+            self.acks.get(n, (-1,))[0] == tick and not self.acks[n][1]
+            for n in nodes
+            if n in self.supervisor.live
+        )
+
+    def start_realtime(self) -> None:
+        """Real time: SIM_Control Start (the nodes waiting for it start their clocks)."""
+        self.send("SIM_Control", {"Command": CONTROL_START}, None)
+        self.start_wall = time.time()
