@@ -1,4 +1,4 @@
-"""Bus and real-time figures for the README (issue: plant and ECU as CAN nodes in separate processes).
+"""Bus and real-time figures for docs/benchmarks.md.
 
     python benchmarks/bench_bus.py [--quick]
 
@@ -7,7 +7,7 @@ Prints:
 2. frames/s the local bus carries from one sender to one receiver without loss (paced rates, then flat out);
 3. a 10 s real-time multi-process run (plant, TCU, requester): each node's lateness p50/p99/max, overruns;
 4. the same Table 3 case in real time N times against lockstep: duration differences.
-Wall-clock figures: they vary with the machine and its load; the README records one run.
+Wall-clock figures: they vary with the machine and its load; docs/benchmarks.md records one run.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Speed of the plant and of `dctsim table3` — prints figures, asserts nothing (see README "Performance").
+"""Speed of the plant and of `dctsim table3` — prints figures, asserts nothing (docs/benchmarks.md).
 
     python benchmarks/bench_plant.py
 

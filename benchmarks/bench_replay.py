@@ -1,4 +1,4 @@
-"""Real-time replay timing for the README (issue: replay recorded shift sequences).
+"""Real-time replay timing for docs/benchmarks.md.
 
     python benchmarks/bench_replay.py [--seconds 60]
 

@@ -1,4 +1,4 @@
-"""Soak: a real-time multi-shift run with faults injected at random (seeded), for the README (issue: faults).
+"""Soak: a real-time multi-shift run with faults injected at random (seeded), for docs/benchmarks.md.
 
     python benchmarks/bench_soak.py [--minutes 5] [--seed 1]
 

@@ -1,4 +1,4 @@
-"""Sweep throughput for the README (issue: sweeps and Monte Carlo).
+"""Sweep throughput for docs/benchmarks.md.
 
     python benchmarks/bench_sweep.py [--samples 10000]
 

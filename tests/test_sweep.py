@@ -121,7 +121,7 @@ def test_full_range_alignment_curve_passes_through_the_paper_points(tmp_path):
     ys = np.array([r["duration_ms"] for r in rows])
     for alignment, paper in zip(ALIGNMENTS, PAPER_MS[("wet", "open-loop", "up")], strict=True):
         ours = float(np.interp(alignment, xs, ys))
-        assert abs(ours - paper) / paper <= 0.05, (alignment, ours, paper)  # the Table 3 issue's ±5 %
+        assert abs(ours - paper) / paper <= 0.05, (alignment, ours, paper)  # Table 3's ±5 %
     assert (tmp_path / "curve" / "duration_vs_alignment.png").stat().st_size > 10_000
 
 

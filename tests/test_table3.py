@@ -1,7 +1,7 @@
 """Table 3 of the seed paper: where dctsim stands against it, and numerical convergence.
 
-The issue's goal is all 36 within ±5 % and every paper difference > 1 ms with the same sign. That is
-not reached yet (README "Table 3"): the strict-xfail tests below say so, and turn red the day it is
+The goal is all 36 within ±5 % and every paper difference > 1 ms with the same sign. That is
+not reached yet (docs/table3.md): the strict-xfail tests below say so, and turn red the day it is
 reached so the marker gets removed. What *is* reached is asserted plainly.
 """
 
@@ -40,12 +40,12 @@ def test_qualitative_findings_of_the_paper(rows):
     assert all(54 < d < 102 for d in ol.values())  # ≈ 100 ms or less (SEED §1)
 
 
-@pytest.mark.xfail(strict=True, reason="issue 2 open: override and excitation rows miss (README 'Table 3')")
+@pytest.mark.xfail(strict=True, reason="override and excitation rows miss (docs/table3.md)")
 def test_all_36_within_5_percent(rows):
     assert all(r.error_pct is not None and abs(r.error_pct) <= 5.0 for r in rows)
 
 
-@pytest.mark.xfail(strict=True, reason="issue 2 open: override and excitation rows miss (README 'Table 3')")
+@pytest.mark.xfail(strict=True, reason="override and excitation rows miss (docs/table3.md)")
 def test_differences_with_open_loop_have_the_papers_sign(rows):
     for ours, paper in difference_with_open_loop(rows).values():
         if abs(paper) > 1.0:

@@ -124,7 +124,7 @@ def plot_table3(rows: list[Row], out_dir: Path) -> list[Path]:
     ax.set_ylim(0, 1.2 * top)  # headroom for the legend
     ax.legend(loc="upper left", ncols=2, fontsize=8)
     ax.grid(alpha=0.3, axis="y")
-    # the measure at a glance: error against the paper, the ±5 % band shaded, misses in red
+    # the first measure at a glance: error against the paper, the ±5 % band shaded, misses in red
     ax_err.axhspan(-5, 5, color="tab:green", alpha=0.12)
     ax_err.bar(
         list(xs),

@@ -128,13 +128,13 @@ def same_sign(ours: float | None, paper: float) -> bool:
 
 
 def within_tolerance(r: Row) -> bool:
-    """The row's duration is within ±5 % of the paper's (the issue's first measure)."""
+    """The row's duration is within ±5 % of the paper's (the first of the two measures)."""
     return r.error_pct is not None and abs(r.error_pct) <= 5.0
 
 
 def match_counts(rows: list[Row]) -> tuple[int, int, int]:
-    """The issue's two measures: rows within ±5 %, and of the paper's differences with open loop > 1 ms,
-    how many ours has with the same sign, out of how many."""
+    """The two measures of the comparison: rows within ±5 %, and of the paper's differences with open loop
+    > 1 ms, how many ours has with the same sign, out of how many."""
     within = sum(1 for r in rows if within_tolerance(r))
     signed = [(ours, paper) for ours, paper in difference_with_open_loop(rows).values() if abs(paper) > 1.0]
     return within, sum(1 for ours, paper in signed if same_sign(ours, paper)), len(signed)

@@ -67,7 +67,7 @@ def frame(codec: Codec, name: str, data: bytes, timestamp: float = 0.0) -> can.M
 
 
 def low_timer_slack() -> None:
-    """Ask Linux for 1 ns timer slack: halves sleep lateness (README, bus notes). No-op elsewhere."""
+    """Ask Linux for 1 ns timer slack: halves sleep lateness (the bus notes). No-op elsewhere."""
     if sys.platform.startswith("linux"):
         with contextlib.suppress(OSError, AttributeError):
             ctypes.CDLL(None).prctl(29, 1, 0, 0, 0)  # PR_SET_TIMERSLACK
