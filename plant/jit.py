@@ -43,6 +43,10 @@ def drop_stale_cache(here: Path = Path(__file__).parent) -> None:
 
 drop_stale_cache()
 jit = numba.njit(cache=True, fastmath=False, error_model="numpy")
+#: the blocks of the plant step: inlined into the step at numba's level, so that splitting the step into named
+#: functions costs nothing (called, each would copy the 70-field parameter tuple). A block takes scalars, not
+#: the state arrays: every array passed into an inlined call is reference-counted, ≈ 18 ns a call
+block = numba.njit(cache=True, fastmath=False, error_model="numpy", inline="always")
 
 
 def direct(dispatcher, *example_args):

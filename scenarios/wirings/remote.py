@@ -26,6 +26,8 @@ from can_remote.websocket import WebsocketClosed
 class LocalBus(RemoteBus):
     """python-can bus on a python-can-remote server (``channel`` = ``ws://127.0.0.1:PORT/``)."""
 
+    # python-can's backend interface: a bus implements _recv_internal (and may implement
+    # _send_periodic_internal); RemoteBus overrides recv and the periodic sends instead, so take BusABC's back
     recv = can.BusABC.recv
     _send_periodic_internal = can.BusABC._send_periodic_internal
 
