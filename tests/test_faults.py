@@ -196,3 +196,40 @@ def test_a_gearbox_process_whose_plant_diverges_exits_1_with_the_line_and_its_su
         == "dctsim GBX: error: plant diverged at t = 0.0 ms: slip nan rad/s, tool nan rad/s"
     )
     assert "plant diverged" in json.loads(summary.read_text())["clock"]["error"]
+
+
+def _cli(*args, timeout=180):
+    import subprocess
+    import sys
+
+    return subprocess.run([sys.executable, "-m", "dctsim", *args], capture_output=True, text=True, timeout=timeout)
+
+
+def test_dctsim_run_exits_0_when_every_expectation_holds_and_1_when_one_fails(tmp_path):
+    path = next(p for p in FAULTS if p.stem == "sleeve_crc_corrupt")
+    ok = _cli("run", str(path), "--out", str(tmp_path / "ok"), "--quiet")
+    assert ok.returncode == 0, ok.stderr
+    assert "PASS  detected within 1.5–4 ms: 2.0 ms" in ok.stdout and "FAIL" not in ok.stdout
+    # the same fault with an expectation it cannot meet: found too late for a 1 ms bound, and too early for
+    # a window that starts at 3 ms
+    for window, shown in (("1", "within 1 ms"), ("[3, 4]", "within 3–4 ms")):
+        strict = tmp_path / f"strict{len(window)}.toml"
+        strict.write_text(path.read_text().replace("detected_within_ms = [1.5, 4]", f"detected_within_ms = {window}"))
+        bad = _cli("run", str(strict), "--out", str(tmp_path / strict.stem), "--quiet")
+        assert bad.returncode == 1, bad.stderr
+        assert f"FAIL  detected {shown}: 2.0 ms" in bad.stdout
+
+
+def test_a_fault_file_runs_in_real_time_with_the_same_reaction(tmp_path):
+    """The one bounded real-time fault test: the same file, the same detection and reaction (the times come
+    later in real time, so only the verdicts are checked). The input timeout is widened so that a stall of
+    this loaded machine is not taken for the fault."""
+    sc = load_scenario(next(p for p in FAULTS if p.stem == "sleeve_crc_corrupt"))
+    sc = sc.with_(calibration_set={"monitoring.input_timeout_cycles": 200})
+    result = run(sc, clock="realtime", out=tmp_path)
+    assert result.clock == "realtime" and not result.errors, result.errors
+    verdicts = {c.what: c for c in result.checks}
+    for what in ("TCU reports SleeveSignalE2E", "TCU ends in SafeState", "not engaged"):
+        assert verdicts[what].ok, verdicts[what]
+    took = float(verdicts["detected within 1.5–4 ms"].detail.split()[0])
+    assert took >= 1.5  # never sooner than in lockstep

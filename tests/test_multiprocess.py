@@ -431,3 +431,63 @@ def test_sigkill_of_the_runner_leaves_a_readable_log_missing_at_most_one_second(
         "all "
         f"but the last {killed_at - sorted(seen)[min(len(frames), len(seen)) - 1]:.3f} s"
     )
+
+
+def test_frames_a_node_sent_that_the_log_lacks_are_counted_per_node(tmp_path, monkeypatch):
+    """The log's completeness check: every frame the nodes say they sent is in the log, or it is reported.
+    Here the runner's log is made to lose every other GBX_Pressures frame."""
+    from dctsim.scenarios.wirings import buslog
+
+    pressures = CODEC.frame_id("GBX_Pressures")
+    seen = []
+    record = buslog.BusLog.record
+
+    def lossy(self, msg, sim_time):
+        if self.started and msg.arbitration_id == pressures:
+            seen.append(msg)
+            if len(seen) % 2 == 0:
+                return
+        record(self, msg, sim_time)
+
+    monkeypatch.setattr(buslog.BusLog, "record", lossy)
+    result = run(load_scenario(TABLE3[0]), out=tmp_path)
+    assert result.ok, result.errors
+    lost = len(seen) // 2
+    assert lost >= 5
+    assert result.nodes["GBX"]["frames_missing"] == lost
+    assert result.nodes["TCU"]["frames_missing"] == 0 and result.nodes["VEH"]["frames_missing"] == 0
+    assert result.nodes["GBX"]["frames_logged"] == sum(result.nodes["GBX"]["frames_sent"].values()) - lost
+
+
+def _other_dbc(tmp_path):
+    """The DBC with TCU_SyncCmd moved from 0x0A0 to 0x0A4 and GBX_Pressures sent every 10 ms, not 5."""
+    text = DEFAULT_DBC.read_text()
+    assert text.count("BO_ 160 ") >= 3 and 'BA_ "GenMsgCycleTime" BO_ 288 5;' in text
+    text = text.replace("BO_ 160 ", "BO_ 164 ").replace('BA_ "GenMsgCycleTime" BO_ 288 5;',
+                                                       'BA_ "GenMsgCycleTime" BO_ 288 10;')
+    path = tmp_path / "other.dbc"
+    path.write_text(text)
+    return path
+
+
+def test_another_dbc_with_other_ids_and_cycle_times_runs_the_rig(tmp_path):
+    other = _other_dbc(tmp_path)
+    case = next(p for p in TABLE3 if p.stem == "wet_up_open_loop_a25")
+    res = subprocess.run([sys.executable, "-m", "dctsim", "--dbc", str(other), "run", str(case), "--out",
+                          str(tmp_path / "run"), "--quiet", "--json"], capture_output=True, text=True, timeout=180)
+    assert res.returncode == 0, res.stderr
+    doc = json.loads(res.stdout)
+    assert doc["engagements"][0]["duration_ms"] == pytest.approx(91.9867)  # the physics does not care
+    ids = collections.Counter(m.arbitration_id for m in can.LogReader(str(tmp_path / "run" / "bus.log")))
+    ticks = doc["nodes"]["GBX"]["ticks"]
+    assert ids[0x0A4] == ticks and 0x0A0 not in ids  # the command on its new ID, every tick
+    assert ids[0x120] == (ticks + 9) // 10  # pressures every 10 ms
+    # the same through the environment, in batch: fewer pressure frames, the same engagement
+    env = {**os.environ, "DCTSIM_DBC": str(other)}
+    sim = subprocess.run([sys.executable, "-m", "dctsim", "simulate", "--json"], capture_output=True, text=True,
+                         timeout=120, env=env)
+    base = subprocess.run([sys.executable, "-m", "dctsim", "simulate", "--json"], capture_output=True, text=True,
+                          timeout=120, env={k: v for k, v in os.environ.items() if k != "DCTSIM_DBC"})
+    a, b = json.loads(sim.stdout), json.loads(base.stdout)
+    assert a["duration_ms"] == b["duration_ms"] and a["frames"] < b["frames"]
+    assert b["frames"] - a["frames"] == (ticks + 4) // 5 - (ticks + 9) // 10

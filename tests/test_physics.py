@@ -8,7 +8,7 @@ import pytest
 from dctsim.plant import Plant, PlantDiverged, load_params
 from dctsim.plant import state as dyn
 from dctsim.plant.chamfer import blocking_torque
-from dctsim.plant.cone import cone_friction_torque
+from dctsim.plant.cone import cone_friction_torque, viscous_cone_torque
 from dctsim.plant.excitation import natural_frequency
 from dctsim.plant.hydraulics import steady_pressure
 
@@ -48,10 +48,21 @@ def test_synchronisation_time_matches_closed_form_under_constant_force(cones):
     assert ev["synchronised"] - start > 0.5 * (ev["synchronised"] - ev["cone_contact"])  # most of the phase
     slip_at_start = np.interp(start, t, tr["slip_rad_s"])
     drag = float(np.mean(tr["drag_torque_nm"][in_sync]))  # dry drag: constant during the phase
-    cone = cone_friction_torque(force, p.cone_friction, p.cone_radius, p.cone_angle, p.cone_count)
+    # eq. (1) line 2, written out here: T_C = n_c·μ_C·F_A·R_C / sin α (the cones are surfaces in parallel)
+    cone = cones * p.cone_friction * force * p.cone_radius / math.sin(p.cone_angle)
     expected = p.gear_inertia * slip_at_start / (cone - drag)  # up-shift: s > 0, the cone opposes it
     measured = ev["synchronised"] - start
     assert measured == pytest.approx(expected, rel=0.01)
+
+
+@pytest.mark.parametrize("cones", [1, 2, 3])
+def test_cone_torques_scale_with_the_number_of_cones(cones):
+    """Eq. (1) with the paper's cone (R_C 47.5 mm, α 7°, μ_C 0.12): 500 N gives 0.12·500·0.0475/sin 7° =
+    23.386 N·m per cone; the viscous line 4π·μ·R_C³·b·θ̇/h per cone (0.017 Pa·s, b 4 mm, 20 µm, 10 rad/s)."""
+    friction = cone_friction_torque(500.0, 0.12, 0.0475, math.radians(7.0), cones)
+    assert friction == pytest.approx(cones * 23.3857, rel=1e-4)
+    viscous = viscous_cone_torque(10.0, 20e-6, 0.017, 0.0475, 4e-3, cones)
+    assert viscous == pytest.approx(cones * 4 * math.pi * 0.017 * 0.0475**3 * 4e-3 * 10.0 / 20e-6, rel=1e-12)
 
 
 def test_steady_cylinder_pressure_is_the_orifice_leak_balance(dry):
@@ -61,9 +72,13 @@ def test_steady_cylinder_pressure_is_the_orifice_leak_balance(dry):
     plant.advance_to(0.045)  # sleeve held at X₀ since ~11 ms, solenoid at 99.6 % of P_IN
     assert plant.phase == "synchronising"
     ps = plant.S[dyn.PS_ACTIVE]
-    expected = steady_pressure(
+    # eqs. (10)–(11) at rest, written out: C_D·A_o·√(P_S − P) = C_D·A_L·√(P − P_EX), A_L = π·D_S·C_RS
+    orifice, leak = math.pi * dry.orifice_active**2 / 4, math.pi * dry.bore * dry.seal_clearance
+    expected = dry.exhaust_pressure + (ps - dry.exhaust_pressure) * orifice**2 / (orifice**2 + leak**2)
+    closed_form = steady_pressure(
         ps, dry.exhaust_pressure, dry.orifice_active_area, dry.bore, dry.seal_clearance
     )
+    assert closed_form == pytest.approx(expected, rel=1e-12)
     assert plant.S[dyn.P_ACTIVE] == pytest.approx(expected, rel=0.002)
     assert expected < 0.99 * ps  # the leak costs a visible pressure drop, so the check is not vacuous
 

@@ -258,3 +258,63 @@ def test_bad_replay_options_are_named(tmp_path, recordings):
             Selection(drive=("TCU",)),
             CODEC,
         )
+
+
+def test_frames_removed_from_or_added_to_a_recording_are_counted_exactly(tmp_path, recordings):
+    """A live node's frames deleted from the recording come back as extra live frames; frames fabricated in
+    the recording are reported as recorded frames the live node did not send — each counted, by message."""
+    sc, log = recordings["override"]
+    pressures = CODEC.frame_id("GBX_Pressures")
+    msgs = list(can.LogReader(str(log)))
+    recorded = [i for i, m in enumerate(msgs) if m.arbitration_id == pressures]
+    removed = set(recorded[2:7])  # five recorded GBX_Pressures frames gone
+    speeds = [m for m in msgs if m.arbitration_id == CODEC.frame_id("GBX_Speeds")]
+    fabricated = [can.Message(timestamp=m.timestamp + 0.0031, arbitration_id=m.arbitration_id, data=m.data,
+                              is_extended_id=False, channel=m.channel) for m in speeds[1:4]]  # three, off-slot
+    edited = sorted([m for i, m in enumerate(msgs) if i not in removed] + fabricated, key=lambda m: m.timestamp)
+    path = tmp_path / "edited" / "bus.log"
+    path.parent.mkdir()
+    with can.Logger(str(path)) as writer:
+        for m in edited:
+            writer.on_message_received(m)
+    (path.parent / "scenario.toml").write_text((log.parent / "scenario.toml").read_text())
+    result = replay(read_recording(path, CODEC), sc, Selection(drive=("VEH",)), compare_live=True, codec=CODEC,
+                    out=tmp_path / "out")
+    cmp = result.comparison
+    assert cmp.extra == {"GBX_Pressures": 5}
+    assert cmp.missing == {"GBX_Speeds": 3}
+    assert cmp.diverged and not result.ok
+    assert all(r.max_error == 0 for r in cmp.signals.values())  # what was compared still matches
+
+
+def test_replay_cli_start_window_and_loop_play_what_they_say(tmp_path, recordings):
+    _, log = recordings["sequence"]
+    rec = read_recording(log, CODEC)
+    veh = [f for f in rec.frames if f.sender == "VEH"]
+    windowed = _cli("replay", str(log), "--start", "0.3", "--window", "0.2", "--json", "--out", str(tmp_path / "w"))
+    assert windowed.returncode in (0, 1), windowed.stderr
+    doc = json.loads(windowed.stdout)
+    assert doc["played_frames"] == sum(1 for f in veh if 0.3 <= f.t < 0.5)
+    looped = _cli("replay", str(log), "--loop", "2", "--json", "--out", str(tmp_path / "l"))
+    assert looped.returncode in (0, 1), looped.stderr
+    doc = json.loads(looped.stdout)
+    assert doc["played_frames"] == 2 * len(veh)
+    # the requester's recorded requests, played twice: every engage of both passes is served by the live TCU
+    engages = [r for r in doc["run"]["requests"] if r["request"] == "engage"]
+    assert len(engages) == 2 * sum(1 for r in recordings["sequence"][0].steps if r.request == "engage")
+
+
+def test_replay_in_real_time_compares_at_the_best_shift_without_counters(tmp_path, recordings):
+    """The one bounded real-time replay test: it runs, it compares every live message at a shift of whole
+    frames (reported), and it leaves E2E counters and CRCs out (a live node's counters start with its clock).
+    Whether it diverges depends on the machine's timing, so that is not asserted."""
+    sc, log = recordings["override"]
+    sc = sc.with_(calibration_set={"monitoring.input_timeout_cycles": 200})  # a stall is not the test
+    result = replay(read_recording(log, CODEC), sc, Selection(drive=("GBX", "VEH")), clock="realtime",
+                    compare_live=True, codec=CODEC, out=tmp_path)
+    assert not result.run.errors, result.run.errors
+    cmp = result.comparison
+    assert set(cmp.time_shift_ms) == {"TCU_SyncCmd", "TCU_SyncStatus"}
+    assert not any(k.endswith((".CRC", ".AliveCounter")) for k in cmp.signals)
+    assert cmp.signals["TCU_SyncCmd.ActiveSolenoid"].compared > 100
+    assert result.send_timing["frames"] == result.played > 100

@@ -298,3 +298,65 @@ def test_a_row_whose_plant_diverges_is_an_error_row_not_a_crash(tmp_path, monkey
     row = run_row(_spec(tmp_path), 0)
     assert row["engaged"] is False and row["error"].startswith("plant diverged at t = 75.0 ms")
     assert row["duration_ms"] is None
+
+
+def _percentile(values, q):
+    """The q-th percentile with linear interpolation between closest ranks (numpy's default), written out."""
+    xs = sorted(values)
+    h = (len(xs) - 1) * q / 100.0
+    lo = int(h)
+    return xs[lo] + (h - lo) * (xs[min(lo + 1, len(xs) - 1)] - xs[lo])
+
+
+def test_the_summary_statistics_are_those_of_the_table(tmp_path):
+    import csv
+    import json
+
+    spec = _spec(tmp_path, SMALL.replace("samples = 6", "samples = 25"))
+    run_sweep(spec, tmp_path / "st", workers=1)
+    rows = list(csv.DictReader((tmp_path / "st" / "results.csv").open()))
+    summary = json.loads((tmp_path / "st" / "summary.json").read_text())["summary"]
+    assert {s["strategy"] for s in summary} == {"open-loop", "sleeve-override"}
+    for s in summary:
+        mine = [r for r in rows if r["strategy"] == s["strategy"]]
+        done = [float(r["duration_ms"]) for r in mine if r["engaged"] == "true" and not r["error"]]
+        assert s["rows"] == len(mine) == 25 and s["engaged"] == len(done) > 20
+        assert s["mean_ms"] == pytest.approx(sum(done) / len(done), abs=1e-4)
+        assert s["p50_ms"] == pytest.approx(_percentile(done, 50), abs=1e-4)
+        assert s["p95_ms"] == pytest.approx(_percentile(done, 95), abs=1e-4)
+        assert s["max_ms"] == pytest.approx(max(done), abs=1e-4)
+        assert s["p95_ms"] > s["p50_ms"]  # the draws spread: the two are told apart
+        valid = [r for r in mine if not r["error"]]
+        assert s["failure_rate"] == pytest.approx(sum(r["engaged"] != "true" for r in valid) / len(valid), abs=1e-6)
+
+
+def _interrupted(spec, out, kept):
+    """The folder an interrupted sweep leaves: its first ``kept`` rows and the sweep's fingerprint."""
+    import json
+
+    from dctsim.scenarios.studies.sweep.rows import rows_csv
+
+    full = run_sweep(spec, out.parent / f"{out.name}-full", workers=1)
+    out.mkdir()
+    (out / PARTIAL).write_text(rows_csv(spec, full.rows[:kept]))
+    (out / "sweep.meta.json").write_text(json.dumps({"name": spec.name, "fingerprint": spec.fingerprint(),
+                                                     "rows": spec.rows}))
+    return full
+
+
+def test_a_changed_sweep_file_is_refused_and_fresh_starts_over(tmp_path):
+    spec = _spec(tmp_path)
+    out = tmp_path / "o"
+    full = _interrupted(spec, out, kept=5)
+    changed = _spec(tmp_path, SMALL.replace("seed = 11", "seed = 99"), "changed.toml")
+    with pytest.raises(SweepError, match="rows of a different sweep .* use --fresh"):
+        run_sweep(changed, out, workers=1)
+    assert len(read_rows(out / PARTIAL)) == 5  # refused: nothing mixed in, nothing lost
+    fresh = run_sweep(changed, out, workers=1, fresh=True)
+    clean = run_sweep(changed, tmp_path / "clean", workers=1)
+    assert fresh.resumed == 0 and fresh.rows == clean.rows != full.rows
+    assert (out / "results.csv").read_text() == (tmp_path / "clean" / "results.csv").read_text()
+    again = tmp_path / "again"
+    _interrupted(spec, again, kept=5)
+    resumed = run_sweep(spec, again, workers=1)  # the same file: the five rows are kept, the rest run
+    assert resumed.resumed == 5 and resumed.rows == full.rows

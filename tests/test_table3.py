@@ -5,9 +5,16 @@ not reached yet (docs/table3.md): the strict-xfail tests below say so, and turn 
 reached so the marker gets removed. What *is* reached is asserted plainly.
 """
 
+import json
+from pathlib import Path
+
 import pytest
 
-from dctsim.scenarios.studies.table3 import difference_with_open_loop, run_table3, same_sign
+from dctsim.scenarios.studies.table3 import difference_with_open_loop, match_counts, run_table3, same_sign
+
+#: `dctsim table3 --json` as it stood when the physics last changed; update it deliberately, with the
+#: commit saying why (docs/testing.md)
+SNAPSHOT = Path(__file__).parent / "snapshots" / "table3.json"
 
 
 @pytest.fixture(scope="module")
@@ -20,11 +27,36 @@ def fine_rows():
     return run_table3(overrides={"numerics.step_us": 0.5})
 
 
-def test_open_loop_rows_within_7_percent(rows):
+def test_open_loop_rows_within_the_documented_4_2_percent(rows):
     for r in rows:
         if r.strategy == "open-loop":
             assert r.result.engaged
-            assert abs(r.error_pct) < 7.0, (r.clutch, r.shift, r.alignment, r.duration_ms, r.paper_ms)
+            assert abs(r.error_pct) <= 4.2, (r.clutch, r.shift, r.alignment, r.duration_ms, r.paper_ms)
+
+
+def test_every_row_stays_within_half_a_millisecond_of_the_snapshot(rows):
+    snapshot = {
+        (r["clutch"], r["strategy"], r["alignment"], r["shift"]): r
+        for r in json.loads(SNAPSHOT.read_text())["rows"]
+    }
+    assert len(snapshot) == len(rows) == 36
+    moved = []
+    for r in rows:
+        old = snapshot[(r.clutch, r.strategy, r.alignment, r.shift)]
+        if (
+            old["engaged"] != r.result.engaged
+            or old["overrides"] != r.result.overrides
+            or abs(old["duration_ms"] - r.duration_ms) > 0.5
+        ):
+            moved.append((r.clutch, r.strategy, r.alignment, r.shift, old["duration_ms"], r.duration_ms))
+    assert not moved, moved
+
+
+def test_the_documented_counts_are_a_floor(rows):
+    """docs/table3.md: 29 of 36 within ±5 %, 9 of the 14 paper differences > 1 ms with the paper's sign."""
+    within, same, signed = match_counts(rows)
+    assert signed == 14
+    assert within >= 29 and same >= 9, (within, same)
 
 
 def test_qualitative_findings_of_the_paper(rows):

@@ -86,6 +86,9 @@ def dump_scenario(sc: Scenario) -> str:
         lines += ["", "[expect]"]
         for key in sorted(EXPECT_FIELDS):
             value = getattr(sc.expect, key)
-            if value is not None:
+            low = getattr(sc.expect, key.replace("_within_", "_after_"), None) if "_within_" in key else None
+            if value is not None and low is not None:
+                lines.append(f"{key} = [{_toml_value(low)}, {_toml_value(value)}]")
+            elif value is not None:
                 lines.append(f"{key} = {_toml_value(value)}")
     return "\n".join(lines) + "\n"

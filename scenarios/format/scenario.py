@@ -40,9 +40,10 @@
     skip = 3                        # skip_counter: extra counter steps per frame (default 3)
     [expect]                        # checked after the run; the run's exit status says whether they held
     fault_code = "SleeveSignalTimeout"   # the TCU logs this fault (DBC choice of TCU_SyncStatus.FaultCode)
-    detected_within_ms = 10              # … at most this long after from_ms
+    detected_within_ms = 10              # … at most this long after from_ms; [4.5, 7]: no sooner and
+                                         # no later (lockstep is exact: a window catches early ones too)
     final_state = "SafeState"            # TCU state at the end (DBC choice of SyncState)
-    vented_within_ms = 40                # the plant vents (both cylinders < 10 % supply) within this long
+    vented_within_ms = 40                # the plant vents (both cylinders < 10 % supply): at most / window
     engaged = false                      # whether the first engagement completed
 
 Every field is checked on load; a mistake raises :class:`ScenarioError` naming the file and the field.

@@ -242,10 +242,30 @@ def parse_expect(doc, path) -> Expect | None:
         None,
         one_of(tuple(codec.choices("TCU_SyncStatus", "SyncState").values())),
     )
+    detected_after, detected_within = _window(raw, "detected_within_ms", path)
+    vented_after, vented_within = _window(raw, "vented_within_ms", path)
     return Expect(
         fault_code,
-        take(raw, "detected_within_ms", float, path, "expect", None, nonneg),
+        detected_within,
         final_state,
-        take(raw, "vented_within_ms", float, path, "expect", None, nonneg),
+        vented_within,
         take(raw, "engaged", bool, path, "expect", None),
+        detected_after,
+        vented_after,
     )
+
+
+def _window(raw: dict, key: str, path: Path) -> tuple[float | None, float | None]:
+    """``key = HIGH`` (at most HIGH ms) or ``key = [LOW, HIGH]`` (between them): (LOW or None, HIGH or
+    None)."""
+    value = raw.get(key)
+    if value is None:
+        return None, None
+    if isinstance(value, list):
+        if len(value) != 2 or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+            fail(path, f"expect.{key}", f"expected a number or [low, high], got {value!r}")
+        low, high = float(value[0]), float(value[1])
+        if not 0 <= low <= high:
+            fail(path, f"expect.{key}", f"[{low:g}, {high:g}]: needs 0 ≤ low ≤ high")
+        return low, high
+    return None, take(raw, key, float, path, "expect", None, nonneg)

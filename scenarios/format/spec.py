@@ -70,11 +70,15 @@ class Fault:
 @dataclass(frozen=True)
 class Expect:
     """What a fault scenario expects: the fault the TCU logs (a DBC choice of ``TCU_SyncStatus.FaultCode``)
-    and within how long of the fault (ms), its final state (a ``SyncState`` choice), the plant venting within
-    how long (ms), and whether the first engagement completed."""
+    and within how long of the fault (ms; or a window, lockstep being deterministic), its final state (a
+    ``SyncState`` choice), the plant venting within how long (ms, or a window), and whether the first
+    engagement completed."""
 
     fault_code: str | None = None
     detected_within_ms: float | None = None
     final_state: str | None = None
     vented_within_ms: float | None = None
     engaged: bool | None = None
+    #: the windows' lower ends (``detected_within_ms = [LOW, HIGH]``): an earlier reaction is a failure too
+    detected_after_ms: float | None = None
+    vented_after_ms: float | None = None

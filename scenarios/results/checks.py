@@ -24,6 +24,15 @@ class Check:
         return {"check": self.what, "ok": self.ok, "detail": self.detail}
 
 
+def _window(low: float | None, high: float) -> str:
+    return f"within {high:g} ms" if low is None else f"within {low:g}–{high:g} ms"
+
+
+def _inside(took_ms: float, low: float | None, high: float) -> bool:
+    """``took_ms`` at most ``high`` (and at least ``low``, if given), with 1 ns to spare for float times."""
+    return took_ms <= high + 1e-6 and (low is None or took_ms >= low - 1e-6)
+
+
 def _label_to_name(codec: Codec, message: str, signal: str, label: str, enum: type[IntEnum]) -> str:
     return enum(codec.choice_value(message, signal, label)).name
 
@@ -69,8 +78,8 @@ def check(
             if expect.detected_within_ms is not None:
                 checks.append(
                     Check(
-                        f"detected within {expect.detected_within_ms:g} ms",
-                        took <= expect.detected_within_ms + 1e-6,
+                        f"detected {_window(expect.detected_after_ms, expect.detected_within_ms)}",
+                        _inside(took, expect.detected_after_ms, expect.detected_within_ms),
                         f"{took:.1f} ms",
                     )
                 )
@@ -85,7 +94,13 @@ def check(
             if v.get("vented_s") is not None and v["t"] + offsets.get("GBX", 0.0) >= start - 1e-9
         ]  # a vent before the fault is not its answer
         if not vents:
-            checks.append(Check(f"plant vents within {expect.vented_within_ms:g} ms", False, "did not vent"))
+            checks.append(
+                Check(
+                    f"plant vents {_window(expect.vented_after_ms, expect.vented_within_ms)}",
+                    False,
+                    "did not vent",
+                )
+            )
         else:
             vented_s = vents[0]["vented_s"]
             assert vented_s is not None  # only vents that vented were kept
@@ -93,8 +108,8 @@ def check(
             loss = (vents[0]["t"] + offsets.get("GBX", 0.0) - start) * 1e3
             checks.append(
                 Check(
-                    f"plant vents within {expect.vented_within_ms:g} ms",
-                    took <= expect.vented_within_ms + 1e-6,
+                    f"plant vents {_window(expect.vented_after_ms, expect.vented_within_ms)}",
+                    _inside(took, expect.vented_after_ms, expect.vented_within_ms),
                     f"command lost ({vents[0]['reason']}) after {loss:.1f} ms, both cylinders < 10 % "
                     f"supply after {took:.1f} ms",
                 )
