@@ -166,8 +166,13 @@ def test_table3_override_inputs_change_only_the_rows_where_the_override_fired(ca
 
 def test_simulate_exits_1_and_says_so_when_the_sleeve_is_blocked_out(tmp_path):
     """8 bar cannot unblock the ring against the wet drag (tested in physics): no engagement, exit 1."""
-    proc = subprocess.run(DCTSIM + ["simulate", "--set", "hydraulics.supply_bar=8"], capture_output=True,
-                          text=True, cwd=tmp_path, timeout=120)
+    proc = subprocess.run(
+        [*DCTSIM, "simulate", "--set", "hydraulics.supply_bar=8"],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        timeout=120,
+    )
     assert proc.returncode == 1, proc.stderr
     assert "NOT engaged: TCU state ENGAGING, fault NONE" in proc.stdout
     assert "synchronised" in proc.stdout and not proc.stderr.strip()
@@ -179,8 +184,17 @@ def test_table3_out_writes_the_figures_and_the_tables(tmp_path, capsys):
     printed = capsys.readouterr().out
     assert f"wrote 7 files to {out}" in printed
     names = sorted(p.name for p in out.iterdir())
-    assert names == sorted(["table3.json", "table3.txt", "table3_comparison.png", "table3_dry_down.png",
-                            "table3_dry_up.png", "table3_wet_down.png", "table3_wet_up.png"])
+    assert names == sorted(
+        [
+            "table3.json",
+            "table3.txt",
+            "table3_comparison.png",
+            "table3_dry_down.png",
+            "table3_dry_up.png",
+            "table3_wet_down.png",
+            "table3_wet_up.png",
+        ]
+    )
     for png in out.glob("*.png"):
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
     assert json.loads((out / "table3.json").read_text())["rows"][0]["duration_ms"] == pytest.approx(91.9867)

@@ -141,3 +141,32 @@ def test_decoded_frames_are_cached_but_equal_to_a_fresh_decode(codec):
     again = codec.decode(codec.frame_id("GBX_SleevePosition"), bytearray(data))
     fresh = Codec().decode(codec.frame_id("GBX_SleevePosition"), data)
     assert again is first and fresh == first and first.signals["SleevePosition"] == pytest.approx(3.21)
+
+
+def test_frame_lengths_are_the_known_worst_cases():
+    """With stuffing and the 3-bit interframe space: 8 data bytes are at most 135 bits in a standard frame
+    and 160 in an extended one (Davis et al. 2007); no data, 55 and 80."""
+    assert (frame_bits(8), frame_bits(8, extended=True)) == (135, 160)
+    assert (frame_bits(0), frame_bits(0, extended=True)) == (55, 80)
+
+
+def test_the_lockstep_constants_are_the_dbcs_choices(codec):
+    from dctsim.dbc import lockstep
+
+    choices = {label: value for value, label in codec.choices("SIM_Control", "Command").items()}
+    assert (choices["Start"], choices["Stop"]) == (lockstep.CONTROL_START, lockstep.CONTROL_STOP)
+    assert set(lockstep.CLOCK_MESSAGES) == {
+        m.name for m in codec.db.messages if m.name.startswith("SIM_") or m.name.endswith("_TickAck")
+    }
+    assert {codec.sender(f"{n}_TickAck") for n in lockstep.NODE_ORDER} == set(lockstep.NODE_ORDER)
+
+
+def test_the_decode_cache_stays_bounded(codec):
+    """Sensor frames rarely repeat: decoding a long run of distinct ones must not grow memory without end."""
+    fresh = Codec(codec.path)
+    frame_id = fresh.frame_id("GBX_SleevePosition")
+    for k in range(20_000):
+        fresh.decode(
+            frame_id, fresh.encode("GBX_SleevePosition", {"SleevePosition": k * 1e-3}, counter=k % 15)
+        )
+    assert len(fresh._decoded) <= 4097

@@ -202,7 +202,9 @@ def _cli(*args, timeout=180):
     import subprocess
     import sys
 
-    return subprocess.run([sys.executable, "-m", "dctsim", *args], capture_output=True, text=True, timeout=timeout)
+    return subprocess.run(
+        [sys.executable, "-m", "dctsim", *args], capture_output=True, text=True, timeout=timeout
+    )
 
 
 def test_dctsim_run_exits_0_when_every_expectation_holds_and_1_when_one_fails(tmp_path):
@@ -214,7 +216,9 @@ def test_dctsim_run_exits_0_when_every_expectation_holds_and_1_when_one_fails(tm
     # a window that starts at 3 ms
     for window, shown in (("1", "within 1 ms"), ("[3, 4]", "within 3–4 ms")):
         strict = tmp_path / f"strict{len(window)}.toml"
-        strict.write_text(path.read_text().replace("detected_within_ms = [1.5, 4]", f"detected_within_ms = {window}"))
+        strict.write_text(
+            path.read_text().replace("detected_within_ms = [1.5, 4]", f"detected_within_ms = {window}")
+        )
         bad = _cli("run", str(strict), "--out", str(tmp_path / strict.stem), "--quiet")
         assert bad.returncode == 1, bad.stderr
         assert f"FAIL  detected {shown}: 2.0 ms" in bad.stdout
@@ -233,3 +237,29 @@ def test_a_fault_file_runs_in_real_time_with_the_same_reaction(tmp_path):
         assert verdicts[what].ok, verdicts[what]
     took = float(verdicts["detected within 1.5–4 ms"].detail.split()[0])
     assert took >= 1.5  # never sooner than in lockstep
+
+
+def test_the_gearbox_accepts_one_lost_command_frame_and_rejects_two():
+    """The gearbox's own E2E protection of TCU_SyncCmd (a smart actuator's, AUTOSAR's defaults): a counter
+    jump of 2 is accepted, of 3 is a wrong sequence; three bad frames in a row and it vents."""
+    from dctsim.dbc.e2e import OK_SOME_LOST
+
+    gbx = GearboxNode(load_params(clutch="wet"), "up", 0.25, CODEC)
+    cmd = CODEC.frame_id("TCU_SyncCmd")
+
+    def send(counter, t):
+        data = CODEC.encode(
+            "TCU_SyncCmd", {"ActiveSolenoid": 1, "IdleSolenoid": 0, "ExcitationEngage": 0}, counter=counter
+        )
+        gbx.on_frame(CODEC.decode(cmd, data), t)
+        gbx.step(t)
+
+    for k in range(4):
+        send(k, k * 1e-3)
+    send(5, 4e-3)  # 3 → 5: one frame lost
+    send(8, 5e-3)  # 5 → 8: two lost
+    counts = gbx.summary()["command_e2e"]
+    assert counts[OK_SOME_LOST] == 1 and counts[WRONG_SEQUENCE] == 1 and gbx.command_status == "OK"
+    send(8, 6e-3)
+    send(8, 7e-3)  # repeated twice more: three bad frames in a row
+    assert gbx.command_status == "E2E_ERROR" and gbx.vents and gbx.vents[-1]["reason"] == "E2E_ERROR"

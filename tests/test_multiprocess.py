@@ -463,8 +463,9 @@ def _other_dbc(tmp_path):
     """The DBC with TCU_SyncCmd moved from 0x0A0 to 0x0A4 and GBX_Pressures sent every 10 ms, not 5."""
     text = DEFAULT_DBC.read_text()
     assert text.count("BO_ 160 ") >= 3 and 'BA_ "GenMsgCycleTime" BO_ 288 5;' in text
-    text = text.replace("BO_ 160 ", "BO_ 164 ").replace('BA_ "GenMsgCycleTime" BO_ 288 5;',
-                                                       'BA_ "GenMsgCycleTime" BO_ 288 10;')
+    text = text.replace("BO_ 160 ", "BO_ 164 ").replace(
+        'BA_ "GenMsgCycleTime" BO_ 288 5;', 'BA_ "GenMsgCycleTime" BO_ 288 10;'
+    )
     path = tmp_path / "other.dbc"
     path.write_text(text)
     return path
@@ -473,8 +474,24 @@ def _other_dbc(tmp_path):
 def test_another_dbc_with_other_ids_and_cycle_times_runs_the_rig(tmp_path):
     other = _other_dbc(tmp_path)
     case = next(p for p in TABLE3 if p.stem == "wet_up_open_loop_a25")
-    res = subprocess.run([sys.executable, "-m", "dctsim", "--dbc", str(other), "run", str(case), "--out",
-                          str(tmp_path / "run"), "--quiet", "--json"], capture_output=True, text=True, timeout=180)
+    res = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "dctsim",
+            "--dbc",
+            str(other),
+            "run",
+            str(case),
+            "--out",
+            str(tmp_path / "run"),
+            "--quiet",
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=180,
+    )
     assert res.returncode == 0, res.stderr
     doc = json.loads(res.stdout)
     assert doc["engagements"][0]["duration_ms"] == pytest.approx(91.9867)  # the physics does not care
@@ -484,10 +501,20 @@ def test_another_dbc_with_other_ids_and_cycle_times_runs_the_rig(tmp_path):
     assert ids[0x120] == (ticks + 9) // 10  # pressures every 10 ms
     # the same through the environment, in batch: fewer pressure frames, the same engagement
     env = {**os.environ, "DCTSIM_DBC": str(other)}
-    sim = subprocess.run([sys.executable, "-m", "dctsim", "simulate", "--json"], capture_output=True, text=True,
-                         timeout=120, env=env)
-    base = subprocess.run([sys.executable, "-m", "dctsim", "simulate", "--json"], capture_output=True, text=True,
-                          timeout=120, env={k: v for k, v in os.environ.items() if k != "DCTSIM_DBC"})
+    sim = subprocess.run(
+        [sys.executable, "-m", "dctsim", "simulate", "--json"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=env,
+    )
+    base = subprocess.run(
+        [sys.executable, "-m", "dctsim", "simulate", "--json"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env={k: v for k, v in os.environ.items() if k != "DCTSIM_DBC"},
+    )
     a, b = json.loads(sim.stdout), json.loads(base.stdout)
     assert a["duration_ms"] == b["duration_ms"] and a["frames"] < b["frames"]
     assert b["frames"] - a["frames"] == (ticks + 4) // 5 - (ticks + 9) // 10

@@ -269,17 +269,33 @@ def test_frames_removed_from_or_added_to_a_recording_are_counted_exactly(tmp_pat
     recorded = [i for i, m in enumerate(msgs) if m.arbitration_id == pressures]
     removed = set(recorded[2:7])  # five recorded GBX_Pressures frames gone
     speeds = [m for m in msgs if m.arbitration_id == CODEC.frame_id("GBX_Speeds")]
-    fabricated = [can.Message(timestamp=m.timestamp + 0.0031, arbitration_id=m.arbitration_id, data=m.data,
-                              is_extended_id=False, channel=m.channel) for m in speeds[1:4]]  # three, off-slot
-    edited = sorted([m for i, m in enumerate(msgs) if i not in removed] + fabricated, key=lambda m: m.timestamp)
+    fabricated = [
+        can.Message(
+            timestamp=m.timestamp + 0.0031,
+            arbitration_id=m.arbitration_id,
+            data=m.data,
+            is_extended_id=False,
+            channel=m.channel,
+        )
+        for m in speeds[1:4]
+    ]  # three, off-slot
+    edited = sorted(
+        [m for i, m in enumerate(msgs) if i not in removed] + fabricated, key=lambda m: m.timestamp
+    )
     path = tmp_path / "edited" / "bus.log"
     path.parent.mkdir()
     with can.Logger(str(path)) as writer:
         for m in edited:
             writer.on_message_received(m)
     (path.parent / "scenario.toml").write_text((log.parent / "scenario.toml").read_text())
-    result = replay(read_recording(path, CODEC), sc, Selection(drive=("VEH",)), compare_live=True, codec=CODEC,
-                    out=tmp_path / "out")
+    result = replay(
+        read_recording(path, CODEC),
+        sc,
+        Selection(drive=("VEH",)),
+        compare_live=True,
+        codec=CODEC,
+        out=tmp_path / "out",
+    )
     cmp = result.comparison
     assert cmp.extra == {"GBX_Pressures": 5}
     assert cmp.missing == {"GBX_Speeds": 3}
@@ -291,7 +307,9 @@ def test_replay_cli_start_window_and_loop_play_what_they_say(tmp_path, recording
     _, log = recordings["sequence"]
     rec = read_recording(log, CODEC)
     veh = [f for f in rec.frames if f.sender == "VEH"]
-    windowed = _cli("replay", str(log), "--start", "0.3", "--window", "0.2", "--json", "--out", str(tmp_path / "w"))
+    windowed = _cli(
+        "replay", str(log), "--start", "0.3", "--window", "0.2", "--json", "--out", str(tmp_path / "w")
+    )
     assert windowed.returncode in (0, 1), windowed.stderr
     doc = json.loads(windowed.stdout)
     assert doc["played_frames"] == sum(1 for f in veh if 0.3 <= f.t < 0.5)
@@ -310,8 +328,15 @@ def test_replay_in_real_time_compares_at_the_best_shift_without_counters(tmp_pat
     Whether it diverges depends on the machine's timing, so that is not asserted."""
     sc, log = recordings["override"]
     sc = sc.with_(calibration_set={"monitoring.input_timeout_cycles": 200})  # a stall is not the test
-    result = replay(read_recording(log, CODEC), sc, Selection(drive=("GBX", "VEH")), clock="realtime",
-                    compare_live=True, codec=CODEC, out=tmp_path)
+    result = replay(
+        read_recording(log, CODEC),
+        sc,
+        Selection(drive=("GBX", "VEH")),
+        clock="realtime",
+        compare_live=True,
+        codec=CODEC,
+        out=tmp_path,
+    )
     assert not result.run.errors, result.run.errors
     cmp = result.comparison
     assert set(cmp.time_shift_ms) == {"TCU_SyncCmd", "TCU_SyncStatus"}

@@ -138,19 +138,22 @@ def test_cold_oil_is_slower_to_synchronise_and_to_reach_the_cone_than_warm_oil()
     warm, _ = run_scenario(sc.with_(param_set={}))
     assert cold.engaged and warm.engaged
     assert cold.phases["cone_contact"] > warm.phases["cone_contact"]
-    sync = {k: r.phases["synchronised"] - r.phases["cone_contact"] for k, r in (("cold", cold), ("warm", warm))}
+    sync = {
+        k: r.phases["synchronised"] - r.phases["cone_contact"] for k, r in (("cold", cold), ("warm", warm))
+    }
     assert sync["cold"] > 1.2 * sync["warm"]
     assert cold.duration_ms > warm.duration_ms + 20
 
 
 def test_a_worn_pump_and_glazed_cone_synchronise_as_much_slower_as_the_cone_torque_is_lower():
-    """Dry down-shift, supply 14 instead of 18.27 bar and μ_C 0.10 instead of 0.12: the cone torque scales with
-    μ_C times the cylinder pressure (∝ supply at rest), so with the small dry drag the synchronising phase
-    lasts about (0.12·18.27)/(0.10·14) = 1.57 times as long."""
+    """Dry down-shift, supply 14 instead of 18.27 bar and μ_C 0.10 instead of 0.12: the cone torque
+    scales with μ_C times the cylinder pressure (∝ supply at rest), so with the small dry drag the
+    synchronising phase lasts about (0.12·18.27)/(0.10·14) = 1.57 times as long."""
     sc = _realistic("worn_pump_dry_down")
     worn, _ = run_scenario(sc)
     new, _ = run_scenario(sc.with_(param_set={}))
     assert worn.engaged and new.engaged
     ratio = (worn.phases["synchronised"] - worn.phases["cone_contact"]) / (
-        new.phases["synchronised"] - new.phases["cone_contact"])
+        new.phases["synchronised"] - new.phases["cone_contact"]
+    )
     assert ratio == pytest.approx((0.12 * 18.27) / (0.10 * 14.0), rel=0.08)

@@ -327,7 +327,9 @@ def test_the_summary_statistics_are_those_of_the_table(tmp_path):
         assert s["max_ms"] == pytest.approx(max(done), abs=1e-4)
         assert s["p95_ms"] > s["p50_ms"]  # the draws spread: the two are told apart
         valid = [r for r in mine if not r["error"]]
-        assert s["failure_rate"] == pytest.approx(sum(r["engaged"] != "true" for r in valid) / len(valid), abs=1e-6)
+        assert s["failure_rate"] == pytest.approx(
+            sum(r["engaged"] != "true" for r in valid) / len(valid), abs=1e-6
+        )
 
 
 def _interrupted(spec, out, kept):
@@ -339,8 +341,9 @@ def _interrupted(spec, out, kept):
     full = run_sweep(spec, out.parent / f"{out.name}-full", workers=1)
     out.mkdir()
     (out / PARTIAL).write_text(rows_csv(spec, full.rows[:kept]))
-    (out / "sweep.meta.json").write_text(json.dumps({"name": spec.name, "fingerprint": spec.fingerprint(),
-                                                     "rows": spec.rows}))
+    (out / "sweep.meta.json").write_text(
+        json.dumps({"name": spec.name, "fingerprint": spec.fingerprint(), "rows": spec.rows})
+    )
     return full
 
 
@@ -349,7 +352,7 @@ def test_a_changed_sweep_file_is_refused_and_fresh_starts_over(tmp_path):
     out = tmp_path / "o"
     full = _interrupted(spec, out, kept=5)
     changed = _spec(tmp_path, SMALL.replace("seed = 11", "seed = 99"), "changed.toml")
-    with pytest.raises(SweepError, match="rows of a different sweep .* use --fresh"):
+    with pytest.raises(SweepError, match=r"rows of a different sweep .* use --fresh"):
         run_sweep(changed, out, workers=1)
     assert len(read_rows(out / PARTIAL)) == 5  # refused: nothing mixed in, nothing lost
     fresh = run_sweep(changed, out, workers=1, fresh=True)
