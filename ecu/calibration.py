@@ -18,12 +18,13 @@ class CalibrationError(UserError, ValueError):
     """A calibration file or value that cannot be used; the message names the file and key."""
 
 
-#: every calibration key ("section.name") → (Calibration attribute, low, high, whole number)
+#: every calibration key ("section.name") → (Calibration attribute, low, high, whole number); the table of
+#: docs/calibration.md states them for users (and the tests hold the two together)
 KEYS: dict[str, tuple[str, float, float, bool]] = {
-    "task.fast_period_ms": ("fast_period_ms", 0.1, 100, True),
+    "task.fast_period_ms": ("fast_period_ms", 1, 100, True),
     "task.slow_period_ms": ("slow_period_ms", 1, 1000, True),
-    "position.hub_zone_mm": ("hub_zone_mm", 0.1, 40, False),
-    "position.engaged_mm": ("engaged_mm", 0.1, 40, False),
+    "position.hub_zone_mm": ("hub_zone_mm", 0.1, 39.9, False),
+    "position.engaged_mm": ("engaged_mm", 0.2, 40, False),
     "position.neutral_window_mm": ("neutral_window_mm", 0.01, 10, False),
     "position.velocity_span_ms": ("velocity_span_ms", 1, 50, True),
     "override.stop_speed_mm_s": ("stop_speed_mm_s", 0.0, 1000, False),
@@ -32,7 +33,7 @@ KEYS: dict[str, tuple[str, float, float, bool]] = {
     "override.retract_margin_mm": ("retract_margin_mm", 0.0, 20, False),
     "override.max_retries": ("max_retries", 0, 15, True),
     "excitation.trigger_mm": ("excitation_trigger_mm", 0.0, 40, False),
-    "disengage.release_mm": ("disengage_release_mm", 0.0, 40, False),
+    "disengage.release_mm": ("disengage_release_mm", 0.02, 40, False),
     "disengage.kick_ms": ("disengage_kick_ms", 1, 100, True),
     "disengage.rest_speed_mm_s": ("rest_speed_mm_s", 0.0, 1000, False),
     "disengage.rest_hold_ms": ("rest_hold_ms", 1, 1000, True),

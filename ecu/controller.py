@@ -53,11 +53,9 @@ class SyncController:
         self.records: list[RequestRecord] = []
         self._disengage_time = 0.0  # s: when the current disengagement began (set before DISENGAGING)
         self._stopped_since: float | None = None  # disengaging: sleeve standing still since (s)
-        self._kick_until = -1.0
-        self._kick_active = False
+        self._kick: tuple[float, bool] | None = None  # a push towards neutral: (until s, by the active side)
         self.retries = 0  # engagement attempts repeated after a timeout, this request
         self._attempt_start = 0.0  # s: when the current engagement attempt began (set before ENGAGING)
-        self._retry_pending = False
 
     @property
     def last_request(self) -> SyncRequest:
@@ -91,23 +89,30 @@ class SyncController:
 
     def _retry_engagement(self, t: float) -> None:
         """After a timed-out attempt: back to neutral first (DISENGAGING), then engage again. The fault is
-        reported from now on (a retried engagement is a diagnosed event)."""
+        reported from now on (a retried engagement is a diagnosed event). The engage request's record stays
+        open: disengaging under it is what makes the return to neutral a retry."""
         self.retries += 1
         self.fault = FaultCode.ENGAGEMENT_TIMEOUT
-        self._retry_pending = True
         self.state = SyncState.DISENGAGING
         self._disengage_time = t
         self._stopped_since = None
-        self._kick_until = -1.0
+        self._kick = None
 
     def _start_disengagement(self, t: float) -> None:
-        self._retry_pending = False
         self.state = SyncState.DISENGAGING
         self.fault = FaultCode.NONE
         self._disengage_time = t
         self._stopped_since = None
-        self._kick_until = -1.0
+        self._kick = None
         self._open_record("disengage", t)
+
+    def _serving_engage(self) -> bool:
+        """True while the request being served (the open record) is an engagement."""
+        return (
+            bool(self.records)
+            and "completed_s" not in self.records[-1]
+            and self.records[-1]["request"] == "engage"
+        )
 
     def _open_record(self, request: str, t: float) -> None:
         if self.records and "completed_s" not in self.records[-1]:
@@ -137,17 +142,18 @@ class SyncController:
         cal = self.cal
         if x > cal.disengage_release_mm:
             return Command(idle=True)
-        if t < self._kick_until - 1e-9:
-            return Command(active=self._kick_active, idle=not self._kick_active)
+        if self._kick is not None and t < self._kick[0] - 1e-9:
+            by_active = self._kick[1]
+            return Command(active=by_active, idle=not by_active)
         v = self.velocity_mm_s
         if abs(x) >= cal.neutral_window_mm and v is not None and abs(v) < cal.rest_speed_mm_s:
             if self._stopped_since is None:
                 self._stopped_since = t
             if t - self._stopped_since >= cal.rest_hold_ms * 1e-3 - 1e-9:
                 self._stopped_since = None
-                self._kick_active = x < 0.0
-                self._kick_until = t + cal.disengage_kick_ms * 1e-3
-                return Command(active=self._kick_active, idle=not self._kick_active)
+                by_active = x < 0.0  # short of neutral on the idle side: the active cylinder pushes
+                self._kick = (t + cal.disengage_kick_ms * 1e-3, by_active)
+                return Command(active=by_active, idle=not by_active)
         else:
             self._stopped_since = None
         return Command()
@@ -184,7 +190,6 @@ class SyncController:
         if (engaging or self.state == SyncState.DISENGAGING) and input_fault is not None:
             # the sleeve input failed while actuating: both solenoids off, until a new request
             self.state, self.fault = SyncState.SAFE_STATE, input_fault
-            self._retry_pending = False
         elif (
             engaging and t - self._attempt_start > cal.engagement_timeout_ms * 1e-3 + 1e-9
         ):  # 1e-9: float time
@@ -222,8 +227,7 @@ class SyncController:
             and abs(self.velocity_mm_s) < cal.rest_speed_mm_s
         ):
             state = SyncState.IDLE  # in neutral and at rest: the detent holds it
-            if self._retry_pending:  # back in neutral after a timed-out attempt: the next attempt
-                self._retry_pending = False
+            if self._serving_engage():  # back in neutral after a timed-out attempt: the next attempt
                 state = SyncState.ENGAGING
                 self._attempt_start = t
                 self.strategy.reset()

@@ -150,7 +150,7 @@ def test_frame_lengths_are_the_known_worst_cases():
     assert (frame_bits(0), frame_bits(0, extended=True)) == (55, 80)
 
 
-def test_the_lockstep_constants_are_the_dbcs_choices(codec):
+def test_the_clock_constants_are_the_dbcs_choices(codec):
     from dctsim.dbc import lockstep
 
     choices = {label: value for value, label in codec.choices("SIM_Control", "Command").items()}
@@ -170,3 +170,49 @@ def test_the_decode_cache_stays_bounded(codec):
             frame_id, fresh.encode("GBX_SleevePosition", {"SleevePosition": k * 1e-3}, counter=k % 15)
         )
     assert len(fresh._decoded) <= 4097
+
+
+def test_the_tick_phases_are_the_dbcs_choices(codec):
+    from dctsim.dbc import lockstep
+
+    phases = {label: value for value, label in codec.choices("SIM_Tick", "Phase").items()}
+    assert (phases["Inputs"], phases["Control"]) == (lockstep.PHASE_INPUTS, lockstep.PHASE_CONTROL)
+
+
+def test_an_explicit_dbc_wins_over_the_environment(tmp_path, monkeypatch, codec):
+    other = tmp_path / "other.dbc"
+    other.write_text(codec.path.read_text().replace("BO_ 160 ", "BO_ 164 ").replace("BO_ 160 ", "BO_ 164 "))
+    monkeypatch.setenv("DCTSIM_DBC", str(other))
+    assert Codec().path == other and Codec().frame_id("TCU_SyncCmd") == 0xA4
+    assert Codec(codec.path).path == codec.path and Codec(codec.path).frame_id("TCU_SyncCmd") == 0xA0
+
+
+def test_a_dbc_lacking_contract_messages_names_the_first_and_counts_the_rest(tmp_path, codec):
+    text = codec.path.read_text()
+    for name in ("GBX_Speeds", "GBX_Pressures"):
+        text = text.replace(f" {name}:", f" {name}Renamed:")
+    path = tmp_path / "lacking.dbc"
+    path.write_text(text)
+    with pytest.raises(DbcError, match=r"lacks message GBX_\w+ \(and 1 more\)$"):
+        Codec(path)
+
+
+def test_a_parser_message_of_several_lines_is_cut_to_its_first(tmp_path, monkeypatch, codec):
+    def fails(*_args, **_kwargs):
+        raise ValueError("Invalid syntax at line 3\n  BO_ >>!<< here\n(context)")
+
+    monkeypatch.setattr(cantools.database, "load_file", fails)
+    with pytest.raises(DbcError) as info:
+        Codec(codec.path)
+    assert str(info.value).endswith("not a usable DBC: Invalid syntax at line 3")
+
+
+def test_the_bus_load_assumes_500_kbit_s_when_the_dbc_names_no_baudrate(tmp_path, codec):
+    from dctsim.dbc.codec import bus_load
+
+    text = "\n".join(ln for ln in codec.path.read_text().splitlines() if '"Baudrate"' not in ln)
+    path = tmp_path / "no_baudrate.dbc"
+    path.write_text(text + "\n")
+    db = cantools.database.load_file(str(path))
+    assert bus_load(db)["bitrate"] == 500_000
+    assert bus_load(db, 250_000)["total"] == pytest.approx(2 * bus_load(db)["total"])

@@ -76,11 +76,15 @@ def test_the_gearbox_vents_when_the_command_stops_and_takes_it_again_when_it_ret
         send(k, k * 1e-3)
         gbx.step(k * 1e-3 + 1e-3)
     assert gbx.command_status == "OK" and gbx.plant.sensors().cylinder1_bar > 5
+    low = []  # ticks at which both cylinders read below 10 % of the supply (18.27 bar)
     for k in range(20, 80):  # nothing more from the TCU
         gbx.step(k * 1e-3 + 1e-3)
+        sensors = gbx.plant.sensors()
+        if max(sensors.cylinder1_bar, sensors.cylinder2_bar) < 0.1 * 18.27:
+            low.append(k * 1e-3 + 1e-3)
     vent = gbx.vents[0]
     assert vent["reason"] == "TIMEOUT" and vent["t"] == pytest.approx(0.025)  # last frame at 19 ms + 5 cycles
-    assert vent["vented_s"] - vent["t"] < 0.030  # both cylinders below 10 % of supply within 30 ms
+    assert vent["vented_s"] == pytest.approx(low[0]) and vent["vented_s"] - vent["t"] < 0.030
     status = [f for f in gbx.step(0.080) if f[0] == "GBX_Status"]
     assert CODEC.decode(CODEC.frame_id("GBX_Status"), status[0][1]).signals["Vented"] == 1
     for k in range(80, 90):
@@ -89,6 +93,7 @@ def test_the_gearbox_vents_when_the_command_stops_and_takes_it_again_when_it_ret
     assert gbx.command_status == "OK" and gbx.vents[0]["recovered_s"] == pytest.approx(0.081)
 
 
+@pytest.mark.slow
 def test_every_fault_scenario_detects_and_reacts_as_expected_in_lockstep(tmp_path):
     assert len(FAULTS) >= 12
 
@@ -207,6 +212,7 @@ def _cli(*args, timeout=180):
     )
 
 
+@pytest.mark.slow
 def test_dctsim_run_exits_0_when_every_expectation_holds_and_1_when_one_fails(tmp_path):
     path = next(p for p in FAULTS if p.stem == "sleeve_crc_corrupt")
     ok = _cli("run", str(path), "--out", str(tmp_path / "ok"), "--quiet")
@@ -224,6 +230,7 @@ def test_dctsim_run_exits_0_when_every_expectation_holds_and_1_when_one_fails(tm
         assert f"FAIL  detected {shown}: 2.0 ms" in bad.stdout
 
 
+@pytest.mark.slow
 def test_a_fault_file_runs_in_real_time_with_the_same_reaction(tmp_path):
     """The one bounded real-time fault test: the same file, the same detection and reaction (the times come
     later in real time, so only the verdicts are checked). The input timeout is widened so that a stall of
@@ -263,3 +270,19 @@ def test_the_gearbox_accepts_one_lost_command_frame_and_rejects_two():
     send(8, 6e-3)
     send(8, 7e-3)  # repeated twice more: three bad frames in a row
     assert gbx.command_status == "E2E_ERROR" and gbx.vents and gbx.vents[-1]["reason"] == "E2E_ERROR"
+    # README: three good frames in a row heal it; the gearbox takes the command again on the third
+    send(9, 8e-3)
+    send(10, 9e-3)
+    assert gbx.command_status == "E2E_ERROR"
+    send(11, 10e-3)
+    assert gbx.command_status == "OK" and gbx.vents[-1]["recovered_s"] is not None
+
+
+def test_an_e2e_receiver_is_valid_exactly_while_its_state_is():
+    rx = E2EReceiver()
+    assert not rx.valid  # INIT: nothing good yet
+    rx.receive(_frame(0))
+    assert rx.valid
+    for c in (0, 0, 0):  # repeated three times
+        rx.receive(_frame(c))
+    assert not rx.valid and rx.state == INVALID

@@ -44,6 +44,7 @@ def _node_frames(path):
     ]
 
 
+@pytest.mark.slow
 def test_lockstep_over_the_bus_equals_batch_for_all_36_table3_cases(tmp_path):
     assert len(TABLE3) == 36
 
@@ -67,6 +68,7 @@ def test_lockstep_over_the_bus_equals_batch_for_all_36_table3_cases(tmp_path):
     assert len({r[2]["duration_ms"] for r in results}) > 20
 
 
+@pytest.mark.slow
 def test_a_shift_sequence_in_lockstep_equals_batch_in_one_run_and_one_log(tmp_path):
     sc = load_scenario(
         next(p for p in shipped_scenarios("sequences") if p.stem == "preselect_cancel_then_downshift_wet")
@@ -84,6 +86,7 @@ def test_a_shift_sequence_in_lockstep_equals_batch_in_one_run_and_one_log(tmp_pa
     assert {1, 2} <= set(requests)  # engage and disengage, one log
 
 
+@pytest.mark.slow
 def test_lockstep_log_is_deterministic_and_decodes_with_cantools(tmp_path):
     sc = load_scenario(TABLE3[0])
     a = run(sc, out=tmp_path / "a")
@@ -133,6 +136,7 @@ def test_lockstep_log_is_deterministic_and_decodes_with_cantools(tmp_path):
     assert "SleevePosition: 8." in out and "SyncState: Engaged" in out
 
 
+@pytest.mark.slow
 def test_can_logger_attached_to_the_local_bus_records_the_run(tmp_path):
     server = LocalBusServer()
     log = tmp_path / "external.log"
@@ -218,6 +222,7 @@ def test_an_ecu_written_from_the_dbc_alone_drives_dctsim_plant(tmp_path):
     )
 
 
+@pytest.mark.slow
 def test_a_node_that_dies_is_reported_by_name_and_everything_stops(tmp_path):
     sc = load_scenario(TABLE3[0]).with_(steps=(Step("none"), Step("engage", at_s=5.0)), max_s=6.0)
     holder = {}
@@ -237,6 +242,7 @@ def test_a_node_that_dies_is_reported_by_name_and_everything_stops(tmp_path):
     assert runner.supervisor.server is not None and not runner.supervisor.server.alive()
 
 
+@pytest.mark.slow
 def test_realtime_multiprocess_run_completes_and_reports_node_clocks(tmp_path):
     """The one bounded real-time test: nothing here depends on how fast the machine is, except that an
     engagement completes; the timing figures themselves are benchmarks (docs/benchmarks.md). The TCU's input
@@ -280,6 +286,7 @@ def test_dctsim_bus_prints_its_url_and_serves_clients():
         assert proc.wait(10) == 0
 
 
+@pytest.mark.slow
 def test_sigterm_stops_a_run_cleanly_with_the_log_whole_and_no_process_left(tmp_path):
     scenario = tmp_path / "long.toml"
     scenario.write_text(
@@ -317,6 +324,7 @@ def test_sigterm_stops_a_run_cleanly_with_the_log_whole_and_no_process_left(tmp_
         )
 
 
+@pytest.mark.slow
 def test_local_bus_binds_loopback_only_unless_explicitly_allowed():
     server = LocalBusServer()
     try:
@@ -351,6 +359,7 @@ def _children(pid):
     return out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("suffix", [".log", ".blf"])
 def test_sigkill_of_the_runner_leaves_a_readable_log_missing_at_most_one_second(tmp_path, suffix):
     """A listener of our own on the bus sees every frame with its wall-clock arrival; after SIGKILL of the
@@ -433,6 +442,7 @@ def test_sigkill_of_the_runner_leaves_a_readable_log_missing_at_most_one_second(
     )
 
 
+@pytest.mark.slow
 def test_frames_a_node_sent_that_the_log_lacks_are_counted_per_node(tmp_path, monkeypatch):
     """The log's completeness check: every frame the nodes say they sent is in the log, or it is reported.
     Here the runner's log is made to lose every other GBX_Pressures frame."""
@@ -471,6 +481,7 @@ def _other_dbc(tmp_path):
     return path
 
 
+@pytest.mark.slow
 def test_another_dbc_with_other_ids_and_cycle_times_runs_the_rig(tmp_path):
     other = _other_dbc(tmp_path)
     case = next(p for p in TABLE3 if p.stem == "wet_up_open_loop_a25")

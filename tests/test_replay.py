@@ -108,6 +108,7 @@ def test_a_changed_calibration_is_found_at_the_right_time_and_signal(tmp_path, r
     assert not cmp.signals["TCU_SyncCmd.ExcitationEngage"].diverged
 
 
+@pytest.mark.slow
 def test_replay_options_window_speed_filter_loop(tmp_path, recordings):
     _sc, log = recordings["sequence"]
     rec = read_recording(log, CODEC)
@@ -149,6 +150,7 @@ def _cli(*args, timeout=120):
     )
 
 
+@pytest.mark.slow
 def test_replay_cli_json_and_exit_codes(tmp_path, recordings):
     _, log = recordings["override"]
     ok = _cli(
@@ -235,6 +237,7 @@ def test_bad_logs_are_one_line_errors_with_exit_2(tmp_path, make, args, needle):
     assert not (tmp_path / "out").exists()  # nothing half-written
 
 
+@pytest.mark.slow
 def test_bad_replay_options_are_named(tmp_path, recordings):
     _, log = recordings["override"]
     for args, needle in (
@@ -303,6 +306,7 @@ def test_frames_removed_from_or_added_to_a_recording_are_counted_exactly(tmp_pat
     assert all(r.max_error == 0 for r in cmp.signals.values())  # what was compared still matches
 
 
+@pytest.mark.slow
 def test_replay_cli_start_window_and_loop_play_what_they_say(tmp_path, recordings):
     _, log = recordings["sequence"]
     rec = read_recording(log, CODEC)
@@ -322,6 +326,7 @@ def test_replay_cli_start_window_and_loop_play_what_they_say(tmp_path, recording
     assert len(engages) == 2 * sum(1 for r in recordings["sequence"][0].steps if r.request == "engage")
 
 
+@pytest.mark.slow
 def test_replay_in_real_time_compares_at_the_best_shift_without_counters(tmp_path, recordings):
     """The one bounded real-time replay test: it runs, it compares every live message at a shift of whole
     frames (reported), and it leaves E2E counters and CRCs out (a live node's counters start with its clock).

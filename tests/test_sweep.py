@@ -59,6 +59,7 @@ def test_rows_are_a_pure_function_of_seed_and_index(tmp_path):
     assert row_inputs(other, 0) != a[0]
 
 
+@pytest.mark.slow
 def test_dask_local_cluster_and_local_pool_give_identical_tables(tmp_path):
     distributed = pytest.importorskip("dask.distributed")
     spec = _spec(tmp_path)
@@ -125,6 +126,7 @@ def test_full_range_alignment_curve_passes_through_the_paper_points(tmp_path):
     assert (tmp_path / "curve" / "duration_vs_alignment.png").stat().st_size > 10_000
 
 
+@pytest.mark.slow
 def test_an_interrupted_sweep_keeps_its_rows_and_resumes_to_the_same_table(tmp_path):
     spec_path = tmp_path / "mc.toml"
     spec_path.write_text(SMALL.replace("samples = 6", "samples = 60"))
@@ -263,6 +265,8 @@ def test_an_unreachable_scheduler_is_one_line_and_leaves_no_files(tmp_path):
             str(path),
             "--scheduler",
             f"tcp://127.0.0.1:{port}",
+            "--connect-timeout",
+            "1",
             "--out",
             str(tmp_path / "o"),
         ],

@@ -17,6 +17,13 @@ def add(sub: Any) -> None:
     sw.add_argument("--workers", type=int, default=None, help="local worker processes (default: all cores)")
     sw.add_argument("--scheduler", metavar="ADDRESS", help="a Dask scheduler, e.g. tcp://127.0.0.1:8786")
     sw.add_argument("--allow-remote", action="store_true", help="allow a non-loopback --scheduler")
+    sw.add_argument(
+        "--connect-timeout",
+        type=float,
+        default=10.0,
+        metavar="S",
+        help="give up on an unreachable --scheduler after S seconds (default 10)",
+    )
     sw.add_argument("--out", metavar="DIR", help="table, summary, plots (default dctsim-out/sweep-NAME)")
     sw.add_argument(
         "--fresh", action="store_true", help="discard the rows of an interrupted run instead of resuming"
@@ -36,6 +43,8 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out or Path("dctsim-out") / f"sweep-{spec.name}")
     if args.workers is not None and args.workers < 1:
         raise UsageError(f"--workers {args.workers}: must be ≥ 1")
+    if not args.connect_timeout > 0:
+        raise UsageError(f"--connect-timeout {args.connect_timeout}: must be > 0 seconds")
     bar = Progress("sweep", "engagements", enabled=not args.quiet)
 
     def started(workers: int) -> None:
@@ -60,6 +69,7 @@ def run(args: argparse.Namespace) -> int:
                 workers=args.workers,
                 scheduler=args.scheduler,
                 allow_remote=args.allow_remote,
+                connect_timeout_s=args.connect_timeout,
                 fresh=args.fresh,
                 on_start=started,
                 on_progress=bar,

@@ -1,6 +1,7 @@
 """Mutation testing of the plant, the ECU and the bus contract with cosmic-ray: do the tests catch a bug?
 
     python tests/mutation/run.py [--packages plant ecu dbc] [--sample 60 60 40] [--seed 1] [--out DIR]
+    python tests/mutation/run.py --recheck DIR/PACKAGE.json [--out DIR]
 
 For each package, cosmic-ray lists every mutation its operators can make of the package's source (an
 operator swapped, a comparison turned, a constant changed, a condition negated â€¦), this script keeps a seeded
@@ -12,6 +13,8 @@ cosmic-ray rewrites the file on disk, so each plant mutant is compiled afresh (â
 few seconds. Operators that can only make a type error of this code (bit operators and ``is`` on floats,
 removing ``@jit``/``@dataclass``) are left out: such a mutant dies of a crash, which says nothing of the
 tests. Prints the kill rate per package and every survivor with its diff; writes ``DIR/PACKAGE.json``.
+``--recheck`` applies each survivor of such a file again to a fresh copy of the checkout as it is now and
+says, per mutant, which test kills it (or that it still survives); writes ``DIR/PACKAGE.recheck.json``.
 Needs ``pip install -e ".[mutation]"``.
 """
 
@@ -31,28 +34,32 @@ ROOT = Path(__file__).resolve().parents[2]
 TESTS = {
     "plant": [
         "tests/test_physics.py",
+        "tests/test_plant_blocks.py",
         "tests/test_params.py",
         "tests/test_requirements.py",
         "tests/test_sequences.py",
         "tests/test_table3.py::test_every_row_stays_within_half_a_millisecond_of_the_snapshot",
-        "tests/test_faults.py::test_the_gearbox_vents_when_the_command_stops_and_takes_it_again_when_it_returns",
+        "tests/test_faults.py",
+        "-m",
+        "not slow",
     ],
     "ecu": [
         "tests/test_ecu.py",
+        "tests/test_tcu.py",
         "tests/test_requirements.py",
         "tests/test_sequences.py",
         "tests/test_faults.py",
         "tests/test_table3.py::test_every_row_stays_within_half_a_millisecond_of_the_snapshot",
-        "-k",
-        "not lockstep and not real_time and not exits_0",
+        "-m",
+        "not slow",
     ],
     "dbc": [
         "tests/test_dbc.py",
         "tests/test_requirements.py",
         "tests/test_faults.py",
         "tests/test_table3.py::test_every_row_stays_within_half_a_millisecond_of_the_snapshot",
-        "-k",
-        "not lockstep and not real_time and not exits_0",
+        "-m",
+        "not slow",
     ],
 }
 #: modules left out: how the plant is compiled, not what it computes
@@ -99,14 +106,13 @@ def import_tree(src: Path) -> Path:
 
 
 def write_config(path: Path, package: str, src: Path, timeout: float) -> None:
-    tests = " ".join(f"'{t}'" for t in TESTS[package])
     excluded = ", ".join(json.dumps(e) for e in EXCLUDED[package])
     operators = ", ".join(json.dumps(e) for e in EXCLUDED_OPERATORS)
     path.write_text(f"""[cosmic-ray]
 module-path = {json.dumps(str(src / package))}
 timeout = {timeout}
 excluded-modules = [{excluded}]
-test-command = "{sys.executable} -m pytest -x -q -p no:cacheprovider {tests}"
+test-command = "{test_command(package, src)}"
 
 [cosmic-ray.distributor]
 name = "local"
@@ -122,7 +128,16 @@ def sample(session: Path, keep: int, seed: int) -> int:
     from cosmic_ray.work_item import WorkerOutcome, WorkResult
 
     with use_db(str(session), WorkDB.Mode.open) as db:
-        pending = sorted(item.job_id for item in db.pending_work_items)
+        # job ids are random per session: order by what the mutant is, so a seed picks the same mutants
+        items = sorted(
+            db.pending_work_items,
+            key=lambda item: (
+                str(item.mutations[0].module_path),
+                item.mutations[0].operator_name,
+                item.mutations[0].occurrence,
+            ),
+        )
+        pending = [item.job_id for item in items]
         chosen = set(random.Random(seed).sample(pending, min(keep, len(pending))))
         db.set_multiple_results(
             [j for j in pending if j not in chosen], WorkResult(worker_outcome=WorkerOutcome.SKIPPED)
@@ -166,6 +181,69 @@ def report(session: Path, src: Path) -> dict:
     }
 
 
+def test_command(package: str, src: Path) -> str:
+    """What cosmic-ray runs per mutant, in the copy: this script's ``--judge``."""
+    return f"{sys.executable} {src / 'tests' / 'mutation' / 'run.py'} --judge {package}"
+
+
+def judge(package: str) -> int:
+    """The verdict on one mutant of ``package`` (run in the copy): the package's fast tests, then, if they
+    pass, the type check CI runs (``.ci/typecheck``); non-zero if either fails, that is the mutant killed."""
+    pytest = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *TESTS[package]]
+    tests = subprocess.run(pytest, cwd=ROOT)
+    if tests.returncode != 0:
+        return tests.returncode
+    types = subprocess.run(
+        ["bash", str(ROOT / ".ci" / "typecheck")], cwd=ROOT, capture_output=True, text=True
+    )
+    if types.returncode != 0:
+        print("FAILED .ci/typecheck (mypy)\n" + types.stdout, flush=True)
+    return types.returncode
+
+
+def recheck(results: Path, out: Path, env: dict, timeout: float) -> int:
+    """Apply each survivor of ``results`` to a fresh copy of the checkout; which test kills it now."""
+    package = results.stem
+    survivors = json.loads(results.read_text())["survived"]
+    src = import_tree(copy_checkout(out / "recheck"))
+    env = {**env, "PYTHONPATH": str(src)}
+    rows, still = [], 0
+    for s in survivors:
+        try:
+            proc = subprocess.run(
+                [
+                    "cosmic-ray",
+                    "mutate-and-test",
+                    s["module"],
+                    s["operator"],
+                    str(s["occurrence"]),
+                    test_command(package, src),
+                ],
+                cwd=src,
+                env=env,
+                capture_output=True,
+                text=True,
+                timeout=timeout,
+            )
+            outcome = json.loads(proc.stdout)
+        except subprocess.TimeoutExpired:
+            outcome = {"test_outcome": "killed", "output": f"timed out after {timeout:g} s"}
+        failed = [
+            ln.split()[1] for ln in (outcome.get("output") or "").splitlines() if ln.startswith("FAILED ")
+        ]
+        killed = outcome["test_outcome"] != "survived"
+        still += not killed
+        rows.append({**s, "outcome": outcome["test_outcome"], "killed_by": failed[:1]})
+        print(
+            f"  {s['where']} {s['operator']} #{s['occurrence']}: "
+            f"{'killed by ' + (failed[0] if failed else outcome['test_outcome']) if killed else 'SURVIVES'}",
+            flush=True,
+        )
+    (out / f"{package}.recheck.json").write_text(json.dumps(rows, indent=2))
+    print(f"{package}: {len(rows) - still} of {len(rows)} survivors now killed", flush=True)
+    return 0
+
+
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--packages", nargs="+", default=["plant", "ecu", "dbc"], choices=sorted(TESTS))
@@ -173,7 +251,11 @@ def main() -> int:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--timeout", type=float, default=240.0, help="s per mutant (a compile included)")
     ap.add_argument("--out", type=Path, default=ROOT / "build" / "mutation")
+    ap.add_argument("--recheck", type=Path, metavar="PACKAGE.json", help="re-apply the survivors of a run")
+    ap.add_argument("--judge", choices=sorted(TESTS), help=argparse.SUPPRESS)  # per mutant, in the copy
     args = ap.parse_args()
+    if args.judge:
+        return judge(args.judge)
     if shutil.which("cosmic-ray") is None:
         print(
             "tests/mutation/run.py: cosmic-ray is not installed: pip install -e '.[mutation]'",
@@ -181,9 +263,11 @@ def main() -> int:
         )
         return 1
     args.out.mkdir(parents=True, exist_ok=True)
+    env = {k: v for k, v in os.environ.items() if k != "DCTSIM_DBC"}
+    if args.recheck:
+        return recheck(args.recheck, args.out, env, args.timeout)
     src = copy_checkout(args.out)
     tree = import_tree(src)
-    env = {k: v for k, v in os.environ.items() if k != "DCTSIM_DBC"}
     env["PYTHONPATH"] = str(tree)
     summary = {}
     samples = args.sample + [args.sample[-1]] * len(args.packages)

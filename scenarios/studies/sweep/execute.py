@@ -65,10 +65,17 @@ class SweepResult:
         }
 
 
+CONNECT_TIMEOUT_S = 10.0
+
+
 def make_executor(
-    workers: int | None, scheduler: str | None, allow_remote: bool = False
+    workers: int | None,
+    scheduler: str | None,
+    allow_remote: bool = False,
+    connect_timeout_s: float = CONNECT_TIMEOUT_S,
 ) -> tuple[Executor, Callable[[], None], int]:
-    """(executor, close, worker count): a local process pool, or a Dask cluster's executor."""
+    """(executor, close, worker count): a local process pool, or a Dask cluster's executor (given up
+    after ``connect_timeout_s`` seconds)."""
     if scheduler:
         _loopback_scheduler(scheduler, allow_remote)
         try:
@@ -76,7 +83,7 @@ def make_executor(
         except ImportError:
             raise SweepError("--scheduler needs Dask: pip install 'dctsim[dask]'") from None
         try:
-            client = Client(scheduler, timeout=10)
+            client = Client(scheduler, timeout=connect_timeout_s)
         except (OSError, TimeoutError) as exc:
             raise SweepError(f"--scheduler {scheduler}: cannot connect: {exc}") from None
         n = max(1, sum(w.get("nthreads", 1) for w in client.scheduler_info()["workers"].values()))
@@ -94,6 +101,7 @@ def run_sweep(
     workers: int | None = None,
     scheduler: str | None = None,
     allow_remote: bool = False,
+    connect_timeout_s: float = CONNECT_TIMEOUT_S,
     executor: Executor | None = None,
     fresh: bool = False,
     chunk: int | None = None,
@@ -120,7 +128,7 @@ def run_sweep(
     close = None
     n_workers = 1
     if executor is None and todo:
-        executor, close, n_workers = make_executor(workers, scheduler, allow_remote)
+        executor, close, n_workers = make_executor(workers, scheduler, allow_remote, connect_timeout_s)
     if on_start is not None:
         on_start(n_workers)
     start = time.perf_counter()

@@ -1,0 +1,339 @@
+"""The plant's blocks one at a time, against the paper's equations written out here (model-notes numbering):
+each function of the plant step is called with chosen numbers and compared with the closed form, never with
+another function of the plant. Units SI throughout (docs/physics.md)."""
+
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dctsim.plant import Plant, PlantDiverged, load_params
+from dctsim.plant import state as st
+from dctsim.plant.chamfer import blocking_torque, chamfer_factor, hub_chamfer_surface, indexing_torque
+from dctsim.plant.cone import film_thickness, viscous_cone_torque
+from dctsim.plant.contacts import hub_chamfer, ring_and_cone
+from dctsim.plant.drag import drag_torque
+from dctsim.plant.dynamics import _phase
+from dctsim.plant.excitation import tool_inertia, tool_spring_torque
+from dctsim.plant.hydraulics import orifice_flow, seal_leak_flow, signed_sqrt, signed_sqrt_slope
+from dctsim.plant.params import FIELDS, ParamError, _coerce
+from dctsim.plant.sleeve import contact_force, detent_force, end_stop_force
+
+ROOT = Path(__file__).resolve().parents[1]
+WET = load_params(clutch="wet")
+RPM = 60.0 / (2.0 * math.pi)
+
+
+# -- hydraulics, eqs. (10)–(11) -------------------------------------------------------------------------
+def test_signed_sqrt_is_the_signed_root_away_from_zero_and_smooth_through_it():
+    r = 1e3  # Pa
+    for dp in (2e5, -2e5, 5e6):
+        assert signed_sqrt(dp, r) == pytest.approx(math.copysign(math.sqrt(abs(dp)), dp), rel=1e-4)
+    assert signed_sqrt(0.0, r) == 0.0
+    assert signed_sqrt_slope(0.0, r) == pytest.approx(1.0 / math.sqrt(r))  # finite slope at 0
+    for dp in (-3e3, 0.0, 50.0, 4e4):  # the slope the Newton iteration uses is the derivative
+        h = 1e-3 * max(1.0, abs(dp))
+        numeric = (signed_sqrt(dp + h, r) - signed_sqrt(dp - h, r)) / (2 * h)
+        assert signed_sqrt_slope(dp, r) == pytest.approx(numeric, rel=1e-6)
+
+
+def test_orifice_and_seal_flows_are_the_sharp_edged_orifice_law():
+    """Q = C_D·A·√(2Δp/ρ); the seal leaks through an annulus A_L = π·D_S·C_RS (eqs. 10–11)."""
+    cd, rho, r = 0.611, 850.0, 1.0
+    area = math.pi * (2.329e-3) ** 2 / 4
+    dp = 15e5
+    q = cd * area * math.sqrt(2 * dp / rho)
+    assert orifice_flow(dp, cd, area, rho, r) == pytest.approx(q, rel=1e-6)
+    assert orifice_flow(-dp, cd, area, rho, r) == pytest.approx(-q, rel=1e-6)  # a venting cylinder
+    bore, clearance = 20e-3, 10e-6
+    leak = cd * math.pi * bore * clearance * math.sqrt(2 * dp / rho)
+    assert seal_leak_flow(dp, cd, bore, clearance, rho, r) == pytest.approx(leak, rel=1e-6)
+    assert orifice_flow(dp, cd, 2 * area, rho, r) == pytest.approx(2 * q, rel=1e-6)
+
+
+# -- the sleeve's other forces ------------------------------------------------------------------------
+def test_detent_force_is_a_sine_in_the_notch_and_friction_beyond():
+    peak, width, friction, vw = 50.0, 2e-3, 2.0, 1e-3
+    assert detent_force(0.5e-3, 0.0, peak, width, friction, vw) == pytest.approx(peak * math.sin(math.pi / 4))
+    assert detent_force(1e-3, 0.3, peak, width, friction, vw) == pytest.approx(
+        peak
+    )  # peaks at half the width
+    assert detent_force(-1e-3, 0.0, peak, width, friction, vw) == pytest.approx(-peak)
+    assert detent_force(3e-3, 0.2, peak, width, friction, vw) == pytest.approx(friction * math.tanh(200.0))
+    assert detent_force(3e-3, -0.5e-3, peak, width, friction, vw) == pytest.approx(friction * math.tanh(-0.5))
+
+
+def test_end_stops_push_back_with_spring_and_damper_and_never_pull():
+    travel, k, c = 8.993e-3, 1e8, 3000.0
+    assert end_stop_force(travel - 1e-4, 0.4, travel, k, c) == 0.0  # inside the travel: free
+    assert end_stop_force(travel + 1e-6, 0.2, travel, k, c) == pytest.approx(k * 1e-6 + c * 0.2)
+    assert end_stop_force(-travel - 1e-6, -0.2, travel, k, c) == pytest.approx(-(k * 1e-6 + c * 0.2))
+    assert end_stop_force(-travel - 1e-6, 0.01, travel, k, c) == pytest.approx(-(k * 1e-6 - c * 0.01))
+    assert end_stop_force(travel + 1e-7, -0.5, travel, k, c) == 0.0  # leaving fast: no pull
+    assert end_stop_force(-travel - 1e-7, 0.5, travel, k, c) == 0.0
+
+
+def test_a_penalty_contact_pushes_only_while_it_penetrates():
+    k, c = 2e7, 3000.0
+    assert contact_force(-1e-6, 1.0, k, c) == 0.0
+    assert contact_force(2e-6, 0.01, k, c) == pytest.approx(k * 2e-6 + c * 0.01)
+    assert contact_force(2e-6, -1.0, k, c) == 0.0  # separating faster than it presses
+
+
+# -- chamfers, eqs. (2)–(3) -----------------------------------------------------------------------------
+def test_blocking_and_indexing_torques_are_eqs_2_and_3():
+    f, radius, mu, beta = 1200.0, 60e-3, 0.04, math.radians(65)
+    t = math.tan(beta)
+    forward = (1 - mu * t) / (t + mu)  # σ = +1
+    backward = (1 + mu * t) / (t - mu)  # σ = −1: friction helps the circumferential force
+    assert chamfer_factor(1.0, mu, beta) == pytest.approx(forward)
+    assert chamfer_factor(-1.0, mu, beta) == pytest.approx(backward)
+    assert blocking_torque(f, radius, mu, beta) == pytest.approx(f * radius * forward)  # eq. (2)
+    assert indexing_torque(1.0, f, radius, mu, beta, 1.0) == pytest.approx(f * radius * forward)
+    assert indexing_torque(-1.0, f, radius, mu, beta, 1.0) == pytest.approx(-f * radius * forward)
+    # the sign follows the flank λ, not the sliding direction (the corrected eq. 3)
+    assert indexing_torque(1.0, f, radius, mu, beta, -1.0) == pytest.approx(f * radius * backward)
+
+
+def test_the_hub_chamfer_surface_is_flat_on_the_tip_land_and_recedes_on_the_flank():
+    x_c, radius, beta, tip = 5.993e-3, 60e-3, math.radians(65), 0.1e-3 / 60e-3
+    for psi in (0.0, 0.5 * tip, -0.99 * tip):
+        assert hub_chamfer_surface(psi, x_c, radius, beta, tip) == x_c
+    for psi in (2 * tip, -3 * tip):
+        expected = x_c + radius * (abs(psi) - tip) / math.tan(beta)
+        assert hub_chamfer_surface(psi, x_c, radius, beta, tip) == pytest.approx(expected)
+
+
+# -- cone, eq. (1) --------------------------------------------------------------------------------------
+def test_the_film_closes_with_the_cone_and_the_open_cone_shears_it():
+    x0, h_min, alpha = 2.5e-3, 20e-6, math.radians(7)
+    assert film_thickness(1.0e-3, x0, h_min, alpha) == pytest.approx(h_min + 1.5e-3 * math.sin(alpha))
+    assert film_thickness(2.6e-3, x0, h_min, alpha) == h_min  # pressed: the film at its minimum
+    mu_oil, radius, b, slip, h = 0.017, 47.5e-3, 4e-3, -30.0, 100e-6
+    one = 4 * math.pi * mu_oil * radius**3 * b * slip / h
+    assert viscous_cone_torque(slip, h, mu_oil, radius, b, 1) == pytest.approx(one)
+    assert viscous_cone_torque(slip, h, mu_oil, radius, b, 3) == pytest.approx(3 * one)
+
+
+# -- drag, eqs. (7)–(8) ---------------------------------------------------------------------------------
+@pytest.mark.parametrize("wet", [True, False])
+def test_drag_is_eq_7_wet_and_eq_8_dry(wet):
+    gear_speed, clutch_slip, ratio = 300.0, -25.0, 1.08  # rad/s, far beyond the sign smoothing
+    gear_group, shaft_group, c_cl = 0.8, 0.5, 0.05
+    shaft = shaft_group + (c_cl * abs(clutch_slip) if wet else 0.0)
+    expected = -gear_group - ratio * (-1.0) * shaft  # −sgn(ω_G)·T_G − γ₄·sgn(Δω_CL)·(…)
+    got = drag_torque(gear_speed, clutch_slip, ratio, gear_group, shaft_group, c_cl, wet, 0.05)
+    assert got == pytest.approx(expected, rel=1e-9)
+
+
+def test_the_tool_steps_its_inertia_and_its_spring_is_hookes():
+    assert tool_inertia(False, 1e-4, 0.02) == 1e-4 and tool_inertia(True, 1e-4, 0.02) == 0.02  # eq. (13)
+    assert tool_spring_torque(0.003, 825.0) == pytest.approx(2.475)  # eq. (12): +K_C·θ
+
+
+# -- the contacts as modes ------------------------------------------------------------------------------
+def _ring(p, ring, stuck, x, v, s, t_drag=0.0, t_spring=0.0, gear_angle=0.0, at_unblock=0.0, sign=1.0):
+    cot = 1.0 / math.tan(p.chamfer_angle)
+    return ring_and_cone(p, ring, stuck, gear_angle, at_unblock, sign, x, v, s, t_drag, t_spring, cot)
+
+
+def _cone_capacity(p, force, friction):
+    return p.cone_count * friction * force * p.cone_radius / math.sin(p.cone_angle)  # eq. (1) lines 2, 4
+
+
+def test_a_free_ring_drags_the_gear_only_through_the_oil_film():
+    x = 1.0e-3
+    f_ring, t_cone, *_rest, ring, _stuck, _, passed = _ring(WET, st.RING_FREE, 0, x, 0.3, 40.0)
+    h = WET.film_min + (WET.cone_contact - x) * math.sin(WET.cone_angle)
+    shear = 4 * math.pi * WET.oil_viscosity * WET.cone_radius**3 * WET.cone_band_semi_width * 40.0 / h
+    assert f_ring == 0.0 and t_cone == pytest.approx(-WET.cone_count * shear)
+    assert ring == st.RING_FREE and not passed
+
+
+def test_a_pressed_slipping_cone_brakes_the_gear_with_its_friction_torque_and_the_ring_blocks():
+    pen, v = 3e-6, 0.002
+    f_ring, t_cone, _, hold, ring, stuck, _, _ = _ring(
+        WET, st.RING_BLOCKING, 0, WET.cone_contact + pen, v, 40.0
+    )
+    force = WET.contact_stiffness * pen + WET.contact_damping * v
+    assert f_ring == pytest.approx(force)
+    assert t_cone == pytest.approx(-_cone_capacity(WET, force, WET.cone_friction))  # against the slip
+    assert ring == st.RING_BLOCKING and not hold and stuck == 0  # eq. (4) holds with the paper's geometry
+
+
+def test_a_ring_whose_chamfer_torque_beats_the_cone_lets_the_sleeve_through_even_at_a_light_touch():
+    """Eq. (4) violated: T_B > T_C while slipping, whatever the force — here 0.5 N."""
+    weak = WET._replace(cone_friction=0.01)
+    pen = 0.5 / weak.contact_stiffness
+    tb = 0.5 * weak.chamfer_radius * (1 - weak.chamfer_friction * math.tan(weak.chamfer_angle))
+    tb /= math.tan(weak.chamfer_angle) + weak.chamfer_friction
+    assert tb > _cone_capacity(weak, 0.5, weak.cone_friction)
+    out = _ring(weak, st.RING_BLOCKING, 0, weak.cone_contact + pen, 0.0, 40.0, gear_angle=1.25)
+    assert out[4] == st.RING_UNBLOCKING and out[6] == 1.25  # the angle at unblocking is kept
+
+
+def test_a_stuck_cone_holds_what_its_static_friction_can_and_slips_beyond():
+    pen = 5e-6
+    force = WET.contact_stiffness * pen
+    static = _cone_capacity(WET, force, WET.cone_friction_static)
+    inside = _ring(WET, st.RING_BLOCKING, 1, WET.cone_contact + pen, 0.0, 0.0, t_drag=-0.3 * static)
+    assert inside[3] and inside[5] == 1 and inside[1] == pytest.approx(0.3 * static)  # carries −(drag)
+    beyond = _ring(WET, st.RING_BLOCKING, 1, WET.cone_contact + pen, 0.0, 0.0, t_drag=-1.2 * static)
+    assert not beyond[3] and beyond[5] == 0
+    assert beyond[1] == pytest.approx(_cone_capacity(WET, force, WET.cone_friction))  # dynamic, against it
+    # eq. (5): stuck, the chamfer torque exceeds what the cone carries: the ring turns back
+    tb = force * WET.chamfer_radius * (1 - WET.chamfer_friction * math.tan(WET.chamfer_angle))
+    tb /= math.tan(WET.chamfer_angle) + WET.chamfer_friction
+    small = _ring(WET, st.RING_BLOCKING, 1, WET.cone_contact + pen, 0.0, 0.0, t_drag=-0.5 * tb)
+    assert small[4] == st.RING_UNBLOCKING and tb < static
+
+
+def test_option_b_the_ring_turns_the_gear_back_through_the_cone_up_to_its_static_limit():
+    b = WET._replace(unblocking_option=1.0)  # "B"
+    pen, v = 4e-6, 0.0
+    force = b.contact_stiffness * pen
+    beta = b.chamfer_angle
+    factor = (1 - 0.0 * b.chamfer_friction * math.tan(beta)) / (math.tan(beta) + 0.0)  # σ = tanh(0) = 0
+    push = force * b.chamfer_radius * factor
+    static = _cone_capacity(b, force, b.cone_friction_static)
+    assert push < static
+    out = _ring(b, st.RING_UNBLOCKING, 1, b.cone_contact + pen, v, 0.0, sign=1.0)
+    assert out[0] == pytest.approx(force) and out[2] == pytest.approx(-push)
+    slippery = b._replace(cone_friction_static=0.02, cone_friction=0.015)
+    static = _cone_capacity(slippery, force, slippery.cone_friction_static)
+    assert push > static
+    out = _ring(slippery, st.RING_UNBLOCKING, 1, slippery.cone_contact + pen, v, 0.0, sign=-1.0)
+    assert out[2] == pytest.approx(_cone_capacity(slippery, force, slippery.cone_friction))  # dynamic only
+    turned = _ring(b, st.RING_UNBLOCKING, 1, b.cone_contact + 1e-3, v, 0.0, gear_angle=-b.ring_rotation)
+    assert turned[4] == st.RING_PASSED and turned[7]  # turned back by Δθ_r: passed
+
+
+def _hub(p, locked, offset_set, psi, x, v=0.0, s=0.0):
+    return hub_chamfer(p, locked, offset_set, psi, x, v, s, 1.0 / math.tan(p.chamfer_angle))
+
+
+def test_the_hub_chamfer_indexes_on_its_flank_and_only_bears_on_its_tip():
+    p = WET
+    psi = p.tip_half_angle + 0.3 * (p.hub_half_width - p.tip_half_angle)  # on the flank
+    surface = p.hub_contact + p.chamfer_radius * (psi - p.tip_half_angle) / math.tan(p.chamfer_angle)
+    pen = 2e-6
+    f_hub, t_index, locked, interlocked = _hub(p, 0, 1, psi, surface + pen)
+    assert f_hub == pytest.approx(p.contact_stiffness * pen)
+    t = math.tan(p.chamfer_angle)
+    assert t_index == pytest.approx(f_hub * p.chamfer_radius / (t + 0.0))  # λ = +1, at rest σ = 0
+    assert locked == 0 and not interlocked
+    tip = _hub(p, 0, 1, 0.5 * p.tip_half_angle, p.hub_contact + pen)
+    assert tip[0] == pytest.approx(p.contact_stiffness * pen) and tip[1] == 0.0  # tip-on-tip: no torque
+    assert _hub(p, 0, 0, psi, surface + pen)[:2] == (0.0, 0.0)  # ψ not yet set: no hub contact
+
+
+def test_the_splines_interlock_past_the_chamfers_and_release_behind_the_hub():
+    p = WET
+    between = 0.5 * (p.hub_half_width + 0.5 * p.chamfer_pitch)  # between the chamfers: no tooth in the way
+    short = _hub(p, 0, 1, between, p.hub_contact + 0.9 * p.hub_chamfer_length)
+    assert short[2] == 0 and not short[3]
+    past = _hub(p, 0, 1, between, p.hub_contact + p.hub_chamfer_length)
+    assert past[2] == 1 and past[3] and past[:2] == (0.0, 0.0)
+    assert _hub(p, 1, 1, 0.0, p.hub_contact + 1e-4)[2] == 1  # in the gear: stays
+    assert _hub(p, 1, 1, 0.0, p.hub_contact - 1e-6)[2] == 0  # withdrawn behind X_C: released
+
+
+def test_the_phase_named_follows_the_modes():
+    nan, x_c = math.nan, 6e-3
+    cases = {  # (locked, engaged at, ψ set, x, ring) → phase
+        (1, 0.1, 1, 9e-3, st.RING_PASSED): st.ENGAGED,
+        (1, nan, 1, 8e-3, st.RING_PASSED): st.FINAL_TRAVEL,
+        (0, 0.1, 1, 3e-3, st.RING_PASSED): st.WITHDRAWING,
+        (0, nan, 1, 6.5e-3, st.RING_PASSED): st.INDEXING,
+        (0, nan, 0, 6.5e-3, st.RING_PASSED): st.SECONDARY,  # past X_C but ψ not yet taken
+        (0, nan, 1, 5e-3, st.RING_BLOCKING): st.SYNCHRONISING,  # ψ set, back before X_C (override)
+        (0, nan, 0, 3e-3, st.RING_UNBLOCKING): st.UNBLOCKING,
+        (0, nan, 0, 1e-3, st.RING_FREE): st.PRESYNC,
+    }
+    got = {case: _phase(case[0], case[1], case[2], case[3], x_c, case[4]) for case in cases}
+    assert {k: st.PHASE_NAMES[v] for k, v in got.items()} == {k: st.PHASE_NAMES[v] for k, v in cases.items()}
+
+
+# -- the plant as a whole ---------------------------------------------------------------------------------
+def test_the_speed_sensors_are_the_shafts_in_rpm():
+    plant = Plant(WET, "up", 0.25)
+    hub = WET.output_speed  # model-notes §1.9.7: the hub at the output speed …
+    gear = WET.upshift_ratio * hub / WET.target_ratio  # … the gear dragged to the drum's speed / γ₄
+    sensors = plant.sensors()
+    assert sensors.output_shaft_rpm == pytest.approx(hub * RPM)
+    assert sensors.target_gear_rpm == pytest.approx(gear * RPM)
+    assert sensors.input_shaft_rpm == pytest.approx(WET.target_ratio * gear * RPM)
+
+
+def test_the_trace_starts_with_the_state_at_t_0():
+    plant = Plant(WET, "up", 0.25, trace=True, trace_capacity_s=0.01)
+    plant.advance_to(1e-3)
+    trace = plant.trace()
+    hub, gear = WET.output_speed, WET.upshift_ratio * WET.output_speed / WET.target_ratio
+    assert trace["time_s"][0] == 0.0 and trace["slip_rad_s"][0] == pytest.approx(gear - hub)
+    assert np.all(np.diff(trace["time_s"]) > 0) and trace["time_s"][-1] == pytest.approx(1e-3)
+
+
+def test_a_runaway_slip_is_caught_and_says_when():
+    plant = Plant(WET._replace(tool_fitted=0.0), "up", 0.25)  # no tool: the slip alone runs away
+    plant.advance_to(0.012)
+    plant.S[st.SLIP] = 1e7  # rad/s: far beyond ten times the shaft speeds
+    with pytest.raises(PlantDiverged, match=r"at t = 12\.5 ms: slip 9\.\d+e\+06 rad/s"):
+        plant.advance_to(0.0125)
+
+
+def test_an_impossible_travel_order_names_the_chamfer_lengths_in_mm(wet):
+    with pytest.raises(ParamError) as info:
+        load_params(overrides={"sleeve.hub_contact_mm": 8.9})
+    lengths = re.findall(r"\(([\d.]+) mm\)", str(info.value))
+    assert [float(v) for v in lengths] == pytest.approx(
+        [wet.ring_chamfer_length * 1e3, wet.hub_chamfer_length * 1e3], abs=0.006
+    )
+    # the hub chamfer: R_I·(ψ_c − ψ_tip)·cot β, from the documented geometry
+    delta = 2 * math.pi / 59
+    expected = 60.0 * (0.45 * delta - 0.1 / 60.0) / math.tan(math.radians(65))  # mm
+    assert float(lengths[1]) == pytest.approx(expected, abs=0.006)
+
+
+# -- the ranges docs/parameters.md states ---------------------------------------------------------------
+def _documented_parameters():
+    """key → the "accepted" cell of the table (cells split on the unescaped bars)."""
+    rows = {}
+    for line in (ROOT / "docs" / "parameters.md").read_text().splitlines():
+        cells = [c.strip() for c in re.split(r"(?<!\\)\|", line)[1:-1]]
+        if len(cells) == 5 and cells[0].startswith("`"):
+            rows[cells[0].strip("`")] = cells[3]
+    return rows
+
+
+DOCUMENTED = _documented_parameters()
+
+
+def test_the_parameter_reference_lists_every_key():
+    assert set(DOCUMENTED) == set(FIELDS)
+
+
+@pytest.mark.parametrize("key", sorted(FIELDS))
+def test_each_parameter_accepts_its_documented_range_and_nothing_beyond(key):
+    field, accepted = FIELDS[key], DOCUMENTED[key]
+    if " … " not in accepted:  # a choice or a bool: the words listed
+        words = [w.strip() for w in accepted.replace("\\|", "|").split("|")]
+        values = [w == "true" for w in words] if field.kind == "bool" else words
+        for value in values:
+            _coerce(field, value, "test")
+        with pytest.raises(ParamError, match=re.escape(key)):
+            _coerce(field, "sparkle" if field.kind != "bool" else 1, "test")
+        return
+    whole = accepted.endswith("(whole)")
+    lo, hi = (float(v) for v in accepted.replace("(whole)", "").split(" … "))
+    for edge in (lo, hi):
+        assert _coerce(field, int(edge) if whole else edge, "test") == edge
+    step = 1 if whole else 1e-6 * max(abs(lo), abs(hi), 1e-300)
+    for beyond in (lo - step, hi + step):
+        with pytest.raises(ParamError, match=re.escape(key)):
+            _coerce(field, int(beyond) if whole else beyond, "test")
+    if whole:
+        with pytest.raises(ParamError, match="whole number"):
+            _coerce(field, lo + 0.5, "test")

@@ -1,0 +1,284 @@
+"""The TCU as the DBC and the documentation specify it: its enumerations are the DBC's value tables, its
+frames carry the E2E counter sequence, its status is cyclic at the slow period and sent at once on a change,
+its monitoring judges what it receives, and every calibration key has the range docs/calibration.md states.
+Expected values come from the DBC, the docs and numbers written here, never from the code's own tables."""
+
+import re
+from pathlib import Path
+
+import pytest
+
+from dctsim.dbc import Codec
+from dctsim.ecu import FaultCode, SyncRequest, SyncState, load_calibration
+from dctsim.ecu.calibration import CalibrationError
+from dctsim.ecu.controller import SyncController
+from dctsim.ecu.node import TcuNode
+from dctsim.ecu.strategies import make_strategy
+from dctsim.ecu.tcu import Tcu
+
+ROOT = Path(__file__).resolve().parents[1]
+CODEC = Codec()
+STRATEGIES = ("open-loop", "sleeve-override", "excitation-trigger")
+
+
+def _frame(name, signals, counter=None, codec=CODEC):
+    return codec.decode_message(name, codec.encode(name, signals, counter=counter))
+
+
+# -- the DBC's value tables ---------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    "enum, signal",
+    [
+        (SyncState, ("TCU_SyncStatus", "SyncState")),
+        (FaultCode, ("TCU_SyncStatus", "FaultCode")),
+        (SyncRequest, ("VEH_ShiftRequest", "SyncRequest")),
+        (SyncRequest, ("TCU_SyncStatus", "ServedRequest")),
+    ],
+)
+def test_the_ecu_enumerations_are_the_dbc_value_tables(enum, signal):
+    """``SleeveSignalE2E`` ↔ ``SLEEVE_SIGNAL_E2E``: the same words, the same number."""
+    table = CODEC.choices(*signal)
+    assert {label.upper(): value for value, label in table.items()} == {
+        member.name.replace("_", ""): int(member) for member in enum
+    }
+
+
+def test_each_strategy_reports_the_dbc_code_of_its_name():
+    table = {label: value for value, label in CODEC.choices("TCU_SyncStatus", "Strategy").items()}
+    shown = {}
+    for name in STRATEGIES:
+        tcu = Tcu(name, load_calibration(), CODEC)
+        shown[name] = tcu.status_signals()["Strategy"]
+    assert shown == {
+        "open-loop": table["OpenLoop"],
+        "sleeve-override": table["SleeveOverride"],
+        "excitation-trigger": table["ExcitationTrigger"],
+    }
+
+
+# -- what the TCU sends -------------------------------------------------------------------------------
+def test_the_command_frames_count_0_to_14_and_wrap_as_e2e_profile_1():
+    node = TcuNode("open-loop", load_calibration(), CODEC)
+    counters = []
+    for k in range(32):
+        for name, data in node.step(k * 1e-3):
+            if name == "TCU_SyncCmd":
+                counters.append(CODEC.decode_message(name, data).counter)
+    assert counters == [k % 15 for k in range(32)]
+
+
+def _status_ticks(cal, ticks):
+    """Ticks at which an idle TCU with a healthy sleeve input sends TCU_SyncStatus."""
+    tcu = Tcu("open-loop", cal, CODEC)
+    sent = []
+    for k in range(ticks):
+        tcu.receive(_frame("GBX_SleevePosition", {"SleevePosition": 0.0}, counter=k % 15), k * 1e-3)
+        if any(name == "TCU_SyncStatus" for name, _ in tcu.tasks(k * 1e-3)):
+            sent.append(k)
+    assert tcu.state == SyncState.IDLE  # nothing changed: what was sent is the cyclic part
+    return sent
+
+
+def test_the_status_is_sent_every_slow_period_from_the_first_tick():
+    assert _status_ticks(load_calibration(), 45) == [0, 10, 20, 30, 40]  # DBC: TCU_SyncStatus 10 ms
+    assert CODEC.period_s("TCU_SyncStatus") == 10e-3
+    every_tick = load_calibration(overrides={"task.slow_period_ms": 1})
+    assert _status_ticks(every_tick, 6) == [0, 1, 2, 3, 4, 5]
+    three = load_calibration(overrides={"task.slow_period_ms": 3})
+    assert _status_ticks(three, 10) == [0, 3, 6, 9]
+
+
+# -- monitoring ---------------------------------------------------------------------------------------
+def _controller_in(state_name):
+    """A controller brought to a state by the inputs that lead there; returns (controller, next tick)."""
+    cal = load_calibration()
+    ctl = SyncController(make_strategy("open-loop", cal), cal)
+    k = 0
+    if state_name == "IDLE":
+        for k in range(5):
+            ctl.fast_task(k * 1e-3, 0.0, SyncRequest.NONE)
+    elif state_name in ("ENGAGED", "DISENGAGING"):
+        for k in range(40):
+            ctl.fast_task(k * 1e-3, 9.0 * k / 39, SyncRequest.ENGAGE)
+        if state_name == "DISENGAGING":
+            k += 1
+            ctl.fast_task(k * 1e-3, 9.0, SyncRequest.DISENGAGE)
+    elif state_name == "FAILED":
+        for k in range(1200):  # stuck in the hub zone: 500 ms, neutral, retry, 500 ms
+            ctl.fast_task(k * 1e-3, 7.0 if k < 501 or k > 520 else 0.0, SyncRequest.ENGAGE)
+    assert ctl.state == SyncState[state_name], (state_name, ctl.state)
+    return ctl, k + 1
+
+
+@pytest.mark.parametrize("state_name", ["IDLE", "ENGAGED", "FAILED"])
+def test_a_lost_sleeve_input_while_not_actuating_is_no_safe_state(state_name):
+    """README: a failed sleeve input *while actuating* → SafeState. Idle, engaged or failed, nothing is
+    actuated: the state stays (the fault is reported by the monitoring, not latched by the controller)."""
+    ctl, k = _controller_in(state_name)
+    fault_before = ctl.fault
+    request = SyncRequest.NONE if state_name == "IDLE" else SyncRequest.ENGAGE
+    for j in range(k, k + 10):
+        cmd = ctl.fast_task(j * 1e-3, None, request, FaultCode.SLEEVE_SIGNAL_TIMEOUT)
+        assert not cmd.active and not cmd.idle
+    assert ctl.state == SyncState[state_name] and ctl.fault == fault_before
+
+
+def test_a_lost_sleeve_input_while_disengaging_is_a_safe_state():
+    ctl, k = _controller_in("DISENGAGING")
+    cmd = ctl.fast_task(k * 1e-3, None, SyncRequest.DISENGAGE, FaultCode.SLEEVE_SIGNAL_E2E)
+    assert ctl.state == SyncState.SAFE_STATE and ctl.fault == FaultCode.SLEEVE_SIGNAL_E2E
+    assert not cmd.active and not cmd.idle
+
+
+def test_a_request_overtaken_by_the_next_is_recorded_as_superseded():
+    cal = load_calibration()
+    ctl = SyncController(make_strategy("open-loop", cal), cal)
+    path = (
+        [(9.0 * k / 39, SyncRequest.ENGAGE) for k in range(40)]  # engage: reaches 9 mm
+        + [(9.0 - 9.0 * k / 29, SyncRequest.DISENGAGE) for k in range(30)]  # back to neutral …
+        + [(0.0, SyncRequest.DISENGAGE)] * 10  # … and at rest
+        + [(3.0 * k / 19, SyncRequest.ENGAGE) for k in range(20)]  # engage again, half-way …
+        + [(3.0, SyncRequest.DISENGAGE)]  # … when a disengage request comes
+    )
+    for k, (x, request) in enumerate(path):
+        ctl.fast_task(k * 1e-3, x, request)
+    assert [(r["request"], r.get("state")) for r in ctl.records] == [
+        ("engage", "ENGAGED"),
+        ("disengage", "IDLE"),
+        ("engage", "Superseded"),
+        ("disengage", None),  # still open
+    ]
+    assert ctl.records[2]["completed_s"] == pytest.approx((len(path) - 1) * 1e-3)
+
+
+def _sleeve_after(frames, codec=CODEC):
+    """Feed (tick, counter, x_mm) sleeve frames to a TCU with an Engage request; the position it controls
+    with after the last one."""
+    tcu = Tcu("open-loop", load_calibration(), codec)
+    request = _frame("VEH_ShiftRequest", {"SyncRequest": 0, "TargetGear": 4})
+    for k, counter, x in frames:
+        tcu.receive(request, k * 1e-3)
+        tcu.receive(
+            _frame("GBX_SleevePosition", {"SleevePosition": x}, counter=counter, codec=codec), k * 1e-3
+        )
+        tcu.tasks(k * 1e-3)
+    return tcu.controller.position_mm
+
+
+@pytest.mark.parametrize("lost_counter", [4, 14], ids=["mid-range", "at-the-wrap"])
+def test_a_jump_over_a_lost_frame_is_judged_over_two_sensor_cycles(lost_counter):
+    """4 mm in 2 ms (2 m/s, under the 3 m/s limit) is plausible, whether or not the lost frame was the one
+    where the 4-bit counter wraps from 14 to 0; the same 4 mm in 1 ms would not be."""
+    first = (lost_counter - 4) % 15
+    frames = [(k, (first + k) % 15, 1.0) for k in range(4)]  # counters up to lost_counter − 1
+    frames.append((5, (lost_counter + 1) % 15, 5.0))  # lost_counter's frame lost
+    assert _sleeve_after(frames) == pytest.approx(5.0, abs=1e-3)
+    jump = [*frames[:4], (4, lost_counter, 5.0)]  # nothing lost: 4 mm in one cycle
+    assert _sleeve_after(jump) == pytest.approx(1.0, abs=1e-3)  # the last plausible sample is used
+
+
+def test_a_sleeve_frame_without_alive_counter_counts_as_one_cycle_after_the_last(tmp_path):
+    """A user DBC without E2E on the sleeve frame: the gradient check takes each frame as one DBC cycle."""
+    text = (ROOT / "dbc" / "dctsim.dbc").read_text()
+    text = text.replace('BA_ "E2E_DataID" BO_ 176 4273;\n', "")
+    text = re.sub(
+        r"(BO_ 176 GBX_SleevePosition: 4 GBX\n) SG_ CRC [^\n]*\n SG_ AliveCounter [^\n]*\n", r"\1", text
+    )
+    path = tmp_path / "unprotected.dbc"
+    path.write_text(text)
+    codec = Codec(path)
+    assert not codec.is_protected("GBX_SleevePosition")
+    frames = [(k, None, 2.0 * k) for k in range(5)]  # 2 mm per 1 ms frame: 2 m/s
+    assert _sleeve_after(frames, codec) == pytest.approx(8.0, abs=1e-3)
+    assert _sleeve_after([*frames[:4], (4, None, 9.5)], codec) == pytest.approx(6.0, abs=1e-3)  # 3.5 m/s
+
+
+def test_a_pressure_input_never_heard_is_init_not_a_timeout():
+    """Nothing valid yet is INIT (README: TCU_SyncStatus input status), not a lost signal: no fault."""
+    tcu = Tcu("open-loop", load_calibration(), CODEC)
+    for k in range(60):  # well past 5 pressure cycles
+        tcu.receive(_frame("GBX_SleevePosition", {"SleevePosition": 0.0}, counter=k % 15), k * 1e-3)
+        tcu.tasks(k * 1e-3)
+    init = CODEC.choice_value("TCU_SyncStatus", "PressureInputStatus", "Init")
+    assert tcu.status_signals()["PressureInputStatus"] == init
+    assert tcu.faults == {} and tcu.active_fault == FaultCode.NONE
+
+
+def test_a_failed_engagement_is_one_fault_occurrence_and_a_second_one_two():
+    """Timed out, retried from neutral, timed out again: one occurrence of EngagementTimeout (it is one
+    request's fault); a new request that fails the same way makes two."""
+    tcu = Tcu("open-loop", load_calibration(), CODEC)
+    x = 0.0
+
+    def serve(start, ticks, request):
+        nonlocal x
+        for k in range(start, start + ticks):
+            t = k * 1e-3
+            tcu.receive(_frame("VEH_ShiftRequest", {"SyncRequest": request, "TargetGear": 4}), t)
+            # 1 m/s into the hub zone, where it sticks; back to neutral when told
+            x = (
+                max(0.0, x - 1.0)
+                if tcu.state in (SyncState.DISENGAGING, SyncState.IDLE)
+                else min(7.0, x + 1.0)
+            )
+            tcu.receive(_frame("GBX_SleevePosition", {"SleevePosition": x}, counter=k % 15), t)
+            tcu.receive(_frame("GBX_Pressures", {"Cylinder1Pressure": 10.0, "Cylinder2Pressure": 0.0}), t)
+            tcu.tasks(t)
+        return start + ticks
+
+    k = serve(0, 1200, 1)
+    assert tcu.state == SyncState.FAILED
+    assert tcu.faults["ENGAGEMENT_TIMEOUT"]["count"] == 1 and tcu.status_signals()["FaultOccurrences"] == 1
+    k = serve(k, 20, 2)  # Disengage (to neutral) …
+    serve(k, 1200, 1)  # … and Engage again: fails again
+    assert tcu.state == SyncState.FAILED
+    assert tcu.faults["ENGAGEMENT_TIMEOUT"]["count"] == 2 and tcu.status_signals()["FaultOccurrences"] == 2
+    assert [e["fault"] for e in tcu.fault_log] == ["ENGAGEMENT_TIMEOUT"] * 2
+
+
+# -- the calibration ranges docs/calibration.md states ----------------------------------------------------
+def _documented_ranges():
+    text = (ROOT / "docs" / "calibration.md").read_text()
+    rows = re.findall(r"^\| `([a-z0-9_.]+)` \| ([-\d.]+) \| ([-\d.]+) … ([-\d.]+) \| (yes|no) \|", text, re.M)
+    return {
+        key: (float(shipped), float(lo), float(hi), whole == "yes") for key, shipped, lo, hi, whole in rows
+    }
+
+
+DOCUMENTED_RANGES = _documented_ranges()
+#: the two relations the docs state, kept true while one key is at an edge
+PARTNER = {
+    "position.hub_zone_mm": {"position.engaged_mm": 40.0},
+    "position.engaged_mm": {"position.hub_zone_mm": 0.1},
+    "position.neutral_window_mm": {"disengage.release_mm": 40.0},
+    "disengage.release_mm": {"position.neutral_window_mm": 0.01},
+}
+
+
+def test_the_documented_table_names_every_key_with_its_shipped_value():
+    shipped = load_calibration()
+    assert len(DOCUMENTED_RANGES) == 29
+    for key, (value, lo, hi, _whole) in DOCUMENTED_RANGES.items():
+        assert lo <= value <= hi, key
+        cal = load_calibration(overrides={key: value})
+        assert cal == shipped, key  # the value shown is the one shipped (setting it changes nothing)
+
+
+@pytest.mark.parametrize("key", sorted(DOCUMENTED_RANGES))
+def test_each_calibration_key_accepts_its_documented_range_and_nothing_beyond(key):
+    _, lo, hi, whole = DOCUMENTED_RANGES[key]
+    partner = PARTNER.get(key, {})
+    step = 1 if whole else 1e-6 * max(1.0, abs(lo), abs(hi))
+    for edge in (lo, hi):
+        value = int(edge) if whole else edge
+        load_calibration(overrides={**partner, key: value})  # the edges are accepted
+    for beyond in (lo - step, hi + step):
+        value = int(beyond) if whole else beyond
+        with pytest.raises(CalibrationError, match=re.escape(key)):
+            load_calibration(overrides={**partner, key: value})
+    half = (lo + hi) / 2 if not whole else int((lo + hi) // 2) + 0.5
+    if whole:
+        with pytest.raises(CalibrationError, match="whole number"):
+            load_calibration(overrides={**partner, key: half})
+    else:
+        load_calibration(overrides={**partner, key: half})  # a fraction is a value like any other
