@@ -60,15 +60,14 @@ class Decoded:
 
 
 def frame_bits(dlc: int, extended: bool = False) -> int:
-    """Worst-case bits on the wire of one classic CAN data frame, bit stuffing included.
+    """Worst-case bits on the wire of one classic CAN data frame of ``dlc`` bytes, bit stuffing and the 3-bit
+    interframe space included.
 
-    Standard frames: 47 + 8·n + ⌊(34 + 8·n − 1)/4⌋ (Davis et al., "CAN schedulability
-    analysis refuted, revisited and revised", 2007); extended: 67 + 8·n + ⌊(54 + 8·n − 1)/4⌋.
-    Interframe space (3 bits) included.
+    Standard frames: 47 + 8·n + ⌊(34 + 8·n − 1)/4⌋ (Davis et al., "CAN schedulability analysis refuted,
+    revisited and revised", 2007), which is 55 + 10·n for every n (33 + 8·n ≡ 1 mod 4); extended:
+    67 + 8·n + ⌊(54 + 8·n − 1)/4⌋ = 80 + 10·n.
     """
-    if extended:
-        return 67 + 8 * dlc + (54 + 8 * dlc - 1) // 4
-    return 47 + 8 * dlc + (34 + 8 * dlc - 1) // 4
+    return (80 if extended else 55) + 10 * dlc
 
 
 def bus_load(db: Database, bitrate: int | None = None) -> dict[str, Any]:

@@ -3,6 +3,7 @@
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -46,7 +47,7 @@ def test_an_override_that_retreats_behind_the_cone_still_reports_the_engagement(
     )
 
 
-def test_simulate_json_keys(capsys):
+def test_simulate_json_gives_the_engagement_and_its_phases(capsys):
     assert main(["simulate", "--clutch", "dry", "--shift", "down", "--alignment", "0.5", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     for key in ("duration_ms", "engaged", "phases", "overrides", "strategy", "clutch", "shift", "alignment"):
@@ -58,6 +59,17 @@ def test_simulate_json_keys(capsys):
         and out["alignment"] == 0.5
         and out["engaged"] is True
     )
+    # the values: the same engagement as the Table 3 snapshot's row, its phases in the order of the physics
+    snapshot = json.loads((Path(__file__).parent / "snapshots" / "table3.json").read_text())["rows"]
+    row = next(
+        r
+        for r in snapshot
+        if (r["clutch"], r["shift"], r["alignment"], r["strategy"]) == ("dry", "down", 0.5, "open-loop")
+    )
+    assert out["duration_ms"] == pytest.approx(row["duration_ms"], abs=0.5) and out["overrides"] == 0
+    order = ["cone_contact", "synchronised", "unblocked", "hub_contact", "engaged"]
+    times = [out["phases"][k] for k in order]
+    assert times == sorted(times) and times[-1] == pytest.approx(out["duration_ms"])
 
 
 def test_simulate_writes_trace_and_plot(tmp_path, capsys):

@@ -216,3 +216,15 @@ def test_the_bus_load_assumes_500_kbit_s_when_the_dbc_names_no_baudrate(tmp_path
     db = cantools.database.load_file(str(path))
     assert bus_load(db)["bitrate"] == 500_000
     assert bus_load(db, 250_000)["total"] == pytest.approx(2 * bus_load(db)["total"])
+
+
+def test_repeated_frames_are_encoded_once_and_the_cache_stays_bounded(codec):
+    """A held command repeats every millisecond: the second encode is the first's bytes, not a new packing."""
+    fresh = Codec(codec.path)
+    command = {"ActiveSolenoid": 1, "IdleSolenoid": 0, "ExcitationEngage": 0}
+    first = fresh.encode("TCU_SyncCmd", command, counter=3)
+    assert fresh.encode("TCU_SyncCmd", dict(command), counter=3) is first
+    assert fresh.encode("TCU_SyncCmd", command, counter=4) != first
+    for k in range(20_000):
+        fresh.encode("GBX_SleevePosition", {"SleevePosition": k * 1e-3}, counter=k % 15)
+    assert len(fresh._encoded) <= 4097

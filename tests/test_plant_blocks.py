@@ -278,10 +278,10 @@ def test_the_trace_starts_with_the_state_at_t_0():
 
 def test_a_runaway_slip_is_caught_and_says_when():
     plant = Plant(WET._replace(tool_fitted=0.0), "up", 0.25)  # no tool: the slip alone runs away
-    plant.advance_to(0.012)
+    plant.advance_to(0.060)
     plant.S[st.SLIP] = 1e7  # rad/s: far beyond ten times the shaft speeds
-    with pytest.raises(PlantDiverged, match=r"at t = 12\.5 ms: slip 9\.\d+e\+06 rad/s"):
-        plant.advance_to(0.0125)
+    with pytest.raises(PlantDiverged, match=r"at t = 60\.5 ms: slip 9\.\d+e\+06 rad/s"):
+        plant.advance_to(0.0605)
 
 
 def test_an_impossible_travel_order_names_the_chamfer_lengths_in_mm(wet):
