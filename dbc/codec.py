@@ -42,6 +42,8 @@ CONTRACT = (
 
 #: AUTOSAR E2E profile 1 counters run 0…14; 15 is reserved (invalid).
 E2E_COUNTER_MODULO = 15
+#: bit/s of a DBC that names no ``Baudrate``: the classic powertrain CAN
+DEFAULT_BITRATE = 500_000
 
 
 class DbcError(UserError, ValueError):
@@ -80,7 +82,7 @@ def bus_load(db: Database, bitrate: int | None = None) -> dict[str, Any]:
         bitrate = (
             int(db.dbc.attributes["Baudrate"].value)
             if db.dbc and "Baudrate" in db.dbc.attributes
-            else 500_000
+            else DEFAULT_BITRATE
         )
     per_message = {}
     event = []
@@ -181,7 +183,7 @@ class Codec:
 
     def bitrate(self) -> int:
         attrs = self.db.dbc.attributes if self.db.dbc else {}
-        return int(attrs["Baudrate"].value) if "Baudrate" in attrs else 500_000
+        return int(attrs["Baudrate"].value) if "Baudrate" in attrs else DEFAULT_BITRATE
 
     def bus_load(self) -> dict[str, Any]:
         return bus_load(self.db, self.bitrate())

@@ -146,6 +146,8 @@ def load_calibration(
     cal = Calibration(**values)
     if not cal.hub_zone_mm < cal.engaged_mm:
         raise CalibrationError(f"{path}: position.hub_zone_mm must be below position.engaged_mm")
+    if cal.slow_period_ms % cal.fast_period_ms:
+        raise CalibrationError(f"{path}: task.slow_period_ms must be a whole multiple of task.fast_period_ms")
     if not cal.neutral_window_mm < cal.disengage_release_mm:
         raise CalibrationError(f"{path}: disengage.release_mm must be above position.neutral_window_mm")
     return cal

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 from dctsim.dbc import Decoded
 from dctsim.dbc.e2e import INVALID, VALID, E2EReceiver
+from dctsim.ecu.clock import elapsed_us, us
 
 #: input status → value of TCU_SyncStatus.SleeveInputStatus / PressureInputStatus (DBC choices)
 STATUS = {"OK": 0, "INIT": 1, "E2E_ERROR": 2, "TIMEOUT": 3, "IMPLAUSIBLE": 4}
@@ -44,7 +45,10 @@ class ComLayer:
             )
             for name in cycle_times_s
         }
-        self._timeout = {name: (ct * timeout_cycles if ct else None) for name, ct in cycle_times_s.items()}
+        #: µs without a valid frame after which an input is lost (None: an event message, no timeout)
+        self._timeout_us = {
+            name: (us(ct * timeout_cycles) if ct else None) for name, ct in cycle_times_s.items()
+        }
 
     def receive(self, frame: Decoded, t: float) -> bool:
         """Accept one decoded frame received at ``t`` (s). Returns True if its values were taken."""
@@ -68,8 +72,8 @@ class ComLayer:
             return "E2E_ERROR"
         if inp.last_valid_s is None:
             return "INIT"
-        limit = self._timeout[message]
-        if limit is not None and t - inp.last_valid_s > limit + 1e-9:
+        limit = self._timeout_us[message]
+        if limit is not None and elapsed_us(t, inp.last_valid_s) > limit:
             return "TIMEOUT"
         if inp.e2e is not None and inp.e2e.state != VALID:
             return "INIT"

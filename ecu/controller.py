@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from typing import TypedDict
 
 from dctsim.ecu.calibration import Calibration
+from dctsim.ecu.clock import elapsed_us
 from dctsim.ecu.states import FaultCode, SyncRequest, SyncState
 
 
@@ -53,7 +54,7 @@ class SyncController:
         self.records: list[RequestRecord] = []
         self._disengage_time = 0.0  # s: when the current disengagement began (set before DISENGAGING)
         self._stopped_since: float | None = None  # disengaging: sleeve standing still since (s)
-        self._kick: tuple[float, bool] | None = None  # a push towards neutral: (until s, by the active side)
+        self._kick: tuple[float, bool] | None = None  # a push towards neutral: (since s, by the active side)
         self.retries = 0  # engagement attempts repeated after a timeout, this request
         self._attempt_start = 0.0  # s: when the current engagement attempt began (set before ENGAGING)
 
@@ -142,17 +143,17 @@ class SyncController:
         cal = self.cal
         if x > cal.disengage_release_mm:
             return Command(idle=True)
-        if self._kick is not None and t < self._kick[0] - 1e-9:
+        if self._kick is not None and elapsed_us(t, self._kick[0]) < cal.disengage_kick_ms * 1000:
             by_active = self._kick[1]
             return Command(active=by_active, idle=not by_active)
         v = self.velocity_mm_s
         if abs(x) >= cal.neutral_window_mm and v is not None and abs(v) < cal.rest_speed_mm_s:
             if self._stopped_since is None:
                 self._stopped_since = t
-            if t - self._stopped_since >= cal.rest_hold_ms * 1e-3 - 1e-9:
+            if elapsed_us(t, self._stopped_since) >= cal.rest_hold_ms * 1000:
                 self._stopped_since = None
                 by_active = x < 0.0  # short of neutral on the idle side: the active cylinder pushes
-                self._kick = (t + cal.disengage_kick_ms * 1e-3, by_active)
+                self._kick = (t, by_active)
                 return Command(active=by_active, idle=not by_active)
         else:
             self._stopped_since = None
@@ -190,16 +191,14 @@ class SyncController:
         if (engaging or self.state == SyncState.DISENGAGING) and input_fault is not None:
             # the sleeve input failed while actuating: both solenoids off, until a new request
             self.state, self.fault = SyncState.SAFE_STATE, input_fault
-        elif (
-            engaging and t - self._attempt_start > cal.engagement_timeout_ms * 1e-3 + 1e-9
-        ):  # 1e-9: float time
+        elif engaging and elapsed_us(t, self._attempt_start) > cal.engagement_timeout_ms * 1000:
             if self.retries < cal.engagement_retries:
                 self._retry_engagement(t)
             else:
                 self.state, self.fault = SyncState.FAILED, FaultCode.ENGAGEMENT_TIMEOUT
         elif (
             self.state == SyncState.DISENGAGING
-            and t - self._disengage_time > cal.disengagement_timeout_ms * 1e-3 + 1e-9
+            and elapsed_us(t, self._disengage_time) > cal.disengagement_timeout_ms * 1000
         ):
             self.state, self.fault = SyncState.FAILED, FaultCode.DISENGAGEMENT_TIMEOUT
 

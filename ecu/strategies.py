@@ -8,6 +8,7 @@ slip or the plant's phase.
 from __future__ import annotations
 
 from dctsim.ecu.calibration import Calibration
+from dctsim.ecu.clock import elapsed_us
 from dctsim.ecu.states import SyncState
 
 STRATEGIES = ("open-loop", "sleeve-override", "excitation-trigger")
@@ -59,7 +60,7 @@ class SleeveOverride(OpenLoop):
         if abs(v) < cal.stop_speed_mm_s:
             if self._stopped_since is None:
                 self._stopped_since = t
-            if t - self._stopped_since >= cal.stop_hold_ms * 1e-3 - 1e-9:
+            if elapsed_us(t, self._stopped_since) >= cal.stop_hold_ms * 1000:
                 return self._trigger(ctl)
         else:
             self._stopped_since = None

@@ -80,7 +80,7 @@ class Tcu:
         self.command = Command()
         self._fast_tick = 0
         self._sent: tuple | None = None  # (SyncState, FaultCode) of the last status sent
-        self._ticks_per_slow = max(1, cal.slow_period_ms // cal.fast_period_ms)
+        self._ticks_per_slow = cal.slow_period_ms // cal.fast_period_ms  # a whole multiple (calibration)
         self._sleeve_implausible = _Debounce(cal.plausibility_debounce)
         self._pressure_implausible = _Debounce(cal.plausibility_debounce)
         self._last_plausible: float | None = None  # mm, the last plausible sleeve sample

@@ -214,7 +214,7 @@ def test_the_bus_load_assumes_500_kbit_s_when_the_dbc_names_no_baudrate(tmp_path
     path = tmp_path / "no_baudrate.dbc"
     path.write_text(text + "\n")
     db = cantools.database.load_file(str(path))
-    assert bus_load(db)["bitrate"] == 500_000
+    assert bus_load(db)["bitrate"] == 500_000 and Codec(path).bitrate() == 500_000
     assert bus_load(db, 250_000)["total"] == pytest.approx(2 * bus_load(db)["total"])
 
 
@@ -223,8 +223,21 @@ def test_repeated_frames_are_encoded_once_and_the_cache_stays_bounded(codec):
     fresh = Codec(codec.path)
     command = {"ActiveSolenoid": 1, "IdleSolenoid": 0, "ExcitationEngage": 0}
     first = fresh.encode("TCU_SyncCmd", command, counter=3)
-    assert fresh.encode("TCU_SyncCmd", dict(command), counter=3) is first
-    assert fresh.encode("TCU_SyncCmd", command, counter=4) != first
+    other = fresh.encode("TCU_SyncCmd", command, counter=4)
+    assert other != first
+    assert fresh.encode("TCU_SyncCmd", dict(command), counter=3) is first  # still cached after another
     for k in range(20_000):
         fresh.encode("GBX_SleevePosition", {"SleevePosition": k * 1e-3}, counter=k % 15)
     assert len(fresh._encoded) <= 4097
+
+
+def test_a_decoded_frame_is_read_only(codec):
+    """Decoded frames are cached and shared between receivers: one receiver must not change another's."""
+    import dataclasses
+
+    frame = codec.decode(
+        codec.frame_id("GBX_SleevePosition"),
+        codec.encode("GBX_SleevePosition", {"SleevePosition": 1.0}, counter=1),
+    )
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        frame.counter = 2

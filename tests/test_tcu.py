@@ -246,8 +246,9 @@ def _documented_ranges():
 
 
 DOCUMENTED_RANGES = _documented_ranges()
-#: the two relations the docs state, kept true while one key is at an edge
+#: the relations the docs state, kept true while one key is at an edge
 PARTNER = {
+    "task.fast_period_ms": {"task.slow_period_ms": 100},
     "position.hub_zone_mm": {"position.engaged_mm": 40.0},
     "position.engaged_mm": {"position.hub_zone_mm": 0.1},
     "position.neutral_window_mm": {"disengage.release_mm": 40.0},
@@ -276,9 +277,70 @@ def test_each_calibration_key_accepts_its_documented_range_and_nothing_beyond(ke
         value = int(beyond) if whole else beyond
         with pytest.raises(CalibrationError, match=re.escape(key)):
             load_calibration(overrides={**partner, key: value})
-    half = (lo + hi) / 2 if not whole else int((lo + hi) // 2) + 0.5
+    half = int((lo + hi) // 2) + 0.5 if whole else lo + 0.37 * (hi - lo)  # a fraction, for whole and not
     if whole:
         with pytest.raises(CalibrationError, match="whole number"):
             load_calibration(overrides={**partner, key: half})
     else:
         load_calibration(overrides={**partner, key: half})  # a fraction is a value like any other
+
+
+def test_a_slow_period_that_is_no_whole_multiple_of_the_fast_one_is_refused():
+    with pytest.raises(CalibrationError, match="whole multiple"):
+        load_calibration(overrides={"task.fast_period_ms": 2, "task.slow_period_ms": 5})
+    load_calibration(overrides={"task.fast_period_ms": 2, "task.slow_period_ms": 6})
+
+
+# -- the state machine's timing, from the documented calibration (README, docs/calibration.md) ----------
+def _open_loop(**overrides):
+    cal = load_calibration(overrides=overrides or None)
+    return SyncController(make_strategy("open-loop", cal), cal)
+
+
+def test_the_engagement_time_counts_from_the_request_not_from_zero():
+    ctl = _open_loop()
+    for k in range(50):
+        ctl.fast_task(k * 1e-3, 0.0, SyncRequest.NONE)
+    for k in range(50, 90):  # Engage at 50 ms; 9 mm reached at 89 ms (8.793 mm crossed at 89 ms too)
+        ctl.fast_task(k * 1e-3, 9.0 * (k - 50) / 39, SyncRequest.ENGAGE)
+    assert ctl.state == SyncState.ENGAGED
+    assert ctl.engagement_time_s == pytest.approx(39e-3)
+
+
+def test_the_velocity_is_the_difference_over_the_calibrated_span():
+    ctl = _open_loop(**{"position.velocity_span_ms": 3})
+    seen = []
+    for k in range(6):  # 0.1 mm per ms: 100 mm/s
+        ctl.fast_task(k * 1e-3, 0.1 * k, SyncRequest.NONE)
+        seen.append(ctl.velocity_mm_s)
+    assert seen[0] is None  # one sample: no velocity yet
+    assert seen[1:] == pytest.approx([100.0] * 5)  # over 1, 2, then 3 ms
+    ctl.fast_task(6e-3, 0.6 + 0.9, SyncRequest.NONE)  # a 0.9 mm step at 6 ms: (1.5 − 0.3) mm over 3 ms
+    assert ctl.velocity_mm_s == pytest.approx(400.0)
+
+
+def test_a_disengagement_ends_only_once_the_sleeve_rests_in_neutral():
+    """Neutral = inside ±0.5 mm *and* slower than 5 mm/s: a sleeve sweeping through the window is not."""
+    ctl = _open_loop()
+    ctl.state = SyncState.ENGAGED
+    path = [4.0 - 0.4 * k for k in range(21)]  # 400 mm/s, through the window from +0.4 to −4 mm …
+    path += [-4.0 + 0.4 * k for k in range(1, 11)] + [0.0] * 3  # … back, and at rest at 0
+    states = []
+    for k, x in enumerate(path):
+        ctl.fast_task(k * 1e-3, x, SyncRequest.DISENGAGE)
+        states.append(ctl.state)
+    rest = len(path) - 3  # the second 0.0 mm: the first tick at rest in the window
+    assert SyncState.IDLE not in states[:rest]  # in the window twice before, but moving
+    assert states[rest] == SyncState.IDLE
+
+
+@pytest.mark.parametrize("x_mm, by_active", [(2.0, False), (-2.0, True)])
+def test_a_sleeve_stuck_outside_neutral_is_kicked_for_10_ms_after_resting_4_ms(x_mm, by_active):
+    """Stopped since tick 1 (the first velocity): 4 ms at rest → kicked at 5 ms for 10 ms, towards neutral;
+    then at rest again 4 ms → the next kick."""
+    ctl = _open_loop()
+    ctl.state = SyncState.ENGAGED
+    commands = [ctl.fast_task(k * 1e-3, x_mm, SyncRequest.DISENGAGE) for k in range(35)]
+    kicked = [k for k, c in enumerate(commands) if c.active or c.idle]
+    assert kicked == [*range(5, 15), *range(19, 29), 33, 34]
+    assert all(commands[k].active == by_active and commands[k].idle != by_active for k in kicked)
