@@ -337,3 +337,93 @@ def test_each_parameter_accepts_its_documented_range_and_nothing_beyond(key):
     if whole:
         with pytest.raises(ParamError, match="whole number"):
             _coerce(field, lo + 0.5, "test")
+
+
+# -- more of the step's blocks ----------------------------------------------------------------------------
+def test_sign_is_minus_one_zero_or_one():
+    from dctsim.plant.contacts import sign
+
+    assert [sign(v) for v in (-3.0, -1e-300, 0.0, 1e-300, 0.5, 7.0)] == [-1.0, -1.0, 0.0, 1.0, 1.0, 1.0]
+
+
+def test_drag_is_smoothed_through_zero_speed():
+    """Inside the smoothing band the sign is tanh(ω/w): half the band gives tanh(0.5) of the gear group."""
+    width = 0.05
+    got = drag_torque(0.5 * width, 0.0, 1.08, 0.8, 0.0, 0.0, False, width)
+    assert got == pytest.approx(-0.8 * math.tanh(0.5))
+
+
+def test_an_ideal_actuator_pushes_with_its_force_either_way_and_not_at_all_when_off():
+    from dctsim.plant.dynamics import _sleeve_forces
+
+    ideal = WET._replace(ideal_force=400.0)
+    away = 3e-3  # outside the detent notch, inside the travel: only the actuator and the detent friction
+    friction = ideal.detent_friction * math.tanh(0.0)
+    for (active, idle), force in {(True, False): 400.0, (False, True): -400.0, (False, False): 0.0}.items():
+        f_hyd, f_detent, f_stop = _sleeve_forces(ideal, 0.0, 0.0, active, idle, away, 0.0)
+        assert (f_hyd, f_detent, f_stop) == (pytest.approx(force), pytest.approx(friction), 0.0)
+    f_hyd, *_ = _sleeve_forces(WET, 12e5, 2e5, True, False, away, 0.0)  # hydraulic: A_S·(P₁ − P₂)
+    assert f_hyd == pytest.approx(math.pi * 0.02**2 / 4 * 10e5)
+
+
+def test_option_a_passes_the_ring_once_the_sleeve_clears_the_ring_chamfer():
+    from dctsim.plant.dynamics import _path_events
+
+    p = WET  # option A
+    clear = p.cone_contact + p.ring_chamfer_length
+    S, M, E = st.new_state()
+    M[st.RING] = st.RING_UNBLOCKING
+    _path_events(S, M, E, p, clear - 2e-6, clear - 1e-6, 3.0, 0.02, 5e-6)  # not yet
+    assert M[st.RING] == st.RING_UNBLOCKING and math.isnan(E[st.EV_UNBLOCKED])
+    _path_events(S, M, E, p, clear - 1e-6, clear + 3e-6, 3.0, 0.02, 5e-6)
+    assert M[st.RING] == st.RING_PASSED
+    assert E[st.EV_UNBLOCKED] == pytest.approx(0.02 + 5e-6 * 0.25)  # interpolated: a quarter into the step
+
+
+def test_the_hub_chamfer_flank_recedes_with_the_slip_in_the_contact_damping():
+    """On the flank the surface moves at R_I·cot β·sgn ψ·s (model-notes §1.9.5): the damping sees the sleeve
+    velocity less that — checked in a whole plant step, which computes cot β itself."""
+    plant = Plant(WET, "up", 0.25)
+    p = WET
+    psi = p.tip_half_angle + 0.5 * (p.hub_half_width - p.tip_half_angle)
+    surface = p.hub_contact + p.chamfer_radius * (psi - p.tip_half_angle) / math.tan(p.chamfer_angle)
+    pen, v, s = 1e-5, 0.2, 5.0
+    S, M = plant.S, plant.M
+    M[st.OFFSET_SET], M[st.LOCKED], M[st.RING] = 1, 0, st.RING_PASSED
+    S[st.POSITION], S[st.VELOCITY], S[st.SLIP], S[st.OFFSET] = surface + pen, v, s, psi
+    plant.advance_to(p.step)  # one step: the diagnostic force is the one the step began with
+    rate = p.chamfer_radius / math.tan(p.chamfer_angle) * s
+    assert S[st.HUB_FORCE] == pytest.approx(p.contact_stiffness * pen + p.contact_damping * (v - rate))
+
+
+def test_the_plant_takes_whole_steps_to_each_time_it_is_given():
+    """k ms at a 2 µs step is 500·k steps, also where k·1e-3 / 2e-6 falls a hair short (k = 11)."""
+    plant = Plant(load_params(overrides={"numerics.step_us": 2}), "up", 0.25)
+    for k in range(1, 41):
+        plant.advance_to(k * 1e-3)
+        assert plant.M[st.STEP_COUNT] == 500 * k and plant.time == pytest.approx(k * 1e-3, abs=1e-15), k
+
+
+def test_a_parameter_file_missing_keys_names_the_first_and_counts_the_rest(tmp_path):
+    text = (ROOT / "plant" / "params" / "wet_4th.toml").read_text()
+    lines = [ln for ln in text.splitlines() if not ln.startswith(("mass_kg", "damping_Ns_per_m", "bore_mm"))]
+    path = tmp_path / "short.toml"
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.raises(ParamError, match=r"missing key '[a-z_.]+' \(and 2 more\)$"):
+        load_params(path)
+
+
+def test_the_tool_is_refused_exactly_where_its_fastest_swing_outruns_the_step():
+    """ω = √(K_C·(1/I_C0 + 1/I_FW)) (eq. 12, initial inertia): accepted at ω·dt = 0.49, refused at 0.51."""
+    i_c0, i_fw, dt = 1e-5, WET.gear_inertia, 5e-6
+
+    def stiffness(omega_dt):
+        return (omega_dt / dt) ** 2 / (1 / i_c0 + 1 / i_fw)
+
+    base = {"excitation.inertia_initial_kg_m2": i_c0}
+    load_params(overrides={**base, "excitation.stiffness_Nm_per_rad": stiffness(0.49)})
+    k = stiffness(0.51)
+    with pytest.raises(ParamError) as info:
+        load_params(overrides={**base, "excitation.stiffness_Nm_per_rad": k})
+    hz = math.sqrt(k * (1 / i_c0 + 1 / i_fw)) / (2 * math.pi)
+    assert f"swings at {hz:.4g} Hz" in str(info.value) and "now 0.51" in str(info.value)
