@@ -79,10 +79,6 @@ class ComLayer:
             return "INIT"
         return "OK"
 
-    def fresh(self, message: str, t: float) -> bool:
-        """True if the input is OK: valid frames, within its timeout."""
-        return self.status(message, t) == "OK"
-
     def counters(self) -> dict:
         """Per protected input, how many frames of each E2E check status arrived."""
         return {name: dict(inp.e2e.counts) for name, inp in self.inputs.items() if inp.e2e is not None}

@@ -427,3 +427,83 @@ def test_the_tool_is_refused_exactly_where_its_fastest_swing_outruns_the_step():
         load_params(overrides={**base, "excitation.stiffness_Nm_per_rad": k})
     hz = math.sqrt(k * (1 / i_c0 + 1 / i_fw)) / (2 * math.pi)
     assert f"swings at {hz:.4g} Hz" in str(info.value) and "now 0.51" in str(info.value)
+
+
+# -- the geometry, the mechanics and the solver ------------------------------------------------------------
+def test_the_derived_geometry_is_the_tooth_geometrys():
+    """From the documented set (R_I 60 mm, N_C 59, Δθ_r 0.25 δ, ψ_c 0.45 δ, tip land 0.1 mm, β 65°, D_S 20 mm,
+    orifices 2.329 mm): δ = 2π/N_C, L_r = R_I·Δθ_r·cot β, L_c = R_I·(ψ_c − ψ_tip)·cot β, A = πD²/4."""
+    delta, cot = 2 * math.pi / 59, 1 / math.tan(math.radians(65))
+    expected = {
+        "chamfer_pitch": delta,
+        "ring_rotation": 0.25 * delta,
+        "ring_chamfer_length": 60e-3 * 0.25 * delta * cot,
+        "hub_half_width": 0.45 * delta,
+        "tip_half_angle": 0.1 / 60,
+        "hub_chamfer_length": 60e-3 * (0.45 * delta - 0.1 / 60) * cot,
+        "piston_area": math.pi * 0.020**2 / 4,
+        "orifice_active_area": math.pi * 2.329e-3**2 / 4,
+        "orifice_idle_area": math.pi * 2.329e-3**2 / 4,
+    }
+    assert {k: getattr(WET, k) for k in expected} == pytest.approx(expected, rel=1e-12)
+
+
+def test_the_mechanics_are_newtons_second_law_by_symplectic_euler():
+    from dctsim.plant.dynamics import _integrate_mechanics
+
+    heavy = WET._replace(sleeve_mass=2.5, tool_fitted=0.0)
+    x, v, s, dt, force, torque = 3e-3, 0.2, 40.0, 5e-6, 150.0, -2.0
+    x1, v1, s1, *_ = _integrate_mechanics(heavy, x, v, s, 0.0, dt, force, torque, False, False, 0.0, 0.0)
+    assert v1 == pytest.approx(v + dt * force / 2.5)  # m·ẍ = F
+    assert x1 == pytest.approx(x + dt * v1)  # positions with the new velocity
+    assert s1 == pytest.approx(s + dt * torque / heavy.gear_inertia)  # I·ṡ = T
+    held = _integrate_mechanics(heavy, x, v, s, 0.0, dt, force, torque, True, False, 0.0, 0.0)
+    assert held[2] == 0.0  # interlocked or held by the stuck cone: no slip
+
+
+def test_the_tools_natural_frequency_through_its_gear_pair():
+    """ω² = K_C·(1/I_C + γ²/(γ²·I_FW + I_P)) (eq. 12 in gear coordinates), here with γ = 2 and a pinion."""
+    from dctsim.plant.excitation import natural_frequency
+
+    k, i_c, i_fw, gamma, i_p = 825.0, 0.02, 0.0091, 2.0, 0.004
+    omega = math.sqrt(k * (1 / i_c + gamma**2 / (gamma**2 * i_fw + i_p)))
+    assert natural_frequency(k, i_c, i_fw, gamma, i_p) == pytest.approx(omega / (2 * math.pi))
+
+
+def test_the_cylinder_step_solves_the_trapezoidal_rule_even_at_the_stiff_end():
+    """One step of eqs. (10)/(11): P₁ − P₀ = ½·(βΔt/V)·(f(P₀) + f(P₁)), f the net inflow — the returned P₁
+    satisfies it to 1 Pa, also a hair below the supply where the orifice is stiffest."""
+    from dctsim.plant.hydraulics import cylinder_pressure_step
+
+    p = WET
+    r = p.sqrt_regularisation
+    area = p.orifice_active_area
+    k_o = p.discharge_coefficient * area * math.sqrt(2 / p.oil_density)
+    k_l = p.discharge_coefficient * math.pi * p.bore * p.seal_clearance * math.sqrt(2 / p.oil_density)
+
+    def ssqrt(dp):
+        return dp / (dp * dp + r * r) ** 0.25
+
+    def inflow(pressure, supply, q_disp):
+        return k_o * ssqrt(supply - pressure) - q_disp - k_l * ssqrt(pressure - p.exhaust_pressure)
+
+    volume, dt = p.dead_volume + p.piston_area * p.full_travel, p.step
+    gain = dt * p.bulk_modulus / volume
+    for old, supply, q_disp in ((0.0, 18.27e5, 0.0), (18.2699e5, 18.27e5, 0.0), (10e5, 18.27e5, 2e-5)):
+        new = cylinder_pressure_step(old, supply, q_disp, volume, area, dt, p)
+        residual = new - old - 0.5 * gain * (inflow(old, supply, q_disp) + inflow(new, supply, q_disp))
+        assert abs(residual) < 1.0, (old, new, residual)
+
+
+def test_the_divergence_bound_is_ten_times_the_shaft_speeds_plus_100():
+    """bound = 10·(|ω_H| + |ω_e|/γ₄ + 100) rad/s: a slip 3 rad/s inside runs on, 3 beyond stops."""
+    p = WET._replace(tool_fitted=0.0)
+    hub = p.output_speed
+    bound = 10 * (hub + p.upshift_ratio * hub / p.target_ratio + 100)
+    inside = Plant(p, "up", 0.25)
+    inside.S[st.SLIP] = bound - 3.0
+    inside.advance_to(p.step)  # one step: drag moves the slip by far less than 3 rad/s
+    outside = Plant(p, "up", 0.25)
+    outside.S[st.SLIP] = bound + 3.0
+    with pytest.raises(PlantDiverged, match=f"physical bound {bound:.0f} rad/s"):
+        outside.advance_to(p.step)

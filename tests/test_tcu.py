@@ -344,3 +344,64 @@ def test_a_sleeve_stuck_outside_neutral_is_kicked_for_10_ms_after_resting_4_ms(x
     kicked = [k for k, c in enumerate(commands) if c.active or c.idle]
     assert kicked == [*range(5, 15), *range(19, 29), 33, 34]
     assert all(commands[k].active == by_active and commands[k].idle != by_active for k in kicked)
+
+
+def test_with_a_2_ms_fast_task_the_spans_and_the_status_cycle_count_its_ticks():
+    """fast 2 ms, velocity span 4 ms = 2 ticks, slow 10 ms = every 5th tick."""
+    cal = load_calibration(
+        overrides={"task.fast_period_ms": 2, "position.velocity_span_ms": 4, "task.slow_period_ms": 10}
+    )
+    ctl = SyncController(make_strategy("open-loop", cal), cal)
+    seen = []
+    for k in range(5):  # 0.2 mm per 2 ms tick: 100 mm/s
+        ctl.fast_task(k * 2e-3, 0.2 * k, SyncRequest.NONE)
+        seen.append(ctl.velocity_mm_s)
+    ctl.fast_task(10e-3, 0.8 + 0.6, SyncRequest.NONE)  # +0.6 mm: (1.4 − 0.6) mm over the last 4 ms
+    assert seen[1:] == pytest.approx([100.0] * 4) and ctl.velocity_mm_s == pytest.approx(200.0)
+    tcu = Tcu("open-loop", cal, CODEC)
+    sent = []
+    for k in range(16):
+        tcu.receive(_frame("GBX_SleevePosition", {"SleevePosition": 0.0}, counter=k % 15), k * 2e-3)
+        if any(name == "TCU_SyncStatus" for name, _ in tcu.tasks(k * 2e-3)):
+            sent.append(k)
+    assert sent == [0, 5, 10, 15]
+
+
+def test_the_hub_zone_begins_at_its_documented_travel_and_holds_there():
+    """docs/calibration.md: the hub-contact zone *from* 6.093 mm — a sleeve resting exactly there is in it."""
+    ctl = _open_loop()
+    for k in range(30):
+        ctl.fast_task(k * 1e-3, 6.093 * k / 29, SyncRequest.ENGAGE)
+    assert ctl.state == SyncState.HUB_ZONE
+    for k in range(30, 35):
+        ctl.fast_task(k * 1e-3, 6.093, SyncRequest.ENGAGE)
+        assert ctl.state == SyncState.HUB_ZONE
+    ctl.fast_task(35e-3, 6.092, SyncRequest.ENGAGE)
+    assert ctl.state == SyncState.ENGAGING  # 1 µm short of it: out
+
+
+def test_the_status_shows_the_engagement_time_in_ms_as_the_dbc_scales_it():
+    tcu = Tcu("open-loop", load_calibration(), CODEC)
+    for k in range(60):  # Engage from 10 ms; 9 mm at 49 ms
+        t = k * 1e-3
+        x = 0.0 if k < 10 else min(9.0, 9.0 * (k - 10) / 39)
+        tcu.receive(_frame("VEH_ShiftRequest", {"SyncRequest": 0 if k < 10 else 1, "TargetGear": 4}), t)
+        tcu.receive(_frame("GBX_SleevePosition", {"SleevePosition": x}, counter=k % 15), t)
+        tcu.tasks(t)
+    assert tcu.state == SyncState.ENGAGED
+    # 8.793 mm is first reached at 49 ms (9 mm; 8.77 mm at 48 ms): 39 ms after the request at 10 ms
+    assert tcu.status_signals()["EngagementTime"] == pytest.approx(39.0)
+
+
+def test_an_engaged_travel_below_the_hub_zone_is_refused():
+    with pytest.raises(CalibrationError, match="hub_zone_mm must be below"):
+        load_calibration(overrides={"position.hub_zone_mm": 9.0})  # above the shipped 8.793 mm
+
+
+def test_a_command_is_a_value_not_a_shared_object():
+    import dataclasses
+
+    from dctsim.ecu.controller import Command
+
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        Command(active=True).active = False

@@ -209,6 +209,14 @@ def recheck(results: Path, out: Path, env: dict, timeout: float) -> int:
     env = {**env, "PYTHONPATH": str(src)}
     rows, still = [], 0
     for s in survivors:
+        removed = [ln[1:] for ln in s["diff"].splitlines() if ln.startswith("-") and not ln.startswith("---")]
+        row = int(s["where"].rsplit(":", 1)[1])
+        lines = (src / s["module"]).read_text().splitlines()
+        if not removed or row > len(lines) or lines[row - 1] != removed[0]:
+            # the mutated line is not where it was: the module changed since the run (re-run to judge it)
+            rows.append({**s, "outcome": "gone", "killed_by": []})
+            print(f"  {s['where']} {s['operator']} #{s['occurrence']}: GONE (that code changed)", flush=True)
+            continue
         try:
             proc = subprocess.run(
                 [
