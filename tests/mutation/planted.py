@@ -4,7 +4,7 @@
 
 Each entry of ``PLANTED`` is a bug a reviewer once planted that the suite then let through: the file, the
 text replaced, its replacement and the tests that should now fail. The script copies the checkout (as
-``run.py`` does), applies one bug, runs those tests and reports the first failing test, or ``SURVIVED``;
+``run.py`` does), applies one bug, runs those tests and lists every test that fails, or says ``SURVIVED``;
 exit 1 if any survives. A regression guard for the guards themselves.
 """
 
@@ -88,7 +88,7 @@ def main() -> int:
         target.write_text(original.replace(old, new))
         try:
             proc = subprocess.run(
-                [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *tests],
+                [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", *tests],
                 cwd=src,
                 env=env,
                 capture_output=True,
@@ -101,7 +101,9 @@ def main() -> int:
             survived += 1
             print(f"{name}: SURVIVED ({' '.join(tests)})", flush=True)
         else:
-            print(f"{name}: killed by {failed[0] if failed else f'exit {proc.returncode}'}", flush=True)
+            print(f"{name}: killed by {len(failed)} test(s)" if failed else f"{name}: exit {proc.returncode}")
+            for test in failed:
+                print(f"    {test}", flush=True)
     return 1 if survived else 0
 
 
