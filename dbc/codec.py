@@ -50,6 +50,20 @@ class DbcError(UserError, ValueError):
     """A DBC file that cannot be used, or a frame/signal that does not fit it."""
 
 
+#: why a receiver refuses a frame (:meth:`Codec.accept`); each is counted, none is acted on
+REJECT_REASONS = ("error", "remote", "fd", "extended", "short", "value")
+
+
+class FrameRejected(ValueError):
+    """A received frame that a node must not act on; ``reason`` is one of :data:`REJECT_REASONS`.
+
+    Not a :class:`UserError`: what another node sends never ends a command, it is counted."""
+
+    def __init__(self, reason: str, detail: str):
+        super().__init__(detail)
+        self.reason = reason
+
+
 @dataclass(frozen=True)
 class Decoded:
     """One received frame, decoded. Shared between receivers (and cached): treat it as read-only."""
@@ -131,6 +145,7 @@ class Codec:
         # decoded payloads, by (frame ID, bytes): most frames repeat (commands, counters cycling 0…14)
         self._decoded: dict[tuple[int, bytes], Decoded] = {}
         self._encoded: dict[tuple[Any, ...], bytes] = {}
+        self._accepted: dict[tuple[int, bytes], Decoded] = {}  # frames that passed accept()
         self._by_id = {m.frame_id: m for m in self.db.messages}
         self._data_id: dict[str, int] = {}
         self._limits: dict[str, dict[str, tuple[float | None, float | None]]] = {}
@@ -144,6 +159,19 @@ class Codec:
                     )
                 self._data_id[m.name] = int(attrs["E2E_DataID"].value)
             self._limits[m.name] = {s.name: (s.minimum, s.maximum) for s in m.signals}
+        #: message → (signal, its values): a value table that spans the signal's whole DBC range is an
+        #: enumeration, and a raw value outside it is no value at all (SyncRequest 3 of a 0…2 request)
+        self._enumerations: dict[str, tuple[tuple[str, frozenset[int]], ...]] = {
+            m.name: tuple(
+                (s.name, frozenset(int(k) for k in s.choices))
+                for s in m.signals
+                if s.choices
+                and s.minimum is not None
+                and s.maximum is not None
+                and {int(k) for k in s.choices} >= set(range(int(s.minimum), int(s.maximum) + 1))
+            )
+            for m in self.db.messages
+        }
 
     # -- look-ups ---------------------------------------------------------------------------------
     def message(self, name: str) -> Message:
@@ -273,6 +301,54 @@ class Codec:
         if len(self._decoded) > 4096:  # bounded: sensor frames rarely repeat
             self._decoded.clear()
         self._decoded[(frame_id, data)] = decoded
+        return decoded
+
+    def accept(
+        self,
+        frame_id: int,
+        data: bytes | bytearray,
+        *,
+        extended: bool = False,
+        remote: bool = False,
+        error: bool = False,
+        fd: bool = False,
+    ) -> Decoded | None:
+        """The one defensive decode of every receive path: a frame from the bus, as a node may act on it.
+
+        Returns None for an ID the DBC does not know (not addressed to anyone: ignored). Raises
+        :class:`FrameRejected` for an error, remote, FD or extended frame on a classic 11-bit ID, a payload
+        shorter than the DBC's length (a longer one is read to the DBC's length, as AUTOSAR COM does), or a
+        value outside an enumerated signal's value table. Never raises anything else.
+        """
+        if error:
+            raise FrameRejected("error", f"error frame on 0x{frame_id:03X}")
+        if remote:
+            raise FrameRejected("remote", f"remote frame 0x{frame_id:03X}")
+        if fd:
+            raise FrameRejected("fd", f"CAN FD frame 0x{frame_id:03X} on a classic CAN bus")
+        if extended:
+            raise FrameRejected("extended", f"extended frame 0x{frame_id:08X}")
+        data = bytes(data)
+        hit = self._accepted.get((frame_id, data))
+        if hit is not None:
+            return hit
+        msg = self._by_id.get(frame_id)
+        if msg is None:
+            return None
+        if len(data) < msg.length:
+            raise FrameRejected(
+                "short", f"frame 0x{frame_id:03X} ({msg.name}): {len(data)} bytes, DBC says {msg.length}"
+            )
+        decoded = self.decode(frame_id, data[: msg.length] if len(data) > msg.length else data)
+        assert decoded is not None
+        for signal, values in self._enumerations[msg.name]:
+            if int(decoded.signals[signal]) not in values:
+                raise FrameRejected(
+                    "value", f"{msg.name}.{signal} = {decoded.signals[signal]}: not in its value table"
+                )
+        if len(self._accepted) > 4096:
+            self._accepted.clear()
+        self._accepted[(frame_id, data)] = decoded
         return decoded
 
     def decode_message(self, name: str, data: bytes) -> Decoded:

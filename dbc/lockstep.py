@@ -25,6 +25,8 @@ PHASE_CONTROL = 1
 #: SIM_Control.Command values
 CONTROL_START = 1
 CONTROL_STOP = 2
+#: SIM_Tick.TickCounter wraps at 2**24 (its 24 bits): a node runs only the tick after the one it ran last
+TICK_COUNTER_MODULO = 1 << 24
 #: messages of the clock protocol itself (not production traffic)
 CLOCK_MESSAGES = ("SIM_Tick", "SIM_Control", "TCU_TickAck", "GBX_TickAck", "VEH_TickAck")
 #: the nodes of the rig in the fixed order a lockstep log lists their frames within a tick, and their phases

@@ -26,7 +26,7 @@ KEYS: dict[str, tuple[str, float, float, bool]] = {
     "position.hub_zone_mm": ("hub_zone_mm", 0.1, 39.9, False),
     "position.engaged_mm": ("engaged_mm", 0.2, 40, False),
     "position.neutral_window_mm": ("neutral_window_mm", 0.01, 10, False),
-    "position.velocity_span_ms": ("velocity_span_ms", 1, 50, True),
+    "position.velocity_span_ms": ("velocity_span_ms", 1, 100, True),
     "override.stop_speed_mm_s": ("stop_speed_mm_s", 0.0, 1000, False),
     "override.stop_hold_ms": ("stop_hold_ms", 0, 1000, True),
     "override.reversal_speed_mm_s": ("reversal_speed_mm_s", 0.0, 5000, False),
@@ -146,8 +146,9 @@ def load_calibration(
     cal = Calibration(**values)
     if not cal.hub_zone_mm < cal.engaged_mm:
         raise CalibrationError(f"{path}: position.hub_zone_mm must be below position.engaged_mm")
-    if cal.slow_period_ms % cal.fast_period_ms:
-        raise CalibrationError(f"{path}: task.slow_period_ms must be a whole multiple of task.fast_period_ms")
+    for key in ("task.slow_period_ms", "position.velocity_span_ms"):  # both are counted in fast ticks
+        if getattr(cal, KEYS[key][0]) % cal.fast_period_ms:
+            raise CalibrationError(f"{path}: {key} must be a whole multiple of task.fast_period_ms")
     if not cal.neutral_window_mm < cal.disengage_release_mm:
         raise CalibrationError(f"{path}: disengage.release_mm must be above position.neutral_window_mm")
     return cal

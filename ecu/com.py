@@ -32,10 +32,11 @@ class ComLayer:
         self,
         cycle_times_s: dict[str, float | None],
         timeout_cycles: int,
-        protected: Collection[str] = (),
-        e2e_max_delta: int = 2,
-        e2e_error_debounce: int = 3,
-        e2e_ok_debounce: int = 3,
+        protected: Collection[str],
+        *,
+        e2e_max_delta: int,
+        e2e_error_debounce: int,
+        e2e_ok_debounce: int,
     ):
         self.inputs = {
             name: InputStatus(

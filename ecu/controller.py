@@ -48,7 +48,7 @@ class SyncController:
         self.request_time: float | None = None
         self.engagement_time_s: float | None = None
         self._last_request = SyncRequest.NONE
-        span = max(1, round(cal.velocity_span_ms / cal.fast_period_ms))
+        span = cal.velocity_span_ms // cal.fast_period_ms  # a whole multiple (calibration)
         self._history: deque = deque(maxlen=span + 1)
         #: one record per request served: request, requested_s, completed_s, state, fault, overrides, …
         self.records: list[RequestRecord] = []

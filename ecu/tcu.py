@@ -23,6 +23,7 @@ from dctsim.ecu.controller import Command, SyncController
 from dctsim.ecu.states import FaultCode, SyncRequest, SyncState
 from dctsim.ecu.strategies import make_strategy
 
+REQUESTS = frozenset(int(r) for r in SyncRequest)
 INPUTS = ("GBX_SleevePosition", "GBX_Pressures", "GBX_Speeds", "VEH_ShiftRequest")
 SLEEVE_FAULT = {
     "TIMEOUT": FaultCode.SLEEVE_SIGNAL_TIMEOUT,
@@ -183,7 +184,9 @@ class Tcu:
         out = []
         position = self._sleeve_position(t)
         self._monitor(t)
-        request = SyncRequest(int(self.com.value("VEH_ShiftRequest", "SyncRequest", 0)))
+        raw_request = int(self.com.value("VEH_ShiftRequest", "SyncRequest", 0))
+        # a DBC whose value table is wider than the TCU's requests: an unknown one asks for nothing
+        request = SyncRequest(raw_request) if raw_request in REQUESTS else SyncRequest.NONE
         if FaultCode.REQUEST_TIMEOUT in self._active:
             request = self.controller.last_request  # the requester is gone: no new request edge
         ctl = self.controller

@@ -241,3 +241,34 @@ def test_a_decoded_frame_is_read_only(codec):
     )
     with pytest.raises(dataclasses.FrozenInstanceError):
         frame.counter = 2
+
+
+def test_a_saturated_encoding_never_answers_a_strict_one(codec):
+    """The encode cache is for strict encodings only: a value the sensor saturated is still refused when a
+    caller asks for it strictly, in either order."""
+    over = {"SleevePosition": 25.0}  # DBC range ±20 mm
+    saturated = codec.encode("GBX_SleevePosition", over, counter=0, saturate=True)
+    assert codec.decode(codec.frame_id("GBX_SleevePosition"), saturated).signals["SleevePosition"] == 20.0
+    with pytest.raises(DbcError, match="above the DBC maximum"):
+        codec.encode("GBX_SleevePosition", over, counter=0)
+
+
+def test_a_dbc_lacking_one_contract_message_names_it_alone(tmp_path, codec):
+    path = tmp_path / "lacking.dbc"
+    path.write_text(codec.path.read_text().replace(" GBX_Speeds:", " GBX_SpeedsRenamed:"))
+    with pytest.raises(DbcError, match=r"lacks message GBX_Speeds$"):
+        Codec(path)
+
+
+def test_a_frame_failing_its_crc_does_not_resynchronise_the_counter():
+    """Only a wrong-sequence frame with a good CRC re-synchronises the receiver (its counter is trusted);
+    a corrupt frame's counter is noise: the next good frame is judged against the last good one."""
+    from dctsim.dbc import Decoded
+    from dctsim.dbc.e2e import OK, WRONG_CRC, E2EReceiver
+
+    rx = E2EReceiver(max_delta=2, error_debounce=3, ok_debounce=3)
+    for counter in range(3):
+        rx.receive(Decoded("TCU_SyncCmd", {}, True, counter))
+    assert rx.classify(Decoded("TCU_SyncCmd", {}, False, 9)) == WRONG_CRC
+    rx.receive(Decoded("TCU_SyncCmd", {}, False, 9))
+    assert rx.classify(Decoded("TCU_SyncCmd", {}, True, 3)) == OK

@@ -248,7 +248,7 @@ def _documented_ranges():
 DOCUMENTED_RANGES = _documented_ranges()
 #: the relations the docs state, kept true while one key is at an edge
 PARTNER = {
-    "task.fast_period_ms": {"task.slow_period_ms": 100},
+    "task.fast_period_ms": {"task.slow_period_ms": 100, "position.velocity_span_ms": 100},
     "position.hub_zone_mm": {"position.engaged_mm": 40.0},
     "position.engaged_mm": {"position.hub_zone_mm": 0.1},
     "position.neutral_window_mm": {"disengage.release_mm": 40.0},
@@ -275,7 +275,7 @@ def test_each_calibration_key_accepts_its_documented_range_and_nothing_beyond(ke
         load_calibration(overrides={**partner, key: value})  # the edges are accepted
     for beyond in (lo - step, hi + step):
         value = int(beyond) if whole else beyond
-        with pytest.raises(CalibrationError, match=re.escape(key)):
+        with pytest.raises(CalibrationError, match=re.escape(key) + r" = .*: outside \["):
             load_calibration(overrides={**partner, key: value})
     half = int((lo + hi) // 2) + 0.5 if whole else lo + 0.37 * (hi - lo)  # a fraction, for whole and not
     if whole:
@@ -285,10 +285,12 @@ def test_each_calibration_key_accepts_its_documented_range_and_nothing_beyond(ke
         load_calibration(overrides={**partner, key: half})  # a fraction is a value like any other
 
 
-def test_a_slow_period_that_is_no_whole_multiple_of_the_fast_one_is_refused():
-    with pytest.raises(CalibrationError, match="whole multiple"):
-        load_calibration(overrides={"task.fast_period_ms": 2, "task.slow_period_ms": 5})
-    load_calibration(overrides={"task.fast_period_ms": 2, "task.slow_period_ms": 6})
+@pytest.mark.parametrize("key", ["task.slow_period_ms", "position.velocity_span_ms"])
+def test_a_period_counted_in_fast_ticks_must_be_a_whole_multiple_of_the_fast_one(key):
+    fast_2 = {"task.fast_period_ms": 2, "task.slow_period_ms": 10, "position.velocity_span_ms": 4}
+    with pytest.raises(CalibrationError, match=re.escape(key) + " must be a whole multiple"):
+        load_calibration(overrides={**fast_2, key: 5})
+    load_calibration(overrides={**fast_2, key: 6})
 
 
 # -- the state machine's timing, from the documented calibration (README, docs/calibration.md) ----------
@@ -405,3 +407,86 @@ def test_a_command_is_a_value_not_a_shared_object():
 
     with pytest.raises(dataclasses.FrozenInstanceError):
         Command(active=True).active = False
+
+
+def _sleeve_status_after(positions):
+    """sleeve_status of a TCU after one sleeve frame per ms at each of ``positions`` (mm)."""
+    tcu = Tcu("open-loop", load_calibration(), CODEC)
+    for k, x in enumerate(positions):
+        tcu.receive(_frame("GBX_SleevePosition", {"SleevePosition": x}, counter=k % 15), k * 1e-3)
+        tcu.tasks(k * 1e-3)
+    return tcu.sleeve_status
+
+
+def test_the_plausible_travel_includes_its_limits_and_nothing_beyond():
+    """docs/calibration.md: travel outside [−10, 10] mm is implausible — ±10 mm itself is not."""
+    assert _sleeve_status_after([10.0] * 6) == "OK"
+    assert _sleeve_status_after([-10.0] * 6) == "OK"
+    assert _sleeve_status_after([10.001] * 6) == "IMPLAUSIBLE"
+    assert _sleeve_status_after([-10.001] * 6) == "IMPLAUSIBLE"
+
+
+def test_an_implausible_sleeve_heals_after_as_many_plausible_samples_as_set_it():
+    """plausibility.debounce = 2: two implausible samples in a row set it, two plausible ones clear it."""
+    rest = [0.0] * 5
+    assert _sleeve_status_after([*rest, 20.0]) == "OK"
+    assert _sleeve_status_after([*rest, 20.0, 20.0]) == "IMPLAUSIBLE"
+    assert _sleeve_status_after([*rest, 20.0, 20.0, 0.0]) == "IMPLAUSIBLE"
+    assert _sleeve_status_after([*rest, 20.0, 20.0, 0.0, 0.0]) == "OK"
+
+
+def test_a_frame_that_is_no_input_of_the_com_layer_is_not_taken():
+    from dctsim.ecu.com import ComLayer
+
+    com = ComLayer(
+        {"GBX_SleevePosition": 1e-3},
+        5,
+        protected=(),
+        e2e_max_delta=2,
+        e2e_error_debounce=3,
+        e2e_ok_debounce=3,
+    )
+    drive = _frame("VEH_DriveState", {"OutputShaftSpeed": 1000.0, "EngagedGear": 3})
+    assert com.receive(drive, 0.0) is False
+    sleeve = _frame("GBX_SleevePosition", {"SleevePosition": 1.0}, counter=0)
+    assert com.receive(sleeve, 0.0) is True
+
+
+def test_the_values_of_a_frame_failing_its_crc_are_never_judged():
+    """Two corrupt sleeve frames reading 20 mm (out of the plausible range) are E2E errors, not samples: the
+    input stays OK (the E2E error needs three in a row) and is not implausible."""
+    tcu = Tcu("open-loop", load_calibration(), CODEC)
+    for k in range(7):
+        data = bytearray(CODEC.encode("GBX_SleevePosition", {"SleevePosition": 0.0 if k < 5 else 20.0}, k))
+        if k >= 5:
+            data[0] ^= 0xFF  # the CRC byte
+        frame = CODEC.decode(CODEC.frame_id("GBX_SleevePosition"), bytes(data))
+        assert frame is not None and frame.e2e_ok is (k < 5)
+        tcu.receive(frame, k * 1e-3)
+        tcu.tasks(k * 1e-3)
+    assert tcu.sleeve_status == "OK"
+
+
+def test_an_engage_request_records_its_engagement_time_and_a_disengage_none():
+    ctl = _open_loop()
+    for k in range(40):  # Engage at 0; 9 mm at 39 ms
+        ctl.fast_task(k * 1e-3, 9.0 * k / 39, SyncRequest.ENGAGE)
+    for k in range(40, 80):  # back to rest in neutral
+        ctl.fast_task(k * 1e-3, max(0.0, 9.0 - 0.5 * (k - 40)), SyncRequest.DISENGAGE)
+    engage, disengage = ctl.records
+    assert (engage["state"], disengage["state"]) == ("ENGAGED", "IDLE")
+    assert engage["engagement_time_s"] == pytest.approx(39e-3)
+    assert disengage["engagement_time_s"] is None
+
+
+def test_a_long_disengagement_timeout_fires_on_the_first_tick_past_it():
+    """5 s: Failed at 5001 ms, not a few ms later (the timer counts whole µs)."""
+    ctl = _open_loop(**{"monitoring.disengagement_timeout_ms": 5000})
+    ctl.state = SyncState.ENGAGED
+    failed_at = None
+    for k in range(5020):
+        ctl.fast_task(k * 1e-3, 8.9, SyncRequest.DISENGAGE)  # jammed in the gear
+        if ctl.state == SyncState.FAILED:
+            failed_at = k
+            break
+    assert failed_at == 5001

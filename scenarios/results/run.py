@@ -28,6 +28,8 @@ class RunResult:
     requests: list[RequestStep] = field(default_factory=list)
     checks: list[Check] = field(default_factory=list)
     killed: list[str] = field(default_factory=list)  # nodes the scenario killed
+    #: frames the runner's time master refused (message → reason → count): a malformed TickAck
+    rejected: dict[str, dict[str, int]] = field(default_factory=dict)
 
     @property
     def ok(self) -> bool:
@@ -53,6 +55,7 @@ class RunResult:
             "checks": [c.to_json() for c in self.checks],
             "killed": self.killed,
             "nodes": self.nodes,
+            "rejected": self.rejected,
             "log": self.log,
             "frames_logged": self.frames_logged,
             "out": self.out,

@@ -25,6 +25,7 @@ class ClockFigures(TypedDict, total=False):
     ticks: int
     overruns: int
     frames_sent: dict[str, int]
+    frames_rejected: dict[str, dict[str, int]]  # message (or "other") → reason → frames refused
     start_wall_s: float  # real time: wall-clock time of the node's t = 0 (s since the epoch)
     lateness_p50_ms: float
     lateness_p99_ms: float

@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Iterable
 
-from dctsim.dbc import Codec
+from dctsim.dbc import Codec, FrameRejected
 from dctsim.dbc.lockstep import Node
 from dctsim.ecu import Calibration
 from dctsim.plant import PlantParams
@@ -61,7 +61,10 @@ def run_direct(
                     frame_id = ids.setdefault(name, codec.frame_id(name))
                     if sink is not None:
                         sink(t, frame_id, data)
-                    decoded = codec.decode(frame_id, data)
+                    try:
+                        decoded = codec.accept(frame_id, data)
+                    except FrameRejected:
+                        continue  # a faulted frame the receivers refuse, as over a bus
                     if decoded is None:
                         continue
                     for other in nodes:

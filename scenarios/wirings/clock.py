@@ -20,8 +20,8 @@ from dataclasses import dataclass, field
 import can
 import numpy as np
 
-from dctsim.dbc.codec import Codec, DbcError
-from dctsim.dbc.lockstep import CONTROL_START, CONTROL_STOP, Node
+from dctsim.dbc.codec import Codec, Decoded, FrameRejected
+from dctsim.dbc.lockstep import CONTROL_START, CONTROL_STOP, TICK_COUNTER_MODULO, Node
 from dctsim.errors import RunFailure
 from dctsim.scenarios.results.summaries import ClockFigures
 
@@ -42,6 +42,8 @@ class ClockStats:
     start_wall_s: float | None = None
     #: frames the node put on the bus, per message (clock frames not counted)
     sent: dict[str, int] = field(default_factory=dict)
+    #: frames the node received and refused, per message (``other``: an ID the DBC lacks) and reason
+    rejected: dict[str, dict[str, int]] = field(default_factory=dict)
 
     def to_json(self) -> ClockFigures:
         out: ClockFigures = {
@@ -49,6 +51,7 @@ class ClockStats:
             "ticks": self.ticks,
             "overruns": self.overruns,
             "frames_sent": dict(self.sent),
+            "frames_rejected": {name: dict(reasons) for name, reasons in self.rejected.items()},
         }
         if self.start_wall_s is not None:
             out["start_wall_s"] = self.start_wall_s
@@ -64,6 +67,26 @@ def frame(codec: Codec, name: str, data: bytes, timestamp: float = 0.0) -> can.M
     return can.Message(
         arbitration_id=codec.frame_id(name), data=data, is_extended_id=False, timestamp=timestamp
     )
+
+
+def accept_frame(codec: Codec, msg: can.Message, rejected: dict[str, dict[str, int]]) -> Decoded | None:
+    """``msg`` as a node may act on it (:meth:`Codec.accept`), or None: an ID the DBC lacks, or a frame
+    refused and counted in ``rejected`` (message name, or ``other``, → reason → count). Never raises for
+    what a frame holds: what another node sends never stops this one."""
+    try:
+        return codec.accept(
+            msg.arbitration_id,
+            msg.data,
+            extended=msg.is_extended_id,
+            remote=msg.is_remote_frame,
+            error=msg.is_error_frame,
+            fd=msg.is_fd,
+        )
+    except FrameRejected as exc:
+        name = (None if msg.is_extended_id else codec.name_of(msg.arbitration_id)) or "other"
+        reasons = rejected.setdefault(name, {})
+        reasons[exc.reason] = reasons.get(exc.reason, 0) + 1
+        return None
 
 
 def low_timer_slack() -> None:
@@ -99,6 +122,8 @@ class NodeRunner:
         wanted = {codec.frame_id(n) for n in node.receives} | {self.tick_id, self.control_id}
         self.wanted = wanted
         self.stats: ClockStats | None = None
+        self.rejected: dict[str, dict[str, int]] = {}  # shared by the stats of whichever clock runs
+        self._last_tick: int | None = None  # lockstep: the TickCounter of the last tick this node ran
         bus.set_filters([{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in sorted(wanted)])
 
     # -- helpers ----------------------------------------------------------------------------------
@@ -115,7 +140,7 @@ class NodeRunner:
             self.ack_name,
             self.codec.encode(
                 self.ack_name,
-                {"TickCounter": tick & 0xFFFFFF, "Ready": int(ready), "Done": int(self.node.done)},
+                {"TickCounter": tick % TICK_COUNTER_MODULO, "Ready": int(ready), "Done": int(self.node.done)},
             ),
         )
 
@@ -125,18 +150,36 @@ class NodeRunner:
         except can.CanError as exc:
             raise NodeError(f"{self.node.name}: bus lost: {exc}") from None
 
+    def _accept(self, msg: can.Message) -> Decoded | None:
+        return accept_frame(self.codec, msg, self.rejected)
+
     def _deliver(self, msg: can.Message, t: float) -> None:
-        if msg.arbitration_id not in self.wanted or msg.is_error_frame or msg.is_remote_frame:
+        """A frame for the node: refused ones are counted and never arrive (the COM layer sees a gap)."""
+        if msg.arbitration_id not in self.wanted:
             return
-        try:
-            decoded = self.codec.decode(msg.arbitration_id, bytes(msg.data))
-        except DbcError:
-            decoded = None  # a malformed frame is the COM layer's business: it simply never arrives
-        if decoded is not None:
+        decoded = self._accept(msg)
+        if decoded is not None and decoded.name in self.node.receives:
             self.node.on_frame(decoded, t)
 
-    def _control(self, msg: can.Message) -> int:
-        return int(self.codec.decode_message("SIM_Control", bytes(msg.data)).signals["Command"])
+    def _control(self, msg: can.Message) -> int | None:
+        """The command of a SIM_Control frame, or None if the frame is refused (an error frame on its ID, a
+        remote or short one: never taken as Stop)."""
+        decoded = self._accept(msg)
+        return int(decoded.signals["Command"]) if decoded is not None else None
+
+    def _tick(self, msg: can.Message) -> tuple[float, int] | None:
+        """(simulated time in s, TickCounter) of a SIM_Tick this node must run now, or None: another phase's
+        tick, a refused frame, or a tick out of sequence (not the next one, counted as ``sequence``)."""
+        decoded = self._accept(msg)
+        if decoded is None or int(decoded.signals["Phase"]) != self.node.phase:
+            return None
+        counter = int(decoded.signals["TickCounter"])
+        if self._last_tick is not None and (counter - self._last_tick) % TICK_COUNTER_MODULO != 1:
+            reasons = self.rejected.setdefault("SIM_Tick", {})
+            reasons["sequence"] = reasons.get("sequence", 0) + 1
+            return None
+        self._last_tick = counter
+        return decoded.signals["SimTime"] * 1e-6, counter
 
     def _wait(self, predicate, what: str, announce: bool) -> None:
         """Receive (delivering frames) until ``predicate(msg)``; announce Ready every 0.2 s meanwhile."""
@@ -161,7 +204,7 @@ class NodeRunner:
 
     # -- lockstep -----------------------------------------------------------------------------------
     def run_lockstep(self) -> ClockStats:
-        stats = self.stats = ClockStats("lockstep")
+        stats = self.stats = ClockStats("lockstep", rejected=self.rejected)
         first = []
 
         def is_tick(msg):
@@ -181,13 +224,13 @@ class NodeRunner:
                 continue
             last_seen = time.monotonic()
             if msg.arbitration_id == self.tick_id:
-                sig = self.codec.decode_message("SIM_Tick", bytes(msg.data)).signals
-                self.now = sig["SimTime"] * 1e-6
-                if int(sig["Phase"]) == self.node.phase:
+                tick = self._tick(msg)
+                if tick is not None:
+                    self.now, counter = tick
                     for name, data in self.node.step(self.now):
                         self._send(name, data)
                     stats.ticks += 1
-                    self._ack(int(sig["TickCounter"]))
+                    self._ack(counter)
             elif msg.arbitration_id == self.control_id:
                 if self._control(msg) == CONTROL_STOP:
                     break
@@ -202,7 +245,7 @@ class NodeRunner:
         same tick have arrived by then, so real time follows the lockstep order whenever the bus is faster
         than the offset."""
         low_timer_slack()
-        stats = self.stats = ClockStats("realtime")
+        stats = self.stats = ClockStats("realtime", rejected=self.rejected)
         if wait_start:
             self._wait(
                 lambda m: m.arbitration_id == self.control_id and self._control(m) == CONTROL_START,

@@ -231,6 +231,7 @@ class Runner:
             requests,
             checks,
             sorted(self.supervisor.killed),
+            self.master.rejected if self.master is not None else {},
         )
 
     def _forward_interrupt(self) -> None:

@@ -17,7 +17,7 @@ import can
 from dctsim.dbc import Codec
 from dctsim.dbc.lockstep import CONTROL_START
 from dctsim.scenarios.wirings.buslog import BusLog
-from dctsim.scenarios.wirings.clock import frame
+from dctsim.scenarios.wirings.clock import accept_frame, frame
 from dctsim.scenarios.wirings.supervisor import RunError, Supervisor
 
 
@@ -48,6 +48,8 @@ class TimeMaster:
         self.node_timeout = node_timeout_s
         self.progress = progress or (lambda text: None)
         self.acks: dict[str, tuple[int, bool, bool]] = {}  # node → (tick, ready, done) of its latest ack
+        #: acks refused (a short or remote TickAck, an error frame on its ID): message → reason → count
+        self.rejected: dict[str, dict[str, int]] = {}
         self._ack_ids = {codec.frame_id(f"{n}_TickAck"): n for n in supervisor.live}
         self.interrupted: str | None = None
         self.final_time_s = 0.0  # lockstep: the simulated time of the last tick
@@ -103,9 +105,8 @@ class TimeMaster:
             if msg is None:
                 continue
             node = self._ack_ids.get(msg.arbitration_id)
-            if node is not None:
-                decoded = self.codec.decode(msg.arbitration_id, bytes(msg.data))
-                assert decoded is not None
+            decoded = accept_frame(self.codec, msg, self.rejected) if node is not None else None
+            if node is not None and decoded is not None:
                 sig = decoded.signals
                 self.acks[node] = (int(sig["TickCounter"]), bool(sig["Ready"]), bool(sig["Done"]))
                 if sig["Ready"] and self.clock == "lockstep":

@@ -202,53 +202,56 @@ def judge(package: str) -> int:
 
 
 def recheck(results: Path, out: Path, env: dict, timeout: float) -> int:
-    """Apply each survivor of ``results`` to a fresh copy of the checkout; which test kills it now."""
+    """Apply each survivor of ``results`` to a fresh copy of the checkout; which test kills it now.
+
+    A survivor is re-applied by its diff's text, not by cosmic-ray's occurrence index (which shifts when
+    the module gains code): the line it changed must still be in the module exactly once, else the mutant
+    is reported GONE (that code changed or moved into a copy; a new run judges it)."""
     package = results.stem
     survivors = json.loads(results.read_text())["survived"]
     src = import_tree(copy_checkout(out / "recheck"))
     env = {**env, "PYTHONPATH": str(src)}
-    rows, still = [], 0
+    rows, still, gone = [], 0, 0
     for s in survivors:
-        removed = [ln[1:] for ln in s["diff"].splitlines() if ln.startswith("-") and not ln.startswith("---")]
-        row = int(s["where"].rsplit(":", 1)[1])
-        lines = (src / s["module"]).read_text().splitlines()
-        if not removed or row > len(lines) or lines[row - 1] != removed[0]:
-            # the mutated line is not where it was: the module changed since the run (re-run to judge it)
+        body = [ln for ln in s["diff"].splitlines() if not ln.startswith(("---", "+++"))]
+        removed = [ln[1:] for ln in body if ln.startswith("-")]
+        added = [ln[1:] for ln in body if ln.startswith("+")]
+        path = src / s["module"]
+        original = path.read_text()
+        lines = original.splitlines(keepends=True)
+        at = [i for i, ln in enumerate(lines) if len(removed) == 1 and ln.rstrip("\n") == removed[0]]
+        if len(removed) != 1 or len(added) != 1 or len(at) != 1:
             rows.append({**s, "outcome": "gone", "killed_by": []})
+            gone += 1
             print(f"  {s['where']} {s['operator']} #{s['occurrence']}: GONE (that code changed)", flush=True)
             continue
+        lines[at[0]] = added[0] + "\n"
+        path.write_text("".join(lines))
         try:
             proc = subprocess.run(
-                [
-                    "cosmic-ray",
-                    "mutate-and-test",
-                    s["module"],
-                    s["operator"],
-                    str(s["occurrence"]),
-                    test_command(package, src),
-                ],
+                [sys.executable, str(src / "tests" / "mutation" / "run.py"), "--judge", package],
                 cwd=src,
                 env=env,
                 capture_output=True,
                 text=True,
                 timeout=timeout,
             )
-            outcome = json.loads(proc.stdout)
+            killed, output = proc.returncode != 0, proc.stdout
         except subprocess.TimeoutExpired:
-            outcome = {"test_outcome": "killed", "output": f"timed out after {timeout:g} s"}
-        failed = [
-            ln.split()[1] for ln in (outcome.get("output") or "").splitlines() if ln.startswith("FAILED ")
-        ]
-        killed = outcome["test_outcome"] != "survived"
+            killed, output = True, f"timed out after {timeout:g} s"
+        finally:
+            path.write_text(original)
+        failed = [ln.split()[1] for ln in output.splitlines() if ln.startswith("FAILED ")]
         still += not killed
-        rows.append({**s, "outcome": outcome["test_outcome"], "killed_by": failed[:1]})
-        print(
-            f"  {s['where']} {s['operator']} #{s['occurrence']}: "
-            f"{'killed by ' + (failed[0] if failed else outcome['test_outcome']) if killed else 'SURVIVES'}",
-            flush=True,
-        )
+        rows.append({**s, "outcome": "killed" if killed else "survived", "killed_by": failed[:1]})
+        verdict = "killed by " + (failed[0] if failed else output.strip()[-80:]) if killed else "SURVIVES"
+        print(f"  {s['where']} {s['operator']} #{s['occurrence']}: {verdict}", flush=True)
     (out / f"{package}.recheck.json").write_text(json.dumps(rows, indent=2))
-    print(f"{package}: {len(rows) - still} of {len(rows)} survivors now killed", flush=True)
+    print(
+        f"{package}: of {len(rows)} survivors {len(rows) - still - gone} now killed, {still} survive, "
+        f"{gone} gone",
+        flush=True,
+    )
     return 0
 
 
