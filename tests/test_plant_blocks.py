@@ -507,3 +507,77 @@ def test_the_divergence_bound_is_ten_times_the_shaft_speeds_plus_100():
     outside.S[st.SLIP] = bound + 3.0
     with pytest.raises(PlantDiverged, match=f"physical bound {bound:.0f} rad/s"):
         outside.advance_to(p.step)
+
+
+#: the unit a key's name ends with → its SI factor, written out here (docs/parameters.md: "the unit is in the
+#: key's name and converted to SI on load"); a key without one of these is dimensionless or SI already
+UNIT_SUFFIX = {
+    "_mm": 1e-3,
+    "_um": 1e-6,
+    "_cm3": 1e-6,
+    "_deg": math.pi / 180,
+    "_rpm": 2 * math.pi / 60,
+    "_bar": 1e5,
+    "_GPa": 1e9,
+    "_ms": 1e-3,
+    "_us": 1e-6,
+}
+
+
+@pytest.mark.parametrize("clutch", ["wet", "dry"])
+def test_every_number_of_a_parameter_file_reaches_the_model_in_si(clutch):
+    import tomllib
+
+    doc = tomllib.loads((ROOT / "plant" / "params" / f"{clutch}_4th.toml").read_text())
+    params = load_params(clutch=clutch)
+    checked = 0
+    for key, field in FIELDS.items():
+        if field.kind not in ("float", "int"):
+            continue
+        section, name = key.split(".")
+        factor = next((f for suffix, f in UNIT_SUFFIX.items() if name.endswith(suffix)), 1.0)
+        assert getattr(params, field.attr) == pytest.approx(doc[section][name] * factor, rel=1e-12), key
+        checked += 1
+    assert checked >= 50
+
+
+def test_the_trace_has_a_row_every_trace_interval():
+    params = load_params(clutch="wet")  # numerics.trace_interval_us = 50, step_us = 5
+    plant = Plant(params, "up", 0.25, trace=True)
+    plant.command(True, False, False)
+    plant.advance_to(2e-3)
+    t = plant.trace()["time_s"]
+    assert np.diff(t) == pytest.approx(np.full(len(t) - 1, 50e-6))
+
+
+@pytest.mark.parametrize(
+    "old, new, expected_s",
+    [(0.5, 1.5, 0.0105), (1.5, 0.5, 0.0105), (0.9, 1.0, 0.011), (1.0, 1.0, 0.011)],
+    ids=["rising", "falling", "reached-at-the-end", "level"],
+)
+def test_an_event_is_timed_where_the_step_crosses_its_level(old, new, expected_s):
+    """Linear interpolation in the step from t = 10 ms to 11 ms across the level 1.0; a value that does not
+    move within the step is stamped at its end."""
+    from dctsim.plant.dynamics import _crossing
+
+    assert _crossing(old, new, 1.0, 0.010, 0.001) == pytest.approx(expected_s, abs=1e-12)
+
+
+def test_the_gearbox_takes_a_drive_state_only_when_it_changes_beyond_the_signals_resolution():
+    """VEH_DriveState repeats every 10 ms; the same speed again (or within half its 0.25 rpm resolution) is no
+    change of the vehicle side: only real changes are applied and listed."""
+    from dctsim.dbc import Codec
+    from dctsim.plant.node import GearboxNode
+
+    codec = Codec()
+    node = GearboxNode(load_params(clutch="wet"), "up", 0.25, codec)  # hub at 3000 rpm, 3rd engaged
+
+    def drive(rpm, t):
+        data = codec.encode("VEH_DriveState", {"OutputShaftSpeed": rpm, "EngagedGear": 3})
+        node.on_frame(codec.decode_message("VEH_DriveState", data), t)
+
+    for k in range(5):
+        drive(3000.0, k * 0.01)
+    drive(3000.1, 0.05)  # rounds to 3000.0 on the bus
+    drive(2990.0, 0.06)
+    assert node.drive_changes == [(0.06, 2990.0, 3)]
