@@ -272,3 +272,30 @@ def test_a_frame_failing_its_crc_does_not_resynchronise_the_counter():
     assert rx.classify(Decoded("TCU_SyncCmd", {}, False, 9)) == WRONG_CRC
     rx.receive(Decoded("TCU_SyncCmd", {}, False, 9))
     assert rx.classify(Decoded("TCU_SyncCmd", {}, True, 3)) == OK
+
+
+@pytest.mark.parametrize(
+    "frame, reason",
+    [
+        ({"frame_id": 0x200, "data": b"\x03"}, "value"),  # SyncRequest 3: the table is 0…2
+        ({"frame_id": 0x005, "data": b""}, "short"),  # SIM_Control of 0 bytes
+        ({"frame_id": 0x005, "data": b"\x02", "remote": True}, "remote"),
+        ({"frame_id": 0x005, "data": b"\x02", "error": True}, "error"),  # never a Stop
+        ({"frame_id": 0x005, "data": b"\x02", "fd": True}, "fd"),
+        ({"frame_id": 0x0A0, "data": b"\x00\x00", "extended": True}, "extended"),
+        ({"frame_id": 0x002, "data": b""}, "short"),  # TCU_TickAck of 0 bytes
+    ],
+)
+def test_the_receive_check_refuses_each_class_of_bad_frame_with_its_reason(codec, frame, reason):
+    from dctsim.dbc import FrameRejected
+
+    with pytest.raises(FrameRejected) as refused:
+        codec.accept(**frame)
+    assert refused.value.reason == reason
+
+
+def test_the_receive_check_takes_a_good_frame_and_ignores_an_unknown_id(codec):
+    assert codec.accept(0x200, b"\x02").signals["SyncRequest"] == 2
+    assert codec.accept(0x7FF, b"\x00") is None  # nobody's frame
+    longer = codec.accept(0x200, b"\x01\xff\xff")  # longer than the DBC's 1 byte: read to its length
+    assert longer is not None and longer.signals["SyncRequest"] == 1

@@ -116,6 +116,11 @@ def format_run(result: RunResult) -> str:
         missing = (
             f", {fig['frames_missing']} sent frames missing from the log" if fig.get("frames_missing") else ""
         )
+        if fig.get("frames_foreign"):
+            missing += f", {fig['frames_foreign']} frames on its IDs from another sender"
+        rejected = sum(sum(reasons.values()) for reasons in fig.get("frames_rejected", {}).values())
+        if rejected:
+            missing += f", {rejected} received frames refused"
         lines.append(f"  node {name}: {fig.get('ticks', 0)} ticks{extra}{missing}")
     for name in result.killed:
         lines.append(f"  node {name}: killed by the scenario's fault")

@@ -33,6 +33,7 @@ class ClockFigures(TypedDict, total=False):
     error: str | None
     frames_logged: int
     frames_missing: int
+    frames_foreign: int  # frames logged on the node's IDs beyond those it sent (another sender)
 
 
 @dataclass

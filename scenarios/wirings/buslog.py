@@ -41,6 +41,7 @@ class BusLog:
         self.frames_logged = 0  # every frame written, clock frames included
         self.node_frames = 0  # the nodes' own frames (not the clock protocol's)
         self.logged: dict[str, int] = {}  # node frames logged, per message
+        self.injected: dict[str, int] = {}  # frames the runner itself put on the bus, per message
         #: frames are logged once the nodes are up (the Ready handshake before is not part of the run)
         self.started = False
         #: called with every frame logged and its time (simulated, or s since the start in real time)
@@ -59,8 +60,9 @@ class BusLog:
             self._sender_rank[arbitration_id] = rank
         return rank
 
-    def record(self, msg: can.Message, sim_time: float | None) -> None:
-        """A frame the runner received (or sent); ``sim_time`` in lockstep, None in real time."""
+    def record(self, msg: can.Message, sim_time: float | None, injected: bool = False) -> None:
+        """A frame the runner received (or sent); ``sim_time`` in lockstep, None in real time. ``injected``:
+        the runner put it on the bus itself (a played node's frame), so no live node sent it."""
         if not self.started:
             return
         for observe in self.observers:
@@ -73,9 +75,10 @@ class BusLog:
             self.frames_logged += 1
         if msg.arbitration_id not in self._clock_ids:
             self.node_frames += 1
-            name = self.codec.name_of(msg.arbitration_id)
+            name = None if msg.is_extended_id else self.codec.name_of(msg.arbitration_id)
             if name is not None:
-                self.logged[name] = self.logged.get(name, 0) + 1
+                into = self.injected if injected else self.logged
+                into[name] = into.get(name, 0) + 1
 
     def write_now(self, msg: can.Message) -> None:
         """A frame of the runner's own (the lockstep tick), written at once, ahead of the phase it opens."""

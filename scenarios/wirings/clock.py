@@ -167,19 +167,24 @@ class NodeRunner:
         decoded = self._accept(msg)
         return int(decoded.signals["Command"]) if decoded is not None else None
 
-    def _tick(self, msg: can.Message) -> tuple[float, int] | None:
-        """(simulated time in s, TickCounter) of a SIM_Tick this node must run now, or None: another phase's
-        tick, a refused frame, or a tick out of sequence (not the next one, counted as ``sequence``)."""
+    def _tick(self, msg: can.Message) -> int | None:
+        """Take a SIM_Tick: its time becomes the node's time (frames of the phase are stamped with it), and
+        the TickCounter is returned if this node must run the tick now. None for another phase's tick, a
+        refused frame, or a tick of this phase out of sequence (not the next one; counted as ``sequence``)."""
         decoded = self._accept(msg)
-        if decoded is None or int(decoded.signals["Phase"]) != self.node.phase:
+        if decoded is None:
             return None
         counter = int(decoded.signals["TickCounter"])
+        if int(decoded.signals["Phase"]) != self.node.phase:
+            self.now = decoded.signals["SimTime"] * 1e-6
+            return None
         if self._last_tick is not None and (counter - self._last_tick) % TICK_COUNTER_MODULO != 1:
             reasons = self.rejected.setdefault("SIM_Tick", {})
             reasons["sequence"] = reasons.get("sequence", 0) + 1
             return None
         self._last_tick = counter
-        return decoded.signals["SimTime"] * 1e-6, counter
+        self.now = decoded.signals["SimTime"] * 1e-6
+        return counter
 
     def _wait(self, predicate, what: str, announce: bool) -> None:
         """Receive (delivering frames) until ``predicate(msg)``; announce Ready every 0.2 s meanwhile."""
@@ -224,9 +229,8 @@ class NodeRunner:
                 continue
             last_seen = time.monotonic()
             if msg.arbitration_id == self.tick_id:
-                tick = self._tick(msg)
-                if tick is not None:
-                    self.now, counter = tick
+                counter = self._tick(msg)
+                if counter is not None:
                     for name, data in self.node.step(self.now):
                         self._send(name, data)
                     stats.ticks += 1

@@ -335,7 +335,11 @@ class Runner:
             sent = sum(fig.get("frames_sent", {}).values())
             mine = sum(n for msg, n in logged.items() if self.codec.sender(msg) == name)
             fig["frames_logged"] = mine
-            fig["frames_missing"] = sent - mine
+            # frames on the node's IDs that it did not send (another node spoofing them) cannot be told
+            # from its own: what is known is the shortfall, or the surplus, never a negative count
+            fig["frames_missing"] = max(0, sent - mine)
+            if mine > sent:
+                fig["frames_foreign"] = mine - sent
             nodes[name] = fig
         return summaries, nodes
 

@@ -82,7 +82,7 @@ class TimeMaster:
             except can.CanError as exc:
                 name = self.codec.name_of(msg.arbitration_id) or hex(msg.arbitration_id)
                 raise RunError(f"cannot send recorded {name}: {exc}") from None
-            self.log.record(msg, sim_time)
+            self.log.record(msg, sim_time, injected=True)
 
     def pump(self, until: Callable[[], bool], what: str, sim_time: float | None, timeout_s: float) -> None:
         """Receive and log frames until ``until()``; a silent bus is checked for dead nodes every 50 ms."""
