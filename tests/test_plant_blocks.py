@@ -208,6 +208,9 @@ def test_option_b_the_ring_turns_the_gear_back_through_the_cone_up_to_its_static
     assert out[2] == pytest.approx(_cone_capacity(slippery, force, slippery.cone_friction))  # dynamic only
     turned = _ring(b, st.RING_UNBLOCKING, 1, b.cone_contact + 1e-3, v, 0.0, gear_angle=-b.ring_rotation)
     assert turned[4] == st.RING_PASSED and turned[7]  # turned back by Δθ_r: passed
+    # once passed, the ring is out of the way: no axial force, no torque through the cone, passed only once
+    after = _ring(b, st.RING_PASSED, 1, b.cone_contact + pen, v, 3.0, gear_angle=-2 * b.ring_rotation)
+    assert (after[0], after[2], after[4], after[7]) == (0.0, 0.0, st.RING_PASSED, False)
 
 
 def _hub(p, locked, offset_set, psi, x, v=0.0, s=0.0):
