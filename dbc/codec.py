@@ -21,6 +21,7 @@ from cantools.database.can import Database, Message
 from e2e import p01
 
 from dctsim.errors import UserError
+from dctsim.inputs import check_input_file
 
 DEFAULT_DBC = Path(__file__).with_name("dctsim.dbc")
 #: the messages dctsim's nodes exchange: a DBC given instead of the embedded one must define them all
@@ -124,6 +125,7 @@ class Codec:
         if path is None and os.environ.get("DCTSIM_DBC"):
             path = os.environ["DCTSIM_DBC"]
         self.path = Path(path) if path is not None else DEFAULT_DBC
+        check_input_file(self.path, DbcError, "DBC")
         try:
             db = cantools.database.load_file(str(self.path), strict=True)
         except FileNotFoundError:

@@ -10,6 +10,7 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 
 from dctsim.errors import UserError
+from dctsim.inputs import read_text_bounded
 
 DEFAULT_CALIBRATION = Path(__file__).with_name("calibration.toml")
 
@@ -100,14 +101,13 @@ def _check(key: str, value, where: str):
 @functools.lru_cache(maxsize=32)
 def _file_values(path: str, mtime_ns: int, size: int) -> dict:
     """A calibration file's keys and values, cached while the file is unchanged (callers copy)."""
+    text = read_text_bounded(path, CalibrationError, "calibration")
     try:
-        doc = tomllib.loads(Path(path).read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise CalibrationError(f"{path}: calibration file not found") from None
-    except OSError as exc:
-        raise CalibrationError(f"{path}: cannot read: {exc.strerror}") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
         raise CalibrationError(f"{path}: TOML syntax error: {exc}") from None
+    except RecursionError:
+        raise CalibrationError(f"{path}: TOML nested too deeply") from None
     flat = {}
     for section, body in doc.items():
         if not isinstance(body, dict):

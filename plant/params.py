@@ -19,6 +19,7 @@ from collections.abc import Mapping
 from pathlib import Path
 
 from dctsim.errors import UserError
+from dctsim.inputs import read_text_bounded
 from dctsim.plant.excitation import natural_frequency
 from dctsim.plant.schema import (
     CLUTCH_TYPES,
@@ -133,16 +134,13 @@ def load_params(
 def _file_values(path: str, mtime_ns: int, size: int) -> dict:
     """A parameter file read and validated (TOML units), cached while the file is unchanged: a sweep loads
     the same file for every engagement. Callers copy before changing it."""
-    try:
-        text = Path(path).read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ParamError(f"{path}: parameter file not found") from None
-    except OSError as exc:
-        raise ParamError(f"{path}: cannot read: {exc.strerror}") from None
+    text = read_text_bounded(path, ParamError, "parameter")
     try:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ParamError(f"{path}: TOML syntax error: {exc}") from None
+    except RecursionError:
+        raise ParamError(f"{path}: TOML nested too deeply") from None
     flat = _flatten(doc, path)
     missing = [f.key for f in SCHEMA if f.key not in flat]
     if missing:

@@ -346,6 +346,14 @@ def test_local_bus_binds_loopback_only_unless_explicitly_allowed():
     assert refused.returncode == 2 and "needs --allow-remote" in refused.stderr
 
 
+def _running(pid):
+    """The process exists and is not a zombie (an orphan's zombie waits for PID 1 to reap it)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
 def _children(pid):
     """Every descendant pid of ``pid`` (from /proc), deepest last."""
     out = []
@@ -420,6 +428,12 @@ def test_sigkill_of_the_runner_leaves_a_readable_log_missing_at_most_one_second(
         killed_at = time.time()
         proc.kill()
         proc.wait(10)
+        left = children
+        deadline = time.monotonic() + 2.0  # every child dies with the runner: none left within 2 s
+        while left and time.monotonic() < deadline:
+            time.sleep(0.05)
+            left = [pid for pid in children if _running(pid)]
+        assert not left, f"processes left after SIGKILL of the runner: {left}"
     finally:
         stop.set()
         if listener is not None:

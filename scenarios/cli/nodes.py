@@ -93,6 +93,9 @@ def node_scenario(args: argparse.Namespace) -> Scenario:
 
 
 def run_node(args: argparse.Namespace) -> int:
+    from dctsim.scenarios.wirings.lifetime import die_with_parent
+
+    die_with_parent()  # a node a run started ends with the run, even if the run is killed
     from dctsim.scenarios.nodes.assembly import build_nodes
     from dctsim.scenarios.wirings.process import serve
 

@@ -61,10 +61,12 @@ from dctsim.scenarios.format.sections import (
     ScenarioError,
     fail,
     known,
+    name_of_file,
     one_of,
     parse_expect,
     parse_faults,
     parse_steps,
+    plain_name,
     section,
     take,
 )
@@ -131,7 +133,7 @@ def load_scenario(path: str | Path) -> Scenario:
             fail(path, f"plant.set.{key}", f"expected a number or a name, got {value!r}")
     cal_set = take(ecu, "set", dict, path, "ecu", {})
     return Scenario(
-        name=take(doc, "name", str, path, "", path.stem) if "name" in doc else path.stem,
+        name=take(doc, "name", str, path, "", path.stem, plain_name) if "name" in doc else name_of_file(path),
         description=take(doc, "description", str, path, "", ""),
         clutch=take(plant, "clutch", str, path, "plant", "wet", one_of(("wet", "dry"))),
         shift=take(plant, "shift", str, path, "plant", "up", one_of(("up", "down"))),

@@ -4,6 +4,7 @@ and the field). :mod:`scenarios.format.scenario` reads the file; the format is d
 from __future__ import annotations
 
 import functools
+import re
 from pathlib import Path
 from typing import NoReturn
 
@@ -17,6 +18,9 @@ STEP_FIELDS = {"request", "gear", "at_ms", "after_ms", "alignment", "output_rpm"
 
 class ScenarioError(UserError, ValueError):
     """A scenario file that cannot be used; the message names the file and field."""
+
+
+_NAME = re.compile(r"[A-Za-z0-9_.-]+")
 
 
 def fail(path: Path, where: str, message: str) -> NoReturn:
@@ -46,6 +50,19 @@ def known(table: dict, keys: set, path, where):
             fail(
                 path, f"{where}.{key}" if where else key, f"unknown field (known: {', '.join(sorted(keys))})"
             )
+
+
+def plain_name(value: str) -> str | None:
+    """A run's name names its output folder (``dctsim-out/NAME``): letters, digits, ``.``, ``_``, ``-``; not
+    a path (no ``/``, ``..`` or leading dot), at most 100 characters."""
+    if not value or len(value) > 100 or value.startswith(".") or not _NAME.fullmatch(value):
+        return f"{value!r} is not a plain name (letters, digits, '.', '_', '-'; not a path)"
+    return None
+
+
+def name_of_file(path: Path) -> str:
+    """The name a file without ``name = …`` runs under: its stem, made plain (other characters → ``_``)."""
+    return re.sub(r"[^A-Za-z0-9_.-]", "_", Path(path).stem).lstrip(".")[:100] or "unnamed"
 
 
 def nonneg(value):

@@ -16,6 +16,7 @@ import threading
 from can_remote.server import RemoteServer
 
 from dctsim.scenarios.wirings.bus import is_loopback
+from dctsim.scenarios.wirings.lifetime import die_with_parent
 
 
 def make_server(host: str = "127.0.0.1", port: int = 0) -> RemoteServer:
@@ -36,6 +37,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--port", type=int, default=0)
     ap.add_argument("--allow-remote", action="store_true")
     args = ap.parse_args(argv)
+    die_with_parent()
     if not is_loopback(args.host):
         if not args.allow_remote:
             print(

@@ -15,17 +15,17 @@ from __future__ import annotations
 import contextlib
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 import can
 
 from dctsim.dbc import Codec
 from dctsim.dbc.lockstep import CONTROL_STOP, NODE_ORDER
 from dctsim.scenarios.format.dump import dump_scenario
-from dctsim.scenarios.format.files import write_atomic
+from dctsim.scenarios.format.files import OutputError, OutputLock, write_atomic
 from dctsim.scenarios.format.scenario import Scenario
 from dctsim.scenarios.nodes.requester import RequesterSummary, RequestStep
 from dctsim.scenarios.results.checks import Check, check
@@ -34,6 +34,7 @@ from dctsim.scenarios.results.run import RunResult
 from dctsim.scenarios.results.summaries import ClockFigures, NodeSummaries
 from dctsim.scenarios.wirings.bus import BusError, open_bus, parse_bus
 from dctsim.scenarios.wirings.buslog import BusLog
+from dctsim.scenarios.wirings.source import FrameSource
 from dctsim.scenarios.wirings.supervisor import RunError, Supervisor
 from dctsim.scenarios.wirings.timemaster import TimeMaster
 
@@ -41,39 +42,6 @@ __all__ = ["PREROLL_S", "FrameSource", "RunError", "RunResult", "Runner", "run"]
 
 PREROLL_S = 0.1  # real time: every node ticks steadily this long before the first request
 TRACE_MAX_S = 30.0  # longer runs keep no plant trace (50 µs rows: 30 s ≈ 80 MB in memory)
-
-
-class FrameSource(Protocol):
-    """Nodes a run plays itself from recorded frames instead of starting them (a replay)."""
-
-    #: the nodes played (not started as processes)
-    nodes: tuple[str, ...]
-    #: the run ends after this much time (s): the last recorded frame played
-    end_s: float
-
-    def as_run(self, scenario: Scenario, clock: str) -> Scenario:
-        """The scenario the live nodes get."""
-        ...
-
-    def lockstep_frames(self, tick: int, phase: int, t: float) -> Sequence[can.Message]:
-        """Lockstep: the frames to put on the bus in this tick and phase, stamped ``t``."""
-        ...
-
-    def start(self, url: str) -> None:
-        """Real time: start sending, from a bus connection of its own, now."""
-        ...
-
-    def finished(self) -> bool:
-        """Real time: every frame has been sent (or sending failed)."""
-        ...
-
-    def close(self) -> str | None:
-        """Real time: sending is over; the error that ended it, if any."""
-        ...
-
-    def requests(self) -> list[RequestStep]:
-        """The requester's steps as the played frames show them (used when VEH is played)."""
-        ...
 
 
 class Runner:
@@ -174,15 +142,32 @@ class Runner:
     # -- the run ---------------------------------------------------------------------------------------
     def run(self) -> RunResult:
         start = time.perf_counter()
-        errors: list[str] = []
         try:  # a bus that cannot be opened is the user's mistake: raise it before anything is written
             url = self._bus_url()
             self.bus = open_bus(url)
         except (BusError, RunError):
             self.supervisor.stop_server()
             raise
-        try:
+        try:  # the output folder is this run's alone while it runs (a second run on it is refused)
             self.out.mkdir(parents=True, exist_ok=True)
+            lock = OutputLock(self.out)
+        except (OutputError, OSError) as exc:
+            self.bus.shutdown()
+            self.supervisor.stop_server()
+            if isinstance(exc, OutputError):
+                raise
+            raise OutputError(
+                f"{self.out}: cannot write the run's output there: {exc.strerror or exc}"
+            ) from None
+        try:
+            return self._run_locked(start, url)
+        finally:
+            lock.release()
+
+    def _run_locked(self, start: float, url: str) -> RunResult:
+        errors: list[str] = []
+        assert self.bus is not None  # opened by run()
+        try:
             self.log_path.parent.mkdir(parents=True, exist_ok=True)
             # the nodes read the scenario as run (in-memory changes included) from the output directory
             self.as_run = self._as_run()

@@ -8,7 +8,6 @@ injection) is expected to die and is carried on without.
 
 from __future__ import annotations
 
-import os
 import signal
 import subprocess
 import sys
@@ -16,6 +15,7 @@ import time
 from pathlib import Path
 
 from dctsim.errors import RunFailure
+from dctsim.scenarios.wirings.lifetime import child_env
 
 #: the node → its ``dctsim`` command
 NODE_COMMAND = {"GBX": "plant", "TCU": "ecu", "VEH": "veh"}
@@ -35,6 +35,7 @@ class LocalBusServer:
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,
+            env=child_env(),
         )
         assert self.proc.stdout is not None and self.proc.stderr is not None
         deadline = time.monotonic() + timeout_s
@@ -105,7 +106,7 @@ class Supervisor:
                 [sys.executable, "-m", "dctsim", NODE_COMMAND[name], *args],
                 stdout=subprocess.DEVNULL,
                 stderr=stderr,
-                env={**os.environ, "PYTHONUNBUFFERED": "1"},
+                env=child_env(PYTHONUNBUFFERED="1"),
             )
 
     def check_alive(self) -> None:

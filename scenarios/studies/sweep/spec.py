@@ -49,6 +49,7 @@ from dctsim.errors import UserError
 from dctsim.plant import ParamError, load_params
 from dctsim.plant.params import FIELDS as PLANT_FIELDS
 from dctsim.scenarios.format.files import read_toml
+from dctsim.scenarios.format.sections import name_of_file, plain_name
 
 CATEGORICAL = {"clutch": ("wet", "dry"), "shift": ("up", "down"), "strategy": STRATEGIES}
 DISTRIBUTIONS = ("uniform", "normal", "lognormal", "choice")
@@ -273,7 +274,10 @@ def load_spec(path: str | Path) -> Spec:
         if axis in grid_raw:
             _fail(path, f"random.{axis}", "is also a grid axis")
         random.append(_random_axis(path, f"random.{axis}", axis, raw))
-    spec = Spec(str(head.get("name", path.stem)), seed, samples, base, tuple(grid), tuple(random), str(path))
+    name = str(head.get("name", name_of_file(path)))
+    if plain_name(name):
+        _fail(path, "sweep.name", str(plain_name(name)))
+    spec = Spec(name, seed, samples, base, tuple(grid), tuple(random), str(path))
     check_base(spec)
     return spec
 

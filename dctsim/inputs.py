@@ -1,0 +1,40 @@
+"""Reading an input file a user names (scenario, parameters, calibration, sweep spec, DBC): a regular file
+of bounded size, or a one-line error — never a hang on a device, a FIFO or a file of gigabytes. Imports only
+the standard library: every package may use it."""
+
+from __future__ import annotations
+
+import os
+import stat
+from pathlib import Path
+
+#: an input file is a few kB (a DBC a few hundred); anything this big is not one
+MAX_INPUT_BYTES = 4 * 1024 * 1024
+
+
+def check_input_file(path: Path | str, error: type[Exception], what: str) -> None:
+    """Raise ``error`` naming ``path`` unless it is a regular file of at most MAX_INPUT_BYTES."""
+    try:
+        info = os.stat(path)
+    except FileNotFoundError:
+        raise error(f"{path}: {what} file not found") from None
+    except OSError as exc:
+        raise error(f"{path}: cannot read: {exc.strerror or exc}") from None
+    if not stat.S_ISREG(info.st_mode):
+        raise error(f"{path}: not a regular file")
+    if info.st_size > MAX_INPUT_BYTES:
+        raise error(f"{path}: {info.st_size} bytes, more than a {what} file can be ({MAX_INPUT_BYTES})")
+
+
+def read_text_bounded(path: Path | str, error: type[Exception], what: str) -> str:
+    """The text of the input file at ``path`` (see :func:`check_input_file`); ``error`` if it cannot be
+    read as UTF-8 text."""
+    check_input_file(path, error, what)
+    try:
+        with open(path, encoding="utf-8") as fh:
+            text = fh.read(MAX_INPUT_BYTES + 1)
+    except (OSError, UnicodeDecodeError) as exc:
+        raise error(f"{path}: cannot read: {exc}") from None
+    if len(text) > MAX_INPUT_BYTES:
+        raise error(f"{path}: more than a {what} file can be ({MAX_INPUT_BYTES} bytes)")
+    return text

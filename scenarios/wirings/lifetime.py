@@ -1,0 +1,50 @@
+"""Every process the rig starts dies with the process that started it — on every path, SIGKILL included.
+
+The parent starts each child (bus server, nodes) with ``child_env()``, which names the parent's PID in
+``DCTSIM_PARENT_PID``; the child calls :func:`die_with_parent` first thing. On Linux that asks the kernel
+for SIGTERM when the parent dies (``prctl(PR_SET_PDEATHSIG)``), which the children already handle as a
+clean stop; elsewhere a watcher thread polls the parent. A child whose parent is already gone when it
+starts exits at once.
+
+The death signal belongs to the parent *thread*: a runner must start its children from a thread that
+outlives them (the main thread, or a pool thread that waits for its run, as every caller here does).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import os
+import signal
+import sys
+import threading
+import time
+
+PARENT_ENV = "DCTSIM_PARENT_PID"
+PR_SET_PDEATHSIG = 1
+
+
+def child_env(**extra: str) -> dict[str, str]:
+    """The environment for a child process of this one: ours, plus our PID as its parent's."""
+    return {**os.environ, **extra, PARENT_ENV: str(os.getpid())}
+
+
+def die_with_parent() -> None:
+    """In a process the rig started: end with SIGTERM when the parent dies; exit now if it already has.
+    A no-op in a process a user started (no ``DCTSIM_PARENT_PID``)."""
+    parent = os.environ.pop(PARENT_ENV, None)  # not inherited by anything this process starts
+    if not parent or not parent.isdigit():
+        return
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(OSError, AttributeError):
+            ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+    else:
+        threading.Thread(target=_watch, args=(int(parent),), name="parent-watch", daemon=True).start()
+    if os.getppid() != int(parent):  # gone before the request took effect
+        os.kill(os.getpid(), signal.SIGTERM)
+
+
+def _watch(parent: int) -> None:
+    while os.getppid() == parent:
+        time.sleep(0.2)
+    os.kill(os.getpid(), signal.SIGTERM)

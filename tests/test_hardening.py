@@ -1,0 +1,125 @@
+"""What a clumsy user (or a hostile file) does to the rig's inputs and outputs: every input file a regular
+file of bounded size, names that are names, an output folder owned by one run, result files under the
+umask. Each ends in a one-line error with exit 2, or works."""
+
+from __future__ import annotations
+
+import os
+import stat
+import subprocess
+import sys
+
+import pytest
+
+from dctsim.plant.params import ParamError, load_params
+from dctsim.scenarios.format import ScenarioError, load_scenario
+from dctsim.scenarios.format.files import OutputInUse, OutputLock, write_atomic
+
+DCTSIM = [sys.executable, "-m", "dctsim"]
+SCENARIO = '[plant]\nclutch = "wet"\nalignment = 0.25\n[ecu]\nstrategy = "open-loop"\n[run]\nmax_ms = 300\n'
+
+
+def _one_line_exit_2(args, cwd, needle):
+    proc = subprocess.run(DCTSIM + args, capture_output=True, text=True, cwd=cwd, timeout=120)
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert proc.returncode == 2, (args, proc.returncode, proc.stderr)
+    assert needle in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
+    assert len(lines) == 1, proc.stderr
+    return proc
+
+
+@pytest.mark.parametrize("name", ["../../x", "/tmp/x", "a/b", ".hidden", "", "x" * 101])
+def test_a_scenario_name_is_a_name_not_a_path(tmp_path, name):
+    path = tmp_path / "s.toml"
+    path.write_text(f"name = {name!r}\n" + SCENARIO)
+    with pytest.raises(ScenarioError, match="not a plain name"):
+        load_scenario(path)
+
+
+def test_a_file_name_that_is_no_plain_name_runs_under_a_plain_one(tmp_path):
+    path = tmp_path / "my run (2).toml"
+    path.write_text(SCENARIO)
+    assert load_scenario(path).name == "my_run__2_"
+
+
+def test_a_bad_name_through_the_cli_writes_nothing(tmp_path):
+    path = tmp_path / "s.toml"
+    path.write_text('name = "../escaped"\n' + SCENARIO)
+    _one_line_exit_2(["run", str(path), "--clock", "lockstep"], tmp_path, "not a plain name")
+    assert not (tmp_path.parent / "escaped").exists() and not (tmp_path / "dctsim-out").exists()
+
+
+def test_a_device_or_a_fifo_is_no_parameter_file(tmp_path):
+    with pytest.raises(ParamError, match="not a regular file"):
+        load_params("/dev/zero")  # read whole, it never ends
+    fifo = tmp_path / "params.toml"
+    os.mkfifo(fifo)  # opened for reading, it waits for a writer forever
+    with pytest.raises(ParamError, match="not a regular file"):
+        load_params(fifo)
+
+
+def test_an_oversized_input_file_is_refused_unread(tmp_path):
+    big = tmp_path / "big.toml"
+    with open(big, "wb") as fh:
+        fh.truncate(64 * 1024 * 1024)  # sparse: costs no disk
+    with pytest.raises(ParamError, match="more than a parameter file can be"):
+        load_params(big)
+
+
+@pytest.mark.parametrize("which", ["scenario", "params", "calibration"])
+def test_deeply_nested_toml_is_one_line(tmp_path, which):
+    deep = "a = " + "[" * 3000 + "]" * 3000 + "\n"
+    path = tmp_path / f"{which}.toml"
+    if which == "scenario":
+        path.write_text(deep)
+        _one_line_exit_2(["run", str(path)], tmp_path, "nested too deeply")
+    else:
+        path.write_text(deep)
+        flag = "--params" if which == "params" else "--calibration"
+        _one_line_exit_2(["simulate", flag, str(path)], tmp_path, "nested too deeply")
+
+
+def test_a_dbc_that_is_no_regular_file_is_one_line(tmp_path):
+    _one_line_exit_2(["--dbc", "/dev/zero", "simulate"], tmp_path, "not a regular file")
+
+
+def test_an_output_folder_is_held_by_one_run(tmp_path):
+    first = OutputLock(tmp_path)
+    try:
+        with pytest.raises(OutputInUse, match=rf"in use by another run \(pid {os.getpid()}\)"):
+            OutputLock(tmp_path)
+    finally:
+        first.release()
+    OutputLock(tmp_path).release()  # free again once released
+
+
+def test_a_second_run_on_a_held_output_folder_is_refused_in_one_line(tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    path = tmp_path / "s.toml"
+    path.write_text(SCENARIO)
+    held = OutputLock(out)  # as a running run holds it
+    try:
+        _one_line_exit_2(["run", str(path), "--clock", "lockstep", "--out", str(out)], tmp_path, "in use")
+    finally:
+        held.release()
+    assert sorted(p.name for p in out.iterdir()) == [OutputLock.NAME]  # nothing written beside the lock
+
+
+def test_an_output_folder_that_cannot_be_made_is_one_line(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    path = tmp_path / "s.toml"
+    path.write_text(SCENARIO)
+    args = ["run", str(path), "--clock", "lockstep", "--out", str(blocker / "out")]
+    _one_line_exit_2(args, tmp_path, "cannot write the run's output there")
+
+
+def test_result_files_take_the_umask(tmp_path):
+    old = os.umask(0o022)
+    try:
+        target = tmp_path / "summary.json"
+        write_atomic(target, "{}")
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE(target.stat().st_mode) == 0o644
