@@ -123,3 +123,65 @@ def test_result_files_take_the_umask(tmp_path):
     finally:
         os.umask(old)
     assert stat.S_IMODE(target.stat().st_mode) == 0o644
+
+
+def test_a_client_killed_while_attached_leaves_nothing_behind_in_the_bus_server():
+    """python-can-remote's server kept a dead client's receive queue, filled by every later frame; ours
+    shuts the dead client's bus down, so the channel has a receiver per live client only."""
+    import signal
+    import threading
+    import time
+
+    import can
+    from can.interfaces import virtual
+
+    from dctsim.scenarios.wirings.bus import open_bus
+    from dctsim.scenarios.wirings.localbus import make_server, url_of
+
+    server = make_server()
+    thread = threading.Thread(target=server.serve_forever, kwargs={"poll_interval": 0.05}, daemon=True)
+    thread.start()
+    url = url_of(server)
+    channel = server.config["channel"]
+    client = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            f"from dctsim.scenarios.wirings.bus import open_bus\nb = open_bus({url!r})\n"
+            "print('up', flush=True)\nimport time\ntime.sleep(60)",
+        ],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    live = open_bus(url)
+    try:
+        assert client.stdout.readline().strip() == "up"
+        deadline = time.monotonic() + 10
+        while len(virtual.channels.get(channel, [])) < 2 and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert len(virtual.channels[channel]) == 2  # the two clients' buses on the server's channel
+        busy = threading.Event()
+
+        def traffic():  # the rig's bus is busy: frames keep coming while the client dies
+            while not busy.is_set():
+                live.send(can.Message(arbitration_id=0x123, data=b"\x01", is_extended_id=False))
+                time.sleep(2e-4)
+
+        sender = threading.Thread(target=traffic, daemon=True)
+        sender.start()
+        time.sleep(0.2)
+        client.send_signal(signal.SIGKILL)
+        client.wait(10)
+        deadline = time.monotonic() + 10
+        while len(virtual.channels.get(channel, [])) > 1 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        busy.set()
+        sender.join(5)
+        assert len(virtual.channels[channel]) == 1  # the dead client's queue is gone
+    finally:
+        live.shutdown()
+        client.kill()
+        client.wait(10)
+        client.stdout.close()
+        server.shutdown()
+        server.server_close()

@@ -13,15 +13,68 @@ import signal
 import sys
 import threading
 
-from can_remote.server import RemoteServer
+import can
+from can_remote.server import ClientRequestHandler, RemoteServer, RemoteServerError, RemoteServerProtocol
+from can_remote.websocket import WebSocket, WebsocketClosed, get_accept_key
 
 from dctsim.scenarios.wirings.bus import is_loopback
 from dctsim.scenarios.wirings.lifetime import die_with_parent
 
 
+class _ClientProtocol(RemoteServerProtocol):
+    """python-can-remote's per-client protocol, with its bus always shut down when the client goes.
+
+    Upstream, a client that dies (SIGKILL) makes the send thread die on BrokenPipe before it shuts its bus
+    down; the virtual channel then keeps that client's receive queue and fills it with every frame for as
+    long as the server runs (≈ 0.7 MB/s at the rig's bus load)."""
+
+    running: bool
+
+    def _send_to_client(self) -> None:
+        try:
+            while self.running:
+                msg = self.bus.recv(0.5)
+                if msg is not None:
+                    self.send_msg(msg)
+        except (OSError, WebsocketClosed, can.CanError):
+            self.running = False  # the client is gone: stop receiving for it
+        finally:
+            self.bus.shutdown()
+
+    def run(self) -> None:
+        try:
+            super().run()
+        finally:
+            self.running = False
+            self.bus.shutdown()  # idempotent; covers a send thread that never started
+
+
+class _ClientHandler(ClientRequestHandler):
+    def start_websocket(self) -> None:
+        self.send_response(101)
+        self.send_header("Upgrade", "WebSocket")
+        self.send_header("Connection", "Upgrade")
+        self.send_header("Sec-WebSocket-Accept", get_accept_key(self.headers["Sec-WebSocket-Key"]))
+        offered = [p.strip() for p in self.headers.get("Sec-WebSocket-Protocol", "can.json.v1").split(",")]
+        name = "can.binary+json.v1" if "can.binary+json.v1" in offered else "can.json.v1"
+        self.send_header("Sec-WebSocket-Protocol", name)
+        self.end_headers()
+        try:
+            protocol = _ClientProtocol(self.server.config, WebSocket(None, name, sock=self.request))
+        except (OSError, WebsocketClosed, RemoteServerError):
+            return  # a client that left (or never asked for a bus) during the handshake
+        clients = self.server.clients
+        clients.append(protocol)
+        try:
+            protocol.run()
+        finally:
+            clients.remove(protocol)
+
+
 def make_server(host: str = "127.0.0.1", port: int = 0) -> RemoteServer:
     """A server whose clients all share one python-can ``virtual`` channel private to this server."""
     server = RemoteServer(host=host, port=port, interface="virtual", channel=f"dctsim-{id(object())}")
+    server.RequestHandlerClass = _ClientHandler
     return server
 
 
