@@ -10,6 +10,7 @@ E2E: messages that carry an ``E2E_DataID`` attribute are protected with AUTOSAR 
 
 from __future__ import annotations
 
+import logging
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -126,6 +127,9 @@ class Codec:
             path = os.environ["DCTSIM_DBC"]
         self.path = Path(path) if path is not None else DEFAULT_DBC
         check_input_file(self.path, DbcError, "DBC")
+        quiet = logging.getLogger("cantools")
+        level = quiet.level
+        quiet.setLevel(logging.ERROR)  # its warnings are errors here, said in one line
         try:
             db = cantools.database.load_file(str(self.path), strict=True)
         except FileNotFoundError:
@@ -133,10 +137,20 @@ class Codec:
         except Exception as exc:  # cantools raises several parser error types
             first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
             raise DbcError(f"{self.path}: not a usable DBC: {first}") from None
+        finally:
+            quiet.setLevel(level)
         if not isinstance(db, Database):
             raise DbcError(f"{self.path}: not a CAN database (a diagnostics description?)")
         self.db: Database = db
         self._by_name = {m.name: m for m in self.db.messages}
+        seen: dict[tuple[int, bool], str] = {}
+        for m in self.db.messages:  # cantools only logs this, and keeps the last: frames would be misread
+            key = (m.frame_id, m.is_extended_frame)
+            if key in seen:
+                raise DbcError(
+                    f"{self.path}: messages {seen[key]} and {m.name} share frame ID 0x{m.frame_id:X}"
+                )
+            seen[key] = m.name
         missing = [name for name in CONTRACT if name not in self._by_name]
         if missing:
             raise DbcError(

@@ -91,7 +91,7 @@ def _check(key: str, value, where: str):
     attr, lo, hi, integer = KEYS[key]
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise CalibrationError(f"{where}: {key} = {value!r}: must be a number")
-    if integer and float(value) != int(value):
+    if integer and math.isfinite(float(value)) and float(value) != int(value):
         raise CalibrationError(f"{where}: {key} = {value!r}: must be a whole number")
     if not math.isfinite(float(value)) or not lo <= value <= hi:
         raise CalibrationError(f"{where}: {key} = {value!r}: outside [{lo:g}, {hi:g}]")

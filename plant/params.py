@@ -74,9 +74,9 @@ def _coerce(field: Field, value, where: str) -> float:
         return float(value)
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ParamError(f"{where}: {field.key} = {value!r}: must be a number")
-    if field.kind == "int" and float(value) != int(value):
-        raise ParamError(f"{where}: {field.key} = {value!r}: must be a whole number")
     v = float(value)
+    if field.kind == "int" and math.isfinite(v) and v != int(v):
+        raise ParamError(f"{where}: {field.key} = {value!r}: must be a whole number")
     if not math.isfinite(v) or not (field.lo <= v <= field.hi):
         raise ParamError(
             f"{where}: {field.key} = {value!r}: outside the plausible range [{field.lo:g}, {field.hi:g}]"

@@ -185,3 +185,81 @@ def test_a_client_killed_while_attached_leaves_nothing_behind_in_the_bus_server(
         client.stdout.close()
         server.shutdown()
         server.server_close()
+
+
+@pytest.mark.parametrize(
+    "spec, needle",
+    [
+        ("ws://127.0.0.1:99999/", "Port out of range"),
+        ("udp_multicast:239.0.0.1", "reaches beyond this machine"),
+        ("socketcand:vcan0,host=10.0.0.1", "reaches beyond this machine"),
+        ("remote:ws://192.0.2.7:54701/", "reaches beyond this machine"),
+        ("virtual:x,bitrate=abc", "bitrate='abc' is not a whole number"),
+    ],
+)
+def test_a_bus_that_is_no_local_bus_or_not_a_bus_is_refused(spec, needle, monkeypatch):
+    from dctsim.scenarios.wirings.bus import ALLOW_REMOTE_ENV, BusError, parse_bus
+
+    monkeypatch.delenv(ALLOW_REMOTE_ENV, raising=False)
+    with pytest.raises(BusError, match=needle):
+        parse_bus(spec)
+
+
+def test_a_network_interface_on_loopback_or_allowed_is_taken(monkeypatch):
+    from dctsim.scenarios.wirings.bus import ALLOW_REMOTE_ENV, parse_bus
+
+    monkeypatch.delenv(ALLOW_REMOTE_ENV, raising=False)
+    assert parse_bus("socketcand:vcan0,host=127.0.0.1")["host"] == "127.0.0.1"  # parsed, not opened
+    monkeypatch.setenv(ALLOW_REMOTE_ENV, "1")  # what --allow-remote sets
+    assert parse_bus("udp_multicast:239.0.0.1")["interface"] == "udp_multicast"
+
+
+def test_the_cli_refuses_multicast_in_one_line_before_anything_runs(tmp_path):
+    path = tmp_path / "s.toml"
+    path.write_text(SCENARIO)
+    _one_line_exit_2(["run", str(path), "--bus", "udp_multicast:239.0.0.1"], tmp_path, "--allow-remote")
+    assert not (tmp_path / "dctsim-out").exists()
+
+
+@pytest.mark.parametrize("option", ["--set chamfer.count=inf", "--set cone.count=1e400"])
+def test_an_infinite_whole_number_is_out_of_range_not_a_crash(tmp_path, option):
+    _one_line_exit_2(["simulate", *option.split()], tmp_path, "outside the plausible range")
+
+
+def test_an_infinite_whole_calibration_value_is_out_of_range(tmp_path):
+    from dctsim.ecu import load_calibration
+    from dctsim.ecu.calibration import CalibrationError
+
+    with pytest.raises(CalibrationError, match="outside"):
+        load_calibration(overrides={"task.fast_period_ms": float("inf")})
+
+
+def test_a_dbc_with_two_messages_on_one_frame_id_is_one_line(tmp_path):
+    from dctsim.dbc import DEFAULT_DBC
+
+    path = tmp_path / "dup.dbc"
+    path.write_text(DEFAULT_DBC.read_text().replace("BO_ 304 GBX_Speeds:", "BO_ 288 GBX_Speeds:"))
+    _one_line_exit_2(["--dbc", str(path), "simulate"], tmp_path, "share frame ID 0x120")
+
+
+def test_a_truncated_blf_is_replayed_with_a_warning_saying_how_much_was_read(tmp_path):
+    import can
+
+    from dctsim.dbc import Codec
+    from dctsim.scenarios.replay import read_recording
+
+    codec = Codec()
+    whole = tmp_path / "whole.blf"
+    with can.BLFWriter(str(whole)) as writer:
+        for k in range(3000):
+            data = codec.encode("VEH_ShiftRequest", {"SyncRequest": k % 3, "TargetGear": 4})
+            writer.on_message_received(
+                can.Message(arbitration_id=0x200, data=data, is_extended_id=False, timestamp=k * 1e-3)
+            )
+    cut = tmp_path / "cut.blf"
+    cut.write_bytes(whole.read_bytes()[: whole.stat().st_size * 2 // 3])
+    assert read_recording(whole, codec).warnings == ()
+    recording = read_recording(cut, codec)
+    (warning,) = recording.warnings
+    assert "truncated" in warning and f"the {len(recording.frames)} frames read" in warning
+    assert 0 < len(recording.frames) < 3000

@@ -369,7 +369,9 @@ def _children(pid):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("suffix", [".log", ".blf"])
-def test_sigkill_of_the_runner_leaves_a_readable_log_missing_at_most_one_second(tmp_path, suffix):
+def test_sigkill_of_the_runner_leaves_a_readable_log_missing_at_most_one_second_and_no_process(
+    tmp_path, suffix
+):
     """A listener of our own on the bus sees every frame with its wall-clock arrival; after SIGKILL of the
     runner, its log must hold at least every frame that was on the bus one second before the kill."""
     import threading

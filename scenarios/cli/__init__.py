@@ -15,6 +15,7 @@ from pathlib import Path
 from dctsim.errors import RunFailure, UserError
 from dctsim.scenarios.cli import nodes, replay, run, simulate, sweep, table3
 from dctsim.scenarios.cli.common import Parser
+from dctsim.scenarios.wirings.bus import ALLOW_REMOTE_ENV
 
 COMMANDS = (simulate, table3, nodes, run, replay, sweep)
 
@@ -27,6 +28,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="use this DBC instead of the embedded one (same message and "
         "signal names; also $DCTSIM_DBC, passed on to node processes)",
     )
+    parser.add_argument(
+        "--allow-remote",
+        action="store_true",
+        help="allow a --bus that reaches beyond this machine (udp_multicast, a socketcand or remote "
+        "server on another host; also $DCTSIM_ALLOW_REMOTE=1). Off by default: dctsim talks to "
+        "loopback and local interfaces only",
+    )
     sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
     for command in COMMANDS:
         command.add(sub)
@@ -36,6 +44,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
+        if args.allow_remote:
+            os.environ[ALLOW_REMOTE_ENV] = "1"
         if args.dbc:
             os.environ["DCTSIM_DBC"] = str(Path(args.dbc).resolve())
             from dctsim.dbc import Codec

@@ -109,6 +109,8 @@ def run(args: argparse.Namespace) -> int:
     if args.compare and (args.loop != 1):
         raise UsageError("--compare with --loop: the comparison needs one pass of the recording")
     recording = read_recording(log, codec)
+    for warning in recording.warnings:
+        print(f"dctsim: warning: {warning}", file=sys.stderr)
     progress = (
         (lambda text: print(f"[replay] {text}", file=sys.stderr, flush=True)) if not args.quiet else None
     )

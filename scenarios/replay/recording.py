@@ -37,6 +37,8 @@ class Recording:
     origin: float  # log timestamp of t = 0
     clock: str  # "lockstep" or "realtime": how the recording was made (SIM_Tick present or not)
     unknown_ids: int = 0
+    #: what the reader noticed but could replay anyway (a truncated BLF: the frames before the cut)
+    warnings: tuple[str, ...] = ()
 
     @property
     def duration_s(self) -> float:
@@ -86,6 +88,13 @@ def read_recording(path: str | Path, codec: Codec) -> Recording:
         stop = getattr(reader, "stop", None)
         if stop:
             stop()
+    warnings = []
+    expected_size = getattr(reader, "file_size", 0) if isinstance(reader, can.BLFReader) else 0
+    if expected_size and path.stat().st_size < expected_size:  # python-can stops at the cut, silently
+        warnings.append(
+            f"{path}: truncated ({path.stat().st_size} of {expected_size} bytes): replaying the {n} frames "
+            f"read before the cut"
+        )
     if not raw:
         raise ReplayError(f"{path}: no frames to replay (empty, or clock frames only)")
     origin = (
@@ -104,4 +113,4 @@ def read_recording(path: str | Path, codec: Codec) -> Recording:
             )
         frames.append(Recorded(ts - origin, arb, data, name, codec.sender(name)))
     clock = "lockstep" if origin_tick is not None and origin_start is None else "realtime"
-    return Recording(path, frames, origin, clock, unknown)
+    return Recording(path, frames, origin, clock, unknown, tuple(warnings))

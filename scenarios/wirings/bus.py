@@ -7,12 +7,15 @@ Accepted forms::
     socketcan:vcan0                 Linux SocketCAN (vcan or a real interface)
     INTERFACE[:CHANNEL][,key=value…]  any python-can interface, e.g. pcan:PCAN_USBBUS1,bitrate=500000
 
-Only loopback addresses are accepted for the local bus: dctsim never talks to another host.
+Only loopback addresses are accepted for the local bus, and an interface that reaches the network
+(``udp_multicast``; ``socketcand`` or ``remote`` on another host) only with ``--allow-remote``
+(``$DCTSIM_ALLOW_REMOTE=1``): by default dctsim never talks to another host.
 """
 
 from __future__ import annotations
 
 import ipaddress
+import os
 from typing import Any
 from urllib.parse import urlparse
 
@@ -21,6 +24,11 @@ import can
 from dctsim.errors import UserError
 
 LOOPBACK_NAMES = {"localhost", "127.0.0.1", "::1"}
+ALLOW_REMOTE_ENV = "DCTSIM_ALLOW_REMOTE"
+#: python-can interfaces that talk over IP: always to the network (multicast), or to the host they name
+NETWORK_INTERFACES = {"udp_multicast": None, "socketcand": "host", "remote": "channel"}
+#: options python-can takes as whole numbers (bit/s)
+INTEGER_OPTIONS = {"bitrate", "data_bitrate", "receive_own_messages_timeout"}
 
 
 class BusError(UserError, ValueError):
@@ -48,7 +56,11 @@ def parse_bus(spec: str) -> dict[str, Any]:
         raise BusError("--bus: empty value (examples: ws://127.0.0.1:54701/, virtual:dct, socketcan:vcan0)")
     if is_local_bus(spec):
         url = urlparse(spec)
-        if not url.hostname or url.port is None:
+        try:
+            port = url.port
+        except ValueError as exc:  # out of 0–65535, not a number
+            raise BusError(f"--bus {spec}: {exc}") from None
+        if not url.hostname or port is None:
             raise BusError(
                 f"--bus {spec}: a local bus URL needs a host and a port, e.g. ws://127.0.0.1:54701/"
             )
@@ -74,9 +86,28 @@ def parse_bus(spec: str) -> dict[str, Any]:
         key, sep, value = item.partition("=")
         if not sep or not key.strip():
             raise BusError(f"--bus {spec}: option {item!r} is not key=value")
-        value = value.strip()
-        kwargs[key.strip()] = int(value) if value.isdigit() else value
+        key, value = key.strip(), value.strip()
+        if key in INTEGER_OPTIONS and not value.isdigit():
+            raise BusError(f"--bus {spec}: option {key}={value!r} is not a whole number")
+        kwargs[key] = int(value) if value.isdigit() else value
+    _refuse_network(spec, kwargs)
     return kwargs
+
+
+def _refuse_network(spec: str, kwargs: dict[str, Any]) -> None:
+    """BusError for an interface that reaches beyond this machine, unless the user allowed it."""
+    interface = kwargs["interface"]
+    if interface not in NETWORK_INTERFACES or os.environ.get(ALLOW_REMOTE_ENV) == "1":
+        return
+    where = NETWORK_INTERFACES[interface]
+    target = str(kwargs.get(where, "")) if where else ""
+    host = urlparse(target).hostname if "://" in target else target
+    if host and is_loopback(host):
+        return
+    raise BusError(
+        f"--bus {spec}: {interface} reaches beyond this machine; dctsim talks to loopback and local "
+        f"interfaces only (--allow-remote to allow it)"
+    )
 
 
 def open_bus(spec: str, **extra: Any) -> can.BusABC:
