@@ -98,6 +98,7 @@ class GearboxNode:
         self.period = period_s
         self.every = {name: max(1, round(codec.period_s(name) / period_s)) for name in SENSOR_MESSAGES}
         self.counters = dict.fromkeys(SENSOR_MESSAGES, 0)
+        #: (t, active, idle, excite) at each change of the valid command (and its first)
         self.commands: list[tuple[float, bool, bool, bool]] = []
         self.done = False  # the gearbox never finishes by itself
 
@@ -118,8 +119,9 @@ class GearboxNode:
             active, idle, excite = command_from_signals(frame.signals)
             if self.command_status in ("OK", "INIT"):
                 self.plant.command(active, idle, excite)
+            if self._pending != (active, idle, excite) or not self.commands:
+                self.commands.append((t, active, idle, excite))  # the changes only: bounded by them
             self._pending = (active, idle, excite)
-            self.commands.append((t, active, idle, excite))
         elif frame.name == "VEH_DriveState":
             rpm = float(frame.signals["OutputShaftSpeed"])
             gear = int(frame.signals["EngagedGear"])

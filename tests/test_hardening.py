@@ -263,3 +263,32 @@ def test_a_truncated_blf_is_replayed_with_a_warning_saying_how_much_was_read(tmp
     (warning,) = recording.warnings
     assert "truncated" in warning and f"the {len(recording.frames)} frames read" in warning
     assert 0 < len(recording.frames) < 3000
+
+
+def test_a_long_run_keeps_its_clock_figures_and_commands_in_fixed_memory():
+    """Per-tick records would grow ≈ 0.6 GB/h: the lateness is a fixed histogram (its percentiles within a
+    bin of numpy's on the same samples), the gearbox keeps command changes, not every command frame."""
+    import numpy as np
+
+    from dctsim.dbc import Codec
+    from dctsim.plant.node import GearboxNode
+    from dctsim.scenarios.wirings.clock import LatenessHistogram
+
+    rng = np.random.default_rng(1)
+    samples = np.concatenate([rng.exponential(20e-6, 200_000), rng.uniform(5e-3, 0.4, 2_000)])
+    hist = LatenessHistogram()
+    size = hist.counts.nbytes
+    for x in samples:
+        hist.add(float(x))
+    assert hist.counts.nbytes == size and hist.count == len(samples)
+    assert hist.percentile_s(50) == pytest.approx(np.percentile(samples, 50), abs=1e-6)
+    assert hist.percentile_s(99) == pytest.approx(np.percentile(samples, 99), abs=1e-4)
+    assert hist.max_s == samples.max()
+
+    codec = Codec()
+    node = GearboxNode(load_params(clutch="wet"), "up", 0.25, codec)
+    for k in range(20_000):  # 20 s of 1 kHz commands, the command changing twice
+        command = {"ActiveSolenoid": int(5_000 <= k < 15_000), "IdleSolenoid": 0, "ExcitationEngage": 0}
+        data = codec.encode("TCU_SyncCmd", command, counter=k % 15)
+        node.on_frame(codec.decode_message("TCU_SyncCmd", data), k * 1e-3)
+    assert [c[:2] for c in node.commands] == [(0.0, False), (5.0, True), (15.0, False)]

@@ -92,9 +92,13 @@ def test_a_changed_calibration_is_found_at_the_right_time_and_signal(tmp_path, r
     # the expected answer, independently: batch runs of both calibrations, the first command that differs
     _, (gbx0, _, _) = run_sequence(sc)
     _, (gbx1, _, _) = run_sequence(changed)
-    t_expected, old, new = next(
-        (a[0], a, b) for a, b in zip(gbx0.commands, gbx1.commands, strict=False) if a != b
-    )
+
+    def command_at(changes, t):  # the gearbox records the command's changes: a step function
+        return next(c for c in reversed(changes) if c[0] <= t + 1e-12)[1:]
+
+    times = sorted({c[0] for c in gbx0.commands + gbx1.commands})
+    t_expected = next(t for t in times if command_at(gbx0.commands, t) != command_at(gbx1.commands, t))
+    old, new = (None, *command_at(gbx0.commands, t_expected)), (None, *command_at(gbx1.commands, t_expected))
     result = _replay(tmp_path, recordings, "override", ("GBX", "VEH"), scenario=changed)
     cmp = result.comparison
     assert cmp.diverged and not result.ok

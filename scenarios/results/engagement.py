@@ -20,7 +20,7 @@ PHASE_KEYS = ("cone_contact", "synchronised", "unblocked", "hub_contact", "engag
 class EngagementResult:
     """One engagement: times in ms from its Engage request; ``sync_state`` / ``fault_code`` the TCU's verdict
     on the request (names); ``frames`` the node frames exchanged in the run; ``trace`` / ``commands`` the
-    plant's internal trace and the commands it took, when asked for (batch, first engagement)."""
+    plant's internal trace and the command changes it took, when asked for (batch, first engagement)."""
 
     clutch: str
     shift: str
