@@ -292,3 +292,17 @@ def test_a_long_run_keeps_its_clock_figures_and_commands_in_fixed_memory():
         data = codec.encode("TCU_SyncCmd", command, counter=k % 15)
         node.on_frame(codec.decode_message("TCU_SyncCmd", data), k * 1e-3)
     assert [c[:2] for c in node.commands] == [(0.0, False), (5.0, True), (15.0, False)]
+
+
+def test_an_mf4_log_without_asammdf_is_one_line_naming_the_extra(tmp_path, monkeypatch):
+    import importlib.util
+
+    from dctsim.scenarios.wirings.buslog import LogFormatError, check_log_format
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda name, *a: None if name == "asammdf" else real(name, *a)
+    )
+    with pytest.raises(LogFormatError, match=r"pip install 'dctsim\[mf4\]'"):
+        check_log_format(tmp_path / "run.mf4")
+    check_log_format(tmp_path / "run.blf")  # python-can's own formats need nothing more

@@ -13,6 +13,7 @@ from typing import Any
 from dctsim.dbc import Codec
 from dctsim.scenarios.cli.common import UsageError
 from dctsim.scenarios.format.scenario import load_scenario
+from dctsim.scenarios.wirings.buslog import check_log_format
 
 #: log formats by suffix (python-can's writers; ``.gz`` compressed text formats too)
 LOG_SUFFIXES = {".asc", ".blf", ".csv", ".db", ".log", ".mf4", ".trc", ".txt"}
@@ -39,6 +40,7 @@ def check_log_suffix(log: str | None) -> None:
         suffix = "".join(Path(log).suffixes[-2:]).lower()
         if not any(suffix.endswith((k, k + ".gz")) for k in LOG_SUFFIXES):
             raise UsageError(f"--log {log}: unknown log format (use .blf, .asc, .log, .csv, .trc, .db, .mf4)")
+        check_log_format(log)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -8,6 +8,7 @@ file at least every ``FLUSH_S`` of wall time, so a SIGKILL of the runner loses a
 
 from __future__ import annotations
 
+import importlib.util
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -16,12 +17,25 @@ import can
 
 from dctsim.dbc import Codec
 from dctsim.dbc.lockstep import CLOCK_MESSAGES, NODE_ORDER
+from dctsim.errors import UserError
 
 FLUSH_S = 0.25  # the bus log reaches the file at least this often (SIGKILL-safe to within it)
 #: BLF: python-can compresses and writes a container once this much is buffered (its default is 128 kB,
 #: which at the rig's traffic is ≈ 1 s); 16 kB is ≈ 0.1 s, and a container boundary that does not depend
 #: on the wall clock
 BLF_CONTAINER_BYTES = 16 * 1024
+
+
+class LogFormatError(UserError, ValueError):
+    """A bus log this installation cannot write."""
+
+
+def check_log_format(path: Path | str) -> None:
+    """Raise LogFormatError now, before a run starts, if ``path``'s format needs a package not installed
+    (MF4: asammdf, the ``dctsim[mf4]`` extra)."""
+    if Path(path).suffix.lower() == ".mf4":
+        if importlib.util.find_spec("asammdf") is None:
+            raise LogFormatError(f"--log {path}: MF4 logs need asammdf: pip install 'dctsim[mf4]'")
 
 
 def open_writer(path: Path) -> can.io.generic.MessageWriter:

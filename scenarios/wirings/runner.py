@@ -33,7 +33,7 @@ from dctsim.scenarios.results.engagement import EngagementResult, engagement_res
 from dctsim.scenarios.results.run import RunResult
 from dctsim.scenarios.results.summaries import ClockFigures, NodeSummaries
 from dctsim.scenarios.wirings.bus import BusError, open_bus, parse_bus
-from dctsim.scenarios.wirings.buslog import BusLog
+from dctsim.scenarios.wirings.buslog import BusLog, check_log_format
 from dctsim.scenarios.wirings.source import FrameSource
 from dctsim.scenarios.wirings.supervisor import RunError, Supervisor
 from dctsim.scenarios.wirings.timemaster import TimeMaster
@@ -142,6 +142,7 @@ class Runner:
     # -- the run ---------------------------------------------------------------------------------------
     def run(self) -> RunResult:
         start = time.perf_counter()
+        check_log_format(self.log_path)
         try:  # a bus that cannot be opened is the user's mistake: raise it before anything is written
             url = self._bus_url()
             self.bus = open_bus(url)
