@@ -33,9 +33,8 @@ class LogFormatError(UserError, ValueError):
 def check_log_format(path: Path | str) -> None:
     """Raise LogFormatError now, before a run starts, if ``path``'s format needs a package not installed
     (MF4: asammdf, the ``dctsim[mf4]`` extra)."""
-    if Path(path).suffix.lower() == ".mf4":
-        if importlib.util.find_spec("asammdf") is None:
-            raise LogFormatError(f"--log {path}: MF4 logs need asammdf: pip install 'dctsim[mf4]'")
+    if Path(path).suffix.lower() == ".mf4" and importlib.util.find_spec("asammdf") is None:
+        raise LogFormatError(f"--log {path}: MF4 logs need asammdf: pip install 'dctsim[mf4]'")
 
 
 def open_writer(path: Path) -> can.io.generic.MessageWriter:
