@@ -306,3 +306,37 @@ def test_an_mf4_log_without_asammdf_is_one_line_naming_the_extra(tmp_path, monke
     with pytest.raises(LogFormatError, match=r"pip install 'dctsim\[mf4\]'"):
         check_log_format(tmp_path / "run.mf4")
     check_log_format(tmp_path / "run.blf")  # python-can's own formats need nothing more
+
+
+@pytest.mark.parametrize("suffix", [".asc", ".trc"])
+def test_a_lockstep_log_with_a_dated_header_carries_the_runs_date_and_simulated_times(tmp_path, suffix):
+    """ASC and TRC date their header from the first frame: a lockstep log said 1970. The header now has the
+    run's start, and the frames keep their simulated times relative to it."""
+    import datetime
+
+    import can
+
+    from dctsim.dbc import Codec
+    from dctsim.scenarios.wirings.buslog import BusLog
+
+    codec = Codec()
+    log = BusLog(tmp_path / f"run{suffix}", codec)
+    log.started = True
+    for k in range(5):
+        t = k * 1e-3
+        tick = codec.encode("SIM_Tick", {"SimTime": k * 1000, "TickCounter": k, "Phase": 0})
+        log.write_now(can.Message(arbitration_id=1, data=tick, is_extended_id=False, timestamp=t))
+        data = codec.encode("GBX_Pressures", {"Cylinder1Pressure": 1.0, "Cylinder2Pressure": 0.0})
+        log.record(can.Message(arbitration_id=0x120, data=data, is_extended_id=False), t)
+        log.end_phase()
+    log.close()
+    text = (tmp_path / f"run{suffix}").read_text()
+    header = next(ln for ln in text.splitlines() if ln.startswith(("date ", ";   Start time:", "$STARTTIME")))
+    assert str(datetime.datetime.now().year) in header
+    assert "1970" not in text
+    if suffix == ".trc":  # days since 1899-12-30: 25569 was 1970
+        start = next(ln for ln in text.splitlines() if ln.startswith(";$STARTTIME="))
+        assert float(start.split("=")[1]) > 40_000
+    frames = list(can.LogReader(str(tmp_path / f"run{suffix}")))
+    times = [round(f.timestamp - frames[0].timestamp, 6) for f in frames]
+    assert times == [0.0, 0.0, 0.001, 0.001, 0.002, 0.002, 0.003, 0.003, 0.004, 0.004]

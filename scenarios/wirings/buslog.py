@@ -63,6 +63,11 @@ class BusLog:
         self._buffer: list[tuple[int, int, can.Message]] = []
         self._sender_rank: dict[int, int] = {}
         self._flushed_at = time.monotonic()
+        #: ASC and TRC write a date in their header from the first frame's time and every frame relative to
+        #: it: simulated times go out shifted by the run's start (wall clock), so the header tells when the
+        #: run was made and the frame times are still the simulated ones. Other formats: simulated as is.
+        suffixes = [x.lower() for x in path.suffixes]
+        self.epoch_s = time.time() if {".asc", ".trc"} & set(suffixes[-2:]) else 0.0
 
     def _rank(self, arbitration_id: int) -> int:
         rank = self._sender_rank.get(arbitration_id)
@@ -95,6 +100,7 @@ class BusLog:
 
     def write_now(self, msg: can.Message) -> None:
         """A frame of the runner's own (the lockstep tick), written at once, ahead of the phase it opens."""
+        msg.timestamp += self.epoch_s
         self.writer.on_message_received(msg)
         self.frames_logged += 1
 
@@ -102,6 +108,7 @@ class BusLog:
         """Write the frames of one lockstep phase in a fixed sender order (stable within a sender)."""
         self._buffer.sort(key=lambda item: (item[0], item[1]))
         for _, _, msg in self._buffer:
+            msg.timestamp += self.epoch_s
             self.writer.on_message_received(msg)
         self.frames_logged += len(self._buffer)
         self._buffer.clear()
