@@ -340,3 +340,35 @@ def test_a_lockstep_log_with_a_dated_header_carries_the_runs_date_and_simulated_
     frames = list(can.LogReader(str(tmp_path / f"run{suffix}")))
     times = [round(f.timestamp - frames[0].timestamp, 6) for f in frames]
     assert times == [0.0, 0.0, 0.001, 0.001, 0.002, 0.002, 0.003, 0.003, 0.004, 0.004]
+
+
+def test_a_summary_where_the_plant_engaged_but_the_tcu_failed_says_so_and_why_it_exits_1():
+    from dctsim.scenarios.reports.text import format_run
+    from dctsim.scenarios.results.engagement import EngagementResult
+    from dctsim.scenarios.results.run import RunResult
+
+    eng = EngagementResult(
+        clutch="wet",
+        shift="up",
+        alignment=0.25,
+        strategy="open-loop",
+        engaged=True,
+        duration_ms=93.18,
+        phases={},
+        overrides=0,
+        sync_state="SAFE_STATE",
+        fault_code="SLEEVE_SIGNAL_TIMEOUT",
+        ecu_engagement_time_ms=None,
+        slip_at_hub_contact_rad_s=None,
+        frames=900,
+    )
+    requests = [{"request": "engage", "requested_s": 0.1, "outcome": "failed"}]
+    result = RunResult("rig", "realtime", [eng], {}, "bus.log", 900, "out", 1.0, requests=requests)
+    assert not result.ok
+    assert result.verdict == (
+        "FAIL: request 1 (engage at 100.0 ms) failed; the TCU ended in SAFE_STATE, "
+        "fault SLEEVE_SIGNAL_TIMEOUT"
+    )
+    text = format_run(result)
+    assert "the plant engaged in 93.18 ms, but the TCU ended in SAFE_STATE" in text
+    assert text.splitlines()[-1] == result.verdict + " (exit 1)"

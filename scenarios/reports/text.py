@@ -95,11 +95,15 @@ def format_run(result: RunResult) -> str:
                 + (f" after {(done - req['requested_s']) * 1e3:.1f} ms" if done is not None else "")
             )
     for i, eng in enumerate(result.engagements):
-        state = (
-            f"engaged in {eng.duration_ms:.2f} ms"
-            if eng.engaged
-            else f"NOT engaged: TCU {eng.sync_state}, fault {eng.fault_code}"
-        )
+        if eng.engaged and eng.sync_state != "ENGAGED":  # the plant's event and the TCU's verdict disagree
+            state = (
+                f"the plant engaged in {eng.duration_ms:.2f} ms, but the TCU ended in {eng.sync_state} "
+                f"(fault {eng.fault_code})"
+            )
+        elif eng.engaged:
+            state = f"engaged in {eng.duration_ms:.2f} ms"
+        else:
+            state = f"NOT engaged: TCU {eng.sync_state}, fault {eng.fault_code}"
         lines.append(
             f"{result.scenario} [{result.clock}] engagement {i + 1}: {state}; "
             f"overrides {eng.overrides}, {eng.frames} frames"
@@ -130,4 +134,5 @@ def format_run(result: RunResult) -> str:
         f"log {result.log} ({result.frames_logged} frames), trace and summaries in {result.out}, "
         f"{result.wall_s:.1f} s"
     )
+    lines.append(f"{result.verdict} (exit {0 if result.ok else 1})")
     return "\n".join(lines)

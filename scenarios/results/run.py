@@ -45,11 +45,38 @@ class RunResult:
             and all(r.get("outcome") in ("engaged", "neutral", "done") for r in self.requests)
         )
 
+    @property
+    def verdict(self) -> str:
+        """Why :attr:`ok` is what it is, in one line: the first thing that failed, or what passed."""
+        if self.errors:
+            return f"FAIL: {self.errors[0]}"
+        if self.checks:
+            failed = [c for c in self.checks if not c.ok]
+            if failed:
+                return f"FAIL: expected {failed[0].what}, got {failed[0].detail}"
+            return f"PASS: the {len(self.checks)} expectations of the fault scenario held"
+        if not self.engagements:
+            return "FAIL: no engagement was requested or reported"
+        for k, req in enumerate(self.requests, 1):
+            outcome = req.get("outcome", "not served")
+            if outcome not in ("engaged", "neutral", "done"):
+                at = f"{req['requested_s'] * 1e3:.1f} ms"
+                eng = self.engagements[min(k, len(self.engagements)) - 1]
+                return (
+                    f"FAIL: request {k} ({req['request']} at {at}) {outcome}; the TCU ended in "
+                    f"{eng.sync_state}, fault {eng.fault_code}"
+                )
+        for k, eng in enumerate(self.engagements, 1):
+            if not eng.engaged:
+                return f"FAIL: engagement {k} not engaged (TCU {eng.sync_state}, fault {eng.fault_code})"
+        return f"PASS: {'every request' if len(self.requests) > 1 else 'the request'} served as asked"
+
     def to_json(self) -> dict[str, Any]:
         return {
             "scenario": self.scenario,
             "clock": self.clock,
             "ok": self.ok,
+            "verdict": self.verdict,
             "engagements": [e.to_json() for e in self.engagements],
             "requests": self.requests,
             "checks": [c.to_json() for c in self.checks],
