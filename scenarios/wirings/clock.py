@@ -25,6 +25,9 @@ from dctsim.dbc.lockstep import CONTROL_START, CONTROL_STOP, TICK_COUNTER_MODULO
 from dctsim.errors import RunFailure
 from dctsim.scenarios.results.summaries import ClockFigures
 
+#: real time: the last part of each period is waited by polling the bus instead of sleeping in it, s
+SPIN_S = 150e-6
+
 
 class NodeError(RunFailure, RuntimeError):
     """A node cannot go on (bus closed, clock master gone); the message says why in one line."""
@@ -300,7 +303,9 @@ class NodeRunner:
             deadline = t0 + k * self.period
             while True:  # receive until this tick's deadline
                 remaining = deadline - time.perf_counter()
-                msg = self._recv(remaining if remaining > 0 else 0.0)
+                # sleep in the receive until SPIN_S before the deadline, then poll: a sleep overshoots by
+                # the scheduler's wake-up latency (≈ 50–150 µs here), a poll by the time of one call
+                msg = self._recv(remaining - SPIN_S if remaining > SPIN_S else 0.0)
                 if msg is None:
                     if remaining <= 0:
                         break
