@@ -372,3 +372,29 @@ def test_a_summary_where_the_plant_engaged_but_the_tcu_failed_says_so_and_why_it
     text = format_run(result)
     assert "the plant engaged in 93.18 ms, but the TCU ended in SAFE_STATE" in text
     assert text.splitlines()[-1] == result.verdict + " (exit 1)"
+
+
+def test_a_gap_longer_than_its_receivers_timeout_is_warned_at_once_and_blamed_for_the_timeout():
+    from dctsim.dbc import Codec
+    from dctsim.scenarios.wirings.gaps import GapMonitor
+
+    codec = Codec()
+    said = []
+    gaps = GapMonitor(codec, {"GBX_SleevePosition": 5e-3}, said.append)
+    gaps.start_wall = 100.0
+    sleeve, other = codec.frame_id("GBX_SleevePosition"), codec.frame_id("GBX_Speeds")
+    t = 100.0
+    for _ in range(100):  # 1 ms frames
+        t += 1e-3
+        gaps.see(sleeve, t)
+    gaps.see(other, t + 0.5)  # not watched
+    t += 7.2e-3  # the host stalls: 7.2 ms without a sleeve frame
+    gaps.see(sleeve, t)
+    t += 8e-3  # again within the second: counted, not said again
+    gaps.see(sleeve, t)
+    assert gaps.count == 2 and len(said) == 1
+    assert said[0].startswith("real time: GBX_SleevePosition silent for 7.2 ms at t = 0.107 s")
+    timeout_at = 100.1 + 6e-3  # the TCU's sleeve timeout fired inside the first gap
+    (note,) = gaps.blame([(timeout_at, "SLEEVE_SIGNAL_TIMEOUT"), (100.05, "ENGAGEMENT_TIMEOUT")], set())
+    assert "SLEEVE_SIGNAL_TIMEOUT at t = 0.106 s came with a 7.2 ms gap in GBX_SleevePosition" in note
+    assert gaps.blame([(timeout_at, "SLEEVE_SIGNAL_TIMEOUT")], {"GBX_SleevePosition"}) == []  # injected

@@ -134,5 +134,6 @@ def format_run(result: RunResult) -> str:
         f"log {result.log} ({result.frames_logged} frames), trace and summaries in {result.out}, "
         f"{result.wall_s:.1f} s"
     )
+    lines += [f"  note: {note}" for note in result.notes]
     lines.append(f"{result.verdict} (exit {0 if result.ok else 1})")
     return "\n".join(lines)

@@ -30,6 +30,8 @@ class RunResult:
     killed: list[str] = field(default_factory=list)  # nodes the scenario killed
     #: frames the runner's time master refused (message → reason → count): a malformed TickAck
     rejected: dict[str, dict[str, int]] = field(default_factory=dict)
+    #: what the run noticed of itself: a TCU timeout that the rig's own lateness caused (real time)
+    notes: list[str] = field(default_factory=list)
 
     @property
     def ok(self) -> bool:
@@ -83,6 +85,7 @@ class RunResult:
             "killed": self.killed,
             "nodes": self.nodes,
             "rejected": self.rejected,
+            "notes": self.notes,
             "log": self.log,
             "frames_logged": self.frames_logged,
             "out": self.out,

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import replace
@@ -24,6 +25,8 @@ import can
 
 from dctsim.dbc import Codec
 from dctsim.dbc.lockstep import CONTROL_STOP, NODE_ORDER
+from dctsim.ecu import load_calibration
+from dctsim.plant.node import COMMAND_TIMEOUT_CYCLES
 from dctsim.scenarios.format.dump import dump_scenario
 from dctsim.scenarios.format.files import OutputError, OutputLock, write_atomic
 from dctsim.scenarios.format.scenario import Scenario
@@ -34,6 +37,7 @@ from dctsim.scenarios.results.run import RunResult
 from dctsim.scenarios.results.summaries import ClockFigures, NodeSummaries
 from dctsim.scenarios.wirings.bus import BusError, open_bus, parse_bus
 from dctsim.scenarios.wirings.buslog import BusLog, check_log_format
+from dctsim.scenarios.wirings.gaps import GapMonitor
 from dctsim.scenarios.wirings.source import FrameSource
 from dctsim.scenarios.wirings.supervisor import RunError, Supervisor
 from dctsim.scenarios.wirings.timemaster import TimeMaster
@@ -60,6 +64,7 @@ class Runner:
         extra_node_args: dict[str, list[str]] | None = None,
         source: FrameSource | None = None,
         observer: Callable[[can.Message, float], None] | None = None,
+        warn: Callable[[str], None] | None = None,
     ):
         self.scenario = scenario
         self.source = source
@@ -70,6 +75,8 @@ class Runner:
         self.out = Path(out) if out else Path("dctsim-out") / scenario.name
         self.log_path = Path(log) if log else self.out / "bus.log"
         self.progress = progress or (lambda text: None)
+        #: said at once, even without progress: the host falling behind real time
+        self.warn = warn or (lambda text: print(f"dctsim run: warning: {text}", file=sys.stderr, flush=True))
         self.node_timeout = node_timeout_s
         self.extra_node_args = extra_node_args or {}
         self.codec = Codec()
@@ -112,6 +119,14 @@ class Runner:
         steps = tuple(replace(step, at_s=step.at_s + PREROLL_S) for step in sc.steps)
         faults = tuple(replace(f, from_s=f.from_s + PREROLL_S, to_s=f.to_s + PREROLL_S) for f in sc.faults)
         return sc.with_(steps=steps, faults=faults, max_s=sc.max_s + PREROLL_S)
+
+    def _timeout_limits(self) -> dict[str, float]:
+        """The longest silence each receiver accepts of the frames its timeouts watch, s."""
+        cal = load_calibration(self.as_run.calibration, overrides=self.as_run.calibration_set or None)
+        cycles = {"GBX_SleevePosition": cal.input_timeout_cycles, "GBX_Pressures": cal.input_timeout_cycles}
+        limits = {name: n * self.codec.period_s(name) for name, n in cycles.items()}
+        limits["TCU_SyncCmd"] = COMMAND_TIMEOUT_CYCLES * self.codec.period_s("TCU_SyncCmd")
+        return limits
 
     def _node_args(self, name: str, url: str) -> list[str]:
         args = [
@@ -185,6 +200,8 @@ class Runner:
                 node_timeout_s=self.node_timeout,
                 progress=self.progress,
             )
+            if self.clock == "realtime":
+                self.master.gaps = GapMonitor(self.codec, self._timeout_limits(), self.warn)
             for name in self.supervisor.live:
                 self.supervisor.start_node(name, self._node_args(name, url))
             self.progress(
@@ -204,6 +221,7 @@ class Runner:
             errors += self._shutdown()
         summaries, nodes = self._collect(errors)
         engagements, requests, checks = self._results(summaries)
+        notes = self._blame_lateness(summaries, nodes)
         return RunResult(
             self.scenario.name,
             self.clock,
@@ -218,7 +236,17 @@ class Runner:
             checks,
             sorted(self.supervisor.killed),
             self.master.rejected if self.master is not None else {},
+            notes,
         )
+
+    def _blame_lateness(self, summaries: NodeSummaries, nodes: dict[str, ClockFigures]) -> list[str]:
+        """Real time: TCU timeout faults that came with a gap of their input on the bus (the host late)."""
+        gaps = self.master.gaps if self.master is not None else None
+        if gaps is None or summaries.tcu is None or "start_wall_s" not in nodes.get("TCU", {}):
+            return []
+        t0 = nodes["TCU"]["start_wall_s"]
+        faults = [(t0 + e["t"], e["fault"]) for e in summaries.tcu.get("fault_log", [])]
+        return gaps.blame(faults, {f.message for f in self.as_run.faults if f.message})
 
     def _forward_interrupt(self) -> None:
         if self.master is not None and self.interrupted is not None:

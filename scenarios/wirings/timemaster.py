@@ -18,6 +18,7 @@ from dctsim.dbc import Codec
 from dctsim.dbc.lockstep import CONTROL_START
 from dctsim.scenarios.wirings.buslog import BusLog
 from dctsim.scenarios.wirings.clock import accept_frame, frame
+from dctsim.scenarios.wirings.gaps import GapMonitor
 from dctsim.scenarios.wirings.supervisor import RunError, Supervisor
 
 
@@ -50,6 +51,8 @@ class TimeMaster:
         self.acks: dict[str, tuple[int, bool, bool]] = {}  # node → (tick, ready, done) of its latest ack
         #: acks refused (a short or remote TickAck, an error frame on its ID): message → reason → count
         self.rejected: dict[str, dict[str, int]] = {}
+        #: real time: watches the gaps of the frames the timeouts depend on (set by the runner)
+        self.gaps: GapMonitor | None = None
         self._ack_ids = {codec.frame_id(f"{n}_TickAck"): n for n in supervisor.live}
         self.interrupted: str | None = None
         self.final_time_s = 0.0  # lockstep: the simulated time of the last tick
@@ -104,6 +107,8 @@ class TimeMaster:
                     raise RunError(f"timed out after {timeout_s:.0f} s waiting for {what}")
             if msg is None:
                 continue
+            if self.gaps is not None:
+                self.gaps.see(msg.arbitration_id, time.time())
             node = self._ack_ids.get(msg.arbitration_id)
             decoded = accept_frame(self.codec, msg, self.rejected) if node is not None else None
             if node is not None and decoded is not None:
@@ -175,3 +180,5 @@ class TimeMaster:
         """Real time: SIM_Control Start (the nodes waiting for it start their clocks)."""
         self.send("SIM_Control", {"Command": CONTROL_START}, None)
         self.start_wall = time.time()
+        if self.gaps is not None:
+            self.gaps.start_wall = self.start_wall

@@ -1,0 +1,77 @@
+"""Real time: the runner watches the cyclic frames the rig's timeouts depend on, and says at once when one
+falls silent for longer than its receiver waits — the host falling behind real time, not the ECU under test.
+
+A gap longer than the receiver's timeout (the TCU's ``input_timeout_cycles`` for the sleeve and pressure
+frames, the gearbox's own 5 cycles for the command) is warned about at most once a second while it happens,
+kept (the last ``KEEP``) and afterwards set against the TCU's timeout faults: a timeout that followed such
+a gap, with no fault injected on that message, is the rig's own lateness.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Callable, Iterable, Mapping
+
+from dctsim.dbc import Codec
+
+KEEP = 100  # gaps remembered, the latest
+WARN_EVERY_S = 1.0
+#: TCU timeout fault → the message whose silence causes it
+TIMEOUT_FAULTS = {"SLEEVE_SIGNAL_TIMEOUT": "GBX_SleevePosition", "PRESSURE_SIGNAL_TIMEOUT": "GBX_Pressures"}
+
+
+class GapMonitor:
+    """``limits``: message → the longest silence its receiver accepts, s. Times are wall-clock s."""
+
+    def __init__(self, codec: Codec, limits: Mapping[str, float], warn: Callable[[str], None]):
+        self.limits = {codec.frame_id(name): (name, limit) for name, limit in limits.items()}
+        self.warn = warn
+        self.last: dict[int, float] = {}
+        self.gaps: deque[tuple[float, str, float]] = deque(maxlen=KEEP)  # (end wall s, message, gap s)
+        self.count = 0
+        self._warned_at = -WARN_EVERY_S
+        self.start_wall: float | None = None
+
+    def see(self, frame_id: int, wall_s: float) -> None:
+        watched = self.limits.get(frame_id)
+        if watched is None:
+            return
+        previous = self.last.get(frame_id)
+        self.last[frame_id] = wall_s
+        if previous is None:
+            return
+        name, limit = watched
+        gap = wall_s - previous
+        if gap <= limit:
+            return
+        self.count += 1
+        self.gaps.append((wall_s, name, gap))
+        if wall_s - self._warned_at >= WARN_EVERY_S:
+            self._warned_at = wall_s
+            at = f" at t = {wall_s - self.start_wall:.3f} s" if self.start_wall is not None else ""
+            self.warn(
+                f"real time: {name} silent for {gap * 1e3:.1f} ms{at} (its receiver waits "
+                f"{limit * 1e3:.0f} ms): the host is falling behind; a timeout now is the rig's, "
+                f"not the ECU's"
+            )
+
+    def blame(self, faults: Iterable[tuple[float, str]], injected: set[str]) -> list[str]:
+        """For each TCU timeout fault (wall s, FaultCode name) that followed a gap of its message (ending
+        within the message's timeout after the fault, no fault injected on it): a note saying so."""
+        notes = []
+        for t, fault in faults:
+            message = TIMEOUT_FAULTS.get(fault)
+            if message is None or message in injected:
+                continue
+            hit = [
+                gap
+                for end, name, gap in self.gaps
+                if name == message and end - gap <= t + 1e-3 and end >= t - 1e-3
+            ]
+            if hit:
+                at = f" at t = {t - self.start_wall:.3f} s" if self.start_wall is not None else ""
+                notes.append(
+                    f"TCU fault {fault}{at} came with a {max(hit) * 1e3:.1f} ms gap in {message} on the bus: "
+                    f"the rig fell behind real time, not the ECU under test"
+                )
+        return notes
