@@ -398,3 +398,45 @@ def test_a_gap_longer_than_its_receivers_timeout_is_warned_at_once_and_blamed_fo
     (note,) = gaps.blame([(timeout_at, "SLEEVE_SIGNAL_TIMEOUT"), (100.05, "ENGAGEMENT_TIMEOUT")], set())
     assert "SLEEVE_SIGNAL_TIMEOUT at t = 0.106 s came with a 7.2 ms gap in GBX_SleevePosition" in note
     assert gaps.blame([(timeout_at, "SLEEVE_SIGNAL_TIMEOUT")], {"GBX_SleevePosition"}) == []  # injected
+
+
+def test_replay_export_writes_the_selected_frames_as_a_log_python_can_plays(tmp_path):
+    import can
+
+    from dctsim.dbc import Codec
+
+    codec = Codec()
+    source = tmp_path / "capture.blf"
+    with can.BLFWriter(str(source)) as writer:
+        for k in range(200):
+            for name, signals in (
+                ("VEH_ShiftRequest", {"SyncRequest": int(k >= 50), "TargetGear": 4}),
+                ("GBX_Pressures", {"Cylinder1Pressure": 1.0, "Cylinder2Pressure": 0.0}),
+            ):
+                msg = can.Message(
+                    arbitration_id=codec.frame_id(name),
+                    data=codec.encode(name, signals),
+                    is_extended_id=False,
+                    timestamp=10.0 + k * 1e-3,
+                )
+                writer.on_message_received(msg)
+    out = tmp_path / "veh.asc"
+    args = [
+        "replay",
+        str(source),
+        "--export",
+        str(out),
+        "--drive",
+        "VEH",
+        "--start",
+        "0.1",
+        "--window",
+        "0.05",
+    ]
+    proc = subprocess.run(DCTSIM + args, capture_output=True, text=True, cwd=tmp_path, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == f"exported 50 frames (VEH_ShiftRequest) of VEH to {out}"
+    frames = list(can.LogReader(str(out)))
+    assert {f.arbitration_id for f in frames} == {codec.frame_id("VEH_ShiftRequest")}
+    assert len(frames) == 50 and [f.data[0] & 0x3 for f in frames] == [1] * 50  # SyncRequest: Engage
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []  # no temporary left

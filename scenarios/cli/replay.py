@@ -68,6 +68,12 @@ def add(sub: Any) -> None:
         "--out", metavar="DIR", help="summaries and the replay's own log (default dctsim-out/replay-NAME)"
     )
     rp.add_argument("--replay-log", metavar="FILE", help="the replay's bus log (default OUT/bus.log)")
+    rp.add_argument(
+        "--export",
+        metavar="FILE",
+        help="write the frames --drive/--filter/--start/--window/--loop/--speed select to FILE (a log in "
+        "any python-can format by suffix, e.g. for python -m can.player) and stop; nothing runs",
+    )
     rp.add_argument("--json", action="store_true")
     rp.add_argument("--quiet", action="store_true")
     rp.set_defaults(func=run)
@@ -80,6 +86,8 @@ def run(args: argparse.Namespace) -> int:
 
     codec = Codec()
     log = Path(args.log)
+    if args.export:
+        return export(args, codec)
     scenario_path = Path(args.scenario) if args.scenario else log.parent / "scenario.toml"
     if not scenario_path.exists():
         raise UsageError(
@@ -160,3 +168,49 @@ def run(args: argparse.Namespace) -> int:
         for err in result.run.errors:
             print(f"dctsim replay: error: {err}", file=sys.stderr)
     return 0 if result.ok else 1
+
+
+def export(args: argparse.Namespace, codec: Codec) -> int:
+    """``--export FILE``: the selected frames of the recording as a log of their own, times as the replay
+    would play them (s from the recording's origin); written to a temporary file, then renamed."""
+    import os
+    import tempfile
+
+    import can
+
+    from dctsim.scenarios.cli.run import check_log_suffix
+    from dctsim.scenarios.replay import Selection, read_recording
+    from dctsim.scenarios.replay.selection import select
+    from dctsim.scenarios.wirings.buslog import open_writer
+
+    target = Path(args.export)
+    check_log_suffix(str(target), "--export")
+    sel = Selection(
+        drive=tuple(args.drive),
+        start_s=args.start,
+        window_s=args.window,
+        only=tuple(args.filter),
+        speed=args.speed,
+        loop=args.loop,
+    )
+    recording = read_recording(Path(args.log), codec)
+    for warning in recording.warnings:
+        print(f"dctsim: warning: {warning}", file=sys.stderr)
+    played, _, _ = select(recording, sel, codec)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix="".join(target.suffixes))
+    os.close(fd)
+    try:
+        writer = open_writer(Path(tmp))
+        for f in played:
+            writer.on_message_received(
+                can.Message(arbitration_id=f.arbitration_id, data=f.data, is_extended_id=False, timestamp=f.t)
+            )
+        writer.stop()
+        os.replace(tmp, target)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    names = sorted({f.name for f in played})
+    print(f"exported {len(played)} frames ({', '.join(names)}) of {', '.join(sel.drive)} to {target}")
+    return 0

@@ -35,12 +35,14 @@ def add(sub: Any) -> None:
     r.set_defaults(func=run)
 
 
-def check_log_suffix(log: str | None) -> None:
+def check_log_suffix(log: str | None, option: str = "--log") -> None:
     if log:
         suffix = "".join(Path(log).suffixes[-2:]).lower()
         if not any(suffix.endswith((k, k + ".gz")) for k in LOG_SUFFIXES):
-            raise UsageError(f"--log {log}: unknown log format (use .blf, .asc, .log, .csv, .trc, .db, .mf4)")
-        check_log_format(log)
+            raise UsageError(
+                f"{option} {log}: unknown log format (use .blf, .asc, .log, .csv, .trc, .db, .mf4)"
+            )
+        check_log_format(log, option)
 
 
 def run(args: argparse.Namespace) -> int:

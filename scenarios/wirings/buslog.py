@@ -30,11 +30,11 @@ class LogFormatError(UserError, ValueError):
     """A bus log this installation cannot write."""
 
 
-def check_log_format(path: Path | str) -> None:
+def check_log_format(path: Path | str, option: str = "--log") -> None:
     """Raise LogFormatError now, before a run starts, if ``path``'s format needs a package not installed
     (MF4: asammdf, the ``dctsim[mf4]`` extra)."""
     if Path(path).suffix.lower() == ".mf4" and importlib.util.find_spec("asammdf") is None:
-        raise LogFormatError(f"--log {path}: MF4 logs need asammdf: pip install 'dctsim[mf4]'")
+        raise LogFormatError(f"{option} {path}: MF4 logs need asammdf: pip install 'dctsim[mf4]'")
 
 
 def open_writer(path: Path) -> can.io.generic.MessageWriter:
