@@ -13,6 +13,8 @@ from dctsim.errors import UserError
 from dctsim.inputs import read_text_bounded
 
 DEFAULT_CALIBRATION = Path(__file__).with_name("calibration.toml")
+#: the SIL timing profile: the production calibration with input timeouts a desktop OS meets in real time
+SIL_CALIBRATION = Path(__file__).with_name("calibration_sil.toml")
 
 
 class CalibrationError(UserError, ValueError):

@@ -17,6 +17,7 @@ from dctsim.plant.params import PlantParams, clutch_name
 
 #: the gearbox's own receive protection for TCU_SyncCmd (a smart actuator's: not TCU calibration)
 COMMAND_TIMEOUT_CYCLES = 5  # no valid command for 5 × 1 ms → vent
+SIL_COMMAND_TIMEOUT_CYCLES = 50  # the SIL timing profile's (a desktop OS in real time): 50 ms
 VENTED_FRACTION = 0.1  # "vented": both cylinders below this fraction of the supply pressure
 STATUS_CHOICES = {"OK": 0, "INIT": 1, "E2E_ERROR": 2, "TIMEOUT": 3}
 
@@ -68,6 +69,7 @@ class GearboxNode:
         period_s: float = 1e-3,
         expected_duration_s: float = 0.4,
         later_alignments: tuple = (),
+        command_timeout_cycles: int = COMMAND_TIMEOUT_CYCLES,
     ):
         self.codec = codec
         self.params = params
@@ -89,7 +91,7 @@ class GearboxNode:
         self.drive_changes: list[tuple[float, float, int]] = []
         self.ignored_gears: set[int] = set()
         self.e2e = E2EReceiver()
-        self._command_timeout = COMMAND_TIMEOUT_CYCLES * codec.period_s("TCU_SyncCmd")
+        self._command_timeout = command_timeout_cycles * codec.period_s("TCU_SyncCmd")
         self._last_command_s: float | None = None
         self._pending = (False, False, False)  # the latest valid command (taken again after a vent)
         self.command_status = "INIT"

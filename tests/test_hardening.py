@@ -440,3 +440,55 @@ def test_replay_export_writes_the_selected_frames_as_a_log_python_can_plays(tmp_
     assert {f.arbitration_id for f in frames} == {codec.frame_id("VEH_ShiftRequest")}
     assert len(frames) == 50 and [f.data[0] & 0x3 for f in frames] == [1] * 50  # SyncRequest: Engage
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []  # no temporary left
+
+
+SIL_CASE = SCENARIO.replace("max_ms = 300\n", 'max_ms = 300\ntiming = "{timing}"\n') + (
+    '[[sequence]]\nrequest = "engage"\nat_ms = 20\n'
+    '[[fault]]\nkind = "drop"\nmessage = "GBX_SleevePosition"\nfrom_ms = 60\nto_ms = 80\n'
+)
+
+
+def test_the_sil_timing_profile_rides_out_a_20_ms_sensor_gap_that_production_faults_on(tmp_path):
+    """docs/calibration.md: sil = the production calibration with input_timeout_cycles 50 (not 5), and the
+    gearbox waits 50 command cycles (not 5) — so a 20 ms stall of a desktop OS is no fault."""
+    import tomllib
+
+    from dctsim.dbc import Codec
+    from dctsim.ecu import DEFAULT_CALIBRATION, SIL_CALIBRATION
+    from dctsim.scenarios.nodes.assembly import build_nodes
+    from dctsim.scenarios.wirings.batch import run_scenario
+
+    def flat(path):
+        return {(s, k): v for s, body in tomllib.loads(path.read_text()).items() for k, v in body.items()}
+
+    production, sil = flat(DEFAULT_CALIBRATION), flat(SIL_CALIBRATION)
+    assert {k for k in production if production[k] != sil[k]} == {("monitoring", "input_timeout_cycles")}
+    assert (
+        production[("monitoring", "input_timeout_cycles")],
+        sil[("monitoring", "input_timeout_cycles")],
+    ) == (5, 50)
+    outcomes = {}
+    for timing in ("production", "sil"):
+        path = tmp_path / f"{timing}.toml"
+        path.write_text(SIL_CASE.format(timing=timing))
+        scenario = load_scenario(path)
+        nodes = build_nodes(scenario, Codec())
+        assert nodes.tcu.tcu.cal.input_timeout_cycles == {"production": 5, "sil": 50}[timing]
+        engagement, _ = run_scenario(scenario)
+        outcomes[timing] = (engagement.engaged, engagement.sync_state, engagement.fault_code)
+    assert outcomes == {
+        "production": (False, "SAFE_STATE", "SLEEVE_SIGNAL_TIMEOUT"),
+        "sil": (True, "ENGAGED", "NONE"),
+    }
+
+
+def test_with_sil_timing_the_gearbox_waits_50_command_cycles_before_it_vents(tmp_path):
+    from dctsim.scenarios.wirings.batch import run_scenario
+
+    vents = {}
+    for timing in ("production", "sil"):
+        path = tmp_path / f"{timing}.toml"
+        path.write_text(SIL_CASE.format(timing=timing).replace('"GBX_SleevePosition"', '"TCU_SyncCmd"'))
+        _, nodes = run_scenario(load_scenario(path))
+        vents[timing] = [(round(v["t"] * 1e3), v["reason"]) for v in nodes.gearbox.vents]
+    assert vents == {"production": [(65, "TIMEOUT")], "sil": []}  # 5 cycles after the last command at 59 ms

@@ -23,6 +23,13 @@ def add(sub: Any) -> None:
     r = sub.add_parser("run", help="a scenario with bus, plant, ECU and requester as separate processes")
     r.add_argument("scenario", metavar="SCENARIO.toml")
     r.add_argument("--clock", choices=("lockstep", "realtime"), default=None, help="default: the scenario's")
+    r.add_argument(
+        "--timing",
+        choices=("production", "sil"),
+        default=None,
+        help="the TCU's and gearbox's timeouts: production, or sil (tolerant, for real time on a desktop "
+        "OS; docs/calibration.md); default: the scenario's",
+    )
     r.add_argument("--bus", metavar="BUS", default=None, help="local (default: start one) or an existing bus")
     r.add_argument(
         "--log",
@@ -51,6 +58,8 @@ def run(args: argparse.Namespace) -> int:
     from dctsim.scenarios.wirings.runner import Runner
 
     sc = load_scenario(args.scenario)
+    if args.timing:
+        sc = sc.with_(timing=args.timing)
     build_nodes(sc, Codec())  # parameters and calibration checked here, before any process starts
     check_log_suffix(args.log)
     progress = (lambda text: print(f"[run] {text}", file=sys.stderr, flush=True)) if not args.quiet else None

@@ -45,6 +45,7 @@ def dump_scenario(sc: Scenario) -> str:
         "",
         "[run]",
         f"clock = {_toml_value(sc.clock)}",
+        f"timing = {_toml_value(sc.timing)}",
         f"bus = {_toml_value(sc.bus)}",
         f"max_ms = {_toml_value(sc.max_s * 1e3)}",
         f"settle_ms = {_toml_value(sc.settle_s * 1e3)}",

@@ -14,6 +14,7 @@
     calibration = "cal.toml"  # optional; set = { "override.max_retries" = 2 }
     [run]
     clock = "lockstep"        # lockstep or realtime
+    timing = "production"     # TCU and gearbox timeouts: production, or sil (real time on a desktop OS)
     bus = "local"             # local (start our bus) or any --bus value
     max_ms = 400              # the run ends here at the latest
     settle_ms = 10            # after the last step completes
@@ -74,6 +75,7 @@ from dctsim.scenarios.format.spec import Expect, Fault, Step, Value
 
 SCENARIO_DIR = Path(__file__).parents[1] / "files"
 CLOCKS = ("lockstep", "realtime")
+TIMINGS = ("production", "sil")
 
 __all__ = ["CLOCKS", "SCENARIO_DIR", "Scenario", "ScenarioError", "load_scenario", "shipped_scenarios"]
 
@@ -94,6 +96,8 @@ class Scenario:
     calibration: Path | None = None
     calibration_set: dict[str, Value] = field(default_factory=dict)
     clock: str = "lockstep"
+    #: "production" timeouts, or "sil": tolerant ones for real time on a desktop OS (docs/calibration.md)
+    timing: str = "production"
     bus: str = "local"
     max_s: float = 0.4
     settle_s: float = 0.01
@@ -120,7 +124,7 @@ def load_scenario(path: str | Path) -> Scenario:
     plant, ecu, run = (section(doc, k, path) for k in ("plant", "ecu", "run"))
     known(plant, {"clutch", "shift", "alignment", "params", "set"}, path, "plant")
     known(ecu, {"strategy", "calibration", "set"}, path, "ecu")
-    known(run, {"clock", "bus", "max_ms", "settle_ms"}, path, "run")
+    known(run, {"clock", "timing", "bus", "max_ms", "settle_ms"}, path, "run")
 
     def rel(value):
         p = Path(value)
@@ -152,6 +156,7 @@ def load_scenario(path: str | Path) -> Scenario:
         calibration=rel(take(ecu, "calibration", str, path, "ecu")) if "calibration" in ecu else None,
         calibration_set=dict(cal_set),
         clock=take(run, "clock", str, path, "run", "lockstep", one_of(CLOCKS)),
+        timing=take(run, "timing", str, path, "run", "production", one_of(TIMINGS)),
         bus=take(run, "bus", str, path, "run", "local", lambda v: None if v.strip() else "empty"),
         max_s=take(run, "max_ms", float, path, "run", 400.0, lambda v: None if v > 0 else "must be > 0")
         * 1e-3,

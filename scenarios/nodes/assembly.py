@@ -4,14 +4,15 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from dataclasses import dataclass
+from pathlib import Path
 
 from dctsim.dbc import Codec
 from dctsim.dbc.lockstep import Node
-from dctsim.ecu import Calibration, load_calibration
+from dctsim.ecu import SIL_CALIBRATION, Calibration, load_calibration
 from dctsim.ecu.node import TcuNode
 from dctsim.plant import PlantParams, load_params
 from dctsim.plant.model import RPM
-from dctsim.plant.node import GearboxNode
+from dctsim.plant.node import COMMAND_TIMEOUT_CYCLES, SIL_COMMAND_TIMEOUT_CYCLES, GearboxNode
 from dctsim.scenarios.format.scenario import Scenario
 from dctsim.scenarios.nodes.faults import wrap
 from dctsim.scenarios.nodes.requester import RequesterNode
@@ -37,6 +38,18 @@ class RigNodes:
         return {"GBX": self.gbx, "VEH": self.veh, "TCU": self.tcu}[name]
 
 
+def calibration_file(scenario: Scenario) -> Path | None:
+    """The TCU calibration a scenario runs with: its own, else the SIL profile's or the shipped one."""
+    if scenario.calibration is not None:
+        return scenario.calibration
+    return SIL_CALIBRATION if scenario.timing == "sil" else None
+
+
+def command_timeout_cycles(scenario: Scenario) -> int:
+    """How many TCU_SyncCmd cycles the gearbox waits before it vents, for the scenario's timing profile."""
+    return SIL_COMMAND_TIMEOUT_CYCLES if scenario.timing == "sil" else COMMAND_TIMEOUT_CYCLES
+
+
 def build_nodes(
     scenario: Scenario,
     codec: Codec,
@@ -53,7 +66,7 @@ def build_nodes(
             scenario.params, scenario.param_set, clutch=None if scenario.params else scenario.clutch
         )
     if cal is None:
-        cal = load_calibration(scenario.calibration, scenario.calibration_set)
+        cal = load_calibration(calibration_file(scenario), scenario.calibration_set)
     period = cal.fast_period_ms * 1e-3
     first, *later = scenario.alignments()
     assert first is not None  # the first engagement's defaults to the scenario's
@@ -66,6 +79,7 @@ def build_nodes(
         period_s=period,
         expected_duration_s=scenario.max_s,
         later_alignments=tuple(later),
+        command_timeout_cycles=command_timeout_cycles(scenario),
     )
     drive = (params.output_speed * RPM, 3 if scenario.shift == "up" else 5)
     veh = RequesterNode(

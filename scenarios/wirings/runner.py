@@ -26,10 +26,10 @@ import can
 from dctsim.dbc import Codec
 from dctsim.dbc.lockstep import CONTROL_STOP, NODE_ORDER
 from dctsim.ecu import load_calibration
-from dctsim.plant.node import COMMAND_TIMEOUT_CYCLES
 from dctsim.scenarios.format.dump import dump_scenario
 from dctsim.scenarios.format.files import OutputError, OutputLock, write_atomic
 from dctsim.scenarios.format.scenario import Scenario
+from dctsim.scenarios.nodes.assembly import calibration_file, command_timeout_cycles
 from dctsim.scenarios.nodes.requester import RequesterSummary, RequestStep
 from dctsim.scenarios.results.checks import Check, check
 from dctsim.scenarios.results.engagement import EngagementResult, engagement_results
@@ -122,10 +122,11 @@ class Runner:
 
     def _timeout_limits(self) -> dict[str, float]:
         """The longest silence each receiver accepts of the frames its timeouts watch, s."""
-        cal = load_calibration(self.as_run.calibration, overrides=self.as_run.calibration_set or None)
+        sc = self.as_run
+        cal = load_calibration(calibration_file(sc), overrides=sc.calibration_set or None)
         cycles = {"GBX_SleevePosition": cal.input_timeout_cycles, "GBX_Pressures": cal.input_timeout_cycles}
         limits = {name: n * self.codec.period_s(name) for name, n in cycles.items()}
-        limits["TCU_SyncCmd"] = COMMAND_TIMEOUT_CYCLES * self.codec.period_s("TCU_SyncCmd")
+        limits["TCU_SyncCmd"] = command_timeout_cycles(sc) * self.codec.period_s("TCU_SyncCmd")
         return limits
 
     def _node_args(self, name: str, url: str) -> list[str]:
