@@ -492,3 +492,95 @@ def test_with_sil_timing_the_gearbox_waits_50_command_cycles_before_it_vents(tmp
         _, nodes = run_scenario(load_scenario(path))
         vents[timing] = [(round(v["t"] * 1e3), v["reason"]) for v in nodes.gearbox.vents]
     assert vents == {"production": [(65, "TIMEOUT")], "sil": []}  # 5 cycles after the last command at 59 ms
+
+
+@pytest.fixture(scope="module")
+def plant_trace():
+    from dctsim.plant import Plant
+
+    plant = Plant(load_params(clutch="wet"), "up", 0.25, trace=True)
+    plant.command(True, False, False)
+    plant.advance_to(0.12)  # through to engaged
+    return plant.trace()
+
+
+def test_a_csv_trace_names_the_phase_beside_its_code(tmp_path, plant_trace):
+    import csv
+
+    from dctsim.plant.state import PHASE_NAMES
+    from dctsim.scenarios.results.trace import write_trace
+
+    write_trace(plant_trace, tmp_path / "t.csv")
+    rows = list(csv.DictReader((tmp_path / "t.csv").read_text().splitlines()))
+    assert len(rows) == len(plant_trace["time_s"])
+    assert all(PHASE_NAMES[int(float(r["phase"]))] == r["phase_name"] for r in rows)
+    assert rows[-1]["phase_name"] == "engaged" and rows[0]["phase_name"] == "presync"
+
+
+def test_a_parquet_trace_states_each_columns_unit_and_the_phase_by_name(tmp_path, plant_trace):
+    import pyarrow.parquet as pq
+
+    from dctsim.scenarios.results.trace import write_trace
+
+    write_trace(plant_trace, tmp_path / "t.parquet")
+    table = pq.read_table(tmp_path / "t.parquet")
+    units = {f.name: (f.metadata or {}).get(b"unit", b"").decode() for f in table.schema}
+    assert (units["position_m"], units["velocity_m_s"], units["p_active_pa"], units["slip_rad_s"]) == (
+        "m",
+        "m/s",
+        "Pa",
+        "rad/s",
+    )
+    assert (units["cone_torque_nm"], units["hub_force_n"], units["time_s"]) == ("N·m", "N", "s")
+    assert table.column("position_m").to_numpy() == pytest.approx(plant_trace["position_m"])
+    assert table.column("phase_name").to_pylist()[-1] == "engaged"
+
+
+def test_an_mf4_trace_has_units_and_the_phase_as_a_text_table(tmp_path, plant_trace):
+    from asammdf import MDF
+
+    from dctsim.scenarios.results.trace import write_trace
+
+    write_trace(plant_trace, tmp_path / "t.mf4")
+    with MDF(str(tmp_path / "t.mf4")) as mdf:
+        position, phase, codes = mdf.get("position_m"), mdf.get("phase"), mdf.get("phase", raw=True)
+        assert position.unit == "m" and position.samples == pytest.approx(plant_trace["position_m"])
+        assert position.timestamps == pytest.approx(plant_trace["time_s"])
+        assert list(phase.samples[[0, -1]]) == [b"presync", b"engaged"]  # the text table applied
+        assert list(codes.samples[[0, -1]]) == [0, 6]  # the codes stored
+
+
+def test_an_mf4_bus_log_is_written_and_read_back(tmp_path):
+    import can
+
+    from dctsim.dbc import Codec
+    from dctsim.scenarios.wirings.buslog import BusLog
+
+    codec = Codec()
+    log = BusLog(tmp_path / "run.mf4", codec)
+    log.started = True
+    for k in range(20):
+        data = codec.encode("GBX_Pressures", {"Cylinder1Pressure": float(k), "Cylinder2Pressure": 0.0})
+        log.record(can.Message(arbitration_id=0x120, data=data, is_extended_id=False), k * 1e-3)
+        log.end_phase()
+    log.close()
+    frames = list(can.LogReader(str(tmp_path / "run.mf4")))
+    assert [bytes(f.data) for f in frames] == [
+        codec.encode("GBX_Pressures", {"Cylinder1Pressure": float(k), "Cylinder2Pressure": 0.0})
+        for k in range(20)
+    ]
+
+
+def test_a_trace_format_that_needs_a_missing_package_is_one_line_naming_the_extra(tmp_path, monkeypatch):
+    import importlib.util
+
+    from dctsim.scenarios.results.trace import TraceFormatError, check_trace_path
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda name, *a: None if name == "pyarrow" else real(name, *a)
+    )
+    with pytest.raises(TraceFormatError, match=r"pip install 'dctsim\[parquet\]'"):
+        check_trace_path(tmp_path / "t.parquet")
+    with pytest.raises(TraceFormatError, match=r"a trace is \.csv, \.parquet or \.mf4"):
+        check_trace_path(tmp_path / "t.xlsx")

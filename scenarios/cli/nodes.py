@@ -49,7 +49,9 @@ def add(sub: Any) -> None:
     pl.add_argument("--alignment", type=alignment, default=None, metavar="F")
     pl.add_argument("--params", metavar="FILE")
     pl.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
-    pl.add_argument("--trace", metavar="FILE.csv", help="write the internal trace when the node stops")
+    pl.add_argument(
+        "--trace", metavar="FILE", help="write the internal trace when the node stops (.csv, .parquet, .mf4)"
+    )
     pl.set_defaults(func=run_node)
 
     ec = sub.add_parser("ecu", help="the TCU as a node on a bus")
@@ -96,6 +98,10 @@ def run_node(args: argparse.Namespace) -> int:
     from dctsim.scenarios.wirings.lifetime import die_with_parent
 
     die_with_parent()  # a node a run started ends with the run, even if the run is killed
+    if getattr(args, "trace", None):
+        from dctsim.scenarios.results.trace import check_trace_path
+
+        check_trace_path(args.trace)
     from dctsim.scenarios.nodes.assembly import build_nodes
     from dctsim.scenarios.wirings.process import serve
 

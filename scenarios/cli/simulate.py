@@ -11,7 +11,7 @@ from dctsim.ecu import STRATEGIES, load_calibration
 from dctsim.plant import load_params
 from dctsim.plant.params import OVERRIDE_INPUTS
 from dctsim.scenarios.cli.common import UsageError, alignment, assignments, check_suffix, plant_options
-from dctsim.scenarios.results.trace import write_trace_csv
+from dctsim.scenarios.results.trace import check_trace_path, write_trace
 from dctsim.scenarios.wirings import batch
 
 
@@ -25,7 +25,9 @@ def add(sub: Any) -> None:
     s.add_argument("--strategy", choices=STRATEGIES, default="open-loop")
     plant_options(s)
     s.add_argument("--json", action="store_true", help="print one JSON object")
-    s.add_argument("--trace", metavar="FILE.csv", help="write the plant's internal trace")
+    s.add_argument(
+        "--trace", metavar="FILE.csv", help="write the plant's internal trace (.csv, .parquet, .mf4)"
+    )
     s.add_argument("--plot", metavar="FILE.png", help="plot travel, slip and pressures")
     s.set_defaults(func=run)
 
@@ -35,7 +37,8 @@ def run(args: argparse.Namespace) -> int:
 
     if args.clutch is None and args.params is None:
         args.clutch = "wet"
-    check_suffix(args.trace, ".csv", "--trace")
+    if args.trace:
+        check_trace_path(args.trace)
     check_suffix(args.plot, ".png", "--plot")
     params = load_params(
         args.params,
@@ -53,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
     result = batch.run_engagement(params, args.shift, args.alignment, args.strategy, cal, trace=want_trace)
     if args.trace:
         assert result.trace is not None
-        write_trace_csv(result.trace, Path(args.trace))
+        write_trace(result.trace, Path(args.trace))
     if args.plot:
         plot_engagement(result, Path(args.plot))
     if args.json:

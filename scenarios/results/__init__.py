@@ -5,7 +5,7 @@ from dctsim.scenarios.results.checks import Check, check
 from dctsim.scenarios.results.engagement import PHASE_KEYS, EngagementResult, engagement_results
 from dctsim.scenarios.results.run import RunResult
 from dctsim.scenarios.results.summaries import ClockFigures, NodeSummaries
-from dctsim.scenarios.results.trace import write_trace_csv
+from dctsim.scenarios.results.trace import write_trace, write_trace_csv
 
 __all__ = [
     "PHASE_KEYS",
@@ -16,5 +16,6 @@ __all__ = [
     "RunResult",
     "check",
     "engagement_results",
+    "write_trace",
     "write_trace_csv",
 ]

@@ -1,21 +1,127 @@
-"""The plant's internal trace as a file beside a run's bus log."""
+"""The plant's internal trace as a file: CSV, Parquet or MF4 by the file's suffix, SI units stated, the phase
+both as its code and by name. Written to a temporary file and renamed, so a stop never leaves half a file."""
 
 from __future__ import annotations
 
 import csv
+import importlib.util
 import io
+import os
+import tempfile
 from pathlib import Path
 
-from dctsim.plant.state import TRACE_COLUMNS
-from dctsim.scenarios.format.files import write_atomic
+import numpy as np
+
+from dctsim.errors import UserError
+from dctsim.plant.state import PHASE_NAMES, TRACE_COLUMNS
+from dctsim.scenarios.format.files import file_mode, write_atomic
+
+#: trace formats by suffix → the package each needs beyond dctsim's own (and the extra that brings it)
+TRACE_FORMATS = {".csv": None, ".parquet": ("pyarrow", "parquet"), ".mf4": ("asammdf", "mf4")}
+#: a column name's unit suffix → the unit (every column is SI; the name says which)
+UNITS = (
+    ("_m_s", "m/s"),
+    ("_rad_s", "rad/s"),
+    ("_rad", "rad"),
+    ("_pa", "Pa"),
+    ("_nm", "N·m"),
+    ("_n", "N"),
+    ("_m", "m"),
+    ("_s", "s"),
+)
+
+
+class TraceFormatError(UserError, ValueError):
+    """A trace file this installation cannot write."""
+
+
+def unit_of(column: str) -> str:
+    return next((unit for suffix, unit in UNITS if column.endswith(suffix)), "")
+
+
+def check_trace_path(path: Path | str, option: str = "--trace") -> None:
+    """One-line error now, before a run, for a trace suffix not known or needing a missing package."""
+    suffix = Path(path).suffix.lower()
+    if suffix not in TRACE_FORMATS:
+        raise TraceFormatError(f"{option} {path}: a trace is .csv, .parquet or .mf4")
+    needs = TRACE_FORMATS[suffix]
+    if needs and importlib.util.find_spec(needs[0]) is None:
+        raise TraceFormatError(
+            f"{option} {path}: {suffix} traces need {needs[0]}: pip install 'dctsim[{needs[1]}]'"
+        )
+
+
+def write_trace(trace: dict, path: Path) -> None:
+    """The trace (columns of plant.state.TRACE_COLUMNS) as ``path``'s format says, atomically."""
+    path = Path(path)
+    check_trace_path(path)
+    suffix = path.suffix.lower()
+    if suffix == ".csv":
+        write_trace_csv(trace, path)
+        return
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=suffix)
+    os.close(fd)
+    try:
+        (_write_parquet if suffix == ".parquet" else _write_mf4)(trace, Path(tmp))
+        os.chmod(tmp, file_mode())
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def _phase_names(trace: dict) -> list[str]:
+    return [PHASE_NAMES[int(code)] for code in trace["phase"]]
 
 
 def write_trace_csv(trace: dict, path: Path) -> None:
-    """The plant's internal trace (columns of plant.state.TRACE_COLUMNS, SI units) as CSV, atomically."""
+    """CSV: a header of column names (each with its SI unit in the name), ``phase_name`` beside the code."""
     buf = io.StringIO()
     writer = csv.writer(buf)
-    writer.writerow(TRACE_COLUMNS)
+    writer.writerow([*TRACE_COLUMNS, "phase_name"])
     columns = [trace[c] for c in TRACE_COLUMNS]
+    names = _phase_names(trace)
     for i in range(len(columns[0])):
-        writer.writerow([f"{col[i]:.9g}" for col in columns])
-    write_atomic(Path(path), buf.getvalue())
+        writer.writerow([*(f"{col[i]:.9g}" for col in columns), names[i]])
+    write_atomic(path, buf.getvalue())
+
+
+def _write_parquet(trace: dict, path: Path) -> None:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    fields = [
+        pa.field(c, pa.int8() if c == "phase" else pa.float64(), metadata={"unit": unit_of(c)})
+        for c in TRACE_COLUMNS
+    ]
+    arrays = [
+        pa.array(np.asarray(trace[c], dtype=np.int8 if c == "phase" else np.float64)) for c in TRACE_COLUMNS
+    ]
+    table = pa.Table.from_arrays(
+        [*arrays, pa.array(_phase_names(trace)).dictionary_encode()],
+        schema=pa.schema([*fields, pa.field("phase_name", pa.dictionary(pa.int8(), pa.string()))]),
+    )
+    pq.write_table(table, str(path))
+
+
+def _write_mf4(trace: dict, path: Path) -> None:
+    from asammdf import MDF, Signal
+
+    time = np.asarray(trace["time_s"], dtype=np.float64)
+    phase_text: dict[str, object] = {f"val_{i}": i for i in range(len(PHASE_NAMES))}
+    phase_text.update({f"text_{i}": name.encode() for i, name in enumerate(PHASE_NAMES)})
+    signals = [
+        Signal(
+            np.asarray(trace[c], dtype=np.int8 if c == "phase" else np.float64),
+            time,
+            name=c,
+            unit=unit_of(c),
+            conversion=phase_text if c == "phase" else None,
+        )
+        for c in TRACE_COLUMNS
+        if c != "time_s"
+    ]
+    with MDF(version="4.10") as mdf:
+        mdf.append(signals, comment="dctsim plant trace (SI units)")
+        mdf.save(str(path), overwrite=True)

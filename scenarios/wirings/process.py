@@ -15,9 +15,12 @@ from dctsim.dbc.lockstep import Node
 from dctsim.plant.model import PlantDiverged
 from dctsim.scenarios.format.files import write_atomic
 from dctsim.scenarios.results.summaries import ClockFigures
-from dctsim.scenarios.results.trace import write_trace_csv
+from dctsim.scenarios.results.trace import write_trace
 from dctsim.scenarios.wirings.bus import open_bus
 from dctsim.scenarios.wirings.clock import ClockStats, NodeError, NodeRunner, stop_on_signals
+
+#: a trace longer than this (rows; ≈ 25 s of 50 µs rows, ≈ 60 MB as CSV) is announced as it is written
+LARGE_TRACE_ROWS = 500_000
 
 
 def serve(
@@ -58,7 +61,15 @@ def serve(
         write_atomic(Path(summary_path), json.dumps(summary, indent=2))
     plant = getattr(node, "plant", None)
     if trace_path and plant is not None and plant.traced:
-        write_trace_csv(plant.trace(), Path(trace_path))
+        trace = plant.trace()
+        rows = len(trace["time_s"])
+        if rows > LARGE_TRACE_ROWS:  # a long run's trace takes a while to write: say so
+            print(
+                f"dctsim {node.name}: writing the trace, {rows} rows, to {trace_path}",
+                file=sys.stderr,
+                flush=True,
+            )
+        write_trace(trace, Path(trace_path))
     if error:
         print(f"dctsim {node.name}: error: {error}", file=sys.stderr)
     elif stats:
