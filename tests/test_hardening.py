@@ -8,6 +8,7 @@ import os
 import stat
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -584,3 +585,31 @@ def test_a_trace_format_that_needs_a_missing_package_is_one_line_naming_the_extr
         check_trace_path(tmp_path / "t.parquet")
     with pytest.raises(TraceFormatError, match=r"a trace is \.csv, \.parquet or \.mf4"):
         check_trace_path(tmp_path / "t.xlsx")
+
+
+@pytest.mark.slow
+def test_a_full_disk_ends_a_run_in_one_line_with_no_process_left(tmp_path):
+    """A file size limit (as `ulimit -f`) stands in for a full disk: the bus log cannot be written."""
+    import resource
+    import signal
+
+    def limit():
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a write past the limit fails with EFBIG instead
+        resource.setrlimit(resource.RLIMIT_FSIZE, (20_000, 20_000))
+
+    scenario = (
+        Path(__file__).resolve().parents[1] / "scenarios" / "files" / "table3" / "wet_up_open_loop_a25.toml"
+    )
+    proc = subprocess.Popen(
+        [*DCTSIM, "run", str(scenario), "--out", str(tmp_path / "o"), "--quiet"],
+        preexec_fn=limit,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    _, err = proc.communicate(timeout=120)
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert proc.returncode == 2, err
+    assert lines == [f"dctsim: error: {tmp_path / 'o' / 'bus.log'}: cannot write the bus log: File too large"]
+    left = subprocess.run(["pgrep", "-f", str(tmp_path / "o")], capture_output=True, text=True).stdout.split()
+    assert left == []  # the bus server and the nodes (their command lines name the folder) are gone

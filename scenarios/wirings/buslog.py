@@ -51,6 +51,8 @@ class BusLog:
         self.path = path
         self.codec = codec
         self.writer = open_writer(path)
+        #: the first write that failed (a full disk): no more is written, and the run ends with it
+        self.error: str | None = None
         self.frames_logged = 0  # every frame written, clock frames included
         self.node_frames = 0  # the nodes' own frames (not the clock protocol's)
         self.logged: dict[str, int] = {}  # node frames logged, per message
@@ -89,8 +91,7 @@ class BusLog:
             msg.timestamp = sim_time
             self._buffer.append((self._rank(msg.arbitration_id), len(self._buffer), msg))
         else:
-            self.writer.on_message_received(msg)
-            self.frames_logged += 1
+            self._write(msg)
         if msg.arbitration_id not in self._clock_ids:
             self.node_frames += 1
             name = None if msg.is_extended_id else self.codec.name_of(msg.arbitration_id)
@@ -101,17 +102,29 @@ class BusLog:
     def write_now(self, msg: can.Message) -> None:
         """A frame of the runner's own (the lockstep tick), written at once, ahead of the phase it opens."""
         msg.timestamp += self.epoch_s
-        self.writer.on_message_received(msg)
-        self.frames_logged += 1
+        self._write(msg)
 
     def end_phase(self) -> None:
         """Write the frames of one lockstep phase in a fixed sender order (stable within a sender)."""
         self._buffer.sort(key=lambda item: (item[0], item[1]))
         for _, _, msg in self._buffer:
             msg.timestamp += self.epoch_s
-            self.writer.on_message_received(msg)
-        self.frames_logged += len(self._buffer)
+            self._write(msg)
         self._buffer.clear()
+
+    def _write(self, msg: can.Message) -> None:
+        if self.error is not None:
+            return
+        try:
+            self.writer.on_message_received(msg)
+        except OSError as exc:  # a full disk, a file size limit: said once, the run stops (see error)
+            self._fail(exc)
+            return
+        self.frames_logged += 1
+
+    def _fail(self, exc: OSError) -> None:
+        if self.error is None:
+            self.error = f"{self.path}: cannot write the bus log: {exc.strerror or exc}"
 
     def flush_if_due(self) -> None:
         """Push what the writer holds to the file every FLUSH_S of wall time (text formats buffer ≈ 8 kB)."""
@@ -120,10 +133,16 @@ class BusLog:
             return
         self._flushed_at = now
         stream = getattr(self.writer, "file", None)
-        if stream is not None:
-            stream.flush()
+        if stream is not None and self.error is None:
+            try:
+                stream.flush()
+            except OSError as exc:
+                self._fail(exc)
 
     def close(self) -> None:
         if self._buffer:
             self.end_phase()
-        self.writer.stop()
+        try:
+            self.writer.stop()
+        except OSError as exc:
+            self._fail(exc)

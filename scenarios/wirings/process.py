@@ -57,19 +57,19 @@ def serve(
     summary = dict(node.summary())
     figures: ClockFigures = stats.to_json() if stats else {"clock": clock, "error": error}
     summary["clock"] = figures
-    if summary_path:
-        write_atomic(Path(summary_path), json.dumps(summary, indent=2))
-    plant = getattr(node, "plant", None)
-    if trace_path and plant is not None and plant.traced:
-        trace = plant.trace()
-        rows = len(trace["time_s"])
-        if rows > LARGE_TRACE_ROWS:  # a long run's trace takes a while to write: say so
-            print(
-                f"dctsim {node.name}: writing the trace, {rows} rows, to {trace_path}",
-                file=sys.stderr,
-                flush=True,
-            )
-        write_trace(trace, Path(trace_path))
+    try:  # a full disk or a file size limit: one line, exit 1, whatever could be written is whole
+        if summary_path:
+            write_atomic(Path(summary_path), json.dumps(summary, indent=2))
+        plant = getattr(node, "plant", None)
+        if trace_path and plant is not None and plant.traced:
+            trace = plant.trace()
+            rows = len(trace["time_s"])
+            if rows > LARGE_TRACE_ROWS:  # a long run's trace takes a while to write: say so
+                say = f"dctsim {node.name}: writing the trace, {rows} rows, to {trace_path}"
+                print(say, file=sys.stderr, flush=True)
+            write_trace(trace, Path(trace_path))
+    except OSError as exc:
+        error, rc = f"cannot write {exc.filename or 'its output'}: {exc.strerror or exc}", 1
     if error:
         print(f"dctsim {node.name}: error: {error}", file=sys.stderr)
     elif stats:

@@ -220,6 +220,8 @@ class Runner:
             errors.append(str(exc))
         finally:
             errors += self._shutdown()
+        if self.buslog is not None and self.buslog.error is not None:
+            raise OutputError(self.buslog.error)  # the log is not whole: no result stands on it
         summaries, nodes = self._collect(errors)
         engagements, requests, checks = self._results(summaries)
         notes = self._blame_lateness(summaries, nodes)
@@ -332,8 +334,7 @@ class Runner:
         return errors
 
     def _collect(self, errors: list[str]) -> tuple[NodeSummaries, dict[str, ClockFigures]]:
-        """The summaries the nodes wrote, and each node's clock figures with its frames checked against the
-        log."""
+        """The summaries the nodes wrote, each node's clock figures, its frames checked against the log."""
         sup = self.supervisor
         names = (*sup.live, *sup.killed)
         summaries = NodeSummaries.read(self.out, names)

@@ -93,6 +93,8 @@ class TimeMaster:
         checked = time.monotonic()
         while not until():
             self.log.flush_if_due()
+            if self.log.error is not None:
+                raise RunError(self.log.error)
             if self.interrupted is not None:
                 raise RunError(f"interrupted by {self.interrupted}; stopped cleanly")
             try:
