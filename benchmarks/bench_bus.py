@@ -118,7 +118,9 @@ def main(argv=None) -> int:
             steps=(Step("engage"), Step("none", at_s=seconds)),
         )
         result = run(long, out=Path(tmp) / "long")
+        verdict = 0 if result.ok else 1  # the benchmark fails with its real-time run
         print(f"\n{seconds:.0f} s real-time run (ok={result.ok}, {result.frames_logged} frames logged):")
+        print(f"  {result.verdict}")
         for name, fig in result.nodes.items():
             print(
                 f"  {name}: {fig['ticks']} ticks, lateness p50 {fig['lateness_p50_ms']:.3f} ms, "
@@ -140,7 +142,7 @@ def main(argv=None) -> int:
                 f"  real time − lockstep: median {statistics.median(deltas):+.2f} ms, "
                 f"max |Δ| {max(abs(d) for d in deltas):.2f} ms, failed runs {rt.count(None)}"
             )
-    return 0
+    return verdict
 
 
 if __name__ == "__main__":

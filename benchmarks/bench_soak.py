@@ -18,7 +18,6 @@ import argparse
 import json
 import random
 import sys
-import tempfile
 import time
 from collections import Counter
 from pathlib import Path
@@ -100,10 +99,11 @@ def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--minutes", type=float, default=5.0)
     ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--out", default=None)
+    ap.add_argument("--out", default=None, help="the run's folder (default ./bench-soak/seed-N)")
+    ap.add_argument("--timing", choices=("production", "sil"), default="production")
     args = ap.parse_args()
-    sc = build(args.minutes, args.seed)
-    out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="dctsim-soak-"))
+    sc = build(args.minutes, args.seed).with_(timing=args.timing)
+    out = Path(args.out) if args.out else Path("bench-soak") / f"seed-{args.seed}"
     engages = sum(1 for s in sc.steps if s.request == "engage")
     print(
         f"soak: {args.minutes:g} min real time, {engages} engagements, {len(sc.faults)} faults "
@@ -149,6 +149,10 @@ def main() -> int:
         )
         if fig["frames_missing"]:
             problems.append(f"{name}: {fig['frames_missing']} frames missing from the log")
+    for note in result.notes:
+        print(f"note: {note}")
+    if result.notes:  # a fault the rig's lateness caused is a soak that did not test the ECU
+        problems.append(f"{len(result.notes)} TCU faults came with the rig falling behind real time")
     print(f"log {result.log}: {result.frames_logged} frames")
     print("OK" if not problems else "PROBLEMS: " + "; ".join(problems))
     return 0 if not problems else 1

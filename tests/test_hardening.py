@@ -613,3 +613,61 @@ def test_a_full_disk_ends_a_run_in_one_line_with_no_process_left(tmp_path):
     assert lines == [f"dctsim: error: {tmp_path / 'o' / 'bus.log'}: cannot write the bus log: File too large"]
     left = subprocess.run(["pgrep", "-f", str(tmp_path / "o")], capture_output=True, text=True).stdout.split()
     assert left == []  # the bus server and the nodes (their command lines name the folder) are gone
+
+
+def test_a_benchmark_whose_verdict_is_negative_exits_1(tmp_path, monkeypatch):
+    """bench_timing promises that SIL runs pass: one failing run makes it exit 1 (the runs are stubbed)."""
+    import importlib.util
+
+    from dctsim.scenarios.results.engagement import EngagementResult
+    from dctsim.scenarios.results.run import RunResult
+
+    spec = importlib.util.spec_from_file_location(
+        "bench_timing", Path(__file__).resolve().parents[1] / "benchmarks" / "bench_timing.py"
+    )
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+
+    def stub(outcomes):
+        calls = iter(outcomes)
+
+        def run(scenario, out):
+            engaged = next(calls)
+            eng = EngagementResult(
+                clutch="wet",
+                shift="up",
+                alignment=0.25,
+                strategy="open-loop",
+                engaged=engaged,
+                duration_ms=92.0 if engaged else None,
+                phases={},
+                overrides=0,
+                sync_state="ENGAGED" if engaged else "SAFE_STATE",
+                fault_code="NONE" if engaged else "SLEEVE_SIGNAL_TIMEOUT",
+                ecu_engagement_time_ms=None,
+                slip_at_hub_contact_rad_s=None,
+                frames=1,
+            )
+            outcome = "engaged" if engaged else "failed"
+            return RunResult(
+                "rig",
+                "realtime",
+                [eng],
+                {},
+                "log",
+                1,
+                str(out),
+                1.0,
+                requests=[{"request": "engage", "requested_s": 0.1, "outcome": outcome}],
+            )
+
+        return run
+
+    monkeypatch.setattr(bench, "run", stub([True, True, True]))
+    assert bench.main(["--runs", "3", "--timing", "sil", "--out", str(tmp_path)]) == 0
+    monkeypatch.setattr(bench, "run", stub([True, False, True]))
+    assert bench.main(["--runs", "3", "--timing", "sil", "--out", str(tmp_path)]) == 1
+    monkeypatch.setattr(
+        bench, "run", stub([False, False, False])
+    )  # production may fail: a measure, no promise
+    assert bench.main(["--runs", "3", "--timing", "production", "--out", str(tmp_path)]) == 0
