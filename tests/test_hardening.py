@@ -671,3 +671,19 @@ def test_a_benchmark_whose_verdict_is_negative_exits_1(tmp_path, monkeypatch):
         bench, "run", stub([False, False, False])
     )  # production may fail: a measure, no promise
     assert bench.main(["--runs", "3", "--timing", "production", "--out", str(tmp_path)]) == 0
+
+
+def test_dctsim_dbc_answers_the_bus_contract_plainly(tmp_path):
+    import json
+
+    proc = subprocess.run([*DCTSIM, "dbc"], capture_output=True, text=True, cwd=tmp_path, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stdout.splitlines()
+    assert "  0x0B0  GBX_SleevePosition       4    1 ms  GBX    ID 4273     19.00 %" in lines
+    assert (
+        lines[-1] == "  bus load of the cyclic messages (worst-case bit stuffing): 47.1 %"
+    )  # as the README says
+    doc = json.loads(
+        subprocess.run([*DCTSIM, "dbc", "--json"], capture_output=True, text=True, timeout=60).stdout
+    )
+    assert doc["total_load"] == 0.471 and len(doc["messages"]) == 13

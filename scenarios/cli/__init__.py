@@ -13,11 +13,11 @@ import sys
 from pathlib import Path
 
 from dctsim.errors import RunFailure, UserError
-from dctsim.scenarios.cli import nodes, replay, run, simulate, sweep, table3
+from dctsim.scenarios.cli import dbc, nodes, replay, run, simulate, sweep, table3
 from dctsim.scenarios.cli.common import Parser
 from dctsim.scenarios.wirings.bus import ALLOW_REMOTE_ENV
 
-COMMANDS = (simulate, table3, nodes, run, replay, sweep)
+COMMANDS = (simulate, table3, nodes, run, replay, sweep, dbc)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -61,6 +61,10 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("dctsim: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # the reader went away (`dctsim dbc | head`): stop quietly, as Unix tools do
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 141
 
 
 if __name__ == "__main__":
