@@ -346,6 +346,13 @@ def test_local_bus_binds_loopback_only_unless_explicitly_allowed():
     assert refused.returncode == 2 and "needs --allow-remote" in refused.stderr
 
 
+def _command(pid):
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()[:120]
+    except OSError:
+        return str(pid)
+
+
 def _running(pid):
     """The process exists and is not a zombie (an orphan's zombie waits for PID 1 to reap it)."""
     try:
@@ -435,7 +442,7 @@ def test_sigkill_of_the_runner_leaves_a_readable_log_missing_at_most_one_second_
         while left and time.monotonic() < deadline:
             time.sleep(0.05)
             left = [pid for pid in children if _running(pid)]
-        assert not left, f"processes left after SIGKILL of the runner: {left}"
+        assert not left, f"processes left after SIGKILL of the runner: {[_command(pid) for pid in left]}"
     finally:
         stop.set()
         if listener is not None:

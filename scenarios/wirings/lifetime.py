@@ -22,6 +22,7 @@ import time
 
 PARENT_ENV = "DCTSIM_PARENT_PID"
 PR_SET_PDEATHSIG = 1
+_parent: int | None = None  # the PID of the run that started this process, once die_with_parent ran
 
 
 def child_env(**extra: str) -> dict[str, str]:
@@ -32,9 +33,11 @@ def child_env(**extra: str) -> dict[str, str]:
 def die_with_parent() -> None:
     """In a process the rig started: end with SIGTERM when the parent dies; exit now if it already has.
     A no-op in a process a user started (no ``DCTSIM_PARENT_PID``)."""
+    global _parent
     parent = os.environ.pop(PARENT_ENV, None)  # not inherited by anything this process starts
     if not parent or not parent.isdigit():
         return
+    _parent = int(parent)
     if sys.platform.startswith("linux"):
         with contextlib.suppress(OSError, AttributeError):
             ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
@@ -48,3 +51,8 @@ def _watch(parent: int) -> None:
     while os.getppid() == parent:
         time.sleep(0.2)
     os.kill(os.getpid(), signal.SIGTERM)
+
+
+def orphaned() -> bool:
+    """The run that started this process is gone: nobody will read what it would write now."""
+    return _parent is not None and os.getppid() != _parent

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import gc
 import json
+import os
 import sys
 import threading
 from pathlib import Path
@@ -18,6 +19,7 @@ from dctsim.scenarios.results.summaries import ClockFigures
 from dctsim.scenarios.results.trace import write_trace
 from dctsim.scenarios.wirings.bus import open_bus
 from dctsim.scenarios.wirings.clock import ClockStats, NodeError, NodeRunner, stop_on_signals
+from dctsim.scenarios.wirings.lifetime import orphaned
 
 #: a trace longer than this (rows; ≈ 25 s of 50 µs rows, ≈ 60 MB as CSV) is announced as it is written
 LARGE_TRACE_ROWS = 500_000
@@ -53,6 +55,10 @@ def serve(
     except (NodeError, PlantDiverged) as exc:
         error, rc = str(exc), 1
     finally:
+        if orphaned():  # the run was killed: end now, not after files nobody collects and a bus drain
+            print(f"dctsim {node.name}: the run that started this node is gone; stopped", file=sys.stderr)
+            sys.stderr.flush()
+            os._exit(1)
         bus.shutdown()
     summary = dict(node.summary())
     figures: ClockFigures = stats.to_json() if stats else {"clock": clock, "error": error}
