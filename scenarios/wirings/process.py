@@ -7,6 +7,7 @@ from __future__ import annotations
 import gc
 import json
 import os
+import signal
 import sys
 import threading
 from pathlib import Path
@@ -58,7 +59,7 @@ def serve(
         if orphaned():  # the run was killed: end now, not after files nobody collects and a bus drain
             print(f"dctsim {node.name}: the run that started this node is gone; stopped", file=sys.stderr)
             sys.stderr.flush()
-            os._exit(1)
+            os.kill(os.getpid(), signal.SIGKILL)  # no clean-up left that anyone waits for
         bus.shutdown()
     summary = dict(node.summary())
     figures: ClockFigures = stats.to_json() if stats else {"clock": clock, "error": error}
