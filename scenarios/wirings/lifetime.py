@@ -2,9 +2,11 @@
 
 The parent starts each child (bus server, nodes) with ``child_env()``, which names the parent's PID in
 ``DCTSIM_PARENT_PID``; the child calls :func:`die_with_parent` first thing. On Linux that asks the kernel
-for SIGTERM when the parent dies (``prctl(PR_SET_PDEATHSIG)``), which the children already handle as a
-clean stop; elsewhere a watcher thread polls the parent. A child whose parent is already gone when it
-starts exits at once.
+to SIGKILL the child when the parent dies (``prctl(PR_SET_PDEATHSIG)``): immediate, however busy the host
+(a SIGTERM, handled cleanly, took over 2 s on a loaded 2-core machine), and nothing is lost that anyone
+would collect — the run that would read the summaries is gone. Elsewhere a watcher thread polls the parent
+and sends SIGTERM, and the node, seeing itself orphaned, ends without writing. A child whose parent is
+already gone when it starts exits at once.
 
 The death signal belongs to the parent *thread*: a runner must start its children from a thread that
 outlives them (the main thread, or a pool thread that waits for its run, as every caller here does).
@@ -31,7 +33,7 @@ def child_env(**extra: str) -> dict[str, str]:
 
 
 def die_with_parent() -> None:
-    """In a process the rig started: end with SIGTERM when the parent dies; exit now if it already has.
+    """In a process the rig started: end when the parent dies (SIGKILL on Linux); exit now if it already has.
     A no-op in a process a user started (no ``DCTSIM_PARENT_PID``)."""
     global _parent
     parent = os.environ.pop(PARENT_ENV, None)  # not inherited by anything this process starts
@@ -40,11 +42,11 @@ def die_with_parent() -> None:
     _parent = int(parent)
     if sys.platform.startswith("linux"):
         with contextlib.suppress(OSError, AttributeError):
-            ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+            ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
     else:
         threading.Thread(target=_watch, args=(int(parent),), name="parent-watch", daemon=True).start()
     if os.getppid() != int(parent):  # gone before the request took effect
-        os.kill(os.getpid(), signal.SIGTERM)
+        os.kill(os.getpid(), signal.SIGKILL)
 
 
 def _watch(parent: int) -> None:
