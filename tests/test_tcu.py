@@ -490,3 +490,25 @@ def test_a_long_disengagement_timeout_fires_on_the_first_tick_past_it():
             failed_at = k
             break
     assert failed_at == 5001
+
+
+def test_whole_microseconds_are_the_seconds_times_a_million_rounded():
+    """The TCU's timers (ecu/clock.py) count whole µs: 5 s is 5 000 000 µs, not a µs more or less."""
+    from dctsim.ecu.clock import elapsed_us, us
+
+    assert [us(1.0), us(5.0), us(2.5e-3), us(1e-3 * 7)] == [1_000_000, 5_000_000, 2_500, 7_000]
+    assert elapsed_us(3600.0, 0.0) == 3_600_000_000
+    assert elapsed_us(0.0105, 0.0100) == 500  # the float difference rounded, not truncated
+
+
+def test_each_loss_of_an_input_is_one_more_occurrence_of_its_fault():
+    tcu = Tcu("open-loop", load_calibration(), CODEC)
+    counter = 0
+    for k in range(60):  # sleeve frames for 10 ms, none for 10 ms (> 5 cycles), again, and none again
+        t = k * 1e-3
+        if (k // 10) % 2 == 0 and k < 40:
+            tcu.receive(_frame("GBX_SleevePosition", {"SleevePosition": 0.0}, counter=counter % 15), t)
+            counter += 1
+        tcu.tasks(t)
+    assert tcu.faults["SLEEVE_SIGNAL_TIMEOUT"]["count"] == 2
+    assert [e["fault"] for e in tcu.fault_log].count("SLEEVE_SIGNAL_TIMEOUT") == 2
