@@ -16,6 +16,7 @@ import numpy as np
 from scipy.optimize import differential_evolution
 
 from dctsim.plant import Plant, load_params
+from dctsim.plant.params import fit_tool_for
 from dctsim.scenarios.cli.common import assignments
 from dctsim.scenarios.studies.table3 import ALIGNMENTS, PAPER_MS
 
@@ -35,7 +36,7 @@ FIXED: dict = {}  # --set: parameters held at a value during the fit (both clutc
 
 #: the TCU's positions follow the gearbox's X_C: the override's hub zone 0.1 mm past it (past the chamfer
 #: tips), the tool trigger 0.1 mm before it, "engaged" 0.2 mm short of full travel (X_C + 3 mm) — as shipped,
-#: 6.093 / 5.893 / 8.793 mm for X_C = 5.993 mm
+#: 5.9 / 5.7 / 8.6 mm for X_C = 5.8 mm
 TCU_FROM_X_C = {"position.hub_zone_mm": 0.1, "excitation.trigger_mm": -0.1, "position.engaged_mm": 2.8}
 
 
@@ -64,7 +65,9 @@ def durations(values: dict, fixed=None) -> dict:
     """The 12 open-loop durations (ms) of the plant alone, solenoid energised until engaged."""
     out = {}
     for clutch in ("wet", "dry"):
-        p = load_params(clutch=clutch, overrides=plant_overrides(values, clutch, fixed))
+        p = fit_tool_for(
+            load_params(clutch=clutch, overrides=plant_overrides(values, clutch, fixed)), "open-loop"
+        )
         for shift in ("up", "down"):
             for i, alignment in enumerate(ALIGNMENTS):
                 plant = Plant(p, shift, alignment, trace=False)

@@ -20,13 +20,13 @@ import math
 from dctsim.plant import state as st
 from dctsim.plant.contacts import VELOCITY_WIDTH, hub_chamfer, ring_and_cone, sign
 from dctsim.plant.drag import drag_torque
-from dctsim.plant.excitation import tool_inertia, tool_spring_torque
-from dctsim.plant.hydraulics import cylinder_pressure_step, solenoid_pressure
+from dctsim.plant.excitation import tool_spring_torque, tool_step
+from dctsim.plant.hydraulics import cylinder_step, solenoid_pressure
 from dctsim.plant.jit import block, jit
 from dctsim.plant.schema import (
     OVERRIDE_IDEAL_CYLINDER,
+    OVERRIDE_IDEAL_PUSH_BACK,
     OVERRIDE_SOLENOID,
-    STEP_MOMENTUM,
     TOOL_FITTED,
     UNBLOCK_RING_ALONE,
     WET,
@@ -128,27 +128,27 @@ def _integrate_mechanics(p, x, v, s, t, dt, sleeve_force, gear_torque, held, blo
 
 
 @block
-def _tool(p, excite, was_stepped, tool_speed, deflection, t_spring, s_new, dt):
-    """Excitation tool, eqs. (12)–(13): the inertia step as commanded (``excite``; ``was_stepped`` 0/1 before
-    this step), then the tool's own motion. Returns (stepped 0/1, θ̇_C in rad/s, θ_C − θ_gear in rad)."""
-    stepped = 1 if excite else 0
-    if stepped == 1 and was_stepped == 0 and p.tool_step_momentum == STEP_MOMENTUM:
-        # eq. (13) step, momentum variant: ΔI joins from rest relative to the hub, I_C0·θ̇ = I_C·θ̇⁺
-        tool_speed *= p.tool_inertia_initial / p.tool_inertia_final
-    i_tool = tool_inertia(stepped == 1, p.tool_inertia_initial, p.tool_inertia_final)
-    # eq. (13) step, velocity variant (default): θ̇_C continuous (no impulse), model-notes §1.8
-    tool_speed += dt * (-t_spring / i_tool)
-    deflection += dt * (tool_speed - s_new)
-    return stepped, tool_speed, deflection
-
-
-@block
 def _hydraulics(
-    p, active, idle, ideal, ps_active, ps_idle, p_active, p_idle, x_new, v_new, dt, decay_on, decay_off
+    p,
+    active,
+    idle,
+    ideal,
+    ps_active,
+    ps_idle,
+    p_active,
+    p_idle,
+    void_active,
+    void_idle,
+    x_new,
+    v_new,
+    dt,
+    decay_on,
+    decay_off,
 ):
-    """Solenoids, eq. (9), and the two cylinders, eqs. (10)–(11), over one step (pressures in Pa, the sleeve
-    at ``x_new`` m moving at ``v_new`` m/s). ``ideal``: the paper's override idealisation is acting (§2.2).
-    Returns the solenoid and cylinder pressures after the step (active, idle; Pa)."""
+    """Solenoids, eq. (9), and the two cylinders, eqs. (10)–(11), over one step (pressures in Pa, vapour
+    cavities in m³, the sleeve at ``x_new`` m moving at ``v_new`` m/s). ``ideal``: the paper's override
+    idealisation is acting (§2.2). Returns the solenoid and cylinder pressures and the cavities after the
+    step (active, idle)."""
     ps_active = solenoid_pressure(
         ps_active,
         active,
@@ -166,16 +166,17 @@ def _hydraulics(
         0.0 if ideal else decay_off,
     )
     if ideal and p.override_inputs == OVERRIDE_IDEAL_CYLINDER:
-        return ps_active, ps_idle, ps_active, ps_idle  # ideal cylinder pressures: no orifice, no volume
+        # ideal cylinder pressures: no orifice, no volume, no cavity
+        return ps_active, ps_idle, ps_active, ps_idle, 0.0, 0.0
     volume_active = p.dead_volume + p.piston_area * (p.full_travel + x_new)
     volume_idle = p.dead_volume + p.piston_area * (p.full_travel - x_new)
-    p_active = cylinder_pressure_step(
-        p_active, ps_active, p.piston_area * v_new, volume_active, p.orifice_active_area, dt, p
+    p_active, void_active = cylinder_step(
+        p_active, void_active, ps_active, p.piston_area * v_new, volume_active, p.orifice_active_area, dt, p
     )
-    p_idle = cylinder_pressure_step(
-        p_idle, ps_idle, -p.piston_area * v_new, volume_idle, p.orifice_idle_area, dt, p
+    p_idle, void_idle = cylinder_step(
+        p_idle, void_idle, ps_idle, -p.piston_area * v_new, volume_idle, p.orifice_idle_area, dt, p
     )
-    return ps_active, ps_idle, p_active, p_idle
+    return ps_active, ps_idle, p_active, p_idle, void_active, void_idle
 
 
 @block
@@ -287,7 +288,7 @@ def step(S, M, E, p, active, idle, excite, dt, decay_on, decay_off):
             E[st.EV_SYNCHRONISED] = synchronised_at
         M[st.CONE_STUCK] = 1
     if fitted:
-        M[st.TOOL_STEPPED], S[st.TOOL_SPEED], S[st.TOOL_DEFLECTION] = _tool(
+        M[st.TOOL_STEPPED], S[st.TOOL_SPEED], S[st.TOOL_DEFLECTION] = tool_step(
             p, excite, M[st.TOOL_STEPPED], S[st.TOOL_SPEED], S[st.TOOL_DEFLECTION], t_spring, s_new, dt
         )
 
@@ -302,15 +303,27 @@ def step(S, M, E, p, active, idle, excite, dt, decay_on, decay_off):
         and math.isnan(E[st.EV_ENGAGED])
     ):
         M[st.OVERRIDING] = 1
-    S[st.PS_ACTIVE], S[st.PS_IDLE], S[st.P_ACTIVE], S[st.P_IDLE] = _hydraulics(
-        p,
-        active,
-        idle,
-        M[st.OVERRIDING] == 1,
+    # ideal-push-back (Fig. 9): the swap to the idle side is ideal, the re-application of the active side has
+    # eq. (9)'s lags again ("a delay as the pressures are released in the second cylinder")
+    ideal = M[st.OVERRIDING] == 1 and (p.override_inputs != OVERRIDE_IDEAL_PUSH_BACK or idle)
+    (
         S[st.PS_ACTIVE],
         S[st.PS_IDLE],
         S[st.P_ACTIVE],
         S[st.P_IDLE],
+        S[st.VOID_ACTIVE],
+        S[st.VOID_IDLE],
+    ) = _hydraulics(
+        p,
+        active,
+        idle,
+        ideal,
+        S[st.PS_ACTIVE],
+        S[st.PS_IDLE],
+        S[st.P_ACTIVE],
+        S[st.P_IDLE],
+        S[st.VOID_ACTIVE],
+        S[st.VOID_IDLE],
         x_new,
         v_new,
         dt,

@@ -11,7 +11,8 @@ coordinates the pinion inertia I_P appears as I_P/γ² on the gear.
 
 import math
 
-from dctsim.plant.jit import jit
+from dctsim.plant.jit import block, jit
+from dctsim.plant.schema import STEP_GEAR, STEP_MOMENTUM
 
 
 @jit
@@ -35,3 +36,23 @@ def natural_frequency(stiffness, tool_inertia_value, gear_inertia, ratio=1.0, pi
     """
     omega2 = stiffness * (1.0 / tool_inertia_value + ratio**2 / (ratio**2 * gear_inertia + pinion_inertia))
     return math.sqrt(omega2) / (2.0 * math.pi)
+
+
+@block
+def tool_step(p, excite, was_stepped, tool_speed, deflection, t_spring, s_new, dt):
+    """Excitation tool, eqs. (12)–(13): the inertia step as commanded (``excite``; ``was_stepped`` 0/1 before
+    this step), then the tool's own motion. Returns (stepped 0/1, θ̇_C in rad/s, θ_C − θ_gear in rad)."""
+    stepped = 1 if excite else 0
+    if stepped == 1 and was_stepped == 0:
+        if p.tool_step_mode == STEP_MOMENTUM:
+            # eq. (13) step, momentum variant: ΔI joins from rest relative to the hub, I_C0·θ̇ = I_C·θ̇⁺
+            tool_speed *= p.tool_inertia_initial / p.tool_inertia_final
+        elif p.tool_step_mode == STEP_GEAR:
+            # eq. (13) step, gear variant: ΔI joins turning with the gear, I_C·θ̇⁺ = I_C0·θ̇ + ΔI·θ̇_gear
+            added = p.tool_inertia_final - p.tool_inertia_initial
+            tool_speed = (p.tool_inertia_initial * tool_speed + added * s_new) / p.tool_inertia_final
+    i_tool = tool_inertia(stepped == 1, p.tool_inertia_initial, p.tool_inertia_final)
+    # eq. (13) step, velocity variant: θ̇_C continuous (no impulse), model-notes §1.8
+    tool_speed += dt * (-t_spring / i_tool)
+    deflection += dt * (tool_speed - s_new)
+    return stepped, tool_speed, deflection

@@ -63,6 +63,35 @@ def seal_leak_flow(dp, discharge_coefficient, bore, clearance, density, regulari
     )
 
 
+#: atmospheric pressure, Pa: the gauge pressures' zero and the air's reference state
+ATMOSPHERE = 1.01325e5
+#: vapour pressure of the oil, Pa gauge (≈ 0.05 bar absolute): a numerical floor only, the air keeps the
+#: absolute pressure above it
+VAPOUR_PRESSURE = -0.95e5
+
+
+@jit
+def effective_bulk_modulus(pressure, bulk_modulus, air_fraction):
+    """β_eff of oil with entrained air at ``pressure`` (Pa gauge), Pa; and dβ_eff/dP (dimensionless).
+
+    Isothermal air of volume fraction α₀ at atmospheric pressure p₀ beside a liquid of modulus β (the
+    standard mixture model, Merritt, *Hydraulic Control Systems* §2.4): with the gas-to-liquid volume ratio
+    a = α₀/(1 − α₀)·p₀/p (p absolute), β_eff = V/(−dV/dp) = β·(1 + a)/(1 + a·β/p). At 20 bar and α₀ = 0.5 %
+    that is 0.9·β; at 1 bar absolute 0.02·β; as p → 0 absolute β_eff → p, so the pressure approaches zero
+    absolute but never reaches it: the oil's volume deficit is taken by the expanding air (mass-conserving),
+    where a floor at the vapour pressure would simply discard it."""
+    u = pressure + ATMOSPHERE
+    if u < 1e3:  # 0.01 bar absolute: below any real state, kept finite for the Newton iteration
+        u = 1e3
+    if air_fraction <= 0.0:
+        return bulk_modulus, 0.0
+    c = air_fraction / (1.0 - air_fraction) * ATMOSPHERE  # a·u, Pa
+    den = u * u + c * bulk_modulus
+    beta = bulk_modulus * u * (u + c) / den
+    slope = bulk_modulus * (2.0 * u * c * bulk_modulus - c * u * u + c * c * bulk_modulus) / (den * den)
+    return beta, slope
+
+
 @jit
 def _net_inflow(pressure, solenoid, displacement_flow, k_orifice, k_leak, exhaust, regularisation):
     """Q_o(P_S − P) − q_disp − Q_L(P − P_EX), m³/s: the bracket of eqs. (10)/(11)."""
@@ -77,43 +106,81 @@ def _net_inflow(pressure, solenoid, displacement_flow, k_orifice, k_leak, exhaus
 def cylinder_pressure_step(pressure, solenoid, displacement_flow, volume, orifice_area, dt, p):
     """Cylinder pressure after one step, Pa — eqs. (10)/(11) integrated by the trapezoidal rule.
 
-    dP/dt = β/V·[Q_o(P_S − P) − q_disp − Q_L(P − P_EX)]; ``displacement_flow`` q_disp = +A_S·ẋ for the
+    dP/dt = β_eff(P)/V·[Q_o(P_S − P) − q_disp − Q_L(P − P_EX)]; ``displacement_flow`` q_disp = +A_S·ẋ for the
     active cylinder (it grows as the sleeve advances), −A_S·ẋ for the idle one (A.7: V₂ = V₂₀ − A_S·x).
+    β_eff is the oil's with its entrained air (:func:`effective_bulk_modulus`; the seed's β is a constant).
     Implicit because near Δp = 0 the orifice makes the equation very stiff (time constant ≪ 1 µs);
     trapezoidal (second order, A-stable) rather than backward Euler, whose first-order error in the
     pressures added ≈ 0.17 ms to a 108 ms engagement that rides the chamfer flank for 30 ms at 5 µs steps.
     Newton on a monotone residual; converges in 2–3 iterations.
     """
-    gain = dt * p.bulk_modulus / volume
     k_orifice = p.discharge_coefficient * orifice_area * math.sqrt(2.0 / p.oil_density)
     k_leak = p.discharge_coefficient * math.pi * p.bore * p.seal_clearance * math.sqrt(2.0 / p.oil_density)
     r = p.sqrt_regularisation
+    rate = 0.5 * dt / volume  # the trapezoid's weight over the volume, s/m³
+    beta_old, _ = effective_bulk_modulus(pressure, p.bulk_modulus, p.air_fraction)
     half_old = (
-        0.5
-        * gain
+        rate
+        * beta_old
         * _net_inflow(pressure, solenoid, displacement_flow, k_orifice, k_leak, p.exhaust_pressure, r)
     )
     new = pressure
-    for _ in range(6):
+    for _ in range(8):
         dp_in = solenoid - new
         dp_leak = new - p.exhaust_pressure
-        residual = (
-            new
-            - pressure
-            - half_old
-            - 0.5
-            * gain
-            * _net_inflow(new, solenoid, displacement_flow, k_orifice, k_leak, p.exhaust_pressure, r)
-        )
-        slope = 1.0 + 0.5 * gain * (
-            k_orifice * signed_sqrt_slope(dp_in, r) + k_leak * signed_sqrt_slope(dp_leak, r)
-        )
+        beta, beta_slope = effective_bulk_modulus(new, p.bulk_modulus, p.air_fraction)
+        inflow = _net_inflow(new, solenoid, displacement_flow, k_orifice, k_leak, p.exhaust_pressure, r)
+        residual = new - pressure - half_old - rate * beta * inflow
+        inflow_slope = -(k_orifice * signed_sqrt_slope(dp_in, r) + k_leak * signed_sqrt_slope(dp_leak, r))
+        slope = 1.0 - rate * (beta_slope * inflow + beta * inflow_slope)
+        if slope < 0.5:  # far from the root the air's slope can turn the residual: damp, keep the sign
+            slope = 0.5
         step = residual / slope
         new -= step
+        if new < VAPOUR_PRESSURE:  # the root is below: the chamber cavitates (see cylinder_step)
+            new = VAPOUR_PRESSURE
         if abs(step) < 1e-3:  # Pa
             break
-    floor = p.exhaust_pressure - 0.95e5  # no tension in the oil: cavitation near 0 bar absolute
-    return new if new > floor else floor
+    return new
+
+
+@jit
+def cylinder_step(pressure, void, solenoid, displacement_flow, volume, orifice_area, dt, p):
+    """One step of a cylinder that may cavitate: (pressure in Pa gauge, vapour cavity in m³) after it.
+
+    Drawn faster than its valve and air can fill it, the oil boils at its vapour pressure and a cavity
+    opens; the cavity's volume is kept and refilled by the net inflow of eqs. (10)/(11) at the vapour
+    pressure before the pressure may rise again, so no oil is created or lost (a floor on the pressure alone
+    would forget the deficit and let the piston push on oil that is not there)."""
+    k_orifice = p.discharge_coefficient * orifice_area * math.sqrt(2.0 / p.oil_density)
+    k_leak = p.discharge_coefficient * math.pi * p.bore * p.seal_clearance * math.sqrt(2.0 / p.oil_density)
+    if void > 0.0:
+        inflow = _net_inflow(
+            VAPOUR_PRESSURE,
+            solenoid,
+            displacement_flow,
+            k_orifice,
+            k_leak,
+            p.exhaust_pressure,
+            p.sqrt_regularisation,
+        )
+        void -= dt * inflow
+        return VAPOUR_PRESSURE, (void if void > 0.0 else 0.0)
+    new = cylinder_pressure_step(pressure, solenoid, displacement_flow, volume, orifice_area, dt, p)
+    if new > VAPOUR_PRESSURE:
+        return new, 0.0
+    # the pressure fell to the vapour pressure within the step: what the compliance could not give from
+    # there on is the cavity, −∫(inflow)dt at the vapour pressure over the rest of the step (≈ its end rate)
+    inflow = _net_inflow(
+        VAPOUR_PRESSURE,
+        solenoid,
+        displacement_flow,
+        k_orifice,
+        k_leak,
+        p.exhaust_pressure,
+        p.sqrt_regularisation,
+    )
+    return VAPOUR_PRESSURE, (-dt * inflow if inflow < 0.0 else 0.0)
 
 
 @jit

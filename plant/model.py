@@ -120,6 +120,8 @@ class Plant:
         self._rows = 0
         self._steps = 0
         self._active = self._idle = self._excite = False
+        self._tool_armed = True  # the tool may step in (once per engagement)
+        self.tool_switch_ins_refused = 0
         self._advance: Callable[..., int] | None = None  # the compiled step loop, resolved on first use
         if trace:
             dynamics.record(self.S, self.M, self._trace, 0)
@@ -153,10 +155,27 @@ class Plant:
             S[st.ENGINE_SPEED] = engine_ratio * hub_speed
 
     def command(self, active: bool = False, idle: bool = False, excitation: bool = False) -> None:
-        """Set the actuator command (held until changed): the two solenoids and the excitation tool."""
+        """Set the actuator command (held until changed): the two solenoids and the excitation tool.
+
+        The tool steps in once per engagement (eq. 13: I_C0 before the trigger, I_C after), as the TCU
+        commands it; switching it out is always taken. A second switch-in before the engagement has ended
+        (the sleeve back behind the cone, or the next engagement of a sequence) is refused and counted in
+        :attr:`tool_switch_ins_refused`: no ECU toggles the coupling mid-engagement."""
         self._active = bool(active)
         self._idle = bool(idle)
-        self._excite = bool(excitation)
+        excite = bool(excitation)
+        if excite and not self._excite:
+            if self._tool_armed:
+                self._tool_armed = False
+            else:
+                excite = False
+                self.tool_switch_ins_refused += 1
+        self._excite = excite
+
+    @property
+    def excitation(self) -> bool:
+        """The excitation tool is switched in (the command as taken)."""
+        return self._excite
 
     def advance_to(self, t_end: float) -> None:
         """Integrate from the current time to ``t_end`` (s) with the current command held."""
@@ -197,6 +216,7 @@ class Plant:
                 self._set_alignment(None)
             else:  # the next engagement takes the next given alignment
                 self._engagements += 1
+                self._tool_armed = True
                 k = self._engagements
                 self._set_alignment(self.alignments[k] if k < len(self.alignments) else None)
         # the time is the step count times dt, not a running sum, so ticks stay exact

@@ -19,6 +19,8 @@ from dctsim.plant.params import PlantParams, clutch_name
 COMMAND_TIMEOUT_CYCLES = 5  # no valid command for 5 × 1 ms → vent
 SIL_COMMAND_TIMEOUT_CYCLES = 50  # the SIL timing profile's (a desktop OS in real time): 50 ms
 VENTED_FRACTION = 0.1  # "vented": both cylinders below this fraction of the supply pressure
+#: command changes kept for the comparison of two runs (a rogue node toggling at 1 kHz fills it in 100 s)
+MAX_COMMAND_CHANGES = 100_000
 STATUS_CHOICES = {"OK": 0, "INIT": 1, "E2E_ERROR": 2, "TIMEOUT": 3}
 
 
@@ -48,6 +50,7 @@ class GearboxSummary(TypedDict, total=False):
     vents: list[Vent]
     command_e2e: dict[str, int]
     ignored_engaged_gears: list[int]
+    tool_switch_ins_refused: int  # excitation switch-ins beyond one per engagement
     clock: dict  # added by the node runner: the node's clock figures
     faults_injected: dict[str, int]  # added by fault injection
     killed_s: float | None
@@ -121,8 +124,9 @@ class GearboxNode:
             active, idle, excite = command_from_signals(frame.signals)
             if self.command_status in ("OK", "INIT"):
                 self.plant.command(active, idle, excite)
-            if self._pending != (active, idle, excite) or not self.commands:
-                self.commands.append((t, active, idle, excite))  # the changes only: bounded by them
+            changed = self._pending != (active, idle, excite) or not self.commands
+            if changed and len(self.commands) < MAX_COMMAND_CHANGES:
+                self.commands.append((t, active, idle, excite))  # the changes only, and not without end
             self._pending = (active, idle, excite)
         elif frame.name == "VEH_DriveState":
             rpm = float(frame.signals["OutputShaftSpeed"])
@@ -140,7 +144,8 @@ class GearboxNode:
 
     def _supervise(self, t: float) -> None:
         """Vent (both solenoids off) when TCU_SyncCmd is lost: E2E invalid, or nothing valid for 5 cycles.
-        The command is taken again once valid frames arrive."""
+        The command is taken again once valid frames arrive. The excitation tool keeps its coupling: it steps
+        in once per engagement (:meth:`Plant.command`), so a vent must not cost the engagement its tool."""
         if self.e2e.state == INVALID:
             status = "E2E_ERROR"
         elif self._last_command_s is None:
@@ -150,7 +155,7 @@ class GearboxNode:
         else:
             status = "OK"
         if status in ("E2E_ERROR", "TIMEOUT") and self.command_status not in ("E2E_ERROR", "TIMEOUT"):
-            self.plant.command()
+            self.plant.command(excitation=self.plant.excitation)  # the solenoids vent; the tool stays put
             self.vents.append({"t": t, "reason": status, "vented_s": None})
         elif status == "OK" and self.command_status in ("E2E_ERROR", "TIMEOUT"):
             self.plant.command(*self._pending)
@@ -207,4 +212,5 @@ class GearboxNode:
             "vents": self.vents,
             "command_e2e": dict(self.e2e.counts),
             "ignored_engaged_gears": sorted(self.ignored_gears),
+            "tool_switch_ins_refused": self.plant.tool_switch_ins_refused,
         }

@@ -27,6 +27,7 @@ from dctsim.plant.schema import (
     FIELDS,
     OVERRIDE_INPUTS,
     SCHEMA,
+    TOOL_AUTO,
     TOOL_STEP_CONTINUITY,
     UNBLOCKING_OPTIONS,
     Field,
@@ -50,6 +51,7 @@ __all__ = [
     "Value",
     "build",
     "clutch_name",
+    "fit_tool_for",
     "load_params",
 ]
 
@@ -68,9 +70,12 @@ def _coerce(field: Field, value, where: str) -> float:
         if value not in field.choices:
             raise ParamError(f"{where}: {field.key} = {value!r}: must be one of {', '.join(field.choices)}")
         return float(field.choices.index(value))
-    if field.kind == "bool":
+    if field.kind == "bool" or field.kind == "auto":
+        if field.kind == "auto" and value == "auto":
+            return TOOL_AUTO
         if not isinstance(value, bool):
-            raise ParamError(f"{where}: {field.key} = {value!r}: must be true or false")
+            choices = 'true, false or "auto"' if field.kind == "auto" else "true or false"
+            raise ParamError(f"{where}: {field.key} = {value!r}: must be {choices}")
         return float(value)
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ParamError(f"{where}: {field.key} = {value!r}: must be a number")
@@ -210,6 +215,20 @@ def build(values: dict, where: str = "parameters") -> PlantParams:
                 f"(needs ω·dt < 0.5; now {omega * p.step:.3g}): raise the inertia or lower the step"
             )
     return p
+
+
+#: the ECU strategy whose engagements run with the excitation tool when ``excitation.fitted = "auto"``
+TOOL_STRATEGY = "excitation-trigger"
+
+
+def fit_tool_for(p: PlantParams, strategy: str) -> PlantParams:
+    """The parameter set as it runs under ``strategy``: ``excitation.fitted = "auto"`` (the shipped sets)
+    fits the tool for the excitation-trigger strategy only, as the paper does (§3: the mechanism "modified to
+    include a secondary variable inertia" for the tool study); open loop and the override run on the
+    mechanism alone. ``true`` / ``false`` are kept as set."""
+    if p.tool_fitted != TOOL_AUTO:
+        return p
+    return p._replace(tool_fitted=1.0 if strategy == TOOL_STRATEGY else 0.0)
 
 
 def clutch_name(p: PlantParams) -> str:

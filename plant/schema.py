@@ -15,15 +15,20 @@ BAR = 1e5
 #: the names of the choice parameters, in the order of their codes (a choice is stored as its index)
 CLUTCH_TYPES = ("dry", "wet")
 UNBLOCKING_OPTIONS = ("A", "B")
-OVERRIDE_INPUTS = ("solenoid", "ideal-valve", "ideal-cylinder")
-TOOL_STEP_CONTINUITY = ("velocity", "momentum")
+OVERRIDE_INPUTS = ("solenoid", "ideal-valve", "ideal-cylinder", "ideal-push-back")
+TOOL_STEP_CONTINUITY = ("velocity", "momentum", "gear")
 #: the codes the compiled plant step compares with, by name (a bool parameter is stored as 0.0 / 1.0)
 WET = float(CLUTCH_TYPES.index("wet"))
 TOOL_FITTED = 1.0
+#: ``excitation.fitted = "auto"``: the tool is fitted for the excitation-trigger strategy only (resolved by
+#: :func:`plant.params.fit_tool_for`; unresolved, the plant runs without it)
+TOOL_AUTO = 2.0
 UNBLOCK_RING_ALONE = float(UNBLOCKING_OPTIONS.index("A"))  # model-notes §1.9.4 option A
 OVERRIDE_SOLENOID = float(OVERRIDE_INPUTS.index("solenoid"))
 OVERRIDE_IDEAL_CYLINDER = float(OVERRIDE_INPUTS.index("ideal-cylinder"))
+OVERRIDE_IDEAL_PUSH_BACK = float(OVERRIDE_INPUTS.index("ideal-push-back"))
 STEP_MOMENTUM = float(TOOL_STEP_CONTINUITY.index("momentum"))
+STEP_GEAR = float(TOOL_STEP_CONTINUITY.index("gear"))
 
 #: an override value: what a TOML value or a ``--set`` can be
 Value = int | float | str | bool
@@ -36,7 +41,7 @@ class Field:
     factor: float  # TOML value × factor = SI value
     lo: float  # plausible range, in the TOML unit
     hi: float
-    kind: str = "float"  # float | int | bool | choice
+    kind: str = "float"  # float | int | bool | choice | auto (true, false or "auto": 1, 0, 2)
     choices: tuple = ()
     doc: str = ""
 
@@ -114,17 +119,34 @@ SCHEMA: tuple[Field, ...] = (
         "override_inputs",
         1,
         0,
-        2,
+        3,
         "choice",
         OVERRIDE_INPUTS,
         doc="while the idle solenoid overrides an unfinished engagement: eq. (9) lags (solenoid), ideal "
-        "steps of P_S (ideal-valve) or of the cylinder pressures (ideal-cylinder), paper §2.2",
+        "steps of P_S (ideal-valve) or of the cylinder pressures (ideal-cylinder), paper §2.2; or ideal "
+        "steps of P_S for the push-back only, eq. (9) lags when the active side is applied again "
+        "(ideal-push-back, Fig. 9)",
     ),
     Field("hydraulics.orifice_active_mm", "orifice_active", 1e-3, 0.1, 20, doc="D_CV1 [CALIB]"),
     Field("hydraulics.orifice_idle_mm", "orifice_idle", 1e-3, 0.1, 20, doc="D_CV2 [CALIB]"),
     Field("hydraulics.bore_mm", "bore", 1e-3, 2, 200, doc="D_S; A_S = πD_S²/4 [CALIB]"),
     Field("hydraulics.dead_volume_cm3", "dead_volume", 1e-6, 0.01, 1000, doc="[EST]"),
-    Field("hydraulics.bulk_modulus_GPa", "bulk_modulus", 1e9, 0.05, 3.0, doc="β, effective [EST]"),
+    Field(
+        "hydraulics.bulk_modulus_GPa",
+        "bulk_modulus",
+        1e9,
+        0.05,
+        3.0,
+        doc="β of the oil with the cylinder's and lines' compliance, without air [EST]",
+    ),
+    Field(
+        "hydraulics.air_fraction_pct",
+        "air_fraction",
+        0.01,
+        0.0,
+        10.0,
+        doc="entrained air, % of the oil's volume at atmospheric pressure (isothermal) [EST]",
+    ),
     Field("hydraulics.discharge_coefficient", "discharge_coefficient", 1, 0.1, 1.0, doc="C_D [PAGE]"),
     Field("hydraulics.seal_clearance_um", "seal_clearance", 1e-6, 0.0, 100, doc="C_RS [EST]"),
     Field("hydraulics.oil_density_kg_m3", "oil_density", 1, 500, 1200, doc="ρ [EST]"),
@@ -151,7 +173,15 @@ SCHEMA: tuple[Field, ...] = (
     ),
     Field("drag.sign_regularisation_rad_s", "drag_sign_regularisation", 1, 1e-6, 10, doc="numerics"),
     # excitation tool, eqs. (12), (13)
-    Field("excitation.fitted", "tool_fitted", 1, 0, 1, "bool", doc="tool present in the gearbox"),
+    Field(
+        "excitation.fitted",
+        "tool_fitted",
+        1,
+        0,
+        2,
+        "auto",
+        doc='tool present in the gearbox; "auto": for the excitation-trigger strategy only',
+    ),
     Field("excitation.stiffness_Nm_per_rad", "tool_stiffness", 1, 1.0, 1e6, doc="K_C [SEED Table 1]"),
     Field(
         "excitation.inertia_initial_kg_m2", "tool_inertia_initial", 1, 1e-7, 1.0, doc="I_C0 [SEED Table 1]"
@@ -163,13 +193,14 @@ SCHEMA: tuple[Field, ...] = (
     Field("excitation.pinion_inertia_kg_m2", "tool_pinion_inertia", 1, 0.0, 1.0, doc="I_P [EST]"),
     Field(
         "excitation.step_continuity",
-        "tool_step_momentum",
+        "tool_step_mode",
         1,
         0,
-        1,
+        2,
         "choice",
         TOOL_STEP_CONTINUITY,
-        doc="eq. (13) step: θ̇_C continuous, or ΔI joins at rest relative to the hub (momentum) [EST]",
+        doc="eq. (13) step: ΔI joins turning with the gear, momentum kept (gear); θ̇_C continuous "
+        "(velocity); or ΔI joins at rest relative to the hub (momentum) [EST]",
     ),
     # numerics
     Field("numerics.step_us", "step", 1e-6, 0.05, 100, doc="plant integration step"),
@@ -227,6 +258,7 @@ class PlantParams(NamedTuple):
     bore: float  # hydraulics.bore_mm
     dead_volume: float  # hydraulics.dead_volume_cm3
     bulk_modulus: float  # hydraulics.bulk_modulus_GPa
+    air_fraction: float  # hydraulics.air_fraction_pct
     discharge_coefficient: float  # hydraulics.discharge_coefficient
     seal_clearance: float  # hydraulics.seal_clearance_um
     oil_density: float  # hydraulics.oil_density_kg_m3
@@ -243,7 +275,7 @@ class PlantParams(NamedTuple):
     tool_inertia_final: float  # excitation.inertia_final_kg_m2
     tool_ratio: float  # excitation.reduction_ratio
     tool_pinion_inertia: float  # excitation.pinion_inertia_kg_m2
-    tool_step_momentum: float  # excitation.step_continuity
+    tool_step_mode: float  # excitation.step_continuity
     step: float  # numerics.step_us
     trace_interval: float  # numerics.trace_interval_us
     # derived, computed once by build()

@@ -31,7 +31,11 @@ INITIAL_OFFSET = 19  # ψ₀ = θ_H − δ/2, taken when the sleeve first reache
 HUB_SPEED = 20  # ω_H, rad/s
 ENGINE_SPEED = 21  # ω_e, clutch drum, rad/s
 HYDRAULIC_FORCE = 22  # N (diagnostic)
-N_STATE = 23
+VOID_ACTIVE = (
+    23  # vapour cavity in cylinder 1, m³ (0 unless it cavitated): refilled before the pressure rises
+)
+VOID_IDLE = 24  # vapour cavity in cylinder 2, m³
+N_STATE = 25
 
 # --- modes M ---------------------------------------------------------------------------------------
 RING = 0  # RING_FREE / RING_BLOCKING / RING_UNBLOCKING / RING_PASSED

@@ -295,6 +295,45 @@ def test_a_long_run_keeps_its_clock_figures_and_commands_in_fixed_memory():
     assert [c[:2] for c in node.commands] == [(0.0, False), (5.0, True), (15.0, False)]
 
 
+@pytest.mark.parametrize("clutch,shift", [("wet", "up"), ("wet", "down"), ("dry", "up"), ("dry", "down")])
+def test_spoofed_well_formed_commands_never_diverge_the_plant_and_refused_tool_steps_are_reported(
+    clutch, shift
+):
+    """Random but valid TCU_SyncCmd (solenoids and the tool at random, each held 1–20 ms) and VEH_DriveState
+    frames, as a rogue node with the right counters and CRCs sends them, for 3 s: the gearbox keeps running,
+    takes one tool step per engagement and reports the switch-ins it refused."""
+    import random
+
+    from dctsim.dbc import Codec
+    from dctsim.plant.node import GearboxNode
+
+    codec = Codec()
+    for seed in range(3):
+        rng = random.Random(seed)
+        node = GearboxNode(load_params(clutch=clutch), shift, rng.random(), codec)
+        command = {"ActiveSolenoid": 0, "IdleSolenoid": 0, "ExcitationEngage": 0}
+        for k in range(3000):
+            if k % rng.choice([1, 2, 5, 10, 20]) == 0:
+                command = {name: int(rng.random() < 0.5) for name in command}
+            data = codec.encode("TCU_SyncCmd", command, counter=k % 15)
+            node.on_frame(codec.decode_message("TCU_SyncCmd", data), k * 1e-3)
+            if k % 10 == 0:
+                drive = {"OutputShaftSpeed": rng.uniform(500, 3000), "EngagedGear": rng.choice([0, 3, 5])}
+                data = codec.encode("VEH_DriveState", drive, counter=(k // 10) % 15)
+                node.on_frame(codec.decode_message("VEH_DriveState", data), k * 1e-3)
+            node.step(k * 1e-3)  # raises PlantDiverged if the plant left its physical range
+        summary = node.summary()
+        assert summary["tool_switch_ins_refused"] > 10 and summary["time_s"] == pytest.approx(2.999)
+
+
+def test_a_run_notes_the_tool_switch_ins_its_gearbox_refused():
+    from dctsim.scenarios.results.summaries import NodeSummaries
+
+    assert NodeSummaries(gbx={"tool_switch_ins_refused": 0}).notes() == []
+    (note,) = NodeSummaries(gbx={"tool_switch_ins_refused": 7}).notes()
+    assert note.startswith("GBX refused 7 excitation-tool switch-ins: the tool steps in once per engagement")
+
+
 def test_an_mf4_log_without_asammdf_is_one_line_naming_the_extra(tmp_path, monkeypatch):
     import importlib.util
 

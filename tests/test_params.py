@@ -9,7 +9,7 @@ from dctsim.plant.params import CLUTCH_FILES, SCHEMA
 def test_embedded_sets_load_with_si_units(wet, dry):
     assert wet.clutch_wet == 1.0 and dry.clutch_wet == 0.0
     assert wet.cone_radius == pytest.approx(0.0475)
-    assert wet.supply_pressure == pytest.approx(18.27e5)
+    assert wet.supply_pressure == pytest.approx(17.79e5)
     assert dry.drag_clutch_viscous == 0.0
     assert wet.tool_stiffness == 825 and dry.tool_stiffness == 1000
 
@@ -43,7 +43,8 @@ def test_override(wet):
         ("cone.angle_deg", 0, "plausible range"),
         ("cone.count", 1.5, "whole number"),
         ("ring.unblocking", "C", "must be one of"),
-        ("excitation.fitted", 3, "true or false"),
+        ("excitation.fitted", 3, 'true, false or "auto"'),
+        ("excitation.fitted", "sometimes", 'true, false or "auto"'),
         ("hydraulics.supply_bar", "high", "must be a number"),
     ],
 )
@@ -61,6 +62,7 @@ def test_bad_override_names_key(key, value, message):
         ("ring.unblocking=B", "B"),
         ('ring.unblocking="B"', "B"),
         ("excitation.fitted=false", False),
+        ("excitation.fitted=auto", "auto"),
         ("cone.friction_dynamic=1e-1", 0.1),
     ],
 )
@@ -128,3 +130,38 @@ def test_the_tcu_positions_follow_the_gearbox_geometry(clutch):
     assert x_c < cal.hub_zone_mm < x_c + chamfer < cal.engaged_mm < full
     assert p.cone_contact * 1e3 < cal.disengage_release_mm < x_c  # released before the hub, behind the cone
     assert cal.position_min_mm < -full and full < cal.position_max_mm  # the end stops are plausible positions
+
+
+@pytest.mark.parametrize("clutch", ["wet", "dry"])
+def test_the_shipped_sets_fit_the_tool_for_the_excitation_trigger_strategy_only(clutch):
+    from dctsim.ecu import STRATEGIES
+    from dctsim.plant.params import TOOL_STRATEGY, fit_tool_for
+
+    p = load_params(clutch=clutch)
+    assert p.tool_fitted == 2.0 and TOOL_STRATEGY in STRATEGIES  # "auto"
+    assert {s: fit_tool_for(p, s).tool_fitted for s in STRATEGIES} == {
+        "open-loop": 0.0,
+        "sleeve-override": 0.0,
+        "excitation-trigger": 1.0,
+    }
+    for forced in (True, False):  # a set that says true or false keeps it, whatever the strategy
+        q = load_params(clutch=clutch, overrides={"excitation.fitted": forced})
+        assert {fit_tool_for(q, s).tool_fitted for s in STRATEGIES} == {float(forced)}
+
+
+@pytest.mark.parametrize("strategy", ["open-loop", "sleeve-override"])
+def test_open_loop_and_override_runs_are_the_same_with_or_without_the_tools_parameters(strategy):
+    """The mechanism without the tool (paper §2): removing the tool, or giving it any other parameters,
+    changes nothing of an open-loop or override engagement; fitting it on purpose does."""
+    from dctsim.scenarios.wirings.batch import run_engagement
+
+    def run(**overrides):
+        p = load_params(clutch="wet", overrides={"hydraulics.override_inputs": "ideal-valve", **overrides})
+        r = run_engagement(p, "down", 0.75, strategy)
+        return r.duration_ms, r.overrides, r.phases
+
+    shipped = run()
+    assert run(**{"excitation.fitted": False}) == shipped
+    other_tool = {"excitation.stiffness_Nm_per_rad": 300.0, "excitation.inertia_final_kg_m2": 0.5}
+    assert run(**other_tool) == shipped
+    assert run(**{"excitation.fitted": True})[0] != shipped[0]  # a tool fitted on purpose is there

@@ -1,15 +1,16 @@
 """Physics checks that fail if the physics is wrong: closed forms, balances, signs, convergence."""
 
 import math
+import random
 
 import numpy as np
 import pytest
 
-from dctsim.plant import Plant, PlantDiverged, load_params
+from dctsim.plant import Plant, load_params
 from dctsim.plant import state as dyn
 from dctsim.plant.chamfer import blocking_torque
 from dctsim.plant.cone import cone_friction_torque, viscous_cone_torque
-from dctsim.plant.excitation import natural_frequency
+from dctsim.plant.excitation import natural_frequency, tool_spring_torque, tool_step
 from dctsim.plant.hydraulics import steady_pressure
 
 
@@ -113,7 +114,7 @@ def test_solenoid_release_time_constant(release_ms):
     assert p_off > 0.3 * p.supply_pressure  # the release is visible, so the check is not vacuous
 
 
-@pytest.mark.parametrize("inputs", ["solenoid", "ideal-valve", "ideal-cylinder"])
+@pytest.mark.parametrize("inputs", ["solenoid", "ideal-valve", "ideal-cylinder", "ideal-push-back"])
 def test_override_inputs_idealise_only_an_override(inputs):
     """Idle solenoid energised before interlock (an override): eq. (9)'s lag is skipped (ideal-valve) or the
     cylinder pressures step too (ideal-cylinder); a disengagement from the engaged gear always lags."""
@@ -131,7 +132,7 @@ def test_override_inputs_idealise_only_an_override(inputs):
         assert plant.S[dyn.P_IDLE] < 0.01 * p.supply_pressure
     else:
         assert plant.S[dyn.PS_IDLE] == p.supply_pressure and plant.S[dyn.PS_ACTIVE] == p.exhaust_pressure
-        if inputs == "ideal-valve":  # the cylinders still fill and empty through the orifices (eqs. 10–11)
+        if inputs in ("ideal-valve", "ideal-push-back"):  # the cylinders still fill through the orifices
             assert 0.0 < plant.S[dyn.P_IDLE] < 0.5 * p.supply_pressure
             assert 0.5 * p_active < plant.S[dyn.P_ACTIVE] < p_active
         else:
@@ -150,44 +151,133 @@ def test_override_inputs_idealise_only_an_override(inputs):
     assert engaged.M[dyn.OVERRIDING] == 0
 
 
-@pytest.mark.parametrize("continuity", ["velocity", "momentum"])
+@pytest.mark.parametrize("inputs", ["ideal-valve", "ideal-push-back"])
+def test_the_active_side_applied_again_after_a_push_back_steps_or_lags(inputs):
+    """Fig. 9: after the ideal push-back, the re-application of the active side is ideal too (ideal-valve)
+    or has eq. (9)'s lags again — P_S of the active valve rising with τ, the idle's falling with τ_off."""
+    p = load_params(clutch="wet", overrides={"hydraulics.override_inputs": inputs})
+    plant = Plant(p, "up", 0.25)
+    plant.command(active=True)
+    plant.advance_to(0.030)
+    plant.command(idle=True)  # the push-back
+    plant.advance_to(0.0305)
+    assert plant.S[dyn.PS_IDLE] == p.supply_pressure and plant.S[dyn.PS_ACTIVE] == p.exhaust_pressure
+    plant.command(active=True)  # the active side again
+    plant.advance_to(0.0305 + p.step)
+    assert plant.M[dyn.OVERRIDING] == 1  # still the same override
+    if inputs == "ideal-valve":
+        assert plant.S[dyn.PS_ACTIVE] == p.supply_pressure and plant.S[dyn.PS_IDLE] == p.exhaust_pressure
+    else:
+        rise = 1.0 - math.exp(-p.step / p.solenoid_tau)
+        fall = math.exp(-p.step / p.solenoid_release_tau)
+        assert plant.S[dyn.PS_ACTIVE] == pytest.approx(p.supply_pressure * rise, rel=1e-9)
+        assert plant.S[dyn.PS_IDLE] == pytest.approx(p.supply_pressure * fall, rel=1e-9)
+
+
+@pytest.mark.parametrize("continuity", ["velocity", "momentum", "gear"])
 def test_excitation_step_continuity(continuity):
-    """Eq. (13) step: θ̇_C continuous, or ΔI joining at rest relative to the hub (I_C0·θ̇_C = I_C·θ̇_C⁺)."""
-    p = load_params(clutch="dry", overrides={"excitation.step_continuity": continuity})
+    """Eq. (13) step: θ̇_C continuous; ΔI joining at rest relative to the hub (I_C0·θ̇_C = I_C·θ̇_C⁺); or ΔI
+    joining turning with the gear (I_C·θ̇_C⁺ = I_C0·θ̇_C + ΔI·θ̇_gear)."""
+    p = load_params(
+        clutch="dry", overrides={"excitation.step_continuity": continuity, "excitation.fitted": True}
+    )
     plant = Plant(p, "up", 0.25)
     plant.advance_to(0.001)
     before = plant.S[dyn.TOOL_SPEED]
     assert abs(before) > 100.0  # the tool turns with the gear, 128 rad/s of slip
+    plant.S[dyn.TOOL_SPEED] = before + 10.0  # and swings 10 rad/s faster than it
+    gear = plant.S[dyn.SLIP]
     plant.command(excitation=True)
     plant.advance_to(0.001 + p.step)  # one plant step
     after = plant.S[dyn.TOOL_SPEED]
-    ratio = 1.0 if continuity == "velocity" else p.tool_inertia_initial / p.tool_inertia_final
+    i0, i1 = p.tool_inertia_initial, p.tool_inertia_final
+    expected = {
+        "velocity": before + 10.0,
+        "momentum": (before + 10.0) * i0 / i1,
+        "gear": (i0 * (before + 10.0) + (i1 - i0) * gear) / i1,
+    }[continuity]
     # the spring acts for that one step too: K·θ·dt/I_C is below 0.1 % of the slip here
-    assert after == pytest.approx(before * ratio, rel=1e-3)
+    assert after == pytest.approx(expected, rel=1e-3)
+    if continuity == "gear":  # the swing relative to the gear is shared with ΔI: almost all of it is gone
+        assert abs(after - gear) < 0.05 * 10.0
 
 
-@pytest.mark.parametrize("continuity", ["velocity", "momentum"])
-def test_a_chattering_excitation_command_pumps_the_velocity_step_and_is_reported(continuity):
-    """Eq. (13) with θ̇_C continuous adds ½·ΔI·θ̇_C² at every step in: switched in and out each
-    millisecond while the tool swings it pumps the tool without bound, and the plant stops with a clear
-    error instead of integrating nonsense. The momentum-conserving step only loses energy: bounded."""
+def _tool_energy_over_switches(continuity: str, seed: int) -> tuple[float, float]:
+    """The tool's energy in the frame of a gear turning steadily at 50 rad/s of slip, before and after 200
+    random switches of eq. (13)'s inertia step (the kernel's tool block driven directly, without the plant's
+    once-per-engagement input rule), J."""
     p = load_params(clutch="wet", overrides={"excitation.step_continuity": continuity})
+    rng = random.Random(seed)
+    gear, speed, deflection, stepped = 50.0, 70.0, 0.0, 0  # rad/s, rad/s, rad: swinging 20 rad/s past it
+
+    def energy():
+        inertia = p.tool_inertia_final if stepped else p.tool_inertia_initial
+        return 0.5 * inertia * (speed - gear) ** 2 + 0.5 * p.tool_stiffness * deflection**2
+
+    first = energy()
+    for _ in range(200):
+        excite = not stepped
+        for _ in range(rng.randint(1, 400)):  # 5 µs steps: up to 2 ms, a period of I_C0's swing is 1.1 ms
+            t_spring = tool_spring_torque(deflection, p.tool_stiffness)
+            stepped, speed, deflection = tool_step(
+                p, excite, stepped, speed, deflection, t_spring, gear, p.step
+            )
+    return first, energy()
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_only_the_velocity_reading_of_the_step_creates_energy_when_switched_at_random(seed):
+    """½·ΔI·θ̇_C² comes from nowhere at each velocity-continuous step in at speed; the gear reading (the
+    shipped one) is a collision with ΔI turning with the gear: switching it only ever loses energy."""
+    first, last = _tool_energy_over_switches("gear", seed)
+    assert last < 1.05 * first  # J: the explicit integration's own wobble, no pumping
+    first_v, last_v = _tool_energy_over_switches("velocity", seed)
+    assert last_v > 10.0 * first_v
+
+
+@pytest.mark.parametrize("continuity", ["velocity", "momentum", "gear"])
+def test_a_chattering_excitation_command_is_refused_after_the_first_switch_in(continuity):
+    """The plant's input takes one switch-in of the tool per engagement (the TCU latches it): switched in
+    and out every other millisecond while it swings, the tool steps in once, every other switch-in is
+    counted as refused, and the engagement completes with a bounded tool."""
+    p = load_params(
+        clutch="wet", overrides={"excitation.step_continuity": continuity, "excitation.fitted": True}
+    )
     plant = Plant(p, "down", 0.75, trace=False)
+    fastest, attempts = 0.0, 0
+    for k in range(1, 300):
+        in_zone = plant.sensors().sleeve_position_mm >= 5.9
+        wanted = in_zone and k % 2 == 0 and not plant.engaged
+        attempts += wanted
+        plant.command(active=True, excitation=wanted)
+        plant.advance_to(k * 1e-3)
+        fastest = max(fastest, abs(plant.S[dyn.TOOL_SPEED]))
+    assert attempts > 2 and plant.tool_switch_ins_refused == attempts - 1
+    assert plant.engaged and fastest < 300.0  # rad/s: never far beyond the slip it met
 
-    def run():
-        fastest = 0.0
-        for k in range(1, 300):
-            in_zone = plant.sensors().sleeve_position_mm >= 5.9
-            plant.command(active=True, excitation=in_zone and k % 2 == 0)
-            plant.advance_to(k * 1e-3)
-            fastest = max(fastest, abs(plant.S[dyn.TOOL_SPEED]))
-        return fastest
 
-    if continuity == "velocity":
-        with pytest.raises(PlantDiverged, match=r"plant diverged at t = \d+\.\d ms: .*tool"):
-            run()
-    else:
-        assert run() < 200.0 and plant.engaged  # rad/s: the tool never swings faster than the slip it met
+def test_a_new_engagement_takes_the_tool_again():
+    """Once the sleeve is back behind the cone the next engagement may switch the tool in once more."""
+    p = load_params(clutch="wet", overrides={"excitation.fitted": True})
+    plant = Plant(p, "up", 0.25, trace=False, later_alignments=(0.25,))
+    t = 0.0
+
+    def run(active, idle, until):
+        nonlocal t
+        switched_in = False
+        while not until():  # latched from the trigger on, as the TCU does
+            switched_in |= active and plant.sensors().sleeve_position_mm >= 5.7
+            plant.command(active, idle, excitation=switched_in)
+            assert plant.excitation == switched_in
+            t += 1e-3
+            plant.advance_to(t)
+            assert t < 2.0
+        return switched_in
+
+    assert run(True, False, lambda: plant.engaged)
+    assert not run(False, True, lambda: plant.sensors().sleeve_position_mm < 0.0)  # back through neutral
+    assert run(True, False, lambda: plant.engaged)
+    assert plant.tool_switch_ins_refused == 0 and len(plant.episodes()) == 2
 
 
 def test_ring_always_blocks_while_slipping_with_the_papers_geometry():
@@ -244,6 +334,7 @@ def test_excitation_tool_natural_frequency(clutch, final):
             "drag.gear_group_Nm": 0,
             "drag.shaft_group_Nm": 0,
             "drag.clutch_viscous_Nms_per_rad": 0,
+            "excitation.fitted": True,
         },
     )
     plant = Plant(p, "up", 0.25)

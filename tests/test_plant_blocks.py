@@ -295,7 +295,7 @@ def test_an_impossible_travel_order_names_the_chamfer_lengths_in_mm(wet):
         [wet.ring_chamfer_length * 1e3, wet.hub_chamfer_length * 1e3], abs=0.006
     )
     # the hub chamfer: R_I·(ψ_c − ψ_tip)·cot β, from the documented geometry
-    delta = 2 * math.pi / 59
+    delta = 2 * math.pi / 57
     expected = 60.0 * (0.45 * delta - 0.1 / 60.0) / math.tan(math.radians(65))  # mm
     assert float(lengths[1]) == pytest.approx(expected, abs=0.006)
 
@@ -323,11 +323,14 @@ def test_each_parameter_accepts_its_documented_range_and_nothing_beyond(key):
     field, accepted = FIELDS[key], DOCUMENTED[key]
     if " … " not in accepted:  # a choice or a bool: the words listed
         words = [w.strip() for w in accepted.replace("\\|", "|").split("|")]
-        values = [w == "true" for w in words] if field.kind == "bool" else words
+        if field.kind in ("bool", "auto"):  # true / false are TOML booleans, "auto" a string
+            values = [w == "true" if w in ("true", "false") else w for w in words]
+        else:
+            values = words
         for value in values:
             _coerce(field, value, "test")
         with pytest.raises(ParamError, match=re.escape(key)):
-            _coerce(field, "sparkle" if field.kind != "bool" else 1, "test")
+            _coerce(field, "sparkle" if field.kind == "choice" else 1, "test")
         return
     whole = accepted.endswith("(whole)")
     lo, hi = (float(v) for v in accepted.replace("(whole)", "").split(" … "))
@@ -434,9 +437,9 @@ def test_the_tool_is_refused_exactly_where_its_fastest_swing_outruns_the_step():
 
 # -- the geometry, the mechanics and the solver ------------------------------------------------------------
 def test_the_derived_geometry_is_the_tooth_geometrys():
-    """From the documented set (R_I 60 mm, N_C 59, Δθ_r 0.25 δ, ψ_c 0.45 δ, tip land 0.1 mm, β 65°, D_S 20 mm,
-    orifices 2.329 mm): δ = 2π/N_C, L_r = R_I·Δθ_r·cot β, L_c = R_I·(ψ_c − ψ_tip)·cot β, A = πD²/4."""
-    delta, cot = 2 * math.pi / 59, 1 / math.tan(math.radians(65))
+    """From the documented set (R_I 60 mm, N_C 57, Δθ_r 0.25 δ, ψ_c 0.45 δ, tip land 0.1 mm, β 65°, D_S 20 mm,
+    orifices 2.348 mm): δ = 2π/N_C, L_r = R_I·Δθ_r·cot β, L_c = R_I·(ψ_c − ψ_tip)·cot β, A = πD²/4."""
+    delta, cot = 2 * math.pi / 57, 1 / math.tan(math.radians(65))
     expected = {
         "chamfer_pitch": delta,
         "ring_rotation": 0.25 * delta,
@@ -445,8 +448,8 @@ def test_the_derived_geometry_is_the_tooth_geometrys():
         "tip_half_angle": 0.1 / 60,
         "hub_chamfer_length": 60e-3 * (0.45 * delta - 0.1 / 60) * cot,
         "piston_area": math.pi * 0.020**2 / 4,
-        "orifice_active_area": math.pi * 2.329e-3**2 / 4,
-        "orifice_idle_area": math.pi * 2.329e-3**2 / 4,
+        "orifice_active_area": math.pi * 2.348e-3**2 / 4,
+        "orifice_idle_area": math.pi * 2.348e-3**2 / 4,
     }
     assert {k: getattr(WET, k) for k in expected} == pytest.approx(expected, rel=1e-12)
 
@@ -474,8 +477,9 @@ def test_the_tools_natural_frequency_through_its_gear_pair():
 
 
 def test_the_cylinder_step_solves_the_trapezoidal_rule_even_at_the_stiff_end():
-    """One step of eqs. (10)/(11): P₁ − P₀ = ½·(βΔt/V)·(f(P₀) + f(P₁)), f the net inflow — the returned P₁
-    satisfies it to 1 Pa, also a hair below the supply where the orifice is stiffest."""
+    """One step of eqs. (10)/(11): P₁ − P₀ = ½·(Δt/V)·(β(P₀)·f(P₀) + β(P₁)·f(P₁)), f the net inflow, β the
+    oil's with its entrained air — the returned P₁ satisfies it to 1 Pa, also a hair below the supply where
+    the orifice is stiffest and near vacuum where the air is softest."""
     from dctsim.plant.hydraulics import cylinder_pressure_step
 
     p = WET
@@ -490,12 +494,55 @@ def test_the_cylinder_step_solves_the_trapezoidal_rule_even_at_the_stiff_end():
     def inflow(pressure, supply, q_disp):
         return k_o * ssqrt(supply - pressure) - q_disp - k_l * ssqrt(pressure - p.exhaust_pressure)
 
+    def beta(pressure):  # isothermal air of 0.5 % at 1 atm in the oil
+        absolute = pressure + 1.01325e5
+        a = p.air_fraction / (1 - p.air_fraction) * 1.01325e5 / absolute
+        return p.bulk_modulus * (1 + a) / (1 + a * p.bulk_modulus / absolute)
+
     volume, dt = p.dead_volume + p.piston_area * p.full_travel, p.step
-    gain = dt * p.bulk_modulus / volume
-    for old, supply, q_disp in ((0.0, 18.27e5, 0.0), (18.2699e5, 18.27e5, 0.0), (10e5, 18.27e5, 2e-5)):
+    cases = ((0.0, 17.79e5, 0.0), (17.7899e5, 17.79e5, 0.0), (10e5, 17.79e5, 2e-5), (-0.5e5, 0.0, -3e-4))
+    for old, supply, q_disp in cases:
         new = cylinder_pressure_step(old, supply, q_disp, volume, area, dt, p)
-        residual = new - old - 0.5 * gain * (inflow(old, supply, q_disp) + inflow(new, supply, q_disp))
+        f_old, f_new = beta(old) * inflow(old, supply, q_disp), beta(new) * inflow(new, supply, q_disp)
+        residual = new - old - 0.5 * dt / volume * (f_old + f_new)
         assert abs(residual) < 1.0, (old, new, residual)
+
+
+def test_air_in_the_oil_softens_it_at_low_pressure():
+    """β_eff = β·(1 + a)/(1 + a·β/p), a = α₀/(1 − α₀)·p₀/p: 0.9·β at 20 bar, 2 % of β at 1 atm."""
+    from dctsim.plant.hydraulics import effective_bulk_modulus
+
+    assert effective_bulk_modulus(20e5, 1e9, 0.005)[0] == pytest.approx(0.8968e9, rel=1e-3)
+    assert effective_bulk_modulus(0.0, 1e9, 0.005)[0] == pytest.approx(0.0199e9, rel=1e-2)
+    assert effective_bulk_modulus(50e5, 1e9, 0.0) == (1e9, 0.0)  # no air: the seed's constant β
+
+
+def test_a_cylinder_drawn_faster_than_it_fills_cavitates_and_refills_its_cavity_before_the_pressure_rises():
+    """Volume balance, written out: a 4 cm³ chamber venting to exhaust whose piston draws 0.3 L/s for 10 ms
+    (3 cm³) gets ≈ 0.41 cm³ through its orifice (0.95 bar across it) and ≈ 0.30 cm³ from its 0.5 % of air
+    expanding isothermally to the vapour pressure; the rest is a vapour cavity. With the valve to the
+    supply the cavity is refilled at the vapour pressure, and only then does the pressure rise."""
+    from dctsim.plant.hydraulics import VAPOUR_PRESSURE, cylinder_step
+
+    p, volume, dt = WET, 4e-6, WET.step
+    pressure, void = 0.0, 0.0
+    for _ in range(round(0.01 / dt)):
+        pressure, void = cylinder_step(pressure, void, 0.0, 3e-4, volume, p.orifice_active_area, dt, p)
+    k_o = p.discharge_coefficient * p.orifice_active_area * math.sqrt(2 / p.oil_density)
+    through_orifice = k_o * math.sqrt(0.95e5) * 0.01
+    air = p.air_fraction / (1 - p.air_fraction) * volume * (1.01325e5 / (1.01325e5 + VAPOUR_PRESSURE) - 1)
+    assert pressure == VAPOUR_PRESSURE
+    assert void == pytest.approx(3e-6 - through_orifice - air, rel=0.1)
+    steps = 0
+    while void > 0.0:
+        pressure, void = cylinder_step(pressure, void, 18e5, 0.0, volume, p.orifice_active_area, dt, p)
+        assert pressure == VAPOUR_PRESSURE
+        steps += 1
+    fill = k_o * math.sqrt(18e5 - VAPOUR_PRESSURE)
+    assert steps * dt == pytest.approx((3e-6 - through_orifice - air) / fill, rel=0.15)
+    for _ in range(2000):  # 10 ms: the air, near vacuum a large volume, is compressed again first
+        pressure, void = cylinder_step(pressure, void, 18e5, 0.0, volume, p.orifice_active_area, dt, p)
+    assert pressure > 10e5 and void == 0.0
 
 
 def test_the_divergence_bound_is_ten_times_the_shaft_speeds_plus_100():
@@ -522,6 +569,7 @@ UNIT_SUFFIX = {
     "_rpm": 2 * math.pi / 60,
     "_bar": 1e5,
     "_GPa": 1e9,
+    "_pct": 1e-2,
     "_ms": 1e-3,
     "_us": 1e-6,
 }

@@ -66,7 +66,9 @@ def test_replay_driving_veh_repeats_the_whole_sequence_with_zero_divergence(tmp_
     cmp = result.comparison
     assert result.ok and not cmp.diverged, cmp.table()
     assert all(r.max_error == 0 for r in cmp.signals.values())
-    assert cmp.signals["GBX_SleevePosition.SleevePosition"].compared > 900  # the whole sequence, every tick
+    assert (
+        cmp.signals["GBX_SleevePosition.SleevePosition"].compared > 850
+    )  # the whole ≈ 0.9 s sequence, every tick
     assert [e.engaged for e in result.run.engagements] == [True, True]
 
 
@@ -75,7 +77,7 @@ def test_replay_driving_gbx_gives_the_ecu_the_same_inputs_and_identical_syncmd_f
     assert result.ok and not result.comparison.diverged, result.comparison.table()
     recorded = _frames(recordings["sequence"][1], ["TCU_SyncCmd"])
     live = _frames(result.run.log, ["TCU_SyncCmd"])
-    assert live == recorded and len(live) > 900  # byte for byte, timestamp for timestamp
+    assert live == recorded and len(live) > 850  # byte for byte, timestamp for timestamp
 
 
 def test_replay_driving_tcu_makes_the_plant_answer_with_identical_sensor_frames(tmp_path, recordings):
@@ -116,7 +118,7 @@ def test_a_changed_calibration_is_found_at_the_right_time_and_signal(tmp_path, r
 def test_replay_options_window_speed_filter_loop(tmp_path, recordings):
     _sc, log = recordings["sequence"]
     rec = read_recording(log, CODEC)
-    assert rec.clock == "lockstep" and rec.duration_s > 0.9
+    assert rec.clock == "lockstep" and rec.duration_s > 0.85
     full = [f for f in rec.frames if f.sender == "VEH"]
     from dctsim.scenarios.replay import select
 

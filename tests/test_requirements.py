@@ -18,9 +18,9 @@ CODEC = Codec()
 DOCUMENTED = {
     "fast_period_ms": 1,
     "slow_period_ms": 10,
-    "hub_zone_mm": 6.093,  # X_C + 0.1 mm, past the chamfer tips
-    "excitation_trigger_mm": 5.893,  # X_C − 0.1 mm
-    "engaged_mm": 8.793,  # full travel − 0.2 mm
+    "hub_zone_mm": 5.9,  # X_C + 0.1 mm, past the chamfer tips
+    "excitation_trigger_mm": 5.7,  # X_C − 0.1 mm
+    "engaged_mm": 8.6,  # full travel − 0.2 mm
     "velocity_span_ms": 1,
     "stop_speed_mm_s": 25.0,
     "stop_hold_ms": 0,

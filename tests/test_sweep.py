@@ -202,7 +202,7 @@ def test_an_interrupted_sweep_keeps_its_rows_and_resumes_to_the_same_table(tmp_p
             lambda t: t.replace(
                 "[grid]", '[grid]\n"plant.hydraulics.override_inputs" = ["solenoid", "magic"]'
             ),
-            "'magic' is not one of solenoid, ideal-valve, ideal-cylinder",
+            "'magic' is not one of solenoid, ideal-valve, ideal-cylinder, ideal-push-back",
         ),
         (
             lambda t: t + '"plant.hydraulics.override_inputs" = { uniform = [0, 1] }\n',

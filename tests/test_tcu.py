@@ -303,8 +303,8 @@ def test_the_engagement_time_counts_from_the_request_not_from_zero():
     ctl = _open_loop()
     for k in range(50):
         ctl.fast_task(k * 1e-3, 0.0, SyncRequest.NONE)
-    for k in range(50, 90):  # Engage at 50 ms; 9 mm reached at 89 ms (8.793 mm crossed at 89 ms too)
-        ctl.fast_task(k * 1e-3, 9.0 * (k - 50) / 39, SyncRequest.ENGAGE)
+    for k in range(50, 90):  # Engage at 50 ms; the engaged travel, 8.6 mm, reached at 89 ms
+        ctl.fast_task(k * 1e-3, 8.6 * (k - 50) / 39, SyncRequest.ENGAGE)
     assert ctl.state == SyncState.ENGAGED
     assert ctl.engagement_time_s == pytest.approx(39e-3)
 
@@ -370,34 +370,34 @@ def test_with_a_2_ms_fast_task_the_spans_and_the_status_cycle_count_its_ticks():
 
 
 def test_the_hub_zone_begins_at_its_documented_travel_and_holds_there():
-    """docs/calibration.md: the hub-contact zone *from* 6.093 mm — a sleeve resting exactly there is in it."""
+    """docs/calibration.md: the hub-contact zone *from* 5.9 mm — a sleeve resting exactly there is in it."""
     ctl = _open_loop()
     for k in range(30):
-        ctl.fast_task(k * 1e-3, 6.093 * k / 29, SyncRequest.ENGAGE)
+        ctl.fast_task(k * 1e-3, 5.9 * k / 29, SyncRequest.ENGAGE)
     assert ctl.state == SyncState.HUB_ZONE
     for k in range(30, 35):
-        ctl.fast_task(k * 1e-3, 6.093, SyncRequest.ENGAGE)
+        ctl.fast_task(k * 1e-3, 5.9, SyncRequest.ENGAGE)
         assert ctl.state == SyncState.HUB_ZONE
-    ctl.fast_task(35e-3, 6.092, SyncRequest.ENGAGE)
+    ctl.fast_task(35e-3, 5.899, SyncRequest.ENGAGE)
     assert ctl.state == SyncState.ENGAGING  # 1 µm short of it: out
 
 
 def test_the_status_shows_the_engagement_time_in_ms_as_the_dbc_scales_it():
     tcu = Tcu("open-loop", load_calibration(), CODEC)
-    for k in range(60):  # Engage from 10 ms; 9 mm at 49 ms
+    for k in range(60):  # Engage from 10 ms; the engaged travel, 8.6 mm, at 49 ms
         t = k * 1e-3
-        x = 0.0 if k < 10 else min(9.0, 9.0 * (k - 10) / 39)
+        x = 0.0 if k < 10 else min(8.6, 8.6 * (k - 10) / 39)
         tcu.receive(_frame("VEH_ShiftRequest", {"SyncRequest": 0 if k < 10 else 1, "TargetGear": 4}), t)
         tcu.receive(_frame("GBX_SleevePosition", {"SleevePosition": x}, counter=k % 15), t)
         tcu.tasks(t)
     assert tcu.state == SyncState.ENGAGED
-    # 8.793 mm is first reached at 49 ms (9 mm; 8.77 mm at 48 ms): 39 ms after the request at 10 ms
+    # 8.6 mm is first reached at 49 ms (8.38 mm at 48 ms): 39 ms after the request at 10 ms
     assert tcu.status_signals()["EngagementTime"] == pytest.approx(39.0)
 
 
 def test_an_engaged_travel_below_the_hub_zone_is_refused():
     with pytest.raises(CalibrationError, match="hub_zone_mm must be below"):
-        load_calibration(overrides={"position.hub_zone_mm": 9.0})  # above the shipped 8.793 mm
+        load_calibration(overrides={"position.hub_zone_mm": 9.0})  # above the shipped 8.6 mm
 
 
 def test_a_command_is_a_value_not_a_shared_object():
@@ -469,10 +469,10 @@ def test_the_values_of_a_frame_failing_its_crc_are_never_judged():
 
 def test_an_engage_request_records_its_engagement_time_and_a_disengage_none():
     ctl = _open_loop()
-    for k in range(40):  # Engage at 0; 9 mm at 39 ms
-        ctl.fast_task(k * 1e-3, 9.0 * k / 39, SyncRequest.ENGAGE)
+    for k in range(40):  # Engage at 0; the engaged travel, 8.6 mm, at 39 ms
+        ctl.fast_task(k * 1e-3, 8.6 * k / 39, SyncRequest.ENGAGE)
     for k in range(40, 80):  # back to rest in neutral
-        ctl.fast_task(k * 1e-3, max(0.0, 9.0 - 0.5 * (k - 40)), SyncRequest.DISENGAGE)
+        ctl.fast_task(k * 1e-3, max(0.0, 8.6 - 0.5 * (k - 40)), SyncRequest.DISENGAGE)
     engage, disengage = ctl.records
     assert (engage["state"], disengage["state"]) == ("ENGAGED", "IDLE")
     assert engage["engagement_time_s"] == pytest.approx(39e-3)

@@ -78,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
             print(
                 f"  override inputs {inputs}"
                 + (
-                    " (Table 3 runs the paper's ideal-valve: --set hydraulics.override_inputs=ideal-valve)"
+                    " (Table 3 runs ideal-push-back: --set hydraulics.override_inputs=ideal-push-back)"
                     if inputs == "solenoid"
                     else ""
                 )

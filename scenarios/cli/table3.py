@@ -26,8 +26,9 @@ def add(sub: Any) -> None:
         "--override-inputs",
         choices=OVERRIDE_INPUTS,
         default=None,
-        help="hydraulics while the override acts: the paper's ideal input pressures (ideal-valve, "
-        "default), eq. 9's solenoid lags (solenoid) or ideal cylinder pressures",
+        help="hydraulics while the override acts: ideal input pressures for the push-back and eq. 9's lags "
+        "when the active side is applied again (ideal-push-back, default: the paper's Fig. 9), ideal on both "
+        "edges (ideal-valve), eq. 9's solenoid lags (solenoid) or ideal cylinder pressures (ideal-cylinder)",
     )
     t.set_defaults(func=run)
 
@@ -75,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
         print(
             f"closed-loop rows: override inputs {override_inputs}"
             + (
-                " (the paper's ideal input pressures, §2.2)"
+                " (the paper's ideal input pressures for the push-back, §2.2, then eq. 9's lags, Fig. 9)"
                 if override_inputs == PAPER_OVERRIDE_INPUTS
                 else ""
             )

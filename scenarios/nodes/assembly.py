@@ -13,6 +13,7 @@ from dctsim.ecu.node import TcuNode
 from dctsim.plant import PlantParams, load_params
 from dctsim.plant.model import RPM
 from dctsim.plant.node import COMMAND_TIMEOUT_CYCLES, SIL_COMMAND_TIMEOUT_CYCLES, GearboxNode
+from dctsim.plant.params import fit_tool_for
 from dctsim.scenarios.format.scenario import Scenario
 from dctsim.scenarios.nodes.faults import wrap
 from dctsim.scenarios.nodes.requester import RequesterNode
@@ -65,6 +66,7 @@ def build_nodes(
         params = load_params(
             scenario.params, scenario.param_set, clutch=None if scenario.params else scenario.clutch
         )
+    params = fit_tool_for(params, scenario.strategy)
     if cal is None:
         cal = load_calibration(calibration_file(scenario), scenario.calibration_set)
     period = cal.fast_period_ms * 1e-3

@@ -52,6 +52,16 @@ class NodeSummaries:
             if s is not None
         }
 
+    def notes(self) -> list[str]:
+        """What the nodes saw that a user should know beside the verdict: commands the gearbox refused."""
+        refused = self.gbx.get("tool_switch_ins_refused", 0) if self.gbx is not None else 0
+        if not refused:
+            return []
+        return [
+            f"GBX refused {refused} excitation-tool switch-in{'s' if refused != 1 else ''}: the tool steps "
+            "in once per engagement, and TCU_SyncCmd switched it in again before the sleeve was back"
+        ]
+
     def clock(self, name: str) -> ClockFigures:
         """A node's clock figures (empty if it has no summary)."""
         summary = {"GBX": self.gbx, "TCU": self.tcu, "VEH": self.veh}[name]

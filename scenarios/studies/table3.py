@@ -66,11 +66,11 @@ def cases():
                     yield clutch, strategy, alignment, shift, PAPER_MS[(clutch, strategy, shift)][i]
 
 
-#: The paper's method for its closed-loop rows: the override simulated "using ideal input pressures" (§2.2).
-#: Read as eq. (9)'s lag skipped while eqs. (10)–(11) still fill the cylinders through the orifices: §4
-#: describes "a delay as the pressures are released in the second cylinder and the active cylinder is again
-#: pressurised" at the low point of the override. It changes nothing until an override fires.
-PAPER_OVERRIDE_INPUTS = "ideal-valve"
+#: The paper's method for its closed-loop rows: the override simulated "using ideal input pressures" (§2.2),
+#: read with Fig. 9's text: the push-back ideal (eq. (9)'s lag skipped), then "a delay as the pressures are
+#: released in the second cylinder and the active cylinder is again pressurised" — eq. (9)'s lags on the
+#: re-application. It changes nothing until an override fires.
+PAPER_OVERRIDE_INPUTS = "ideal-push-back"
 
 
 def run_table3(

@@ -224,7 +224,7 @@ class Runner:
             raise OutputError(self.buslog.error)  # the log is not whole: no result stands on it
         summaries, nodes = self._collect(errors)
         engagements, requests, checks = self._results(summaries)
-        notes = self._blame_lateness(summaries, nodes)
+        notes = summaries.notes() + self._blame_lateness(summaries, nodes)
         return RunResult(
             self.scenario.name,
             self.clock,

@@ -13,7 +13,7 @@ import can
 import cantools
 from e2e import p01
 
-ENGAGED_MM = 8.793
+ENGAGED_MM = 8.6
 
 
 def drive(bus: can.BusABC, dbc_path: str, max_ticks: int = 400, timeout_s: float = 30.0) -> list[float]:
