@@ -528,7 +528,11 @@ def test_another_dbc_with_other_ids_and_cycle_times_runs_the_rig(tmp_path):
     )
     assert res.returncode == 0, res.stderr
     doc = json.loads(res.stdout)
-    assert doc["engagements"][0]["duration_ms"] == pytest.approx(91.9867)  # the physics does not care
+    snapshot = json.loads((Path(__file__).parent / "snapshots" / "table3.json").read_text())["rows"][0]
+    assert snapshot["strategy"] == "open-loop" and snapshot["alignment"] == 0.25  # wet up, as this scenario
+    assert doc["engagements"][0]["duration_ms"] == pytest.approx(
+        snapshot["duration_ms"]
+    )  # the physics does not care
     ids = collections.Counter(m.arbitration_id for m in can.LogReader(str(tmp_path / "run" / "bus.log")))
     ticks = doc["nodes"]["GBX"]["ticks"]
     assert ids[0x0A4] == ticks and 0x0A0 not in ids  # the command on its new ID, every tick
