@@ -302,6 +302,14 @@ class Plant:
         }
 
     def trace(self) -> dict[str, np.ndarray]:
-        """The internal trace as columns (SI units, see plant.state.TRACE_COLUMNS)."""
+        """The internal trace as columns (SI units, see plant.state.TRACE_COLUMNS): every row recorded since
+        the start, or since the last :meth:`take_trace`."""
         data = self._trace[: self._rows]
         return {name: data[:, i].copy() for i, name in enumerate(st.TRACE_COLUMNS)}
+
+    def take_trace(self) -> dict[str, np.ndarray]:
+        """The rows recorded since the last take (or the start), handed over and dropped from the plant: a
+        node streams its trace to disk this way, so a long run holds about one take's rows in memory."""
+        rows = self.trace()
+        self._rows = 0
+        return rows

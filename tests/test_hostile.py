@@ -117,7 +117,7 @@ class Flood:
             for m in self.by_tick.get((tick, phase), ())
         ]
 
-    def requests(self):
+    def requests(self, tcu=None):
         return []
 
     def start(self, url):  # lockstep only

@@ -12,6 +12,7 @@ from dctsim.dbc import Codec
 from dctsim.ecu import STRATEGIES
 from dctsim.scenarios.cli.common import UsageError, alignment, assignments, bus_default
 from dctsim.scenarios.format.scenario import Scenario, load_scenario
+from dctsim.scenarios.results.trace import TRACE_LIMIT_BYTES
 
 
 def add(sub: Any) -> None:
@@ -35,6 +36,13 @@ def add(sub: Any) -> None:
             help="lockstep: give up when no SIM_Tick comes for S seconds (default 60)",
         )
         p.add_argument(
+            "--duration",
+            type=positive_seconds,
+            default=None,
+            metavar="S",
+            help="stop after S seconds of the node's own clock (default: until Stop or Ctrl-C)",
+        )
+        p.add_argument(
             "--task-offset-ms",
             type=float,
             default=0.5,
@@ -50,7 +58,17 @@ def add(sub: Any) -> None:
     pl.add_argument("--params", metavar="FILE")
     pl.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     pl.add_argument(
-        "--trace", metavar="FILE", help="write the internal trace when the node stops (.csv, .parquet, .mf4)"
+        "--trace",
+        metavar="FILE",
+        help="stream the internal trace to FILE (.csv; .parquet or .mf4 converted from FILE.partial.csv "
+        "when the node stops)",
+    )
+    pl.add_argument(
+        "--trace-limit-mb",
+        type=positive_seconds,
+        default=TRACE_LIMIT_BYTES / 1e6,
+        metavar="MB",
+        help=f"the trace stops growing at MB megabytes, warning once (default {TRACE_LIMIT_BYTES / 1e6:.0f})",
     )
     pl.set_defaults(func=run_node)
 
@@ -60,8 +78,16 @@ def add(sub: Any) -> None:
     ec.add_argument("--calibration", metavar="FILE")
     ec.set_defaults(func=run_node)
 
-    vh = sub.add_parser("veh", help="the shift requester (VEH) as a node, driven by a scenario's sequence")
+    vh = sub.add_parser(
+        "veh",
+        help="the shift requester (VEH) as a node, driven by a scenario's sequence; ends when it is done",
+    )
     node_options(vh)
+    vh.add_argument(
+        "--keep-running",
+        action="store_true",
+        help="do not end when the sequence is done (until Stop, Ctrl-C or --duration)",
+    )
     vh.set_defaults(func=run_node)
 
     b = sub.add_parser("bus", help="start the local bus (127.0.0.1) and run until stopped")
@@ -75,6 +101,17 @@ def add(sub: Any) -> None:
         help="allow a non-loopback --host (prints a warning: the bus has no authentication)",
     )
     b.set_defaults(func=run_bus)
+
+
+def positive_seconds(text: str) -> float:
+    """A positive, finite number (argparse type)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (0.0 < value < float("inf")):
+        raise argparse.ArgumentTypeError(f"{text!r}: must be positive and finite")
+    return value
 
 
 def node_scenario(args: argparse.Namespace) -> Scenario:
@@ -121,6 +158,9 @@ def run_node(args: argparse.Namespace) -> int:
         trace_path=getattr(args, "trace", None),
         idle_timeout_s=args.idle_timeout,
         phase_offset_s=args.task_offset_ms * 1e-3,
+        duration_s=args.duration,
+        end_when_done=args.command == "veh" and not args.keep_running,
+        trace_limit_bytes=int(getattr(args, "trace_limit_mb", TRACE_LIMIT_BYTES / 1e6) * 1e6),
     )
 
 

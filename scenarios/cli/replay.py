@@ -137,13 +137,16 @@ def run(args: argparse.Namespace) -> int:
         progress=progress,
     )
     if args.json:
-        print(json.dumps(result.to_json(), indent=2))
+        doc = result.to_json()
+        doc["origin"] = {"from": recording.origin_from, "log_time_s": recording.origin}
+        print(json.dumps(doc, indent=2))
     else:
         live = [n for n in ("GBX", "VEH", "TCU") if n not in sel.drive]
         print(
             f"replayed {result.played} frames of {log} ({recording.clock} recording) driving "
             f"{', '.join(sel.drive)}; live: {', '.join(live) or 'none'} [{args.clock}]"
         )
+        print(f"time origin: {origin_line(recording, result.run.requests)}")
         if result.send_timing:
             st = result.send_timing
             print(
@@ -168,6 +171,12 @@ def run(args: argparse.Namespace) -> int:
         for err in result.run.errors:
             print(f"dctsim replay: error: {err}", file=sys.stderr)
     return 0 if result.ok else 1
+
+
+def origin_line(recording: Any, requests: list) -> str:
+    """Where the replay's t = 0 is in the recording, and where its first request falls."""
+    first = f"; the first request at {requests[0]['requested_s']:.3f} s" if requests else ""
+    return f"{recording.origin_from} of the recording (log time {recording.origin:.6f} s){first}"
 
 
 def export(args: argparse.Namespace, codec: Codec) -> int:

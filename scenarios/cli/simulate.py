@@ -60,12 +60,21 @@ def run(args: argparse.Namespace) -> int:
     if args.plot:
         plot_engagement(result, Path(args.plot))
     if args.json:
-        print(json.dumps(result.to_json(), indent=2))
+        doc = result.to_json()
+        doc["inputs"] = {
+            "parameters": args.params or f"embedded:{result.clutch}",
+            "set": assignments(args.set, "--set"),
+            "calibration": args.calibration or "embedded",
+        }
+        print(json.dumps(doc, indent=2))
     else:
         print(
             f"{result.clutch} clutch, {result.shift}-shift, alignment θ_H = {result.alignment:g}·δ, "
             f"strategy {result.strategy}"
         )
+        sets = f" with {len(args.set)} --set" if args.set else ""
+        print(f"  parameters    {args.params or f'embedded {result.clutch} set'}{sets}")
+        print(f"  calibration   {args.calibration or 'embedded (ecu/calibration.toml)'}")
         if result.engaged:
             print(f"engaged in {result.duration_ms:.2f} ms (from the Engage request)")
         else:

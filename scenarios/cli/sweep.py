@@ -96,7 +96,7 @@ def run(args: argparse.Namespace) -> int:
             print("\nsensitivity (ms of mean duration per +1 σ):")
             for s in result.sensitivity:
                 print(f"  {s['strategy']:18s} {s['parameter']:36s} {s['ms_per_sd']:+8.3f}")
-        rate = len(result.rows) / result.wall_s if result.wall_s else 0.0
+        rate = result.rate
         print(
             f"\n{len(result.rows)} engagements ({result.resumed} resumed) in {result.wall_s:.1f} s "
             f"({rate:.0f}/s on {result.workers} workers); wrote {', '.join(p.name for p in result.files)} "

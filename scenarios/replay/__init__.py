@@ -77,7 +77,12 @@ class ReplayResult:
 
     @property
     def ok(self) -> bool:
-        return not self.run.errors and (self.comparison is None or not self.comparison.diverged)
+        """The run's verdict held (every request served, or a fault scenario's checks) and, if compared, the
+        live frames matched: what the exit code and the verdict line say."""
+        if self.comparison is not None and self.comparison.diverged:
+            return False
+        run = self.run  # a window of the recording without requests asks nothing
+        return run.ok or not (run.errors or run.checks or run.requests or run.engagements)
 
     def to_json(self) -> dict[str, Any]:
         out: dict[str, Any] = {

@@ -39,6 +39,8 @@ class Recording:
     unknown_ids: int = 0
     #: what the reader noticed but could replay anyway (a truncated BLF: the frames before the cut)
     warnings: tuple[str, ...] = ()
+    #: which frame made t = 0: "SIM_Control Start", "the first SIM_Tick" or "the first frame"
+    origin_from: str = "the first frame"
 
     @property
     def duration_s(self) -> float:
@@ -113,4 +115,11 @@ def read_recording(path: str | Path, codec: Codec) -> Recording:
             )
         frames.append(Recorded(ts - origin, arb, data, name, codec.sender(name)))
     clock = "lockstep" if origin_tick is not None and origin_start is None else "realtime"
-    return Recording(path, frames, origin, clock, unknown, tuple(warnings))
+    origin_from = (
+        "SIM_Control Start"
+        if origin_start is not None
+        else "the first SIM_Tick"
+        if origin_tick is not None
+        else "the first frame"
+    )
+    return Recording(path, frames, origin, clock, unknown, tuple(warnings), origin_from)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import cast
 
 from dctsim.dbc import Codec, DbcError
 from dctsim.dbc.lockstep import NODE_ORDER
@@ -85,3 +86,34 @@ def requests_from_frames(frames: list[Recorded], codec: Codec) -> list[RequestSt
                 steps.append({"request": names.get(value, str(value)), "requested_s": f.t})
                 last = value
     return steps
+
+
+#: the TCU's state at the end of a request → the requester's outcome for it
+_OUTCOMES = {"ENGAGED": "engaged", "IDLE": "neutral"}
+
+
+def with_outcomes(steps: list[RequestStep], tcu: dict | None) -> list[RequestStep]:
+    """The played requests with their outcomes as the live TCU reports them (its k-th request record for the
+    k-th Engage or Disengage): a replay that drives VEH has no requester of its own to say whether a request
+    was served, and the lines it prints must agree with the engagements and the exit code."""
+    if tcu is None:  # the TCU is played too: each request went as the recording has it
+        return [cast(RequestStep, {**step, "outcome": "as recorded"}) for step in steps]
+    records = list(tcu.get("requests", []))
+    out: list[RequestStep] = []
+    k = 0
+    for step in steps:
+        step = cast(RequestStep, dict(step))
+        if step["request"] == "none":
+            step["outcome"] = "done"
+        else:
+            record = records[k] if k < len(records) else None
+            k += 1
+            if record is None:
+                step["outcome"] = "not served"
+            elif "completed_s" in record:
+                step["outcome"] = _OUTCOMES.get(record.get("state", ""), "failed")
+                step["completed_s"] = record["completed_s"]
+            else:
+                step["outcome"] = "timeout"  # still open when the replay ended
+        out.append(step)
+    return out

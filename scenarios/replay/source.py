@@ -23,7 +23,7 @@ from dctsim.dbc.lockstep import NODE_PHASE
 from dctsim.scenarios.format.scenario import Scenario
 from dctsim.scenarios.nodes.requester import RequestStep
 from dctsim.scenarios.replay.recording import Recorded
-from dctsim.scenarios.replay.selection import requests_from_frames
+from dctsim.scenarios.replay.selection import requests_from_frames, with_outcomes
 from dctsim.scenarios.wirings.bus import open_bus
 from dctsim.scenarios.wirings.clock import low_timer_slack
 
@@ -75,8 +75,9 @@ class RecordedSource:
             for f in self._by_tick.get((tick, phase), ())
         ]
 
-    def requests(self) -> list[RequestStep]:
-        return requests_from_frames(self.frames + self.reference, self.codec)
+    def requests(self, tcu: dict | None = None) -> list[RequestStep]:
+        """The played requests, with their outcomes as the live ``tcu``'s summary reports them."""
+        return with_outcomes(requests_from_frames(self.frames + self.reference, self.codec), tcu)
 
     # -- real time ----------------------------------------------------------------------------------------
     def start(self, url: str) -> None:

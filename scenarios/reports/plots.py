@@ -29,7 +29,15 @@ PHASE_STYLE = {
     "synchronised": "C1",
     "unblocked": "C2",
     "hub_contact": "C3",
+    "interlocked": "C5",
     "engaged": "C4",
+}
+#: the three strategies drawn so that one curve lying on another still shows (open loop and the override are
+#: the same curve wherever the override does not fire)
+STRATEGY_STYLE = {
+    "open-loop": {"color": "black", "lw": 2.4, "ls": "-"},
+    "sleeve-override": {"color": "tab:orange", "lw": 1.4, "ls": "--"},
+    "excitation-trigger": {"color": "tab:blue", "lw": 1.2, "ls": ":"},
 }
 
 
@@ -90,6 +98,11 @@ def plot_engagement(result: EngagementResult, path: Path) -> None:
     save(fig, path)
 
 
+def case_label(r: Row) -> str:
+    """A Table 3 case as the comparison chart names it: ``wet up, closed loop, θ_H < δ/2``."""
+    return f"{r.clutch} {r.shift}, {STRATEGY_NAMES[r.strategy].lower()}, θ_H {ALIGNMENT_LABELS[r.alignment]}"
+
+
 def plot_table3(rows: list[Row], out_dir: Path) -> list[Path]:
     """Per clutch and shift: sleeve travel of the three strategies at each alignment (like the paper's
     Figs. 9–12), and one chart of all 36 durations, ours against the paper's."""
@@ -104,18 +117,25 @@ def plot_table3(rows: list[Row], out_dir: Path) -> list[Path]:
                     r = index[(clutch, strategy, alignment, shift)].result
                     if r.trace is None:
                         continue
-                    ax.plot(r.trace["time_s"] * 1e3, r.trace["position_m"] * 1e3, label=label)
+                    ax.plot(
+                        r.trace["time_s"] * 1e3,
+                        r.trace["position_m"] * 1e3,
+                        label=f"{label} ({r.duration_ms:.1f} ms)"
+                        if r.duration_ms
+                        else f"{label} (not engaged)",
+                        **STRATEGY_STYLE[strategy],
+                    )
                 ax.set_title(f"θ_H {ALIGNMENT_LABELS[alignment]}", fontsize=9)
                 ax.set_xlabel("time (ms)")
                 ax.grid(alpha=0.3)
+                ax.legend(fontsize=7, loc="lower right")
             axes[0].set_ylabel("sleeve travel (mm)")
-            axes[0].legend(fontsize=8)
             fig.suptitle(f"{clutch} clutch, {shift}-shift synchronisation of 4th gear", fontsize=10)
             written.append(save(fig, out_dir / f"table3_{clutch}_{shift}.png"))
     fig, (ax, ax_err) = plt.subplots(
-        2, 1, figsize=(12, 6.5), sharex=True, gridspec_kw={"height_ratios": [3, 2]}
+        2, 1, figsize=(12, 8.5), sharex=True, gridspec_kw={"height_ratios": [3, 2]}
     )
-    labels = [f"{r.clutch[0]}{r.shift[0]}-{r.strategy.split('-')[0][:4]}-{r.alignment:g}" for r in rows]
+    labels = [case_label(r) for r in rows]
     xs = range(len(rows))
     ax.bar([x - 0.2 for x in xs], [r.paper_ms for r in rows], width=0.4, label="paper")
     ax.bar([x + 0.2 for x in xs], [r.duration_ms or 0.0 for r in rows], width=0.4, label="dctsim")

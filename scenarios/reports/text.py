@@ -95,7 +95,9 @@ def format_run(result: RunResult) -> str:
                 + (f" after {(done - req['requested_s']) * 1e3:.1f} ms" if done is not None else "")
             )
     for i, eng in enumerate(result.engagements):
-        if eng.engaged and eng.sync_state != "ENGAGED":  # the plant's event and the TCU's verdict disagree
+        if eng.already_engaged:
+            state = "already engaged when requested (still in gear from before)"
+        elif eng.engaged and eng.sync_state != "ENGAGED":  # the plant's event and the TCU's verdict disagree
             state = (
                 f"the plant engaged in {eng.duration_ms:.2f} ms, but the TCU ended in {eng.sync_state} "
                 f"(fault {eng.fault_code})"

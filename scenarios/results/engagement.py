@@ -7,6 +7,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, cast
 
+from dctsim.dbc import Codec
+from dctsim.dbc.codec import FrameRejected
 from dctsim.ecu.controller import RequestRecord
 from dctsim.ecu.node import TcuSummary
 from dctsim.plant.model import Episode
@@ -16,11 +18,43 @@ from dctsim.scenarios.nodes.requester import RequesterSummary, RequestStep
 PHASE_KEYS = ("cone_contact", "synchronised", "unblocked", "hub_contact", "engaged")
 
 
+class RequestFrames:
+    """The node frames of a run counted per served request, as the bus shows them: a segment starts where
+    ``VEH_ShiftRequest`` changes to a request (Engage or Disengage), and runs to the next one; the frames
+    before the first request count with the first. The segments add up to the run's node frames."""
+
+    def __init__(self, codec: Codec):
+        self.codec = codec
+        self.request_id = codec.frame_id("VEH_ShiftRequest")
+        self.counts = [0]
+        self._last = 0
+        self._started = False
+
+    def add(self, frame_id: int, data: bytes) -> None:
+        if frame_id == self.request_id:
+            try:
+                decoded = self.codec.accept(frame_id, data)
+            except FrameRejected:
+                decoded = None  # counted where it falls; a refused frame requests nothing
+            value = int(decoded.signals["SyncRequest"]) if decoded is not None else self._last
+            if value != self._last and value != 0:
+                if self._started:
+                    self.counts.append(0)
+                self._started = True
+            self._last = value
+        self.counts[-1] += 1
+
+    @property
+    def total(self) -> int:
+        return sum(self.counts)
+
+
 @dataclass
 class EngagementResult:
     """One engagement: times in ms from its Engage request; ``sync_state`` / ``fault_code`` the TCU's verdict
-    on the request (names); ``frames`` the node frames exchanged in the run; ``trace`` / ``commands`` the
-    plant's internal trace and the command changes it took, when asked for (batch, first engagement)."""
+    on the request (names); ``frames`` the node frames from its request to the next one; ``trace`` /
+    ``commands`` the plant's internal trace and the command changes it took, when asked for (batch, first
+    engagement)."""
 
     clutch: str
     shift: str
@@ -37,6 +71,9 @@ class EngagementResult:
     frames: int
     trace: dict[str, Any] | None = field(default=None, repr=False)
     commands: list[tuple[float, bool, bool, bool]] | None = field(default=None, repr=False)
+    #: the gear was still engaged from an earlier request when this one came (a looped replay, a repeated
+    #: Engage): served at once, no phases of its own
+    already_engaged: bool = False
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -53,6 +90,7 @@ class EngagementResult:
             "ecu_engagement_time_ms": self.ecu_engagement_time_ms,
             "slip_at_hub_contact_rad_s": self.slip_at_hub_contact_rad_s,
             "frames": self.frames,
+            "already_engaged": self.already_engaged,
         }
 
 
@@ -66,7 +104,11 @@ def _since(value: float | None, start: float) -> float | None:
 
 
 def engagement_results(
-    gbx: GearboxSummary, tcu: TcuSummary, veh: RequesterSummary, frames: int, veh_to_plant_s: float = 0.0
+    gbx: GearboxSummary,
+    tcu: TcuSummary,
+    veh: RequesterSummary,
+    frames: list[int],
+    veh_to_plant_s: float = 0.0,
 ) -> list[EngagementResult]:
     """One result per Engage request of a run, from the GBX, TCU and VEH node summaries (batch objects'
     ``summary()`` or the JSON the node processes wrote).
@@ -74,13 +116,15 @@ def engagement_results(
     The k-th Engage request of the requester is the k-th engage record of the TCU; its plant episode is
     the first one that starts (cone contact) after the request and before the next request. Durations and
     phase times count from the request; ``veh_to_plant_s`` maps the requester's clock onto the plant's
-    (0 in batch and lockstep, the clock start difference in real time).
+    (0 in batch and lockstep, the clock start difference in real time). ``frames``: the node frames per
+    served request (:class:`RequestFrames`); an engagement gets its request's.
     """
     requests: list[RequestStep] = veh.get("steps") or [{"request": "engage", "requested_s": 0.0}]
     served = [r for r in requests if r["request"] != "none"]
     tcu_engages = [r for r in tcu.get("requests", []) if r["request"] == "engage"]
     episodes: list[Episode] = list(gbx.get("episodes", [gbx["events"]]))
     results = []
+    position = {id(r): i for i, r in enumerate(served)}
     for k, req in enumerate(r for r in served if r["request"] == "engage"):
         start = req["requested_s"] + veh_to_plant_s
         later = [r["requested_s"] + veh_to_plant_s for r in served if r["requested_s"] > req["requested_s"]]
@@ -88,6 +132,15 @@ def engagement_results(
         window = [
             e for e in episodes if e["cone_contact"] is not None and start - 1e-9 <= e["cone_contact"] < end
         ]
+        before = [e for e in episodes if e["cone_contact"] is not None and e["cone_contact"] < start - 1e-9]
+        record: RequestRecord = tcu_engages[k] if k < len(tcu_engages) else {}
+        # no new episode, the last one engaged and the TCU says so: the gear was in already
+        already = (
+            not window
+            and bool(before)
+            and before[-1]["engaged"] is not None
+            and record.get("state") == "ENGAGED"
+        )
         events: dict[str, float | None] = (
             cast(dict[str, float | None], dict(window[0]))
             if window
@@ -99,7 +152,6 @@ def engagement_results(
             done = next((e for e in window[1:] if e["engaged"] is not None), None)
             if done is not None:
                 events["engaged"], events["interlocked"] = done["engaged"], done["interlocked"]
-        record: RequestRecord = tcu_engages[k] if k < len(tcu_engages) else {}
         if "completed_s" not in record:  # still open when the run ended: the TCU's state then
             record = {
                 **record,
@@ -116,15 +168,16 @@ def engagement_results(
                 shift=gbx["shift"],
                 alignment=gbx["alignment"] if k == 0 else None,
                 strategy=tcu["strategy"],
-                engaged=events["engaged"] is not None,
-                duration_ms=_since(events["engaged"], start),
+                engaged=events["engaged"] is not None or already,
+                duration_ms=0.0 if already else _since(events["engaged"], start),
                 phases=phases,
                 overrides=record.get("overrides") or 0,
                 sync_state=record.get("state", tcu["sync_state"]),
                 fault_code=record.get("fault", tcu["fault_code"]),
                 ecu_engagement_time_ms=_ms(record.get("engagement_time_s")),
                 slip_at_hub_contact_rad_s=events["slip_at_hub_contact_rad_s"],
-                frames=frames,
+                frames=frames[position[id(req)]] if position[id(req)] < len(frames) else 0,
+                already_engaged=already,
             )
         )
     return results

@@ -10,6 +10,9 @@ from dctsim.scenarios.results.checks import Check
 from dctsim.scenarios.results.engagement import EngagementResult
 from dctsim.scenarios.results.summaries import ClockFigures
 
+#: the outcomes that count as served: as asked, or (a replay that plays the TCU) as the recording has it
+SERVED = ("engaged", "neutral", "done", "as recorded")
+
 
 @dataclass
 class RunResult:
@@ -42,9 +45,9 @@ class RunResult:
         if self.checks:
             return all(c.ok for c in self.checks)
         return (
-            bool(self.engagements)
+            bool(self.engagements or self.requests)
             and all(e.engaged for e in self.engagements)
-            and all(r.get("outcome") in ("engaged", "neutral", "done") for r in self.requests)
+            and all(r.get("outcome") in SERVED for r in self.requests)
         )
 
     @property
@@ -57,17 +60,17 @@ class RunResult:
             if failed:
                 return f"FAIL: expected {failed[0].what}, got {failed[0].detail}"
             return f"PASS: the {len(self.checks)} expectations of the fault scenario held"
-        if not self.engagements:
+        if not self.engagements and not self.requests:
             return "FAIL: no engagement was requested or reported"
         for k, req in enumerate(self.requests, 1):
             outcome = req.get("outcome", "not served")
-            if outcome not in ("engaged", "neutral", "done"):
+            if outcome not in SERVED:
                 at = f"{req['requested_s'] * 1e3:.1f} ms"
-                eng = self.engagements[min(k, len(self.engagements)) - 1]
-                return (
-                    f"FAIL: request {k} ({req['request']} at {at}) {outcome}; the TCU ended in "
-                    f"{eng.sync_state}, fault {eng.fault_code}"
-                )
+                tcu = ""
+                if self.engagements:
+                    eng = self.engagements[min(k, len(self.engagements)) - 1]
+                    tcu = f"; the TCU ended in {eng.sync_state}, fault {eng.fault_code}"
+                return f"FAIL: request {k} ({req['request']} at {at}) {outcome}{tcu}"
         for k, eng in enumerate(self.engagements, 1):
             if not eng.engaged:
                 return f"FAIL: engagement {k} not engaged (TCU {eng.sync_state}, fault {eng.fault_code})"

@@ -1,5 +1,7 @@
 """The plant's internal trace as a file: CSV, Parquet or MF4 by the file's suffix, SI units stated, the phase
-both as its code and by name. Written to a temporary file and renamed, so a stop never leaves half a file."""
+both as its code and by name. :func:`write_trace` writes a whole trace to a temporary file and renames it, so
+a stop never leaves half a file; :class:`TraceStream` writes a node's trace as it grows (bounded memory, a
+readable CSV after any stop)."""
 
 from __future__ import annotations
 
@@ -75,16 +77,92 @@ def _phase_names(trace: dict) -> list[str]:
     return [PHASE_NAMES[int(code)] for code in trace["phase"]]
 
 
-def write_trace_csv(trace: dict, path: Path) -> None:
-    """CSV: a header of column names (each with its SI unit in the name), ``phase_name`` beside the code."""
+#: the CSV header: the columns (each with its SI unit in the name) and the phase by name beside its code
+CSV_HEADER = ",".join([*TRACE_COLUMNS, "phase_name"]) + "\n"
+
+
+def _csv_rows(trace: dict) -> str:
     buf = io.StringIO()
-    writer = csv.writer(buf)
-    writer.writerow([*TRACE_COLUMNS, "phase_name"])
+    writer = csv.writer(buf, lineterminator="\n")
     columns = [trace[c] for c in TRACE_COLUMNS]
     names = _phase_names(trace)
     for i in range(len(columns[0])):
         writer.writerow([*(f"{col[i]:.9g}" for col in columns), names[i]])
-    write_atomic(path, buf.getvalue())
+    return buf.getvalue()
+
+
+def write_trace_csv(trace: dict, path: Path) -> None:
+    """CSV: a header of column names (each with its SI unit in the name), ``phase_name`` beside the code."""
+    write_atomic(path, CSV_HEADER + _csv_rows(trace))
+
+
+def read_trace_csv(path: Path) -> dict[str, np.ndarray]:
+    """A trace CSV as written here back into columns (a last line cut short by a kill is skipped)."""
+    with open(path, encoding="utf-8", newline="") as f:
+        lines = f.read().split("\n")
+    width = len(TRACE_COLUMNS) + 1
+    rows = [r for r in csv.reader(lines[1:]) if len(r) == width]
+    data = np.array([[float(v) for v in r[:-1]] for r in rows]).reshape(-1, len(TRACE_COLUMNS))
+    return {c: data[:, i] for i, c in enumerate(TRACE_COLUMNS)}
+
+
+#: a streamed trace stops growing here (a 1 h real-time run's 50 µs rows would be ≈ 8 GB of CSV); the node
+#: says so once and runs on (``--trace-limit-mb``)
+TRACE_LIMIT_BYTES = 2_000_000_000
+
+
+class TraceStream:
+    """A node's plant trace written as it grows: :meth:`add` appends the rows taken from the plant and flushes
+    them, so memory holds about one take (a second of rows) and whatever stops the node — SIGKILL included —
+    leaves a readable CSV, short of at most the rows since the last take. ``.parquet`` and ``.mf4`` rows are
+    streamed to ``PATH.partial.csv`` and converted by :meth:`close` on a clean stop (after a kill that CSV is
+    the trace). The file stops growing at ``limit_bytes``; ``warn`` says so once."""
+
+    def __init__(self, path: Path | str, limit_bytes: int = TRACE_LIMIT_BYTES, warn=None):
+        self.path = Path(path)
+        check_trace_path(self.path)
+        self.csv_path = (
+            self.path
+            if self.path.suffix.lower() == ".csv"
+            else self.path.with_name(self.path.name + ".partial.csv")
+        )
+        self.limit = limit_bytes
+        self.warn = warn or (lambda text: None)
+        self.written = 0
+        self.rows = 0
+        self.full = False
+        self.csv_path.parent.mkdir(parents=True, exist_ok=True)
+        fd = os.open(self.csv_path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, file_mode())
+        self._file = os.fdopen(fd, "w", encoding="utf-8", newline="")
+        self._write(CSV_HEADER)
+
+    def _write(self, text: str) -> None:
+        self._file.write(text)
+        self._file.flush()
+        self.written += len(text)
+
+    def add(self, trace: dict) -> None:
+        """Append the rows of ``trace`` (columns as Plant.take_trace gives them)."""
+        n = len(trace["time_s"])
+        if self.full or n == 0:
+            return
+        text = _csv_rows(trace)
+        if self.written + len(text) > self.limit:
+            self.full = True
+            self.warn(
+                f"the trace reached its limit of {self.limit / 1e6:g} MB at t = {trace['time_s'][0]:.3f} "
+                f"s: {self.rows} rows in {self.csv_path}; no more are written (--trace-limit-mb)"
+            )
+            return
+        self._write(text)
+        self.rows += n
+
+    def close(self) -> None:
+        """Close the CSV; for .parquet/.mf4 convert it into the file asked for and remove it."""
+        self._file.close()
+        if self.csv_path != self.path:
+            write_trace(read_trace_csv(self.csv_path), self.path)
+            self.csv_path.unlink()
 
 
 def _write_parquet(trace: dict, path: Path) -> None:

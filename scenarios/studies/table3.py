@@ -154,5 +154,22 @@ def rows_json(rows: list[Row]) -> dict[str, Any]:
                 "engaged": r.result.engaged,
             }
             for r in rows
-        ]
+        ],
+        "summary": summary(rows),
+    }
+
+
+def summary(rows: list[Row]) -> dict[str, Any]:
+    """The two measures of the comparison, and the worst row."""
+    within, same, signed = match_counts(rows)
+    errors = [abs(r.error_pct) for r in rows if r.error_pct is not None]
+    return {
+        "rows": len(rows),
+        "within_5_percent": within,
+        "worst_error_percent": round(max(errors), 2) if errors else None,
+        "differences_over_1_ms": signed,
+        "differences_with_the_papers_sign": same,
+        "open_loop_worst_error_percent": round(
+            max(abs(r.error_pct) for r in rows if r.strategy == "open-loop" and r.error_pct is not None), 2
+        ),
     }

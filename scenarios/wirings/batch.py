@@ -22,7 +22,7 @@ from dctsim.plant.params import clutch_name
 from dctsim.scenarios.format.scenario import Scenario
 from dctsim.scenarios.nodes.assembly import RigNodes, build_nodes
 from dctsim.scenarios.results.checks import Check, check
-from dctsim.scenarios.results.engagement import EngagementResult, engagement_results
+from dctsim.scenarios.results.engagement import EngagementResult, RequestFrames, engagement_results
 from dctsim.scenarios.results.summaries import NodeSummaries
 
 
@@ -43,9 +43,11 @@ def run_direct(
     period_s: float,
     max_s: float,
     sink: Callable[[float, int, bytes], None] | None = None,
+    per_request: RequestFrames | None = None,
 ) -> int:
     """Step ``nodes`` in the lockstep order without a bus; returns the number of frames exchanged.
-    ``sink(t, frame_id, data)``, if given, sees every frame (e.g. to write a log)."""
+    ``sink(t, frame_id, data)``, if given, sees every frame (e.g. to write a log); ``per_request`` counts
+    them per served request."""
     nodes = tuple(nodes)
     ids: dict[str, int] = {}
     frames = 0
@@ -61,6 +63,8 @@ def run_direct(
                     frame_id = ids.setdefault(name, codec.frame_id(name))
                     if sink is not None:
                         sink(t, frame_id, data)
+                    if per_request is not None:
+                        per_request.add(frame_id, data)
                     try:
                         decoded = codec.accept(frame_id, data)
                     except FrameRejected:
@@ -86,10 +90,11 @@ def run_sequence(
     """Run a scenario in batch: returns (one EngagementResult per Engage request, the three nodes)."""
     codec = codec or Codec()
     nodes = build_nodes(scenario, codec, params=params, cal=cal, trace=trace)
-    frames = run_direct(nodes, codec, nodes.period_s, scenario.max_s)
+    frames = RequestFrames(codec)
+    run_direct(nodes, codec, nodes.period_s, scenario.max_s, per_request=frames)
     s = summaries_of(nodes)
     assert s.gbx is not None and s.tcu is not None and s.veh is not None
-    results = engagement_results(s.gbx, s.tcu, s.veh, frames)
+    results = engagement_results(s.gbx, s.tcu, s.veh, frames.counts)
     if trace and results:
         results[0].trace = nodes.gearbox.plant.trace()
         results[0].commands = nodes.gearbox.commands

@@ -110,12 +110,21 @@ def _refuse_network(spec: str, kwargs: dict[str, Any]) -> None:
     )
 
 
+#: what to do when SocketCAN will not open: the kernel has no CAN (errno 97) or no such interface (19)
+SOCKETCAN_HINT = (
+    " (SocketCAN needs Linux with the can modules; a virtual interface is made with `sudo modprobe vcan && "
+    "sudo ip link add dev {channel} type vcan && sudo ip link set up {channel}`; without SocketCAN use the "
+    "local bus, --bus local)"
+)
+
+
 def open_bus(spec: str, **extra: Any) -> can.BusABC:
     """Open the bus that ``spec`` names; raises :class:`BusError` with a one-line reason."""
     kwargs = parse_bus(spec)
     kwargs.update(extra)
+    interface, channel = kwargs["interface"], kwargs.get("channel")
     try:
-        if kwargs["interface"] == "dctsim":
+        if interface == "dctsim":
             from dctsim.scenarios.wirings.remote import LocalBus  # the class behind the `dctsim` entry point
 
             kwargs.pop("interface")
@@ -125,4 +134,5 @@ def open_bus(spec: str, **extra: Any) -> can.BusABC:
         raise
     except Exception as exc:  # python-can backends raise many types (OSError, CanError, ImportError, …)
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise BusError(f"--bus {spec}: cannot open: {first}") from None
+        hint = SOCKETCAN_HINT.format(channel=channel or "vcan0") if interface == "socketcan" else ""
+        raise BusError(f"--bus {spec}: cannot open: {first}{hint}") from None

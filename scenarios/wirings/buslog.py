@@ -18,6 +18,7 @@ import can
 from dctsim.dbc import Codec
 from dctsim.dbc.lockstep import CLOCK_MESSAGES, NODE_ORDER
 from dctsim.errors import UserError
+from dctsim.scenarios.results.engagement import RequestFrames
 
 FLUSH_S = 0.25  # the bus log reaches the file at least this often (SIGKILL-safe to within it)
 #: BLF: python-can compresses and writes a container once this much is buffered (its default is 128 kB,
@@ -55,6 +56,7 @@ class BusLog:
         self.error: str | None = None
         self.frames_logged = 0  # every frame written, clock frames included
         self.node_frames = 0  # the nodes' own frames (not the clock protocol's)
+        self.per_request = RequestFrames(codec)  # the same, counted per served request
         self.logged: dict[str, int] = {}  # node frames logged, per message
         self.injected: dict[str, int] = {}  # frames the runner itself put on the bus, per message
         #: frames are logged once the nodes are up (the Ready handshake before is not part of the run)
@@ -94,6 +96,7 @@ class BusLog:
             self._write(msg)
         if msg.arbitration_id not in self._clock_ids:
             self.node_frames += 1
+            self.per_request.add(-1 if msg.is_extended_id else msg.arbitration_id, bytes(msg.data))
             name = None if msg.is_extended_id else self.codec.name_of(msg.arbitration_id)
             if name is not None:
                 into = self.injected if injected else self.logged

@@ -15,6 +15,7 @@ import signal
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import can
@@ -27,6 +28,8 @@ from dctsim.scenarios.results.summaries import ClockFigures
 
 #: real time: the last part of each period is waited by polling the bus instead of sleeping in it, s
 SPIN_S = 150e-6
+#: real time: a message the node receives that has not come for this long (s) is reported as a silent peer
+PEER_SILENCE_S = 5.0
 
 
 class NodeError(RunFailure, RuntimeError):
@@ -145,8 +148,21 @@ class NodeRunner:
         period_s: float = 1e-3,
         idle_timeout_s: float = 60.0,
         stop_event: threading.Event | None = None,
+        duration_s: float | None = None,
+        end_when_done: bool = False,
+        each_second: Callable[[], None] | None = None,
+        warn: Callable[[str], None] | None = None,
     ):
         self.node = node
+        #: stop at this node time (s); real time: also stop once the node is done (a requester's sequence)
+        self.duration = duration_s
+        self.end_when_done = end_when_done
+        self.each_second = each_second  # called once per second of node time (a trace streamed out)
+        self.warn = warn or (lambda text: None)
+        #: why the node stopped by itself (None: Stop, a signal, or an error)
+        self.ended: str | None = None
+        self._heard: dict[str, float] = {}  # real time: wall time each received message was last accepted
+        self._silent: set[str] = set()
         self.bus = bus
         self.codec = codec
         self.period = period_s
@@ -196,7 +212,34 @@ class NodeRunner:
             return
         decoded = self._accept(msg)
         if decoded is not None and decoded.name in self.node.receives:
+            self._heard[decoded.name] = time.monotonic()
             self.node.on_frame(decoded, t)
+
+    def _after_tick(self, ticks: int, realtime: bool) -> None:
+        """Once a tick has run: the trace once a second, the end conditions, a peer that fell silent."""
+        per_second = max(1, round(1.0 / self.period))
+        if self.each_second is not None and ticks % per_second == 0:
+            self.each_second()
+        if self.duration is not None and self.now + 0.5 * self.period >= self.duration:
+            self.ended = f"its --duration of {self.duration:g} s is over"
+        elif realtime and self.end_when_done and self.node.done:
+            self.ended = "it has nothing left to do"
+        if self.ended is not None:
+            self.stop.set()
+        if realtime and ticks % per_second == 0:
+            self._check_silence()
+
+    def _check_silence(self) -> None:
+        """Say once when a message the node receives has not come for PEER_SILENCE_S, and when it is back."""
+        now = time.monotonic()
+        for name in self.node.receives:
+            last = self._heard.setdefault(name, now)
+            if now - last >= PEER_SILENCE_S and name not in self._silent:
+                self._silent.add(name)
+                self.warn(f"no {name} for {now - last:.0f} s: is its sender on the bus?")
+            elif now - last < PEER_SILENCE_S and name in self._silent:
+                self._silent.discard(name)
+                self.warn(f"{name} is back")
 
     def _control(self, msg: can.Message) -> int | None:
         """The command of a SIM_Control frame, or None if the frame is refused (an error frame on its ID, a
@@ -272,6 +315,7 @@ class NodeRunner:
                         self._send(name, data)
                     stats.ticks += 1
                     self._ack(counter)
+                    self._after_tick(stats.ticks, realtime=False)
             elif msg.arbitration_id == self.control_id:
                 if self._control(msg) == CONTROL_STOP:
                     break
@@ -331,6 +375,7 @@ class NodeRunner:
             if self.node.done and self.now - done_sent_at >= 0.01:  # tell the runner, at 100 Hz
                 self._ack(k)
                 done_sent_at = self.now
+            self._after_tick(stats.ticks, realtime=True)
             k += 1
         return stats
 

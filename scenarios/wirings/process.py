@@ -17,13 +17,10 @@ from dctsim.dbc.lockstep import Node
 from dctsim.plant.model import PlantDiverged
 from dctsim.scenarios.format.files import write_atomic
 from dctsim.scenarios.results.summaries import ClockFigures
-from dctsim.scenarios.results.trace import write_trace
+from dctsim.scenarios.results.trace import TRACE_LIMIT_BYTES, TraceStream
 from dctsim.scenarios.wirings.bus import open_bus
 from dctsim.scenarios.wirings.clock import ClockStats, NodeError, NodeRunner, stop_on_signals
 from dctsim.scenarios.wirings.lifetime import orphaned
-
-#: a trace longer than this (rows; ≈ 25 s of 50 µs rows, ≈ 60 MB as CSV) is announced as it is written
-LARGE_TRACE_ROWS = 500_000
 
 
 def serve(
@@ -38,23 +35,53 @@ def serve(
     trace_path: str | None = None,
     idle_timeout_s: float = 60.0,
     phase_offset_s: float = 0.5e-3,
+    duration_s: float | None = None,
+    end_when_done: bool = False,
+    trace_limit_bytes: int = TRACE_LIMIT_BYTES,
 ) -> int:
-    """Run ``node`` on the bus until stopped. Exit status 0 on a clean stop, 1 if the bus or clock failed
-    or the plant left its physical range."""
+    """Run ``node`` on the bus until stopped: by Stop, SIGINT/SIGTERM, ``duration_s`` of its own time, or
+    (real time, ``end_when_done``) once it has nothing left to do. Exit status 0 on a clean stop, 1 if the
+    bus or clock failed or the plant left its physical range. The plant's trace streams to ``trace_path``."""
+
+    def warn(text: str) -> None:
+        print(f"dctsim {node.name}: warning: {text}", file=sys.stderr, flush=True)
+
     stop = threading.Event()
     stop_on_signals(stop)
     node.warm_up()
     gc.collect()
     gc.freeze()  # start-up objects (DBC, compiled code) out of the collector's way: shorter GC pauses
+    plant = getattr(node, "plant", None)
+    stream = None
+    if trace_path and plant is not None and plant.traced:
+        stream = TraceStream(trace_path, trace_limit_bytes, warn)
+
+    def stream_trace() -> None:  # once a second of node time: memory holds about a second of rows
+        if stream is not None and plant is not None:
+            stream.add(plant.take_trace())
+
     bus = open_bus(bus_spec)
     rc = 0
     error = None
     stats: ClockStats | None = None
-    runner = NodeRunner(node, bus, codec, period_s=period_s, idle_timeout_s=idle_timeout_s, stop_event=stop)
+    runner = NodeRunner(
+        node,
+        bus,
+        codec,
+        period_s=period_s,
+        idle_timeout_s=idle_timeout_s,
+        stop_event=stop,
+        duration_s=duration_s,
+        end_when_done=end_when_done,
+        each_second=stream_trace if stream is not None else None,
+        warn=warn,
+    )
     try:
         stats = runner.run(clock, wait_start, phase_offset_s)
     except (NodeError, PlantDiverged) as exc:
         error, rc = str(exc), 1
+    except OSError as exc:  # the streamed trace: a full disk, a file size limit
+        error, rc = f"cannot write {exc.filename or 'the trace'}: {exc.strerror or exc}", 1
     finally:
         if orphaned():  # the run was killed: end now, not after files nobody collects and a bus drain
             print(f"dctsim {node.name}: the run that started this node is gone; stopped", file=sys.stderr)
@@ -67,14 +94,9 @@ def serve(
     try:  # a full disk or a file size limit: one line, exit 1, whatever could be written is whole
         if summary_path:
             write_atomic(Path(summary_path), json.dumps(summary, indent=2))
-        plant = getattr(node, "plant", None)
-        if trace_path and plant is not None and plant.traced:
-            trace = plant.trace()
-            rows = len(trace["time_s"])
-            if rows > LARGE_TRACE_ROWS:  # a long run's trace takes a while to write: say so
-                say = f"dctsim {node.name}: writing the trace, {rows} rows, to {trace_path}"
-                print(say, file=sys.stderr, flush=True)
-            write_trace(trace, Path(trace_path))
+        if stream is not None and plant is not None:
+            stream.add(plant.take_trace())
+            stream.close()
     except OSError as exc:
         error, rc = f"cannot write {exc.filename or 'its output'}: {exc.strerror or exc}", 1
     if error:
@@ -89,5 +111,6 @@ def serve(
             if stats.lateness
             else ""
         )
-        print(f"dctsim {node.name}: stopped after {stats.ticks} ticks ({clock}){late}", file=sys.stderr)
+        why = f"{runner.ended}; " if runner.ended else ""
+        print(f"dctsim {node.name}: {why}stopped after {stats.ticks} ticks ({clock}){late}", file=sys.stderr)
     return rc

@@ -19,7 +19,7 @@ import time
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import can
 
@@ -140,8 +140,8 @@ class Runner:
             "--summary",
             str(self.out / f"{name}.json"),
         ]
-        if self.clock == "realtime":
-            args.append("--wait-start")
+        args += ["--wait-start"] if self.clock == "realtime" else []
+        args += ["--keep-running"] if name == "VEH" else []  # the run stops it, once all have settled
         if name == "GBX" and self.scenario.max_s <= TRACE_MAX_S:
             args += ["--trace", str(self.out / "trace.csv")]
         return args + self.extra_node_args.get(name, [])
@@ -366,7 +366,7 @@ class Runner:
         if summaries.veh is not None:
             veh = summaries.veh
         elif self.source is not None and "VEH" in self.source.nodes:
-            veh = {"steps": self.source.requests()}
+            veh = {"steps": self.source.requests(cast(dict, summaries.tcu))}
         else:
             veh = {}
         engagements: list[EngagementResult] = []
@@ -376,7 +376,7 @@ class Runner:
             veh_start = summaries.clock("VEH").get("start_wall_s") if summaries.veh is not None else None
             if gbx_start is not None and veh_start is not None:  # real time: requester clock → plant clock
                 offset = veh_start - gbx_start
-            node_frames = self.buslog.node_frames if self.buslog is not None else 0
+            node_frames = self.buslog.per_request.counts if self.buslog is not None else []
             engagements = engagement_results(summaries.gbx, summaries.tcu, veh, node_frames, offset)
         requests = veh.get("steps", [])
         checks: list[Check] = []

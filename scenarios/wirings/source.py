@@ -40,6 +40,7 @@ class FrameSource(Protocol):
         """Real time: sending is over; the error that ended it, if any."""
         ...
 
-    def requests(self) -> list[RequestStep]:
-        """The requester's steps as the played frames show them (used when VEH is played)."""
+    def requests(self, tcu: dict | None = None) -> list[RequestStep]:
+        """The requester's steps as the played frames show them (used when VEH is played), with their
+        outcomes as the live TCU's summary ``tcu`` reports them."""
         ...

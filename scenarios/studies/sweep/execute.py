@@ -61,8 +61,13 @@ class SweepResult:
             "files": [str(p) for p in self.files],
             "wall_s": round(self.wall_s, 3),
             "workers": self.workers,
-            "engagements_per_s": round(len(self.rows) / self.wall_s, 2) if self.wall_s else None,
+            "engagements_per_s": round(self.rate, 2) if self.wall_s else None,
         }
+
+    @property
+    def rate(self) -> float:
+        """Engagements run per second of this run's wall time: the resumed rows were run before, not now."""
+        return (len(self.rows) - self.resumed) / self.wall_s if self.wall_s else 0.0
 
 
 CONNECT_TIMEOUT_S = 10.0
