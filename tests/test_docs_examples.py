@@ -1,0 +1,54 @@
+"""The README's and the docs' example outputs are what the commands print today (tests/docs_examples.py makes
+them; ``python tests/docs_examples.py --write`` after a change that moves them), and the README's fault table
+states the reaction times the fault scenarios give."""
+
+from __future__ import annotations
+
+import re
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))
+
+import docs_examples  # noqa: E402 — the generator lives beside the tests, a script of its own
+
+
+def test_every_generated_block_is_what_its_command_makes():
+    assert docs_examples.stale() == []
+
+
+def _fault_rows():
+    rows = []
+    for line in (ROOT / "README.md").read_text(encoding="utf-8").splitlines():
+        m = re.match(r"\| .*\(`(\w+)`\) \| .* \| ([\d.]+) ms(?:; vented\* ([\d.]+) ms)? \|", line)
+        if m:
+            rows.append((m.group(1), float(m.group(2)), float(m.group(3)) if m.group(3) else None))
+    return rows
+
+
+def test_the_readme_lists_every_fault_scenario():
+    shipped = {p.stem for p in (ROOT / "scenarios" / "files" / "faults").glob("*.toml")}
+    assert {name for name, _, _ in _fault_rows()} == shipped
+
+
+@pytest.mark.parametrize("name, detected_ms, vented_ms", _fault_rows())
+def test_the_readmes_fault_table_gives_the_times_the_scenario_shows(name, detected_ms, vented_ms):
+    from dctsim.dbc import Codec
+    from dctsim.scenarios.format import load_scenario
+    from dctsim.scenarios.wirings.batch import run_sequence, scenario_checks
+
+    sc = load_scenario(ROOT / "scenarios" / "files" / "faults" / f"{name}.toml")
+    _, nodes = run_sequence(sc)
+    details = " ".join(c.detail for c in scenario_checks(sc, nodes, Codec()))
+    times = [
+        float(t)
+        for t in re.findall(r"([\d.]+) ms after the fault|after ([\d.]+) ms", details)
+        for t in t
+        if t
+    ]
+    assert detected_ms in times, details
+    if vented_ms is not None:
+        assert f"both cylinders < 10 % supply after {vented_ms:.1f} ms" in details, details
