@@ -392,3 +392,26 @@ def test_hub_indexing_can_push_the_sleeve_back(wet):
     ev = plant.events()
     indexing = (tr["time_s"] > ev["hub_contact"]) & (tr["time_s"] < ev["interlocked"])
     assert tr["velocity_m_s"][indexing].min() < -0.05
+
+
+@pytest.mark.parametrize("alignment", [0.1, 0.25, 0.4, 0.6])
+def test_without_drag_an_engagement_and_its_mirror_image_take_the_same_time_to_the_bit(alignment):
+    """The mechanism is symmetric under s → −s, ψ → −ψ: with no drag, an up-shift at θ_H/δ = F (s₀ = +128
+    rad/s) and a down-shift whose drum gives s₀ = −128 rad/s at 1 − F engage at the same instant."""
+    zero = {"drag.gear_group_Nm": 0, "drag.shaft_group_Nm": 0, "drag.clutch_viscous_Nms_per_rad": 0}
+    up_p = load_params(clutch="wet", overrides=zero)
+    mirror_ratio = up_p.target_ratio * (2 - up_p.upshift_ratio / up_p.target_ratio)  # s₀ down = −s₀ up
+    down_p = load_params(clutch="wet", overrides={**zero, "speeds.downshift_engaged_ratio": mirror_ratio})
+
+    def engaged_at(p, shift, a):
+        plant = Plant(p, shift, a, trace=False)
+        assert abs(plant.S[dyn.SLIP]) == pytest.approx(128.0, abs=1.0)
+        plant.command(active=True)
+        t = 0.0
+        while not plant.engaged:
+            t += 1e-3
+            plant.advance_to(t)
+            assert t < 0.3
+        return plant.events()["engaged"]
+
+    assert engaged_at(up_p, "up", alignment) == engaged_at(down_p, "down", 1.0 - alignment)
