@@ -10,9 +10,12 @@ The public API, for scripts and tests::
     run = dctsim.run("my_sequence.toml", out="out/")                    # processes on a bus (lockstep)
     scenario = dctsim.load_scenario("my_sequence.toml")                 # a Scenario (with_() to change it)
     codec = dctsim.Codec()                                              # the DBC: encode, decode, E2E
+    with dctsim.Rig(clutch="wet", strategy="sleeve-override") as rig:   # a test drives the rig tick by tick
+        rig.send("VEH_ShiftRequest", SyncRequest="Engage", TargetGear=4)
+        rig.wait_for("TCU_SyncStatus.SyncState", "Engaged", within_ms=300)
 
 Names: :func:`simulate`, :func:`run_batch`, :func:`run`, :func:`load_scenario`, :class:`Scenario`,
-:class:`Step`, :class:`Codec`, :class:`EngagementResult`, :class:`RunResult`, and the errors
+:class:`Step`, :class:`Codec`, :class:`EngagementResult`, :class:`RunResult`, :class:`Rig`, and the errors
 :class:`DctsimError` (root), :class:`UserError` (bad input), :class:`RunFailure` (a run that could not
 complete). The packages underneath: ``dctsim.dbc`` (the bus contract), ``dctsim.plant`` (the gearbox),
 ``dctsim.ecu`` (the TCU), ``dctsim.scenarios`` (what to run and how). Importing ``dctsim`` is cheap: the
@@ -43,17 +46,21 @@ _LAZY = {
     "Codec": "dctsim.dbc",
     "EngagementResult": "dctsim.scenarios.results",
     "RunResult": "dctsim.scenarios.wirings",
+    "Rig": "dctsim.scenarios.wirings.rig",
+    "WaitTimeout": "dctsim.scenarios.wirings.rig",
 }
 
 __all__ = [
     "Codec",
     "DctsimError",
     "EngagementResult",
+    "Rig",
     "RunFailure",
     "RunResult",
     "Scenario",
     "Step",
     "UserError",
+    "WaitTimeout",
     "__version__",
     "load_scenario",
     "run",
@@ -67,6 +74,7 @@ if TYPE_CHECKING:
     from dctsim.scenarios.format import Scenario, Step, load_scenario
     from dctsim.scenarios.results import EngagementResult
     from dctsim.scenarios.wirings import RunResult
+    from dctsim.scenarios.wirings.rig import Rig, WaitTimeout
 
 
 def __getattr__(name: str) -> Any:

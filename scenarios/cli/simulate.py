@@ -59,14 +59,8 @@ def run(args: argparse.Namespace) -> int:
         write_trace(result.trace, Path(args.trace))
     if args.plot:
         plot_engagement(result, Path(args.plot))
-    if args.json:
-        doc = result.to_json()
-        doc["inputs"] = {
-            "parameters": args.params or f"embedded:{result.clutch}",
-            "set": assignments(args.set, "--set"),
-            "calibration": args.calibration or "embedded",
-        }
-        print(json.dumps(doc, indent=2))
+    if args.json:  # the engagement record, as `dctsim run --json` gives it: the same keys
+        print(json.dumps(result.to_json(), indent=2))
     else:
         print(
             f"{result.clutch} clutch, {result.shift}-shift, alignment θ_H = {result.alignment:g}·δ, "

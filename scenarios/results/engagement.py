@@ -19,9 +19,11 @@ PHASE_KEYS = ("cone_contact", "synchronised", "unblocked", "hub_contact", "engag
 
 
 class RequestFrames:
-    """The node frames of a run counted per served request, as the bus shows them: a segment starts where
-    ``VEH_ShiftRequest`` changes to a request (Engage or Disengage), and runs to the next one; the frames
-    before the first request count with the first. The segments add up to the run's node frames."""
+    """The node frames of a run counted per served request, as the bus shows them: a segment starts with the
+    tick (time stamp) in which ``VEH_ShiftRequest`` changes to a request (Engage or Disengage), and runs to
+    the next one; the frames before the first request count with the first. Counting by tick makes the split
+    the same whatever order a tick's frames come in (batch, lockstep); the segments add up to the run's
+    node frames."""
 
     def __init__(self, codec: Codec):
         self.codec = codec
@@ -29,8 +31,12 @@ class RequestFrames:
         self.counts = [0]
         self._last = 0
         self._started = False
+        self._tick_t: float | None = None
+        self._in_tick = 0  # frames of the current tick counted in the current segment
 
-    def add(self, frame_id: int, data: bytes) -> None:
+    def add(self, frame_id: int, data: bytes, t: float) -> None:
+        if t != self._tick_t:
+            self._tick_t, self._in_tick = t, 0
         if frame_id == self.request_id:
             try:
                 decoded = self.codec.accept(frame_id, data)
@@ -38,11 +44,13 @@ class RequestFrames:
                 decoded = None  # counted where it falls; a refused frame requests nothing
             value = int(decoded.signals["SyncRequest"]) if decoded is not None else self._last
             if value != self._last and value != 0:
-                if self._started:
-                    self.counts.append(0)
+                if self._started:  # the tick's frames so far move with it into the new segment
+                    self.counts[-1] -= self._in_tick
+                    self.counts.append(self._in_tick)
                 self._started = True
             self._last = value
         self.counts[-1] += 1
+        self._in_tick += 1
 
     @property
     def total(self) -> int:

@@ -64,7 +64,7 @@ def run_direct(
                     if sink is not None:
                         sink(t, frame_id, data)
                     if per_request is not None:
-                        per_request.add(frame_id, data)
+                        per_request.add(frame_id, data, t)
                     try:
                         decoded = codec.accept(frame_id, data)
                     except FrameRejected:

@@ -96,7 +96,8 @@ class BusLog:
             self._write(msg)
         if msg.arbitration_id not in self._clock_ids:
             self.node_frames += 1
-            self.per_request.add(-1 if msg.is_extended_id else msg.arbitration_id, bytes(msg.data))
+            frame_id = -1 if msg.is_extended_id else msg.arbitration_id
+            self.per_request.add(frame_id, bytes(msg.data), msg.timestamp)
             name = None if msg.is_extended_id else self.codec.name_of(msg.arbitration_id)
             if name is not None:
                 into = self.injected if injected else self.logged
