@@ -120,9 +120,9 @@ def main() -> int:
     outcomes = [r.get("outcome") for r in result.requests]
     if any(o is None or o == "timeout" for o in outcomes):
         problems.append(f"unserved requests: {sum(1 for o in outcomes if o in (None, 'timeout'))}")
-    engaged = sum(1 for r in records if r.get("state") == "ENGAGED")
+    engaged = sum(1 for r in records if r.get("state") == "Engaged")
     reported = sum(
-        1 for r in records if r.get("state") in ("FAILED", "SAFE_STATE") and r.get("fault") != "NONE"
+        1 for r in records if r.get("state") in ("Failed", "SafeState") and r.get("fault") != "None"
     )
     silent = len(records) - engaged - reported
     if silent:

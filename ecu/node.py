@@ -6,18 +6,20 @@ and real time.
 
 from __future__ import annotations
 
-from typing import TypedDict
+from typing import TypedDict, cast
 
 from dctsim.dbc import Codec, Decoded
 from dctsim.ecu.calibration import Calibration
+from dctsim.ecu.com import STATUS
 from dctsim.ecu.controller import RequestRecord
-from dctsim.ecu.states import SyncState
+from dctsim.ecu.states import FaultCode, SyncState
 from dctsim.ecu.tcu import INPUTS, FaultCount, FaultLogEntry, Tcu
 
 
 class TcuSummary(TypedDict, total=False):
-    """What the TCU node reports when it stops (``TCU.json`` of a run). Times in s of its own clock; states
-    and faults by their ``SyncState`` / ``FaultCode`` names."""
+    """What the TCU node reports when it stops (``TCU.json`` of a run). Times in s of its own clock; states,
+    faults and input statuses by their DBC choice names (``TCU_SyncStatus``: ``Engaged``, ``SafeState``,
+    ``SleeveSignalTimeout``, ``Ok`` …), as a tester reading the bus sees them."""
 
     node: str
     strategy: str
@@ -73,19 +75,44 @@ class TcuNode:
             out.append((name, self.codec.encode(name, signals, counter)))
         return out
 
+    def _label(self, signal: str, value: int) -> str:
+        """The DBC's name for ``value`` of ``TCU_SyncStatus.signal``."""
+        return self.codec.choices("TCU_SyncStatus", signal).get(int(value), str(value))
+
+    def _state(self, name: str) -> str:
+        return self._label("SyncState", SyncState[name])
+
+    def _fault(self, name: str) -> str:
+        return self._label("FaultCode", FaultCode[name])
+
     def summary(self) -> TcuSummary:
         ctl = self.tcu.controller
+        requests = [
+            cast(
+                RequestRecord,
+                {
+                    **r,
+                    **({"state": self._state(r["state"])} if "state" in r else {}),
+                    **({"fault": self._fault(r["fault"])} if "fault" in r else {}),
+                },
+            )
+            for r in ctl.records
+        ]
+        log = [
+            cast(FaultLogEntry, {**e, "fault": self._fault(e["fault"]), "state": self._state(e["state"])})
+            for e in self.tcu.fault_log
+        ]
         return {
             "node": self.name,
             "strategy": self.strategy,
-            "sync_state": SyncState(ctl.state).name,
-            "fault_code": self.tcu.fault.name,
+            "sync_state": self._label("SyncState", ctl.state),
+            "fault_code": self._label("FaultCode", self.tcu.fault),
             "overrides": ctl.override_count,
             "engagement_time_s": ctl.engagement_time_s,
-            "requests": ctl.records,
-            "faults": self.tcu.faults,
-            "fault_log": self.tcu.fault_log,
+            "requests": requests,
+            "faults": {self._fault(k): v for k, v in self.tcu.faults.items()},
+            "fault_log": log,
             "e2e": self.tcu.com.counters(),
-            "sleeve_input": self.tcu.sleeve_status,
-            "pressure_input": self.tcu.pressure_status,
+            "sleeve_input": self._label("SleeveInputStatus", STATUS[self.tcu.sleeve_status]),
+            "pressure_input": self._label("PressureInputStatus", STATUS[self.tcu.pressure_status]),
         }

@@ -46,7 +46,7 @@ class GearboxSummary(TypedDict, total=False):
     events: Episode
     episodes: list[Episode]
     drive_changes: list[list[float]]  # [t, output rpm, other-shaft gear]
-    command_status: str
+    command_status: str  # the DBC's GBX_Status.CommandStatus name: Ok, Init, E2eError, Timeout
     vents: list[Vent]
     command_e2e: dict[str, int]
     ignored_engaged_gears: list[int]
@@ -156,11 +156,15 @@ class GearboxNode:
             status = "OK"
         if status in ("E2E_ERROR", "TIMEOUT") and self.command_status not in ("E2E_ERROR", "TIMEOUT"):
             self.plant.command(excitation=self.plant.excitation)  # the solenoids vent; the tool stays put
-            self.vents.append({"t": t, "reason": status, "vented_s": None})
+            self.vents.append({"t": t, "reason": self._status_label(status), "vented_s": None})
         elif status == "OK" and self.command_status in ("E2E_ERROR", "TIMEOUT"):
             self.plant.command(*self._pending)
             self.vents[-1]["recovered_s"] = t
         self.command_status = status
+
+    def _status_label(self, status: str) -> str:
+        """The DBC's name of a command status (GBX_Status.CommandStatus: Ok, Init, E2eError, Timeout)."""
+        return self.codec.choices("GBX_Status", "CommandStatus")[STATUS_CHOICES[status]]
 
     def step(self, t: float) -> list[tuple[str, bytes]]:
         """Integrate to ``t`` (s) and return the sensor frames due at ``t``."""
@@ -208,7 +212,9 @@ class GearboxNode:
             "events": self.plant.events(),
             "episodes": self.plant.episodes(),
             "drive_changes": [list(c) for c in self.drive_changes],
-            "command_status": self.command_status,
+            "command_status": self.codec.choices("GBX_Status", "CommandStatus")[
+                STATUS_CHOICES[self.command_status]
+            ],
             "vents": self.vents,
             "command_e2e": dict(self.e2e.counts),
             "ignored_engaged_gears": sorted(self.ignored_gears),

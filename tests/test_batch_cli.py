@@ -16,7 +16,7 @@ DCTSIM = [sys.executable, "-m", "dctsim"]
 
 def test_batch_exchanges_frames_and_engages(wet, cal, codec):
     r = run_engagement(wet, "up", 0.75, "open-loop", cal, codec)
-    assert r.engaged and r.sync_state == "ENGAGED" and r.fault_code == "NONE"
+    assert r.engaged and r.sync_state == "Engaged" and r.fault_code == "None"
     ph = r.phases
     assert 0 < ph["cone_contact"] < ph["synchronised"] < ph["unblocked"] < ph["hub_contact"] < ph["engaged"]
     assert r.duration_ms == ph["engaged"]
@@ -41,7 +41,7 @@ def test_an_override_that_retreats_behind_the_cone_still_reports_the_engagement(
     assert r.overrides >= 1
     retreat = r.trace["position_m"][r.trace["time_s"] > r.phases["hub_contact"] * 1e-3].min()
     assert retreat < p.cone_contact - 0.2e-3  # behind the cone by more than the plant's withdraw margin
-    assert r.engaged and r.sync_state == "ENGAGED"
+    assert r.engaged and r.sync_state == "Engaged"
     assert r.duration_ms > r.phases["hub_contact"] + 10.0 and r.duration_ms == pytest.approx(
         r.phases["engaged"]
     )
@@ -216,7 +216,7 @@ def test_simulate_exits_1_and_says_so_when_the_sleeve_is_blocked_out(tmp_path):
         timeout=120,
     )
     assert proc.returncode == 1, proc.stderr
-    assert "NOT engaged: TCU state ENGAGING, fault NONE" in proc.stdout
+    assert "NOT engaged: TCU state Engaging, fault None" in proc.stdout
     assert "synchronised" in proc.stdout and not proc.stderr.strip()
 
 

@@ -83,7 +83,7 @@ def test_the_gearbox_vents_when_the_command_stops_and_takes_it_again_when_it_ret
         if max(sensors.cylinder1_bar, sensors.cylinder2_bar) < 0.1 * 18.27:
             low.append(k * 1e-3 + 1e-3)
     vent = gbx.vents[0]
-    assert vent["reason"] == "TIMEOUT" and vent["t"] == pytest.approx(0.025)  # last frame at 19 ms + 5 cycles
+    assert vent["reason"] == "Timeout" and vent["t"] == pytest.approx(0.025)  # last frame at 19 ms + 5 cycles
     assert vent["vented_s"] == pytest.approx(low[0]) and vent["vented_s"] - vent["t"] < 0.030
     status = [f for f in gbx.step(0.080) if f[0] == "GBX_Status"]
     assert CODEC.decode(CODEC.frame_id("GBX_Status"), status[0][1]).signals["Vented"] == 1
@@ -269,7 +269,7 @@ def test_the_gearbox_accepts_one_lost_command_frame_and_rejects_two():
     assert counts[OK_SOME_LOST] == 1 and counts[WRONG_SEQUENCE] == 1 and gbx.command_status == "OK"
     send(8, 6e-3)
     send(8, 7e-3)  # repeated twice more: three bad frames in a row
-    assert gbx.command_status == "E2E_ERROR" and gbx.vents and gbx.vents[-1]["reason"] == "E2E_ERROR"
+    assert gbx.command_status == "E2E_ERROR" and gbx.vents and gbx.vents[-1]["reason"] == "E2eError"
     # README: three good frames in a row heal it; the gearbox takes the command again on the third
     send(9, 8e-3)
     send(10, 9e-3)

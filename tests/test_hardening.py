@@ -396,8 +396,8 @@ def test_a_summary_where_the_plant_engaged_but_the_tcu_failed_says_so_and_why_it
         duration_ms=93.18,
         phases={},
         overrides=0,
-        sync_state="SAFE_STATE",
-        fault_code="SLEEVE_SIGNAL_TIMEOUT",
+        sync_state="SafeState",
+        fault_code="SleeveSignalTimeout",
         ecu_engagement_time_ms=None,
         slip_at_hub_contact_rad_s=None,
         frames=900,
@@ -406,11 +406,10 @@ def test_a_summary_where_the_plant_engaged_but_the_tcu_failed_says_so_and_why_it
     result = RunResult("rig", "realtime", [eng], {}, "bus.log", 900, "out", 1.0, requests=requests)
     assert not result.ok
     assert result.verdict == (
-        "FAIL: request 1 (engage at 100.0 ms) failed; the TCU ended in SAFE_STATE, "
-        "fault SLEEVE_SIGNAL_TIMEOUT"
+        "FAIL: request 1 (engage at 100.0 ms) failed; the TCU ended in SafeState, fault SleeveSignalTimeout"
     )
     text = format_run(result)
-    assert "the plant engaged in 93.18 ms, but the TCU ended in SAFE_STATE" in text
+    assert "the plant engaged in 93.18 ms, but the TCU ended in SafeState" in text
     assert text.splitlines()[-1] == result.verdict + " (exit 1)"
 
 
@@ -435,9 +434,9 @@ def test_a_gap_longer_than_its_receivers_timeout_is_warned_at_once_and_blamed_fo
     assert gaps.count == 2 and len(said) == 1
     assert said[0].startswith("real time: GBX_SleevePosition silent for 7.2 ms at t = 0.107 s")
     timeout_at = 100.1 + 6e-3  # the TCU's sleeve timeout fired inside the first gap
-    (note,) = gaps.blame([(timeout_at, "SLEEVE_SIGNAL_TIMEOUT"), (100.05, "ENGAGEMENT_TIMEOUT")], set())
-    assert "SLEEVE_SIGNAL_TIMEOUT at t = 0.106 s came with a 7.2 ms gap in GBX_SleevePosition" in note
-    assert gaps.blame([(timeout_at, "SLEEVE_SIGNAL_TIMEOUT")], {"GBX_SleevePosition"}) == []  # injected
+    (note,) = gaps.blame([(timeout_at, "SleeveSignalTimeout"), (100.05, "EngagementTimeout")], set())
+    assert "SleeveSignalTimeout at t = 0.106 s came with a 7.2 ms gap in GBX_SleevePosition" in note
+    assert gaps.blame([(timeout_at, "SleeveSignalTimeout")], {"GBX_SleevePosition"}) == []  # injected
 
 
 def test_replay_export_writes_the_selected_frames_as_a_log_python_can_plays(tmp_path):
@@ -517,8 +516,8 @@ def test_the_sil_timing_profile_rides_out_a_20_ms_sensor_gap_that_production_fau
         engagement, _ = run_scenario(scenario)
         outcomes[timing] = (engagement.engaged, engagement.sync_state, engagement.fault_code)
     assert outcomes == {
-        "production": (False, "SAFE_STATE", "SLEEVE_SIGNAL_TIMEOUT"),
-        "sil": (True, "ENGAGED", "NONE"),
+        "production": (False, "SafeState", "SleeveSignalTimeout"),
+        "sil": (True, "Engaged", "None"),
     }
 
 
@@ -531,7 +530,7 @@ def test_with_sil_timing_the_gearbox_waits_50_command_cycles_before_it_vents(tmp
         path.write_text(SIL_CASE.format(timing=timing).replace('"GBX_SleevePosition"', '"TCU_SyncCmd"'))
         _, nodes = run_scenario(load_scenario(path))
         vents[timing] = [(round(v["t"] * 1e3), v["reason"]) for v in nodes.gearbox.vents]
-    assert vents == {"production": [(65, "TIMEOUT")], "sil": []}  # 5 cycles after the last command at 59 ms
+    assert vents == {"production": [(65, "Timeout")], "sil": []}  # 5 cycles after the last command at 59 ms
 
 
 @pytest.fixture(scope="module")
@@ -681,8 +680,8 @@ def test_a_benchmark_whose_verdict_is_negative_exits_1(tmp_path, monkeypatch):
                 duration_ms=92.0 if engaged else None,
                 phases={},
                 overrides=0,
-                sync_state="ENGAGED" if engaged else "SAFE_STATE",
-                fault_code="NONE" if engaged else "SLEEVE_SIGNAL_TIMEOUT",
+                sync_state="Engaged" if engaged else "SafeState",
+                fault_code="None" if engaged else "SleeveSignalTimeout",
                 ecu_engagement_time_ms=None,
                 slip_at_hub_contact_rad_s=None,
                 frames=1,

@@ -188,8 +188,8 @@ def test_a_flood_of_hostile_frames_kills_no_node_and_each_refusal_is_counted(tmp
     assert result.frames_logged >= len(frames)
     (engagement,) = result.engagements
     if corrupt_protected:
-        assert (engagement.sync_state, engagement.fault_code) == ("SAFE_STATE", "SLEEVE_SIGNAL_E2E")
+        assert (engagement.sync_state, engagement.fault_code) == ("SafeState", "SleeveSignalE2E")
     else:  # exactly the engagement of a run without the flood
         (quiet,), _ = run_sequence(scenario)
-        assert engagement.engaged and engagement.fault_code == "NONE"
+        assert engagement.engaged and engagement.fault_code == "None"
         assert engagement.duration_ms == quiet.duration_ms

@@ -185,3 +185,24 @@ def test_the_readmes_testing_example_runs_as_written(pytester):
     pytester.makepyfile(test_my_ecu=block)
     result = pytester.runpytest_subprocess("-p", "no:cacheprovider")
     result.assert_outcomes(passed=2)
+
+
+def test_results_and_summaries_name_states_faults_and_statuses_as_the_dbc_does():
+    from dctsim.dbc import Codec
+    from dctsim.scenarios.format import load_scenario
+    from dctsim.scenarios.wirings.batch import run_sequence
+
+    codec = Codec()
+    (result,), nodes = run_sequence(load_scenario("scenarios/files/faults/sleeve_frames_dropped.toml"))
+    tcu, gbx = nodes.ecu.summary(), nodes.gearbox.summary()
+    states = set(codec.choices("TCU_SyncStatus", "SyncState").values())
+    faults = set(codec.choices("TCU_SyncStatus", "FaultCode").values())
+    assert (result.sync_state, result.fault_code) == ("SafeState", "SleeveSignalTimeout")
+    assert tcu["sync_state"] in states and tcu["fault_code"] in faults
+    assert {e["fault"] for e in tcu["fault_log"]} <= faults and {
+        e["state"] for e in tcu["fault_log"]
+    } <= states
+    assert set(tcu["faults"]) <= faults and {r["state"] for r in tcu["requests"] if "state" in r} <= states
+    inputs = set(codec.choices("TCU_SyncStatus", "SleeveInputStatus").values())
+    assert tcu["sleeve_input"] in inputs and tcu["pressure_input"] in inputs
+    assert gbx["command_status"] in set(codec.choices("GBX_Status", "CommandStatus").values())

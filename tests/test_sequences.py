@@ -25,7 +25,7 @@ def test_shipped_sequences_serve_every_request():
         results, (gbx, veh, _tcu) = run_sequence(sc)
         engages = [s for s in sc.steps if s.request == "engage"]
         assert len(results) == len(engages) >= 2
-        assert all(r.engaged and r.sync_state == "ENGAGED" for r in results), path.name
+        assert all(r.engaged and r.sync_state == "Engaged" for r in results), path.name
         outcomes = [s["outcome"] for s in veh.summary()["steps"]]
         assert outcomes == [
             {"engage": "engaged", "disengage": "neutral", "none": "done"}[s.request] for s in sc.steps

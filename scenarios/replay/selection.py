@@ -89,7 +89,7 @@ def requests_from_frames(frames: list[Recorded], codec: Codec) -> list[RequestSt
 
 
 #: the TCU's state at the end of a request → the requester's outcome for it
-_OUTCOMES = {"ENGAGED": "engaged", "IDLE": "neutral"}
+_OUTCOMES = {"Engaged": "engaged", "Idle": "neutral"}
 
 
 def with_outcomes(steps: list[RequestStep], tcu: dict | None) -> list[RequestStep]:

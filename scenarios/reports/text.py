@@ -97,7 +97,7 @@ def format_run(result: RunResult) -> str:
     for i, eng in enumerate(result.engagements):
         if eng.already_engaged:
             state = "already engaged when requested (still in gear from before)"
-        elif eng.engaged and eng.sync_state != "ENGAGED":  # the plant's event and the TCU's verdict disagree
+        elif eng.engaged and eng.sync_state != "Engaged":  # the plant's event and the TCU's verdict disagree
             state = (
                 f"the plant engaged in {eng.duration_ms:.2f} ms, but the TCU ended in {eng.sync_state} "
                 f"(fault {eng.fault_code})"

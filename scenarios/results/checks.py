@@ -4,10 +4,8 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
-from enum import IntEnum
 
 from dctsim.dbc import Codec
-from dctsim.ecu.states import FaultCode, SyncState
 from dctsim.scenarios.format.spec import Expect, Fault
 from dctsim.scenarios.results.summaries import NodeSummaries
 
@@ -33,10 +31,6 @@ def _inside(took_ms: float, low: float | None, high: float) -> bool:
     return took_ms <= high + 1e-6 and (low is None or took_ms >= low - 1e-6)
 
 
-def _label_to_name(codec: Codec, message: str, signal: str, label: str, enum: type[IntEnum]) -> str:
-    return enum(codec.choice_value(message, signal, label)).name
-
-
 def check(
     expect: Expect | None,
     faults: tuple[Fault, ...],
@@ -53,7 +47,7 @@ def check(
     tcu, gbx, veh = summaries.tcu, summaries.gbx, summaries.veh
     checks = []
     if expect.fault_code is not None:
-        name = _label_to_name(codec, "TCU_SyncStatus", "FaultCode", expect.fault_code, FaultCode)
+        name = expect.fault_code  # the summaries name faults and states as the DBC does
         hits = [
             e["t"] for e in (tcu or {}).get("fault_log", []) if e["fault"] == name and e["t"] >= start - 1e-9
         ]
@@ -84,7 +78,7 @@ def check(
                     )
                 )
     if expect.final_state is not None:
-        want = _label_to_name(codec, "TCU_SyncStatus", "SyncState", expect.final_state, SyncState)
+        want = expect.final_state
         got = (tcu or {}).get("sync_state")
         checks.append(Check(f"TCU ends in {expect.final_state}", got == want, f"ends in {got}"))
     if expect.vented_within_ms is not None:

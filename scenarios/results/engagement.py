@@ -147,7 +147,7 @@ def engagement_results(
             not window
             and bool(before)
             and before[-1]["engaged"] is not None
-            and record.get("state") == "ENGAGED"
+            and record.get("state") == "Engaged"
         )
         events: dict[str, float | None] = (
             cast(dict[str, float | None], dict(window[0]))

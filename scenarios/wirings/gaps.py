@@ -17,7 +17,7 @@ from dctsim.dbc import Codec
 KEEP = 100  # gaps remembered, the latest
 WARN_EVERY_S = 1.0
 #: TCU timeout fault → the message whose silence causes it
-TIMEOUT_FAULTS = {"SLEEVE_SIGNAL_TIMEOUT": "GBX_SleevePosition", "PRESSURE_SIGNAL_TIMEOUT": "GBX_Pressures"}
+TIMEOUT_FAULTS = {"SleeveSignalTimeout": "GBX_SleevePosition", "PressureSignalTimeout": "GBX_Pressures"}
 
 
 class GapMonitor:
