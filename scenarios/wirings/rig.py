@@ -155,6 +155,7 @@ class Rig:
         self._counters = dict.fromkeys(self._held, 0)
         self._every = {n: max(1, round(self.codec.period_s(n) / self.period)) for n in self._held}
         self._history: dict[str, deque[Frame]] = {}
+        self._choice_names: dict[str, dict[str, dict[int, str]]] = {}
         self._raw: deque[tuple[float, int, bytes]] = deque(maxlen=20 * HISTORY)  # for write_log
         self.tick = -1  # the first step runs t = 0, as a batch run does
         self.now = 0.0
@@ -253,10 +254,12 @@ class Rig:
         for node in self.nodes:
             if name in node.receives:
                 node.on_frame(decoded, t)
-        named = {
-            k: self.codec.choices(name, k).get(int(v), v) if self.codec.choices(name, k) else v
-            for k, v in decoded.signals.items()
-        }
+        names = self._choice_names.get(name)
+        if names is None:  # per message, once: the signals that have DBC choice names
+            db = self.codec.message(name)
+            names = {s.name: self.codec.choices(name, s.name) for s in db.signals if s.choices}
+            self._choice_names[name] = names
+        named = {k: names[k].get(int(v), v) if k in names else v for k, v in decoded.signals.items()}
         self._history.setdefault(name, deque(maxlen=HISTORY)).append(Frame(t, name, named))
         self._raw.append((t, self.codec.frame_id(name), data))
 
