@@ -206,3 +206,14 @@ def test_results_and_summaries_name_states_faults_and_statuses_as_the_dbc_does()
     inputs = set(codec.choices("TCU_SyncStatus", "SleeveInputStatus").values())
     assert tcu["sleeve_input"] in inputs and tcu["pressure_input"] in inputs
     assert gbx["command_status"] in set(codec.choices("GBX_Status", "CommandStatus").values())
+
+
+def test_wait_for_sees_new_frames_after_the_kept_history_is_full(monkeypatch):
+    import dctsim.scenarios.wirings.rig as rig_module
+
+    monkeypatch.setattr(rig_module, "HISTORY", 20)  # each message keeps its last 20 frames
+    with dctsim.Rig(clutch="wet") as rig:
+        rig.step(100)  # 100 sleeve frames seen, 20 kept
+        assert len(rig.frames("GBX_SleevePosition")) == 20
+        engage(rig)
+        rig.wait_for("TCU_SyncStatus.SyncState", "Engaged", within_ms=150)

@@ -17,6 +17,7 @@ vehicle's messages). Choices are given and read by their DBC names (``SyncReques
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections import deque
 from collections.abc import Callable, Mapping
@@ -141,6 +142,9 @@ class Rig:
             self.ecu = ecu
             nodes.append(ecu)
         self.nodes = nodes
+        self._phases = sorted({n.phase for n in nodes} | {0})  # the test's own frames go out in phase 0
+        self._ids = {m.name: m.frame_id for m in self.codec.db.messages}
+        self._receivers = {m.name: [n for n in nodes if m.name in n.receives] for m in self.codec.db.messages}
         self._played = VEHICLE + (() if self.ecu is not None else ("TCU_SyncCmd",))
         params_now = rig.gearbox.params
         self._held: dict[str, dict[str, Any]] = {
@@ -154,7 +158,9 @@ class Rig:
             self._held["TCU_SyncCmd"] = {"ActiveSolenoid": 0, "IdleSolenoid": 0, "ExcitationEngage": 0}
         self._counters = dict.fromkeys(self._held, 0)
         self._every = {n: max(1, round(self.codec.period_s(n) / self.period)) for n in self._held}
-        self._history: dict[str, deque[Frame]] = {}
+        #: per message: (time, decoded signals) of the last HISTORY frames, and how many were ever seen
+        self._history: dict[str, deque[tuple[float, dict]]] = {}
+        self._count: dict[str, int] = {}
         self._choice_names: dict[str, dict[str, dict[int, str]]] = {}
         self._raw: deque[tuple[float, int, bytes]] = deque(maxlen=20 * HISTORY)  # for write_log
         self.tick = -1  # the first step runs t = 0, as a batch run does
@@ -222,8 +228,7 @@ class Rig:
         if self.tick % round(1.0 / self.period) == 0 and self.gearbox.plant.traced:
             self._trace_chunks.append(self.gearbox.plant.take_trace())
         self.now = t
-        phases = sorted({n.phase for n in self.nodes} | {0})
-        for phase in phases:
+        for phase in self._phases:
             out: list[tuple[str, bytes]] = []
             if phase == 0:
                 out += self._played_frames()
@@ -244,24 +249,41 @@ class Rig:
         return out
 
     def _deliver(self, name: str, data: bytes, t: float) -> None:
+        frame_id = self._ids[name]
         try:
-            decoded = self.codec.accept(self.codec.frame_id(name), data)
+            decoded = self.codec.accept(frame_id, data)
         except FrameRejected:
             self.rejected += 1
             return
         if decoded is None:
             return
-        for node in self.nodes:
-            if name in node.receives:
-                node.on_frame(decoded, t)
-        names = self._choice_names.get(name)
-        if names is None:  # per message, once: the signals that have DBC choice names
-            db = self.codec.message(name)
-            names = {s.name: self.codec.choices(name, s.name) for s in db.signals if s.choices}
-            self._choice_names[name] = names
-        named = {k: names[k].get(int(v), v) if k in names else v for k, v in decoded.signals.items()}
-        self._history.setdefault(name, deque(maxlen=HISTORY)).append(Frame(t, name, named))
-        self._raw.append((t, self.codec.frame_id(name), data))
+        for node in self._receivers[name]:
+            node.on_frame(decoded, t)
+        self._history.setdefault(name, deque(maxlen=HISTORY)).append((t, decoded.signals))
+        self._count[name] = self._count.get(name, 0) + 1
+        self._raw.append((t, frame_id, data))
+
+    def _names(self, message: str) -> dict[str, dict[int, str]]:
+        """The signals of ``message`` that have DBC choice names (looked up once per message)."""
+        names = self._choice_names.get(message)
+        if names is None:
+            db = self.codec.message(message)
+            names = {s.name: self.codec.choices(message, s.name) for s in db.signals if s.choices}
+            self._choice_names[message] = names
+        return names
+
+    def _value(self, message: str, signal: str, raw: Any) -> Any:
+        names = self._names(message).get(signal)
+        return names.get(int(raw), raw) if names else raw
+
+    def _frame(self, message: str, t: float, raw: dict) -> Frame:
+        return Frame(t, message, {k: self._value(message, k, v) for k, v in raw.items()})
+
+    def _since(self, message: str, seen: int) -> list[tuple[float, dict]]:
+        """The frames of ``message`` after the first ``seen`` ever (those still kept)."""
+        history = self._history.get(message, deque())
+        new = min(self._count.get(message, 0) - seen, len(history))
+        return list(itertools.islice(reversed(history), new))[::-1]
 
     def wait_for(
         self,
@@ -276,14 +298,13 @@ class Rig:
         with the signal's last values."""
         message, name = self._split(signal)
         test = predicate or (lambda v: v == expected)
-        seen = len(self._history.get(message, ()))
+        seen = self._count.get(message, 0)
         deadline = self.now + within_ms * 1e-3
         while True:
-            history = self._history.get(message, deque())
-            for frame in list(history)[seen:]:
-                if test(frame.signals[name]):
-                    return frame
-            seen = len(history)
+            for t, raw in self._since(message, seen):
+                if test(self._value(message, name, raw[name])):
+                    return self._frame(message, t, raw)
+            seen = self._count.get(message, 0)
             if self.now >= deadline - 1e-9:
                 break
             self._tick()
@@ -306,29 +327,33 @@ class Rig:
 
     def _changes(self, message: str, name: str, last: int = 8) -> str:
         changes: list[tuple[float, Any]] = []
-        for frame in self._history.get(message, ()):
-            value = frame.signals[name]
+        for t, raw in self._history.get(message, ()):
+            value = self._value(message, name, raw[name])
             if not changes or changes[-1][1] != value:
-                changes.append((frame.t, value))
+                changes.append((t, value))
         if not changes:
             return f"none: no {message} frame was seen"
         return ", ".join(f"{v!r} from {t * 1e3:.1f} ms" for t, v in changes[-last:])
 
     def last_frames(self, n: int = 6) -> list[Frame]:
         """The last ``n`` frames of each message seen, in time order (what a failing test's report shows)."""
-        frames = [f for history in self._history.values() for f in list(history)[-n:]]
+        frames = [
+            self._frame(message, t, raw)
+            for message, history in self._history.items()
+            for t, raw in list(itertools.islice(reversed(history), n))
+        ]
         return sorted(frames, key=lambda f: f.t)[-4 * n :]
 
     def signal(self, signal: str) -> Any:
         """The last value of ``Message.Signal`` on the bus (a choice by its DBC name); None if not seen."""
         message, name = self._split(signal)
         history = self._history.get(message)
-        return history[-1].signals[name] if history else None
+        return self._value(message, name, history[-1][1][name]) if history else None
 
     def frames(self, message: str) -> list[Frame]:
         """The frames of ``message`` seen so far (the last :data:`HISTORY`), decoded, simulated times."""
         self._split(f"{message}.{self.codec.message(message).signals[0].name}")
-        return list(self._history.get(message, ()))
+        return [self._frame(message, t, raw) for t, raw in self._history.get(message, ())]
 
     def trace(self) -> dict[str, Any]:
         """The plant's internal trace of the last :data:`TRACE_KEPT_S` seconds (SI columns; needs
