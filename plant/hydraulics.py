@@ -152,25 +152,14 @@ def cylinder_step(pressure, void, solenoid, displacement_flow, volume, orifice_a
     opens; the cavity's volume is kept and refilled by the net inflow of eqs. (10)/(11) at the vapour
     pressure before the pressure may rise again, so no oil is created or lost (a floor on the pressure alone
     would forget the deficit and let the piston push on oil that is not there)."""
+    if void <= 0.0:
+        new = cylinder_pressure_step(pressure, solenoid, displacement_flow, volume, orifice_area, dt, p)
+        if new > VAPOUR_PRESSURE:
+            return new, 0.0
+    # at the vapour pressure: an open cavity (or one opening within this step) is filled or grown by the net
+    # inflow there, −∫(inflow)dt over the step (at its end rate when it just opened)
     k_orifice = p.discharge_coefficient * orifice_area * math.sqrt(2.0 / p.oil_density)
     k_leak = p.discharge_coefficient * math.pi * p.bore * p.seal_clearance * math.sqrt(2.0 / p.oil_density)
-    if void > 0.0:
-        inflow = _net_inflow(
-            VAPOUR_PRESSURE,
-            solenoid,
-            displacement_flow,
-            k_orifice,
-            k_leak,
-            p.exhaust_pressure,
-            p.sqrt_regularisation,
-        )
-        void -= dt * inflow
-        return VAPOUR_PRESSURE, (void if void > 0.0 else 0.0)
-    new = cylinder_pressure_step(pressure, solenoid, displacement_flow, volume, orifice_area, dt, p)
-    if new > VAPOUR_PRESSURE:
-        return new, 0.0
-    # the pressure fell to the vapour pressure within the step: what the compliance could not give from
-    # there on is the cavity, −∫(inflow)dt at the vapour pressure over the rest of the step (≈ its end rate)
     inflow = _net_inflow(
         VAPOUR_PRESSURE,
         solenoid,
@@ -180,7 +169,8 @@ def cylinder_step(pressure, void, solenoid, displacement_flow, volume, orifice_a
         p.exhaust_pressure,
         p.sqrt_regularisation,
     )
-    return VAPOUR_PRESSURE, (-dt * inflow if inflow < 0.0 else 0.0)
+    void -= dt * inflow
+    return VAPOUR_PRESSURE, (void if void > 0.0 else 0.0)
 
 
 @jit
