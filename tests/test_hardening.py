@@ -127,23 +127,21 @@ def test_result_files_take_the_umask(tmp_path):
 
 
 def test_a_client_killed_while_attached_leaves_nothing_behind_in_the_bus_server():
-    """python-can-remote's server kept a dead client's receive queue, filled by every later frame; ours
-    shuts the dead client's bus down, so the channel has a receiver per live client only."""
+    """python-can-remote's server kept a dead client's receive queue, filled by every later frame; ours drops
+    a client whose connection ends, while the bus is busy, and the live clients go on receiving."""
     import signal
     import threading
     import time
 
     import can
-    from can.interfaces import virtual
 
     from dctsim.scenarios.wirings.bus import open_bus
-    from dctsim.scenarios.wirings.localbus import make_server, url_of
+    from dctsim.scenarios.wirings.localbus import BusServer
 
-    server = make_server()
-    thread = threading.Thread(target=server.serve_forever, kwargs={"poll_interval": 0.05}, daemon=True)
+    server = BusServer()
+    thread = threading.Thread(target=server.serve_forever, daemon=True)
     thread.start()
-    url = url_of(server)
-    channel = server.config["channel"]
+    url = server.url
     client = subprocess.Popen(
         [
             sys.executable,
@@ -154,13 +152,13 @@ def test_a_client_killed_while_attached_leaves_nothing_behind_in_the_bus_server(
         stdout=subprocess.PIPE,
         text=True,
     )
-    live = open_bus(url)
+    live, listener = open_bus(url), open_bus(url)
     try:
         assert client.stdout.readline().strip() == "up"
         deadline = time.monotonic() + 10
-        while len(virtual.channels.get(channel, [])) < 2 and time.monotonic() < deadline:
+        while len(server.clients) < 3 and time.monotonic() < deadline:
             time.sleep(0.02)
-        assert len(virtual.channels[channel]) == 2  # the two clients' buses on the server's channel
+        assert len(server.clients) == 3  # the killed one, the sender, the listener
         busy = threading.Event()
 
         def traffic():  # the rig's bus is busy: frames keep coming while the client dies
@@ -174,18 +172,22 @@ def test_a_client_killed_while_attached_leaves_nothing_behind_in_the_bus_server(
         client.send_signal(signal.SIGKILL)
         client.wait(10)
         deadline = time.monotonic() + 10
-        while len(virtual.channels.get(channel, [])) > 1 and time.monotonic() < deadline:
+        while len(server.clients) > 2 and time.monotonic() < deadline:
             time.sleep(0.05)
+        assert len(server.clients) == 2  # the dead client is gone
+        while listener.recv(0) is not None:  # what came while it died
+            pass
+        assert listener.recv(2) is not None  # and the bus goes on for the living
         busy.set()
         sender.join(5)
-        assert len(virtual.channels[channel]) == 1  # the dead client's queue is gone
     finally:
         live.shutdown()
+        listener.shutdown()
         client.kill()
         client.wait(10)
         client.stdout.close()
         server.shutdown()
-        server.server_close()
+        thread.join(5)
 
 
 @pytest.mark.parametrize(

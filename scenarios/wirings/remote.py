@@ -1,4 +1,5 @@
-"""The client for dctsim's local bus: python-can-remote's ``RemoteBus`` with its defects fixed.
+"""The client for dctsim's local bus: python-can-remote's ``RemoteBus``, with its defects fixed and its
+socket read in bulk.
 
 Registered as the python-can interface ``dctsim`` (entry point in pyproject.toml), so any python-can
 tool attaches to a running local bus by name::
@@ -8,23 +9,70 @@ tool attaches to a running local bus by name::
     cantools monitor -i dctsim -c ws://127.0.0.1:PORT/ dbc/dctsim.dbc
 
 Fixes over python-can-remote 0.3 (measured, see ``docs/design.md``, the local bus):
-- receiving goes through ``can.BusABC.recv`` with a ``_recv_internal``, so ``set_filters()`` works;
+- receiving goes through ``can.BusABC.recv`` with a ``_recv_internal``, so ``set_filters()`` works — and on
+  dctsim's server the filters are applied there too, so frames the client does not want never travel;
 - cyclic sends use ``BusABC``'s client-side thread, so ``modify_data`` and ``modifier_callback``
   (alive counters, CRCs) work;
-- a dead server surfaces as ``can.CanOperationError`` on both receive and send, never as a lost frame.
+- a dead server surfaces as ``can.CanOperationError`` on both receive and send, never as a lost frame;
+- the socket is read in blocks (many frames per system call) and frames are masked with one integer XOR,
+  not a byte loop.
 """
 
 from __future__ import annotations
 
+import select
 from typing import Any
 
 import can
-from can_remote.client import RemoteBus
-from can_remote.websocket import WebsocketClosed
+from can_remote.client import RemoteBus, RemoteClientProtocol
+from can_remote.websocket import WebSocket, WebsocketClosed
+
+from dctsim.scenarios.wirings import wsframe
+from dctsim.scenarios.wirings.localbus import CHANNEL_INFO
+
+
+class _BufferedWebSocket(WebSocket):
+    """python-can-remote's client WebSocket, reading the socket a block at a time."""
+
+    def __init__(self, url: str, protocols: list[str]):
+        self._inbuf = bytearray()
+        super().__init__(url, protocols)
+
+    def _whole_frame_buffered(self) -> bool:
+        buf = self._inbuf
+        if len(buf) < 2:
+            return False
+        n, pos = buf[1] & 0x7F, 2
+        if n == 126:
+            n, pos = (int.from_bytes(buf[2:4], "big"), 4) if len(buf) >= 4 else (1 << 62, 0)
+        elif n == 127:
+            n, pos = (int.from_bytes(buf[2:10], "big"), 10) if len(buf) >= 10 else (1 << 62, 0)
+        return len(buf) >= pos + (4 if buf[1] & 0x80 else 0) + n
+
+    def wait(self, timeout=None):
+        if self._whole_frame_buffered():
+            return True
+        return bool(select.select([self.socket], [], [], timeout)[0])
+
+    def _read_exactly(self, n):
+        while len(self._inbuf) < n:
+            chunk = self.socket.recv(1 << 16)
+            if not chunk:
+                raise WebsocketClosed(1006, "Socket closed unexpectedly")
+            self._inbuf += chunk
+        out = self._inbuf[:n]
+        del self._inbuf[:n]
+        return out
+
+    def send_frame(self, opcode, data=b""):
+        frame = wsframe.build(opcode, bytes(data), masked=self.mask)
+        with self._send_lock:
+            if not self.closed:
+                self.socket.sendall(frame)
 
 
 class LocalBus(RemoteBus):
-    """python-can bus on a python-can-remote server (``channel`` = ``ws://127.0.0.1:PORT/``)."""
+    """python-can bus on a python-can-remote protocol server (``channel`` = ``ws://127.0.0.1:PORT/``)."""
 
     # python-can's backend interface: a bus implements _recv_internal (and may implement
     # _send_periodic_internal); RemoteBus overrides recv and the periodic sends instead, so take BusABC's back
@@ -32,10 +80,34 @@ class LocalBus(RemoteBus):
     _send_periodic_internal = can.BusABC._send_periodic_internal
 
     def __init__(self, channel: str, **config: Any) -> None:
+        url = channel if "://" in channel else "ws://" + channel
+        filters = config.pop("can_filters", None)
         try:
-            super().__init__(channel, **config)
-        except (OSError, WebsocketClosed, can.CanError) as exc:
+            websocket = _BufferedWebSocket(url, ["can.binary+json.v1", "can.json.v1"])
+            self.remote_protocol = RemoteClientProtocol(config, websocket)
+        except (OSError, WebsocketClosed, can.CanError, AssertionError) as exc:
             raise can.CanInitializationError(f"cannot connect to local bus {channel}: {exc}") from None
+        self.socket = websocket.socket
+        self.channel_info = self.remote_protocol.channel_info
+        self.channel = channel
+        self._server_filters = CHANNEL_INFO in self.channel_info
+        can.BusABC.__init__(self, channel, can_filters=filters)
+
+    def _apply_filters(self, filters) -> None:
+        """Filters are applied here (BusABC) and, on dctsim's server, there too."""
+        if getattr(self, "_server_filters", False):
+            payload = (
+                [
+                    {"can_id": f["can_id"], "can_mask": f["can_mask"], "extended": f.get("extended")}
+                    for f in filters
+                ]
+                if filters
+                else None
+            )
+            try:
+                self.remote_protocol.send("filters", payload)
+            except (OSError, WebsocketClosed) as exc:
+                raise can.CanOperationError(f"local bus {self.channel}: {exc}") from None
 
     def _recv_internal(self, timeout):
         try:
