@@ -40,7 +40,10 @@ def rig(request: pytest.FixtureRequest):
 
     def make(scenario: Any = None, **options: Any) -> Any:
         options.setdefault("max_s", bound)
-        options.setdefault("trace", keep is not None)
+        ecu = options.get("ecu", "tcu")
+        command = isinstance(ecu, str | list | tuple) and ecu != "tcu"
+        in_process = options.get("clock") in (None, "inprocess") and not command
+        options.setdefault("trace", keep is not None and in_process)  # the plant's trace is kept in process
         r = Rig(scenario, **options)
         made.append(r)
         return r
@@ -68,7 +71,7 @@ def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo):
         folder = Path(keep) / re.sub(r"[^\w.-]+", "_", item.nodeid)
         for k, r in enumerate(rigs):
             log = r.write_log(folder / f"rig{k}" / "bus.asc")
-            if r.gearbox.plant.traced:
+            if r.traced:
                 from dctsim.scenarios.results.trace import write_trace
 
                 write_trace(r.trace(), folder / f"rig{k}" / "trace.csv")

@@ -275,7 +275,7 @@ def test_a_long_run_keeps_its_clock_figures_and_commands_in_fixed_memory():
 
     from dctsim.dbc import Codec
     from dctsim.plant.node import GearboxNode
-    from dctsim.scenarios.wirings.clock import LatenessHistogram
+    from dctsim.scenarios.wirings.clockstats import LatenessHistogram
 
     rng = np.random.default_rng(1)
     samples = np.concatenate([rng.exponential(20e-6, 200_000), rng.uniform(5e-3, 0.4, 2_000)])

@@ -30,7 +30,15 @@ DB = cantools.database.load_file(str(CODEC.path))
 #: what each node listens to (GBX_Status is for a vehicle-side display and diagnostics: no node acts on it)
 RECEIVES = {
     "GBX": ("TCU_SyncCmd", "VEH_DriveState"),
-    "TCU": ("GBX_SleevePosition", "GBX_Pressures", "GBX_Speeds", "VEH_ShiftRequest"),
+    # in lockstep on the local bus the TCU runs each tick on the acks of GBX and VEH: it takes those too
+    "TCU": (
+        "GBX_SleevePosition",
+        "GBX_Pressures",
+        "GBX_Speeds",
+        "VEH_ShiftRequest",
+        "GBX_TickAck",
+        "VEH_TickAck",
+    ),
     "VEH": ("TCU_SyncStatus",),
 }
 CLOCK = ("SIM_Tick", "SIM_Control")

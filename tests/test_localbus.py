@@ -134,3 +134,21 @@ def test_websocket_masking_round_trips_any_payload():
         buf = bytearray(wsframe.build(wsframe.BINARY, payload, masked=True))
         assert wsframe.take(buf[:-1] if n else bytearray(buf[:1])) is None  # not whole yet
         assert wsframe.take(buf) == (wsframe.BINARY, payload) and not buf
+
+
+def test_a_batch_reaches_a_client_that_takes_batches_as_one_and_others_frame_by_frame(server):
+    sender, ours = open_bus(server.url), open_bus(server.url)
+    stock = can.Bus(server.url, interface="remote")
+    try:
+        time.sleep(0.1)
+        frames = [_frame(0x100 + k, bytes([k])) for k in range(5)]
+        sender.send_batch(frames)
+        got = _drain(ours, 5)
+        assert [(m.arbitration_id, bytes(m.data)) for m in got] == [(0x100 + k, bytes([k])) for k in range(5)]
+        assert len({m.timestamp for m in got}) == 1  # one arrival
+        stock_got = _drain(stock, 5)
+        assert [m.arbitration_id for m in stock_got] == [0x100 + k for k in range(5)]
+    finally:
+        sender.shutdown()
+        ours.shutdown()
+        stock.shutdown()

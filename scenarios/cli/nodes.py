@@ -49,6 +49,20 @@ def add(sub: Any) -> None:
             metavar="MS",
             help="real time: the TCU's task runs this long after the sensor tick (default 0.5)",
         )
+        p.add_argument(
+            "--control",
+            action="store_true",
+            help="take faults at run time as JSON lines on stdin and write the plant's state on stdout "
+            "(what dctsim.Rig does over the bus)",
+        )
+        p.add_argument(
+            "--chain-after",
+            type=node_names,
+            default=(),
+            metavar="NODES",
+            help="lockstep on dctsim's bus: run each tick once these nodes (e.g. GBX,VEH) have acked it, "
+            "instead of waiting for the tick of this node's phase (what dctsim run does)",
+        )
 
     pl = sub.add_parser("plant", help="the gearbox (GBX) as a node on a bus")
     node_options(pl)
@@ -103,6 +117,17 @@ def add(sub: Any) -> None:
     b.set_defaults(func=run_bus)
 
 
+def node_names(text: str) -> tuple[str, ...]:
+    """``GBX,VEH`` → the node names (each one of the rig's), for ``--chain-after``."""
+    from dctsim.dbc.lockstep import NODE_ORDER
+
+    names = tuple(n.strip() for n in text.split(",") if n.strip())
+    unknown = [n for n in names if n not in NODE_ORDER]
+    if unknown:
+        raise argparse.ArgumentTypeError(f"{', '.join(unknown)}: not a node (one of {', '.join(NODE_ORDER)})")
+    return names
+
+
 def positive_seconds(text: str) -> float:
     """A positive, finite number (argparse type)."""
     try:
@@ -140,6 +165,7 @@ def run_node(args: argparse.Namespace) -> int:
 
         check_trace_path(args.trace)
     from dctsim.scenarios.nodes.assembly import build_nodes
+    from dctsim.scenarios.nodes.faults import FaultyNode
     from dctsim.scenarios.wirings.process import serve
 
     bus = bus_default(args)
@@ -147,6 +173,8 @@ def run_node(args: argparse.Namespace) -> int:
     codec = Codec()
     nodes = build_nodes(sc, codec, trace=bool(getattr(args, "trace", None)), self_kill=True)
     node = {"plant": nodes.gbx, "ecu": nodes.tcu, "veh": nodes.veh}[args.command]
+    if args.control and not isinstance(node, FaultyNode):  # faults come at run time: the wrapper is there
+        node = FaultyNode(node, [], codec, self_kill=True)
     return serve(
         node,
         codec,
@@ -161,6 +189,8 @@ def run_node(args: argparse.Namespace) -> int:
         duration_s=args.duration,
         end_when_done=args.command == "veh" and not args.keep_running,
         trace_limit_bytes=int(getattr(args, "trace_limit_mb", TRACE_LIMIT_BYTES / 1e6) * 1e6),
+        control=args.control,
+        chain_after=args.chain_after,
     )
 
 

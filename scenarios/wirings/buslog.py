@@ -46,12 +46,13 @@ def open_writer(path: Path) -> can.io.generic.MessageWriter:
 
 
 class BusLog:
-    """Writes the frames of a run to ``path`` and counts them (per message, node frames apart)."""
+    """Writes the frames of a run to ``path`` and counts them (per message, node frames apart); with no
+    ``path`` it only counts and orders them (a rig that keeps its frames itself)."""
 
-    def __init__(self, path: Path, codec: Codec):
+    def __init__(self, path: Path | None, codec: Codec):
         self.path = path
         self.codec = codec
-        self.writer = open_writer(path)
+        self.writer = open_writer(path) if path is not None else None
         #: the first write that failed (a full disk): no more is written, and the run ends with it
         self.error: str | None = None
         self.frames_logged = 0  # every frame written, clock frames included
@@ -70,7 +71,7 @@ class BusLog:
         #: ASC and TRC write a date in their header from the first frame's time and every frame relative to
         #: it: simulated times go out shifted by the run's start (wall clock), so the header tells when the
         #: run was made and the frame times are still the simulated ones. Other formats: simulated as is.
-        suffixes = [x.lower() for x in path.suffixes]
+        suffixes = [x.lower() for x in path.suffixes] if path is not None else []
         self.epoch_s = time.time() if {".asc", ".trc"} & set(suffixes[-2:]) else 0.0
 
     def _rank(self, arbitration_id: int) -> int:
@@ -117,7 +118,8 @@ class BusLog:
         self._buffer.clear()
 
     def _write(self, msg: can.Message) -> None:
-        if self.error is not None:
+        if self.error is not None or self.writer is None:
+            self.frames_logged += self.writer is None
             return
         try:
             self.writer.on_message_received(msg)
@@ -146,6 +148,8 @@ class BusLog:
     def close(self) -> None:
         if self._buffer:
             self.end_phase()
+        if self.writer is None:
+            return
         try:
             self.writer.stop()
         except OSError as exc:

@@ -16,15 +16,14 @@ import sys
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from typing import Any
 
 import can
-import numpy as np
 
 from dctsim.dbc.codec import Codec, Decoded, FrameRejected
-from dctsim.dbc.lockstep import CONTROL_START, CONTROL_STOP, TICK_COUNTER_MODULO, Node
+from dctsim.dbc.lockstep import CONTROL_START, CONTROL_STOP, PHASE_INPUTS, TICK_COUNTER_MODULO, Node
 from dctsim.errors import RunFailure
-from dctsim.scenarios.results.summaries import ClockFigures
+from dctsim.scenarios.wirings.clockstats import ClockStats
 
 #: real time: the last part of each period is waited by polling the bus instead of sleeping in it, s
 SPIN_S = 150e-6
@@ -34,73 +33,6 @@ PEER_SILENCE_S = 5.0
 
 class NodeError(RunFailure, RuntimeError):
     """A node cannot go on (bus closed, clock master gone); the message says why in one line."""
-
-
-class LatenessHistogram:
-    """Tick lateness in fixed memory for any run length: counts in 1 µs bins up to 10 ms and 100 µs bins up
-    to 1 s (later is counted at 1 s), the exact maximum. Percentiles to the bin's resolution."""
-
-    FINE_S, FINE_BINS = 1e-6, 10_000  # 0 … 10 ms
-    COARSE_S, COARSE_BINS = 1e-4, 9_900  # 10 ms … 1 s
-
-    def __init__(self) -> None:
-        self.counts = np.zeros(self.FINE_BINS + self.COARSE_BINS + 1, dtype=np.int64)
-        self.count = 0
-        self.max_s = 0.0
-
-    def add(self, lateness_s: float) -> None:
-        late = max(0.0, lateness_s)
-        fine_end = self.FINE_BINS * self.FINE_S
-        if late < fine_end:
-            i = int(late / self.FINE_S)
-        else:
-            i = min(self.FINE_BINS + int((late - fine_end) / self.COARSE_S), len(self.counts) - 1)
-        self.counts[i] += 1
-        self.count += 1
-        self.max_s = max(self.max_s, late)
-
-    def percentile_s(self, q: float) -> float:
-        """The ``q``-th percentile (0–100), s: the middle of the bin it falls in."""
-        rank = max(1, math.ceil(q / 100.0 * self.count))
-        i = int(np.searchsorted(np.cumsum(self.counts), rank))
-        if i < self.FINE_BINS:
-            return (i + 0.5) * self.FINE_S
-        return self.FINE_BINS * self.FINE_S + (i - self.FINE_BINS + 0.5) * self.COARSE_S
-
-    def __bool__(self) -> bool:
-        return self.count > 0
-
-
-@dataclass
-class ClockStats:
-    """What a node measured of its own clock. Lateness in seconds."""
-
-    clock: str
-    ticks: int = 0
-    overruns: int = 0
-    lateness: LatenessHistogram = field(default_factory=LatenessHistogram, repr=False)
-    #: real time: wall-clock time (time.time(), s) of the node's t = 0, to relate nodes' clocks afterwards
-    start_wall_s: float | None = None
-    #: frames the node put on the bus, per message (clock frames not counted)
-    sent: dict[str, int] = field(default_factory=dict)
-    #: frames the node received and refused, per message (``other``: an ID the DBC lacks) and reason
-    rejected: dict[str, dict[str, int]] = field(default_factory=dict)
-
-    def to_json(self) -> ClockFigures:
-        out: ClockFigures = {
-            "clock": self.clock,
-            "ticks": self.ticks,
-            "overruns": self.overruns,
-            "frames_sent": dict(self.sent),
-            "frames_rejected": {name: dict(reasons) for name, reasons in self.rejected.items()},
-        }
-        if self.start_wall_s is not None:
-            out["start_wall_s"] = self.start_wall_s
-        if self.lateness:
-            out["lateness_p50_ms"] = round(self.lateness.percentile_s(50) * 1e3, 4)
-            out["lateness_p99_ms"] = round(self.lateness.percentile_s(99) * 1e3, 4)
-            out["lateness_max_ms"] = round(self.lateness.max_s * 1e3, 4)
-        return out
 
 
 def frame(codec: Codec, name: str, data: bytes, timestamp: float = 0.0) -> can.Message:
@@ -152,8 +84,12 @@ class NodeRunner:
         end_when_done: bool = False,
         each_second: Callable[[], None] | None = None,
         warn: Callable[[str], None] | None = None,
+        control: Any = None,
+        chain_after: tuple[str, ...] = (),
     ):
         self.node = node
+        #: a rig's control pipes (:class:`~scenarios.wirings.control.NodeControl`): faults in, snapshots out
+        self.control = control
         #: stop at this node time (s); real time: also stop once the node is done (a requester's sequence)
         self.duration = duration_s
         self.end_when_done = end_when_done
@@ -177,18 +113,36 @@ class NodeRunner:
         self.stats: ClockStats | None = None
         self.rejected: dict[str, dict[str, int]] = {}  # shared by the stats of whichever clock runs
         self._last_tick: int | None = None  # lockstep: the TickCounter of the last tick this node ran
+        self._out: list[can.Message] = []  # frames of this tick not yet sent
+        self._batches = bool(getattr(bus, "batches", False))
+        #: lockstep, a later-phase node: runs tick k once these nodes have acked it (see run_lockstep)
+        self.chain_after = tuple(chain_after)
+        self._chain_ids = {codec.frame_id(f"{n}_TickAck"): n for n in self.chain_after}
+        wanted |= set(self._chain_ids)
+        self._chained: tuple[int, float, set[str]] | None = None  # (tick, its time, acks still awaited)
         bus.set_filters([{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in sorted(wanted)])
 
     # -- helpers ----------------------------------------------------------------------------------
     def _send(self, name: str, data: bytes) -> None:
-        try:
-            self.bus.send(frame(self.codec, name, data))
-        except can.CanError as exc:
-            raise NodeError(f"{self.node.name}: cannot send {name}: {exc}") from None
+        """Queue a frame; :meth:`_flush` puts the queue on the bus (one batch where the bus takes batches)."""
+        self._out.append(frame(self.codec, name, data))
         if name != self.ack_name and self.stats is not None:
             self.stats.sent[name] = self.stats.sent.get(name, 0) + 1
 
+    def _flush(self) -> None:
+        msgs, self._out = self._out, []
+        try:
+            if self._batches and len(msgs) > 1:
+                self.bus.send_batch(msgs)  # type: ignore[attr-defined]
+            else:
+                for msg in msgs:
+                    self.bus.send(msg)
+        except can.CanError as exc:
+            names = ", ".join(sorted({self.codec.name_of(m.arbitration_id) or "?" for m in msgs}))
+            raise NodeError(f"{self.node.name}: cannot send {names}: {exc}") from None
+
     def _ack(self, tick: int, ready: bool = False) -> None:
+        """Queue the node's ack of ``tick`` (or its Ready announce) and send what is queued."""
         self._send(
             self.ack_name,
             self.codec.encode(
@@ -196,6 +150,7 @@ class NodeRunner:
                 {"TickCounter": tick % TICK_COUNTER_MODULO, "Ready": int(ready), "Done": int(self.node.done)},
             ),
         )
+        self._flush()
 
     def _recv(self, timeout: float):
         try:
@@ -214,6 +169,15 @@ class NodeRunner:
         if decoded is not None and decoded.name in self.node.receives:
             self._heard[decoded.name] = time.monotonic()
             self.node.on_frame(decoded, t)
+
+    def _step(self) -> None:
+        """Step the node to ``now`` and send its frames (a rig's faults taken first, its snapshot after)."""
+        if self.control is not None:
+            self.control.before_step()
+        for name, data in self.node.step(self.now):
+            self._send(name, data)
+        if self.control is not None:
+            self.control.after_step()
 
     def _after_tick(self, ticks: int, realtime: bool) -> None:
         """Once a tick has run: the trace once a second, the end conditions, a peer that fell silent."""
@@ -255,15 +219,41 @@ class NodeRunner:
         if decoded is None:
             return None
         counter = int(decoded.signals["TickCounter"])
-        if int(decoded.signals["Phase"]) != self.node.phase:
+        phase = int(decoded.signals["Phase"])
+        if phase != self.node.phase:
             self.now = decoded.signals["SimTime"] * 1e-6
+            if self.chain_after and phase == PHASE_INPUTS and self._next(counter):
+                self._chained = (counter, self.now, set(self.chain_after))  # runs once they have acked it
             return None
-        if self._last_tick is not None and (counter - self._last_tick) % TICK_COUNTER_MODULO != 1:
+        if not self._next(counter):
             reasons = self.rejected.setdefault("SIM_Tick", {})
             reasons["sequence"] = reasons.get("sequence", 0) + 1
             return None
         self._last_tick = counter
+        self._chained = None
         self.now = decoded.signals["SimTime"] * 1e-6
+        return counter
+
+    def _next(self, counter: int) -> bool:
+        """``counter`` is the tick after the one this node ran last."""
+        return self._last_tick is None or (counter - self._last_tick) % TICK_COUNTER_MODULO == 1
+
+    def _chain_ack(self, msg: can.Message) -> int | None:
+        """Chained lockstep (a later-phase node on dctsim's bus): an earlier-phase node's ack. Returns the
+        tick to run once every awaited node has acked it: their frames came before their acks, so all are
+        here."""
+        decoded = self._accept(msg)
+        if decoded is None or self._chained is None or decoded.signals["Ready"]:
+            return None
+        counter, at, awaited = self._chained
+        if int(decoded.signals["TickCounter"]) != counter % TICK_COUNTER_MODULO:
+            return None
+        awaited.discard(self._chain_ids[msg.arbitration_id])
+        if awaited:
+            return None
+        self._chained = None
+        self._last_tick = counter
+        self.now = at
         return counter
 
     def _wait(self, predicate, what: str, announce: bool) -> None:
@@ -308,11 +298,10 @@ class NodeRunner:
                     raise NodeError(f"{self.node.name}: time master silent for {self.idle_timeout:.0f} s")
                 continue
             last_seen = time.monotonic()
-            if msg.arbitration_id == self.tick_id:
-                counter = self._tick(msg)
+            if msg.arbitration_id == self.tick_id or msg.arbitration_id in self._chain_ids:
+                counter = self._tick(msg) if msg.arbitration_id == self.tick_id else self._chain_ack(msg)
                 if counter is not None:
-                    for name, data in self.node.step(self.now):
-                        self._send(name, data)
+                    self._step()
                     stats.ticks += 1
                     self._ack(counter)
                     self._after_tick(stats.ticks, realtime=False)
@@ -369,12 +358,12 @@ class NodeRunner:
             if lateness > self.period:
                 stats.overruns += 1
             self.now = k * self.period
-            for name, data in self.node.step(self.now):
-                self._send(name, data)
+            self._step()
             stats.ticks += 1
             if self.node.done and self.now - done_sent_at >= 0.01:  # tell the runner, at 100 Hz
                 self._ack(k)
                 done_sent_at = self.now
+            self._flush()
             self._after_tick(stats.ticks, realtime=True)
             k += 1
         return stats

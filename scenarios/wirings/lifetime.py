@@ -49,6 +49,14 @@ def die_with_parent() -> None:
         os.kill(os.getpid(), signal.SIGKILL)
 
 
+def death_signal_in_child() -> None:
+    """``preexec_fn`` of a child: SIGKILL it when this process dies (Linux; kept across the exec, so it holds
+    for any program). Elsewhere nothing: our own nodes watch their parent themselves."""
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(OSError, AttributeError):
+            ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+
+
 def _watch(parent: int) -> None:
     while os.getppid() == parent:
         time.sleep(0.2)

@@ -9,9 +9,10 @@ attach to it. Unlike python-can-remote's server (two threads per client around a
 channel), it is one thread with a selector: a frame is read once, stamped with the time it arrived, and
 forwarded to every other client in the order the server received it — the bus's one order, which lockstep
 relies on. A client may ask for its acceptance filters to be applied here (``{"type": "filters"}``, what the
-``dctsim`` interface does on ``set_filters``), so it is not sent what it would throw away. What a burst of
-frames brings is written to each client in one system call. Measured against python-can-remote's server in
-``docs/benchmarks.md``.
+``dctsim`` interface does on ``set_filters``), so it is not sent what it would throw away, and for batches
+(``{"type": "batches"}``): the frames a sender put in one batch message (a node's frames and ack of one
+tick) reach it as one message. What a burst of frames brings is written to each client in one system
+call. Measured against python-can-remote's server in ``docs/benchmarks.md``.
 """
 
 from __future__ import annotations
@@ -48,16 +49,27 @@ class _Client:
         self.open = False  # True once the bus request is answered: then it receives the bus's frames
         self.upgraded = False
         self.binary = True
+        self.batches = False  # it takes a tick's frames from one sender as one message (dctsim's client)
         self.filters: list[tuple[int, int, bool | None]] | None = None
+        self._wanted: dict[tuple[int, bool], bool] = {}  # (ID, extended) → passes, as IDs are seen
+        self.writing = False  # registered for EVENT_WRITE (a backlog the socket did not take)
         self.periodic: dict[int, list[Any]] = {}  # arbitration ID → [period s, next due, end, frame payload]
 
     def wants(self, arbitration_id: int, extended: bool) -> bool:
         if self.filters is None:
             return True
-        return any(
-            (arbitration_id & mask) == (can_id & mask) and (ext is None or ext == extended)
-            for can_id, mask, ext in self.filters
-        )
+        key = (arbitration_id, extended)
+        hit = self._wanted.get(key)
+        if hit is None:
+            hit = self._wanted[key] = any(
+                (arbitration_id & mask) == (can_id & mask) and (ext is None or ext == extended)
+                for can_id, mask, ext in self.filters
+            )
+        return hit
+
+    def set_filters(self, filters: list[tuple[int, int, bool | None]] | None) -> None:
+        self.filters = filters
+        self._wanted = {}  # (ID, extended) → passes, as IDs are seen
 
 
 def _can_payload(event: dict) -> bytes:
@@ -216,8 +228,12 @@ class BusServer:
 
     def _on_message(self, client: _Client, opcode: int, payload: bytes) -> None:
         if opcode == ws.BINARY:
-            if client.open and payload[:1] == bytes([ws.BINARY_MESSAGE_TYPE]) and len(payload) >= 15:
-                self._forward(client, payload)
+            if not client.open or not payload:
+                return
+            if payload[0] == ws.BINARY_MESSAGE_TYPE and len(payload) >= 15:
+                self._forward(client, [payload])
+            elif payload[0] == ws.BATCH_MESSAGE_TYPE:
+                self._forward(client, ws.unbatch(payload))
             return
         if opcode == ws.PING:
             self._write(client, ws.build(ws.PONG, payload))
@@ -235,14 +251,16 @@ class BusServer:
             client.open = True
             self._event(client, "bus_response", {"channel_info": CHANNEL_INFO})
         elif kind == "message" and client.open:
-            self._forward(client, _can_payload(event))
+            self._forward(client, [_can_payload(event)])
         elif kind == "filters":
             given = event["payload"]
-            client.filters = (
+            client.set_filters(
                 None
                 if given is None
                 else [(int(f["can_id"]), int(f["can_mask"]), f.get("extended")) for f in given]
             )
+        elif kind == "batches":
+            client.batches = bool(event["payload"])
         elif kind == "periodic_start":
             p = event["payload"]
             body = _can_payload({"payload": p["msg"]})
@@ -256,27 +274,29 @@ class BusServer:
         self._write(client, ws.build(ws.TEXT, json.dumps({"type": kind, "payload": payload}).encode()))
 
     # -- the bus ----------------------------------------------------------------------------------------
-    def _forward(self, sender: _Client, body: bytes) -> None:
-        """A CAN frame from ``sender`` to every other open client that wants it, stamped on arrival (as
-        python-can's virtual bus stamps a frame it carries)."""
-        self.frames += 1
-        _, arbitration_id, _, flags = ws.CAN_HEADER.unpack_from(body, 1)
-        body = (
-            bytes([ws.BINARY_MESSAGE_TYPE])
-            + ws.CAN_HEADER.pack(time.time(), arbitration_id, body[13], flags)
-            + body[15:]
-        )
-        binary = json_frame = None
-        extended = bool(flags & ws.IS_EXTENDED_ID)
+    def _forward(self, sender: _Client, bodies: list[bytes]) -> None:
+        """CAN frames from ``sender`` to every other open client that wants them, stamped on arrival (as
+        python-can's virtual bus stamps a frame it carries); frames that came as one batch go to a client
+        that takes batches as one."""
+        self.frames += len(bodies)
+        now = time.time()
+        stamped = []
+        for body in bodies:
+            _, arbitration_id, dlc, flags = ws.CAN_HEADER.unpack_from(body, 1)
+            head = ws.CAN_HEADER.pack(now, arbitration_id, dlc, flags)
+            stamped.append((arbitration_id, bool(flags & ws.IS_EXTENDED_ID), b"\x01" + head + body[15:]))
         for client in self.clients.values():
-            if client is sender or not client.open or not client.wants(arbitration_id, extended):
+            if client is sender or not client.open:
                 continue
-            if client.binary:
-                binary = binary or ws.build(ws.BINARY, body)
-                self._write(client, binary)
+            wanted = [b for i, ext, b in stamped if client.wants(i, ext)]
+            if not wanted:
+                continue
+            if client.batches and len(wanted) > 1:
+                self._write(client, ws.build(ws.BINARY, ws.batch(wanted)))
+            elif client.binary:
+                self._write(client, b"".join(ws.build(ws.BINARY, b) for b in wanted))
             else:
-                json_frame = json_frame or ws.build(ws.TEXT, _as_json(body))
-                self._write(client, json_frame)
+                self._write(client, b"".join(ws.build(ws.TEXT, _as_json(b)) for b in wanted))
 
     def _write(self, client: _Client, data: bytes) -> None:
         client.outbuf += data
@@ -298,8 +318,10 @@ class BusServer:
             if len(client.outbuf) > MAX_BACKLOG:
                 self._drop(client)  # a client that stopped reading: it cannot hold the bus up
                 continue
-            events = selectors.EVENT_READ | (selectors.EVENT_WRITE if client.outbuf else 0)
-            self.selector.modify(client.sock, events)
+            writing = bool(client.outbuf)
+            if writing != client.writing:  # a system call only when the interest changes
+                client.writing = writing
+                self.selector.modify(client.sock, selectors.EVENT_READ | (selectors.EVENT_WRITE * writing))
         self._dirty = {c for c in self._dirty if c.outbuf and c.sock in self.clients}
 
     def _drop(self, client: _Client) -> None:
@@ -323,7 +345,7 @@ class BusServer:
                 if end is not None and now >= end:
                     del client.periodic[arbitration_id]
                 elif now >= due:
-                    self._forward(client, body)
+                    self._forward(client, [body])
                     task[1] = max(due + period, now - period)
 
 

@@ -20,6 +20,7 @@ from dctsim.scenarios.results.summaries import ClockFigures
 from dctsim.scenarios.results.trace import TRACE_LIMIT_BYTES, TraceStream
 from dctsim.scenarios.wirings.bus import open_bus
 from dctsim.scenarios.wirings.clock import ClockStats, NodeError, NodeRunner, stop_on_signals
+from dctsim.scenarios.wirings.control import NodeControl
 from dctsim.scenarios.wirings.lifetime import orphaned
 
 
@@ -38,6 +39,8 @@ def serve(
     duration_s: float | None = None,
     end_when_done: bool = False,
     trace_limit_bytes: int = TRACE_LIMIT_BYTES,
+    control: bool = False,
+    chain_after: tuple[str, ...] = (),
 ) -> int:
     """Run ``node`` on the bus until stopped: by Stop, SIGINT/SIGTERM, ``duration_s`` of its own time, or
     (real time, ``end_when_done``) once it has nothing left to do. Exit status 0 on a clean stop, 1 if the
@@ -75,6 +78,8 @@ def serve(
         end_when_done=end_when_done,
         each_second=stream_trace if stream is not None else None,
         warn=warn,
+        control=NodeControl(node) if control else None,
+        chain_after=chain_after,
     )
     try:
         stats = runner.run(clock, wait_start, phase_offset_s)

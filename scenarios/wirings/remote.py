@@ -20,11 +20,14 @@ Fixes over python-can-remote 0.3 (measured, see ``docs/design.md``, the local bu
 
 from __future__ import annotations
 
+import json
 import select
+from collections import deque
 from typing import Any
 
 import can
 from can_remote.client import RemoteBus, RemoteClientProtocol
+from can_remote.protocol import BINARY_MSG_STRUCT, IS_EXTENDED_ID, IS_FD, IS_REMOTE_FRAME
 from can_remote.websocket import WebSocket, WebsocketClosed
 
 from dctsim.scenarios.wirings import wsframe
@@ -91,7 +94,12 @@ class LocalBus(RemoteBus):
         self.channel_info = self.remote_protocol.channel_info
         self.channel = channel
         self._server_filters = CHANNEL_INFO in self.channel_info
+        #: dctsim's server: a tick's frames of one sender travel as one message (:meth:`send_batch`)
+        self.batches = self._server_filters
+        self._queued: deque[can.Message] = deque()  # the rest of a batch received
         can.BusABC.__init__(self, channel, can_filters=filters)
+        if self.batches:
+            self.remote_protocol.send("batches", True)
 
     def _apply_filters(self, filters) -> None:
         """Filters are applied here (BusABC) and, on dctsim's server, there too."""
@@ -110,19 +118,53 @@ class LocalBus(RemoteBus):
                 raise can.CanOperationError(f"local bus {self.channel}: {exc}") from None
 
     def _recv_internal(self, timeout):
+        if self._queued:
+            return self._queued.popleft(), False
         try:
-            event = self.remote_protocol.recv(timeout)
+            return self._receive(timeout), False
         except WebsocketClosed as exc:
             raise can.CanOperationError(f"local bus {self.channel} closed: {exc}") from None
-        except OSError as exc:
+        except (OSError, ValueError) as exc:  # ValueError: a malformed batch or event
             raise can.CanOperationError(f"local bus {self.channel}: {exc}") from None
-        if isinstance(event, can.Message):
-            return event, False
-        return None, False
+
+    def _receive(self, timeout) -> can.Message | None:
+        """One message from the server: a frame, the first of a batch (the rest queued), or None (timeout,
+        or an event that is not a frame); python-can-remote's reading, with batches."""
+        ws = self.remote_protocol._ws
+        if not ws.wait(timeout):
+            return None
+        data = ws.read()
+        if isinstance(data, bytearray):
+            if data[:1] == bytes([wsframe.BINARY_MESSAGE_TYPE]):
+                return _message(bytes(data))
+            if data[:1] == bytes([wsframe.BATCH_MESSAGE_TYPE]):
+                self._queued.extend(_message(b) for b in wsframe.unbatch(bytes(data)))
+                return self._queued.popleft()
+            return None
+        event = json.loads(data)
+        if not isinstance(event, dict):
+            return None
+        if event.get("type") == "error":
+            raise can.CanOperationError(f"local bus {self.channel}: {event.get('payload')}")
+        if event.get("type") == "message":
+            return can.Message(**event["payload"])
+        return None
 
     def send(self, msg, timeout=None):
         try:
             self.remote_protocol.send_msg(msg)
+        except (OSError, WebsocketClosed) as exc:
+            raise can.CanOperationError(f"local bus {self.channel}: send failed: {exc}") from None
+
+    def send_batch(self, msgs: list[can.Message]) -> None:
+        """Send ``msgs`` in this order as one message: every client receives them together (on dctsim's
+        server; elsewhere one after the other)."""
+        if not self.batches or len(msgs) == 1:
+            for msg in msgs:
+                self.send(msg)
+            return
+        try:
+            self.remote_protocol._ws.send(bytearray(wsframe.batch([_body(m) for m in msgs])))
         except (OSError, WebsocketClosed) as exc:
             raise can.CanOperationError(f"local bus {self.channel}: send failed: {exc}") from None
 
@@ -137,3 +179,34 @@ class LocalBus(RemoteBus):
         except (WebsocketClosed, OSError, can.CanError):
             pass
         can.BusABC.shutdown(self)
+
+
+def _body(msg: can.Message) -> bytes:
+    """A frame as python-can-remote's binary message body."""
+    flags = (
+        (IS_EXTENDED_ID if msg.is_extended_id else 0)
+        | (IS_REMOTE_FRAME if msg.is_remote_frame else 0)
+        | (wsframe.IS_ERROR_FRAME if msg.is_error_frame else 0)
+        | (IS_FD if msg.is_fd else 0)
+        | (wsframe.IS_BRS if msg.bitrate_switch else 0)
+        | (wsframe.IS_ESI if msg.error_state_indicator else 0)
+    )
+    head = BINARY_MSG_STRUCT.pack(msg.timestamp, msg.arbitration_id, msg.dlc, flags)
+    return bytes([wsframe.BINARY_MESSAGE_TYPE]) + head + bytes(msg.data)
+
+
+def _message(body: bytes) -> can.Message:
+    """A binary message body as a frame (python-can-remote's reading of it)."""
+    timestamp, arbitration_id, dlc, flags = BINARY_MSG_STRUCT.unpack_from(body, 1)
+    return can.Message(
+        timestamp=timestamp,
+        arbitration_id=arbitration_id,
+        dlc=dlc,
+        is_extended_id=bool(flags & IS_EXTENDED_ID),
+        is_remote_frame=bool(flags & IS_REMOTE_FRAME),
+        is_error_frame=bool(flags & wsframe.IS_ERROR_FRAME),
+        is_fd=bool(flags & IS_FD),
+        bitrate_switch=bool(flags & wsframe.IS_BRS),
+        error_state_indicator=bool(flags & wsframe.IS_ESI),
+        data=body[15:],
+    )

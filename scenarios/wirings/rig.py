@@ -3,16 +3,21 @@ the plant, inject a fault at a chosen moment.
 
 The test plays the vehicle (``VEH``): the rig keeps sending ``VEH_ShiftRequest`` and ``VEH_DriveState``
 at their DBC cycle times with the signals the test last gave (counters and CRCs filled in by the codec), as a
-node's COM layer would. The gearbox (``GBX``) and the ECU run with it:
+node's COM layer would. The gearbox (``GBX``) and the ECU run with it (:mod:`scenarios.wirings.rigengines`):
 
-- ``clock="inprocess"``: all in this process, exchanging encoded frames through the codec in the lockstep
-  order (the batch wiring): deterministic, an engagement in well under its own duration.
+- ``clock="inprocess"`` (the default): all in this process, exchanging encoded frames through the codec in
+  the lockstep order (the batch wiring): deterministic, an engagement in well under its own duration;
+- ``clock="lockstep"``: the local bus server, the gearbox and the ECU as processes, this process the time
+  master (what ``dctsim run`` does): the same frames as in process, over a real bus;
+- ``clock="realtime"``: the same processes on their own clocks, the test's steps paced by the wall clock.
 
 ``ecu`` is our TCU (``"tcu"``, the default, with the scenario's strategy and calibration), any object with
-the node interface of :mod:`dctsim.dbc.lockstep` (``name``, ``phase``, ``receives``, ``on_frame``, ``step``),
-or ``None``: the test plays the ECU too, sending ``TCU_SyncCmd`` itself (sent once a cycle like the
-vehicle's messages). Choices are given and read by their DBC names (``SyncRequest="Engage"``,
-``SyncState`` reads ``"Engaged"``).
+the node interface of :mod:`dctsim.dbc.lockstep` (``name``, ``phase``, ``receives``, ``on_frame``, ``step``;
+in process), a command that starts a user's ECU on the bus (a string or a list; ``{bus}`` is replaced by the
+bus URL, ``{dbc}`` by the DBC's path, and ``$DCTSIM_BUS`` is set: lockstep if it announces itself with
+``TCU_TickAck`` and answers ``SIM_Tick``, else real time), or ``None``: the test plays the ECU too, sending
+``TCU_SyncCmd`` itself (sent once a cycle like the vehicle's messages). Choices are given and read by their
+DBC names (``SyncRequest="Engage"``, ``SyncState`` reads ``"Engaged"``).
 """
 
 from __future__ import annotations
@@ -21,20 +26,19 @@ import itertools
 import math
 from collections import deque
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from dctsim.dbc import Codec
 from dctsim.dbc.codec import FrameRejected
-from dctsim.dbc.lockstep import Node
-from dctsim.errors import UserError
-from dctsim.plant import state as st
+from dctsim.ecu import load_calibration
+from dctsim.plant import load_params
 from dctsim.plant.model import RPM
 from dctsim.scenarios.format.scenario import Scenario, load_scenario
 from dctsim.scenarios.format.spec import Fault
-from dctsim.scenarios.nodes.assembly import build_nodes
-from dctsim.scenarios.nodes.faults import FaultyNode
+from dctsim.scenarios.nodes.assembly import calibration_file
+from dctsim.scenarios.wirings.rigengines import InProcess, OverTheBus, RigSetupError
+from dctsim.scenarios.wirings.rigrecords import Frame, PlantState, RigError, WaitTimeout
 
 #: the frames of each message the rig keeps for :meth:`Rig.frames` (a minute of a 1 ms message)
 HISTORY = 60_000
@@ -44,38 +48,8 @@ RIG_MAX_S = 3600.0
 TRACE_KEPT_S = 10
 #: the messages the test plays as the vehicle, sent from t = 0 with these signals until changed
 VEHICLE = ("VEH_ShiftRequest", "VEH_DriveState")
-
-
-class RigError(UserError, ValueError):
-    """A message, signal or choice the DBC does not have, or an option the rig does not take."""
-
-
-class WaitTimeout(AssertionError):
-    """:meth:`Rig.wait_for` did not see what it waited for; the message shows the signal's last values."""
-
-
-@dataclass(frozen=True)
-class Frame:
-    """A frame on the rig's bus: simulated time (s), message name, signals (choices by their DBC names)."""
-
-    t: float
-    name: str
-    signals: Mapping[str, Any]
-
-
-@dataclass(frozen=True)
-class PlantState:
-    """The plant now, read only: sleeve travel (mm) and speed (mm/s), cylinder pressures (bar), cone slip
-    (rad/s), the phase's name, engaged."""
-
-    time_s: float
-    sleeve_mm: float
-    sleeve_speed_mm_s: float
-    cylinder1_bar: float
-    cylinder2_bar: float
-    slip_rad_s: float
-    phase: str
-    engaged: bool
+#: Rig(clock=…): None picks "inprocess", or for an ECU command lockstep if it answers, else real time
+CLOCKS = (None, "inprocess", "lockstep", "realtime")
 
 
 class Rig:
@@ -94,14 +68,23 @@ class Rig:
         calibration: str | Path | None = None,
         cal: Mapping[str, Any] | None = None,
         ecu: Any = "tcu",
-        clock: str = "inprocess",
+        clock: str | None = None,
         max_s: float = 600.0,
         trace: bool = False,
+        log: str | Path | None = None,
     ):
-        if clock != "inprocess":
-            raise RigError(f"Rig(clock={clock!r}): this rig runs in process (clock='inprocess')")
+        if clock not in CLOCKS:
+            raise RigError(f"Rig(clock={clock!r}): one of {', '.join(repr(c) for c in CLOCKS if c)}")
+        external = isinstance(ecu, str | list | tuple) and ecu != "tcu"
+        if clock is None:
+            clock = None if external else "inprocess"  # a user's ECU: lockstep if it answers, else real time
+        if clock == "inprocess" and external:
+            raise RigError(f"Rig(ecu={ecu!r}): a command runs on a bus (clock='lockstep' or 'realtime')")
+        if trace and clock != "inprocess":
+            raise RigError("Rig(trace=True): the plant's trace is kept in process (clock='inprocess')")
         #: the time bound (simulated s): a test that steps past it fails instead of running on
         self.max_s = max_s
+        self.log_path = Path(log) if log is not None else None
         sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario) if scenario else None
         sc = (sc or Scenario(name="rig")).with_(steps=(), max_s=RIG_MAX_S)
         changes: dict[str, Any] = {
@@ -124,55 +107,75 @@ class Rig:
             changes["calibration_set"] = {**sc.calibration_set, **cal}
         self.scenario = sc.with_(**changes)
         self.codec = Codec()
-        # the nodes see a one-second run: the plant's trace starts that small and is taken once a second
-        rig = build_nodes(self.scenario.with_(max_s=1.0), self.codec, trace=trace)
         self._trace_chunks: deque[dict] = deque(maxlen=TRACE_KEPT_S)
-        self.period = rig.period_s
-        self.gearbox = rig.gearbox
-        gbx = rig.gbx if isinstance(rig.gbx, FaultyNode) else FaultyNode(rig.gbx, [], self.codec)
-        nodes: list[Node] = [gbx]
-        self.ecu: Node | None = None
-        if ecu == "tcu":
-            tcu = rig.tcu if isinstance(rig.tcu, FaultyNode) else FaultyNode(rig.tcu, [], self.codec)
-            self.ecu = tcu
-            nodes.append(tcu)
-        elif ecu is not None:
-            if isinstance(ecu, str):
-                raise RigError(f"Rig(ecu={ecu!r}): 'tcu', None, or an object with the node interface")
-            self.ecu = ecu
-            nodes.append(ecu)
-        self.nodes = nodes
-        self._phases = sorted({n.phase for n in nodes} | {0})  # the test's own frames go out in phase 0
+        sc = self.scenario
+        plant_params = load_params(sc.params, sc.param_set, clutch=None if sc.params else sc.clutch)
+        self.period = load_calibration(calibration_file(sc), sc.calibration_set).fast_period_ms * 1e-3
+        try:
+            if clock == "inprocess":
+                self.engine: InProcess | OverTheBus = InProcess(sc, self.codec, ecu, trace)
+            else:
+                self.engine = OverTheBus(sc, self.codec, ecu=ecu, clock=clock)
+        except RigSetupError as exc:
+            raise RigError(str(exc)) from None
+        #: the clock the rig runs (an ECU command that does not answer SIM_Tick makes it "realtime")
+        self.clock = self.engine.clock
+        self.ecu = ecu
         self._ids = {m.name: m.frame_id for m in self.codec.db.messages}
-        self._receivers = {m.name: [n for n in nodes if m.name in n.receives] for m in self.codec.db.messages}
-        self._played = VEHICLE + (() if self.ecu is not None else ("TCU_SyncCmd",))
-        params_now = rig.gearbox.params
+        self._played = VEHICLE + (() if ecu is not None else ("TCU_SyncCmd",))
         self._held: dict[str, dict[str, Any]] = {
             "VEH_ShiftRequest": {"SyncRequest": 0, "TargetGear": 4},
             "VEH_DriveState": {
-                "OutputShaftSpeed": params_now.output_speed * RPM,
-                "EngagedGear": 3 if self.scenario.shift == "up" else 5,
+                "OutputShaftSpeed": plant_params.output_speed * RPM,
+                "EngagedGear": 3 if sc.shift == "up" else 5,
             },
         }
-        if self.ecu is None:
+        if ecu is None:
             self._held["TCU_SyncCmd"] = {"ActiveSolenoid": 0, "IdleSolenoid": 0, "ExcitationEngage": 0}
         self._counters = dict.fromkeys(self._held, 0)
         self._every = {n: max(1, round(self.codec.period_s(n) / self.period)) for n in self._held}
-        #: per message: (time, decoded signals) of the last HISTORY frames, and how many were ever seen
-        self._history: dict[str, deque[tuple[float, dict]]] = {}
+        #: per message: (time, payload) of the last HISTORY frames (decoded when read), and how many ever came
+        self._history: dict[str, deque[tuple[float, bytes]]] = {}
         self._count: dict[str, int] = {}
         self._choice_names: dict[str, dict[str, dict[int, str]]] = {}
         self._raw: deque[tuple[float, int, bytes]] = deque(maxlen=20 * HISTORY)  # for write_log
         self.tick = -1  # the first step runs t = 0, as a batch run does
         self.now = 0.0
-        self.rejected = 0
+        self.closed = False
 
     # -- context ---------------------------------------------------------------------------------------
     def __enter__(self) -> Rig:
         return self
 
     def __exit__(self, *exc: object) -> None:
-        return None
+        errors = self.close()
+        if errors and exc[0] is None:
+            raise RigError("; ".join(errors))
+
+    def close(self) -> list[str]:
+        """Stop the rig (over the bus: its processes); the bus log to ``log=`` if given. What went wrong."""
+        if self.closed:
+            return []
+        self.closed = True
+        if self.log_path is not None:
+            self.write_log(self.log_path)
+        return self.engine.close()
+
+    @property
+    def gearbox(self) -> Any:
+        """The gearbox node itself (in process only: over the bus it is another process's)."""
+        if not isinstance(self.engine, InProcess):
+            raise RigError("rig.gearbox: the gearbox runs in another process (read rig.plant)")
+        return self.engine.gearbox
+
+    @property
+    def traced(self) -> bool:
+        return isinstance(self.engine, InProcess) and self.engine.gearbox.plant.traced
+
+    @property
+    def rejected(self) -> int:
+        """Frames the rig's nodes sent that the DBC refuses (in process; they never arrive)."""
+        return getattr(self.engine, "rejected", 0)
 
     # -- inputs ------------------------------------------------------------------------------------------
     def send(self, message: str, **signals: Any) -> None:
@@ -195,14 +198,10 @@ class Rig:
 
     def inject(self, kind: str, message: str, *, for_ms: float = math.inf, **options: Any) -> None:
         """A fault of the scenario files' kinds (drop, delay, corrupt, freeze_counter, skip_counter, stuck,
-        out_of_range) on ``message`` from now, for ``for_ms`` (ms; default: for good). ``options``: the
-        kind's parameters — ``delay_ms``, ``byte``, ``signal``, ``value``, ``skip``."""
-        sender = self.codec.sender(message)
-        node = next((n for n in self.nodes if n.name == sender and isinstance(n, FaultyNode)), None)
-        if node is None:
-            raise RigError(
-                f"inject({kind!r}, {message!r}): its sender {sender} is not one of the rig's nodes"
-            )
+        out_of_range) on ``message`` from the next tick, for ``for_ms`` (ms; default: for good). ``options``:
+        the kind's parameters — ``delay_ms``, ``byte``, ``signal``, ``value``, ``skip``. On the frames of our
+        gearbox and TCU (over the bus too), not on those of a user's ECU."""
+        self._split(f"{message}.{self.codec.message(message).signals[0].name}")
         delay_ms = options.pop("delay_ms", 0.0)
         fault = Fault(
             kind=kind,
@@ -212,7 +211,10 @@ class Rig:
             delay_s=delay_ms * 1e-3,
             **options,
         )
-        node.faults.append(fault)
+        try:
+            self.engine.inject(fault, self.codec.sender(message))
+        except RigSetupError as exc:
+            raise RigError(str(exc)) from None
 
     # -- time --------------------------------------------------------------------------------------------
     def step(self, ms: float = 1.0) -> None:
@@ -221,22 +223,23 @@ class Rig:
             self._tick()
 
     def _tick(self) -> None:
+        if self.closed:
+            raise RigError("the rig is closed")
         self.tick += 1
         t = round(self.tick * self.period * 1e6) * 1e-6
         if t > self.max_s + 1e-9:
             raise RigError(f"the rig passed its time bound of {self.max_s:g} s (Rig(max_s=…))")
-        if self.tick % round(1.0 / self.period) == 0 and self.gearbox.plant.traced:
+        if self.traced and self.tick % round(1.0 / self.period) == 0:
             self._trace_chunks.append(self.gearbox.plant.take_trace())
         self.now = t
-        for phase in self._phases:
-            out: list[tuple[str, bytes]] = []
-            if phase == 0:
-                out += self._played_frames()
-            for node in self.nodes:
-                if node.phase == phase:
-                    out += [(name, data) for name, data in node.step(t)]
-            for name, data in out:
-                self._deliver(name, data, t)
+        try:
+            frames = self.engine.tick(self.tick, t, self._played_frames())
+        except RigSetupError as exc:
+            raise RigError(str(exc)) from None
+        for t_frame, name, data in frames:
+            self._history.setdefault(name, deque(maxlen=HISTORY)).append((t_frame, data))
+            self._count[name] = self._count.get(name, 0) + 1
+            self._raw.append((t_frame, self._ids[name], data))
 
     def _played_frames(self) -> list[tuple[str, bytes]]:
         out = []
@@ -248,20 +251,13 @@ class Rig:
             out.append((name, self.codec.encode(name, signals, counter)))
         return out
 
-    def _deliver(self, name: str, data: bytes, t: float) -> None:
-        frame_id = self._ids[name]
+    def _decoded(self, message: str, data: bytes) -> dict | None:
+        """A frame's signals (raw values), or None if the DBC refuses it (a foreign node's bad frame)."""
         try:
-            decoded = self.codec.accept(frame_id, data)
+            decoded = self.codec.accept(self._ids[message], data)
         except FrameRejected:
-            self.rejected += 1
-            return
-        if decoded is None:
-            return
-        for node in self._receivers[name]:
-            node.on_frame(decoded, t)
-        self._history.setdefault(name, deque(maxlen=HISTORY)).append((t, decoded.signals))
-        self._count[name] = self._count.get(name, 0) + 1
-        self._raw.append((t, frame_id, data))
+            return None
+        return decoded.signals if decoded is not None else None
 
     def _names(self, message: str) -> dict[str, dict[int, str]]:
         """The signals of ``message`` that have DBC choice names (looked up once per message)."""
@@ -279,11 +275,20 @@ class Rig:
     def _frame(self, message: str, t: float, raw: dict) -> Frame:
         return Frame(t, message, {k: self._value(message, k, v) for k, v in raw.items()})
 
+    def _decoded_history(self, message: str, frames: Any) -> list[tuple[float, dict]]:
+        """``frames`` (time, payload) of ``message`` decoded; those the DBC refuses left out."""
+        out = []
+        for t, data in frames:
+            raw = self._decoded(message, data)
+            if raw is not None:
+                out.append((t, raw))
+        return out
+
     def _since(self, message: str, seen: int) -> list[tuple[float, dict]]:
-        """The frames of ``message`` after the first ``seen`` ever (those still kept)."""
+        """The frames of ``message`` after the first ``seen`` ever (those still kept), decoded."""
         history = self._history.get(message, deque())
         new = min(self._count.get(message, 0) - seen, len(history))
-        return list(itertools.islice(reversed(history), new))[::-1]
+        return self._decoded_history(message, list(itertools.islice(reversed(history), new))[::-1])
 
     def wait_for(
         self,
@@ -327,7 +332,7 @@ class Rig:
 
     def _changes(self, message: str, name: str, last: int = 8) -> str:
         changes: list[tuple[float, Any]] = []
-        for t, raw in self._history.get(message, ()):
+        for t, raw in self._decoded_history(message, self._history.get(message, ())):
             value = self._value(message, name, raw[name])
             if not changes or changes[-1][1] != value:
                 changes.append((t, value))
@@ -340,26 +345,32 @@ class Rig:
         frames = [
             self._frame(message, t, raw)
             for message, history in self._history.items()
-            for t, raw in list(itertools.islice(reversed(history), n))
+            for t, raw in self._decoded_history(message, list(itertools.islice(reversed(history), n)))
         ]
         return sorted(frames, key=lambda f: f.t)[-4 * n :]
 
     def signal(self, signal: str) -> Any:
         """The last value of ``Message.Signal`` on the bus (a choice by its DBC name); None if not seen."""
         message, name = self._split(signal)
-        history = self._history.get(message)
-        return self._value(message, name, history[-1][1][name]) if history else None
+        for _, data in reversed(self._history.get(message, ())):
+            raw = self._decoded(message, data)
+            if raw is not None:
+                return self._value(message, name, raw[name])
+        return None
 
     def frames(self, message: str) -> list[Frame]:
         """The frames of ``message`` seen so far (the last :data:`HISTORY`), decoded, simulated times."""
         self._split(f"{message}.{self.codec.message(message).signals[0].name}")
-        return [self._frame(message, t, raw) for t, raw in self._history.get(message, ())]
+        history = self._decoded_history(message, self._history.get(message, ()))
+        return [self._frame(message, t, raw) for t, raw in history]
 
     def trace(self) -> dict[str, Any]:
         """The plant's internal trace of the last :data:`TRACE_KEPT_S` seconds (SI columns; needs
-        ``trace=True``)."""
+        ``trace=True``, in process)."""
         import numpy as np
 
+        if not self.traced:
+            raise RigError("rig.trace(): the rig keeps no trace (Rig(trace=True), in process)")
         chunks = [*self._trace_chunks, self.gearbox.plant.trace()]
         return {k: np.concatenate([c[k] for c in chunks]) for k in chunks[-1]}
 
@@ -382,15 +393,8 @@ class Rig:
 
     @property
     def plant(self) -> PlantState:
-        p = self.gearbox.plant
-        s = p.sensors()
-        return PlantState(
-            time_s=p.time,
-            sleeve_mm=float(s.sleeve_position_mm),
-            sleeve_speed_mm_s=float(p.S[st.VELOCITY] * 1e3),
-            cylinder1_bar=float(s.cylinder1_bar),
-            cylinder2_bar=float(s.cylinder2_bar),
-            slip_rad_s=float(p.S[st.SLIP]),
-            phase=p.phase,
-            engaged=p.engaged,
-        )
+        """The plant's state after the last tick (over the bus: the record its process wrote then)."""
+        try:
+            return PlantState(**self.engine.plant_state())
+        except RigSetupError as exc:
+            raise RigError(str(exc)) from None

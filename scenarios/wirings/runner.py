@@ -19,7 +19,7 @@ import time
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
-from typing import Any, cast
+from typing import Any
 
 import can
 
@@ -30,13 +30,11 @@ from dctsim.scenarios.format.dump import dump_scenario
 from dctsim.scenarios.format.files import OutputError, OutputLock, write_atomic
 from dctsim.scenarios.format.scenario import Scenario
 from dctsim.scenarios.nodes.assembly import calibration_file, command_timeout_cycles
-from dctsim.scenarios.nodes.requester import RequesterSummary, RequestStep
-from dctsim.scenarios.results.checks import Check, check
-from dctsim.scenarios.results.engagement import EngagementResult, engagement_results
 from dctsim.scenarios.results.run import RunResult
 from dctsim.scenarios.results.summaries import ClockFigures, NodeSummaries
 from dctsim.scenarios.wirings.bus import BusError, open_bus, parse_bus
 from dctsim.scenarios.wirings.buslog import BusLog, check_log_format
+from dctsim.scenarios.wirings.collect import collect_summaries, run_results
 from dctsim.scenarios.wirings.gaps import GapMonitor
 from dctsim.scenarios.wirings.source import FrameSource
 from dctsim.scenarios.wirings.supervisor import RunError, Supervisor
@@ -142,9 +140,22 @@ class Runner:
         ]
         args += ["--wait-start"] if self.clock == "realtime" else []
         args += ["--keep-running"] if name == "VEH" else []  # the run stops it, once all have settled
+        if name == "TCU" and self._chained():
+            args += ["--chain-after", ",".join(n for n in ("GBX", "VEH") if n in self.supervisor.live)]
         if name == "GBX" and self.scenario.max_s <= TRACE_MAX_S:
             args += ["--trace", str(self.out / "trace.csv")]
         return args + self.extra_node_args.get(name, [])
+
+    def _chained(self) -> bool:
+        """Lockstep on dctsim's bus with our TCU and a live GBX or VEH: the TCU runs each tick on their acks
+        (with both played, the TCU's tick must follow their played frames: phase by phase)."""
+        live = self.supervisor.live
+        return bool(
+            self.clock == "lockstep"
+            and getattr(self.bus, "batches", False)
+            and "TCU" in live
+            and any(n in live for n in ("GBX", "VEH"))
+        )
 
     def _observe(self, msg: can.Message, sim_time: float | None) -> None:
         if self.observer is None:
@@ -201,6 +212,7 @@ class Runner:
                 node_timeout_s=self.node_timeout,
                 progress=self.progress,
             )
+            self.master.chained = self._chained()
             if self.clock == "realtime":
                 self.master.gaps = GapMonitor(self.codec, self._timeout_limits(), self.warn)
             for name in self.supervisor.live:
@@ -222,8 +234,10 @@ class Runner:
             errors += self._shutdown()
         if self.buslog is not None and self.buslog.error is not None:
             raise OutputError(self.buslog.error)  # the log is not whole: no result stands on it
-        summaries, nodes = self._collect(errors)
-        engagements, requests, checks = self._results(summaries)
+        summaries, nodes = collect_summaries(self.out, self.supervisor, self.buslog, self.codec, errors)
+        engagements, requests, checks = run_results(
+            summaries, self.source, self.buslog, self.scenario.expect, self.as_run.faults, self.codec
+        )
         notes = summaries.notes() + self._blame_lateness(summaries, nodes)
         return RunResult(
             self.scenario.name,
@@ -332,67 +346,6 @@ class Runner:
             self.bus.shutdown()
         self.supervisor.stop_server()
         return errors
-
-    def _collect(self, errors: list[str]) -> tuple[NodeSummaries, dict[str, ClockFigures]]:
-        """The summaries the nodes wrote, each node's clock figures, its frames checked against the log."""
-        sup = self.supervisor
-        names = (*sup.live, *sup.killed)
-        summaries = NodeSummaries.read(self.out, names)
-        present = summaries.present()
-        for name in names:
-            if name not in present and name in sup.procs and name not in sup.killed:
-                errors.append(f"node {name} wrote no summary")
-        nodes: dict[str, ClockFigures] = {}
-        logged = self.buslog.logged if self.buslog is not None else {}
-        for name in names:  # every frame a node sent is in the log?
-            if name not in present:
-                continue
-            fig = summaries.clock(name)
-            sent = sum(fig.get("frames_sent", {}).values())
-            mine = sum(n for msg, n in logged.items() if self.codec.sender(msg) == name)
-            fig["frames_logged"] = mine
-            # frames on the node's IDs that it did not send (another node spoofing them) cannot be told
-            # from its own: what is known is the shortfall, or the surplus, never a negative count
-            fig["frames_missing"] = max(0, sent - mine)
-            if mine > sent:
-                fig["frames_foreign"] = mine - sent
-            nodes[name] = fig
-        return summaries, nodes
-
-    def _results(
-        self, summaries: NodeSummaries
-    ) -> tuple[list[EngagementResult], list[RequestStep], list[Check]]:
-        veh: RequesterSummary
-        if summaries.veh is not None:
-            veh = summaries.veh
-        elif self.source is not None and "VEH" in self.source.nodes:
-            veh = {"steps": self.source.requests(cast(dict, summaries.tcu))}
-        else:
-            veh = {}
-        engagements: list[EngagementResult] = []
-        if summaries.gbx is not None and summaries.tcu is not None:
-            offset = 0.0
-            gbx_start = summaries.clock("GBX").get("start_wall_s")
-            veh_start = summaries.clock("VEH").get("start_wall_s") if summaries.veh is not None else None
-            if gbx_start is not None and veh_start is not None:  # real time: requester clock → plant clock
-                offset = veh_start - gbx_start
-            node_frames = self.buslog.per_request.counts if self.buslog is not None else []
-            engagements = engagement_results(summaries.gbx, summaries.tcu, veh, node_frames, offset)
-        requests = veh.get("steps", [])
-        checks: list[Check] = []
-        if self.scenario.expect is not None:
-            # real time: node clocks related by their start times, on the TCU's (the GBX's if it was killed)
-            present = summaries.present()
-            ref = next((n for n in ("TCU", "GBX", "VEH") if n in present), None)
-            ref_start = summaries.clock(ref).get("start_wall_s") if ref is not None else None
-            offsets = {}
-            for name in present:
-                start_wall = summaries.clock(name).get("start_wall_s")
-                if start_wall is not None and ref_start is not None:
-                    offsets[name] = start_wall - ref_start
-            # the faults as the nodes ran them (real time: shifted by the pre-roll)
-            checks = check(self.scenario.expect, self.as_run.faults, summaries, self.codec, offsets)
-        return engagements, requests, checks
 
 
 def run(scenario: Scenario, **kwargs: Any) -> RunResult:

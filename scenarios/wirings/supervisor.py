@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 
 from dctsim.errors import RunFailure
-from dctsim.scenarios.wirings.lifetime import child_env
+from dctsim.scenarios.wirings.lifetime import child_env, death_signal_in_child
 
 #: the node → its ``dctsim`` command
 NODE_COMMAND = {"GBX": "plant", "TCU": "ecu", "VEH": "veh"}
@@ -98,16 +98,30 @@ class Supervisor:
     def stderr_path(self, name: str) -> Path:
         return self.out / f"{name}.stderr"
 
-    def start_node(self, name: str, args: list[str]) -> None:
+    def start_node(self, name: str, args: list[str], control: bool = False) -> None:
         """Start node ``name`` as ``python -m dctsim NODE_COMMAND args…``, its stderr to
-        ``OUT/NAME.stderr``."""
+        ``OUT/NAME.stderr``; ``control``: with pipes on its stdin and stdout (``--control``)."""
+        self.start_command(name, [sys.executable, "-m", "dctsim", NODE_COMMAND[name], *args], control)
+
+    def start_command(
+        self, name: str, argv: list[str], control: bool = False, env: dict[str, str] | None = None
+    ) -> None:
+        """Start ``argv`` as node ``name`` (one of ours, or a user's ECU): its stderr to ``OUT/NAME.stderr``;
+        it dies with this process (PR_SET_PDEATHSIG set before the command starts, so a program that knows
+        nothing of dctsim dies with the run too)."""
+        pipe = subprocess.PIPE if control else subprocess.DEVNULL
         with open(self.stderr_path(name), "w", encoding="utf-8") as stderr:
-            self.procs[name] = subprocess.Popen(
-                [sys.executable, "-m", "dctsim", NODE_COMMAND[name], *args],
-                stdout=subprocess.DEVNULL,
-                stderr=stderr,
-                env=child_env(PYTHONUNBUFFERED="1"),
-            )
+            try:
+                self.procs[name] = subprocess.Popen(
+                    argv,
+                    stdin=pipe,
+                    stdout=pipe,
+                    stderr=stderr,
+                    env=child_env(PYTHONUNBUFFERED="1", **(env or {})),
+                    preexec_fn=death_signal_in_child,
+                )
+            except OSError as exc:
+                raise RunError(f"cannot start {name} ({argv[0]}): {exc.strerror or exc}") from None
 
     def check_alive(self) -> None:
         """Raise RunError if the bus server or a node died (a node the scenario kills is recorded instead)."""

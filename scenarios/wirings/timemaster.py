@@ -15,7 +15,7 @@ from collections.abc import Callable, Sequence
 import can
 
 from dctsim.dbc import Codec
-from dctsim.dbc.lockstep import CONTROL_START
+from dctsim.dbc.lockstep import CONTROL_START, NODE_ORDER
 from dctsim.scenarios.wirings.buslog import BusLog
 from dctsim.scenarios.wirings.clock import accept_frame, frame
 from dctsim.scenarios.wirings.gaps import GapMonitor
@@ -55,6 +55,9 @@ class TimeMaster:
         self.gaps: GapMonitor | None = None
         self._ack_ids = {codec.frame_id(f"{n}_TickAck"): n for n in supervisor.live}
         self.interrupted: str | None = None
+        #: lockstep on dctsim's bus with our own phase-1 nodes (started with ``--chain-after``): one SIM_Tick
+        #: a tick, the phase-1 nodes running on the phase-0 nodes' acks — a hop and a frame less per tick
+        self.chained = False
         self.final_time_s = 0.0  # lockstep: the simulated time of the last tick
         self.start_wall: float | None = None  # real time: wall-clock time of SIM_Control Start
 
@@ -145,21 +148,7 @@ class TimeMaster:
         report_every = 100
         for k in range(max_ticks + 1):
             t = k * self.period
-            any_done = False
-            for phase, phase_nodes in ((0, ("GBX", "VEH")), (1, ("TCU",))):
-                nodes = tuple(n for n in phase_nodes if n in self.supervisor.live)
-                if nodes:
-                    self.send("SIM_Tick", {"SimTime": round(t * 1e6), "TickCounter": k, "Phase": phase}, t)
-                if played is not None:
-                    self.inject(played(k, phase, t), t)
-                self.pump(
-                    functools.partial(self._acked, k, nodes),
-                    f"{'/'.join(nodes)} to finish tick {k} phase {phase}",
-                    t,
-                    self.node_timeout,
-                )
-                self.log.end_phase()
-                any_done = any_done or any(self.acks[n][2] for n in nodes if n in self.supervisor.live)
+            any_done = self.run_tick(k, t, played)
             if k % report_every == 0:
                 self.progress(f"t = {t * 1e3:6.0f} ms")
             if done(k, t, any_done):
@@ -169,6 +158,91 @@ class TimeMaster:
             self.final_time_s = max_ticks * self.period
             return
         raise RunError(f"VEH did not finish within {max_ticks} ticks")
+
+    def run_tick(
+        self,
+        k: int,
+        t: float,
+        played: Callable[[int, int, float], Sequence[can.Message]] | None = None,
+    ) -> bool:
+        """One lockstep tick, phase by phase (its frames logged in the fixed order); True if a node said
+        Done."""
+        if self.chained:
+            done = self._chained_tick(k, t, played)
+            if done is not None:
+                return done
+        any_done = False
+        for phase, phase_nodes in ((0, ("GBX", "VEH")), (1, ("TCU",))):
+            nodes = tuple(n for n in phase_nodes if n in self.supervisor.live)
+            if nodes:
+                self.send("SIM_Tick", {"SimTime": round(t * 1e6), "TickCounter": k, "Phase": phase}, t)
+            if played is not None:
+                self.inject(played(k, phase, t), t)
+            self.pump(
+                functools.partial(self._acked, k, nodes),
+                f"{'/'.join(nodes)} to finish tick {k} phase {phase}",
+                t,
+                self.node_timeout,
+            )
+            self.log.end_phase()
+            any_done = any_done or any(self.acks[n][2] for n in nodes if n in self.supervisor.live)
+        self.final_time_s = t
+        return any_done
+
+    def _chained_tick(
+        self, k: int, t: float, played: Callable[[int, int, float], Sequence[can.Message]] | None
+    ) -> bool | None:
+        """One chained tick (the nodes of phase 1 run on the acks of phase 0, see ``chained``): the tick and
+        the played frames of phase 0 as one batch, then every node's ack; True if a node said Done. None if a
+        node of phase 0 died in it (the chain waits for its ack): the tick then ends phase by phase, and so
+        do the ticks after it."""
+        tick = frame(
+            self.codec,
+            "SIM_Tick",
+            self.codec.encode("SIM_Tick", {"SimTime": round(t * 1e6), "TickCounter": k, "Phase": 0}),
+            timestamp=t,
+        )
+        msgs = [tick, *(played(k, 0, t) if played is not None else ())]
+        try:
+            self.bus.send_batch(msgs)  # type: ignore[attr-defined]
+        except can.CanError as exc:
+            raise RunError(f"cannot send SIM_Tick: {exc}") from None
+        self.log.write_now(tick)
+        for msg in msgs[1:]:
+            self.log.record(msg, t, injected=True)
+        nodes = tuple(n for n in NODE_ORDER if n in self.supervisor.live)
+        alive = len(self.supervisor.live)
+        self.pump(
+            lambda: self._acked(k, nodes) or len(self.supervisor.live) < alive,
+            f"{'/'.join(nodes)} to finish tick {k}",
+            t,
+            self.node_timeout,
+        )
+        if not self._acked(k, nodes):  # a node died: phase 1 is sent its tick, as every tick from now
+            self.chained = False
+            self.pump(
+                functools.partial(self._acked, k, ("GBX", "VEH")), f"tick {k} phase 0", t, self.node_timeout
+            )
+            self.log.end_phase()
+            return None if "TCU" not in self.supervisor.live else self._phase_one(k, t)
+        self.log.end_phase()
+        if played is not None:  # what a played node sends in phase 1 reaches everyone before the next tick
+            self.inject(played(k, 1, t), t)
+            self.log.end_phase()
+        self.final_time_s = t
+        return any(self.acks[n][2] for n in nodes if n in self.supervisor.live)
+
+    def _phase_one(self, k: int, t: float) -> bool:
+        self.send("SIM_Tick", {"SimTime": round(t * 1e6), "TickCounter": k, "Phase": 1}, t)
+        self.pump(
+            functools.partial(self._acked, k, ("TCU",)),
+            f"TCU to finish tick {k} phase 1",
+            t,
+            self.node_timeout,
+        )
+        self.log.end_phase()
+        self.final_time_s = t
+        return any(self.acks[n][2] for n in NODE_ORDER if n in self.supervisor.live)
 
     def _acked(self, tick: int, nodes: tuple[str, ...]) -> bool:
         """Every one of ``nodes`` still live has acknowledged ``tick`` (a Ready announce is no ack)."""

@@ -16,6 +16,9 @@ import struct
 CONTINUATION, TEXT, BINARY, CLOSE, PING, PONG = 0x0, 0x1, 0x2, 0x8, 0x9, 0xA
 #: python-can-remote's binary CAN frame: type byte, then timestamp, arbitration ID, DLC, flags, data
 BINARY_MESSAGE_TYPE = 1
+#: dctsim's extension, between dctsim's client and server only: several frames in one message — the type
+#: byte, then per frame its length (one byte) and its type-1 body. Sent to a client that asked for batches.
+BATCH_MESSAGE_TYPE = 2
 CAN_HEADER = struct.Struct(">dIBB")
 IS_EXTENDED_ID, IS_REMOTE_FRAME, IS_ERROR_FRAME, IS_FD, IS_BRS, IS_ESI = 0x1, 0x2, 0x4, 0x8, 0x10, 0x20
 #: a message longer than this is not a CAN frame nor a control event: the peer is not speaking the protocol
@@ -88,3 +91,26 @@ def take(buf: bytearray) -> tuple[int, bytes] | None:
         payload = bytes(buf[pos:end])
     del buf[:end]
     return b1 & 0xF, payload
+
+
+def batch(bodies: list[bytes]) -> bytes:
+    """Type-1 frame bodies as one batch message body."""
+    out = bytearray([BATCH_MESSAGE_TYPE])
+    for body in bodies:
+        out.append(len(body))
+        out += body
+    return bytes(out)
+
+
+def unbatch(payload: bytes) -> list[bytes]:
+    """A batch message body's type-1 frame bodies; ProtocolError if it is cut short or holds no frame."""
+    bodies = []
+    pos = 1
+    while pos < len(payload):
+        n = payload[pos]
+        body = payload[pos + 1 : pos + 1 + n]
+        if n < 15 or len(body) != n or body[0] != BINARY_MESSAGE_TYPE:
+            raise ProtocolError("a malformed frame batch")
+        bodies.append(body)
+        pos += 1 + n
+    return bodies

@@ -1,0 +1,329 @@
+"""What runs under a :class:`~scenarios.wirings.rig.Rig`: the nodes in process, or as processes on a bus.
+
+Both take the frames the test plays for a tick and return every frame of that tick on the rig's bus, as
+(time s, message name, payload), in the order a lockstep bus log lists them (GBX, VEH — the test's own —,
+TCU; in real time as they came):
+
+- :class:`InProcess`: the gearbox and the ECU objects stepped here in the lockstep order (the batch wiring);
+- :class:`OverTheBus`: the local bus server, the gearbox (``dctsim plant``) and the ECU (``dctsim ecu``, or
+  a user's command) as processes, this process the time master. Lockstep: a tick is SIM_Tick phase by
+  phase, as ``dctsim run`` does it. Real time: the nodes keep their own clocks and the test's steps are
+  paced by the wall clock. Faults reach our node processes at run time through their control pipes
+  (:mod:`scenarios.wirings.control`); so does the plant's state.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import shlex
+import shutil
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import can
+
+from dctsim.dbc import Codec
+from dctsim.dbc.codec import DEFAULT_DBC
+from dctsim.dbc.lockstep import CLOCK_MESSAGES, CONTROL_STOP, NODE_ORDER, Node
+from dctsim.errors import UserError
+from dctsim.scenarios.format.dump import dump_scenario
+from dctsim.scenarios.format.files import write_atomic
+from dctsim.scenarios.format.scenario import Scenario
+from dctsim.scenarios.format.spec import Fault
+from dctsim.scenarios.nodes.assembly import build_nodes
+from dctsim.scenarios.nodes.faults import FaultyNode
+from dctsim.scenarios.wirings.bus import open_bus
+from dctsim.scenarios.wirings.buslog import BusLog
+from dctsim.scenarios.wirings.control import SNAPSHOT, fault_line, read_snapshot, snapshot_values
+from dctsim.scenarios.wirings.supervisor import RunError, Supervisor
+from dctsim.scenarios.wirings.timemaster import TimeMaster
+
+#: how long an external ECU has to announce itself (TCU_TickAck Ready) before it is taken as a real-time one
+ANNOUNCE_S = 5.0
+
+TickFrames = list[tuple[float, str, bytes]]
+
+
+class RigSetupError(UserError, ValueError):
+    """The rig cannot be set up as asked (an ECU that does not start or does not answer, a bad option)."""
+
+
+class InProcess:
+    """The gearbox and the ECU stepped in this process, frames exchanged through the codec."""
+
+    clock = "inprocess"
+
+    def __init__(self, scenario: Scenario, codec: Codec, ecu: Any, trace: bool):
+        self.codec = codec
+        # the nodes see a one-second run: the plant's trace starts that small and is taken once a second
+        rig = build_nodes(scenario.with_(max_s=1.0), codec, trace=trace)
+        self.gearbox = rig.gearbox
+        gbx = rig.gbx if isinstance(rig.gbx, FaultyNode) else FaultyNode(rig.gbx, [], codec)
+        nodes: list[Node] = [gbx]
+        self.ecu: Node | None = None
+        if ecu == "tcu":
+            tcu = rig.tcu if isinstance(rig.tcu, FaultyNode) else FaultyNode(rig.tcu, [], codec)
+            self.ecu = tcu
+            nodes.append(tcu)
+        elif ecu is not None:
+            self.ecu = ecu
+            nodes.append(ecu)
+        self.nodes = nodes
+        self._phases = sorted({n.phase for n in nodes} | {0})  # the test's own frames go out in phase 0
+        self._ids = {m.name: m.frame_id for m in codec.db.messages}
+        self._receivers = {m.name: [n for n in nodes if m.name in n.receives] for m in codec.db.messages}
+        self.rejected = 0
+
+    def tick(self, k: int, t: float, played: list[tuple[str, bytes]]) -> TickFrames:
+        on_bus: TickFrames = []
+        for phase in self._phases:
+            out = list(played) if phase == 0 else []
+            for node in self.nodes:
+                if node.phase == phase:
+                    out += node.step(t)
+            for name, data in out:
+                if self._deliver(name, data, t):
+                    on_bus.append((t, name, data))
+        return on_bus
+
+    def _deliver(self, name: str, data: bytes, t: float) -> bool:
+        try:
+            decoded = self.codec.accept(self._ids[name], data)
+        except Exception:  # FrameRejected: what a node sent that the DBC refuses never arrives
+            self.rejected += 1
+            return False
+        if decoded is None:
+            return False
+        for node in self._receivers[name]:
+            node.on_frame(decoded, t)
+        return True
+
+    def inject(self, fault: Fault, sender: str) -> None:
+        node = next((n for n in self.nodes if n.name == sender and isinstance(n, FaultyNode)), None)
+        if node is None:
+            raise RigSetupError(
+                f"inject({fault.kind!r}, {fault.message!r}): its sender {sender} is not one of "
+                f"the rig's nodes"
+            )
+        node.faults.append(fault)
+
+    def plant_state(self) -> dict[str, Any]:
+        return snapshot_values(self.gearbox.plant)
+
+    def close(self) -> list[str]:
+        return []
+
+
+def _external_argv(ecu: str | list[str] | tuple[str, ...], url: str, dbc: Path) -> list[str]:
+    argv = shlex.split(ecu) if isinstance(ecu, str) else [str(a) for a in ecu]
+    return [a.replace("{bus}", url).replace("{dbc}", str(dbc)) for a in argv]
+
+
+class OverTheBus:
+    """The local bus, the gearbox and the ECU as processes; this process the time master (see the module)."""
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        codec: Codec,
+        *,
+        ecu: Any,
+        clock: str | None,
+        node_timeout_s: float = 30.0,
+    ):
+        self.codec = codec
+        self.out = Path(tempfile.mkdtemp(prefix="dctsim-rig-"))
+        external = ecu not in ("tcu", None)
+        if external and not isinstance(ecu, str | list | tuple):
+            raise RigSetupError("Rig(ecu=…): over the bus the ECU is 'tcu', None, or a command (str or list)")
+        self.external = external
+        live = ("GBX", "TCU") if ecu is not None else ("GBX",)
+        self.supervisor = Supervisor(self.out, live, set())
+        self._pending: TickFrames = []
+        self._snapshot: bytes | None = None
+        self._snap_buf = b""
+        self.ecu = ecu
+        self._t0 = 0.0  # real time: perf_counter() of the rig's t = 0
+        try:
+            self.url = self.supervisor.start_server()
+            self.bus = open_bus(self.url)
+            self.log = BusLog(None, self.codec)  # the rig keeps the frames itself (write_log)
+            self.log.observers.append(self._seen)
+            self.master = TimeMaster(
+                self.bus,
+                self.codec,
+                self.log,
+                self.supervisor,
+                clock="lockstep",
+                node_timeout_s=node_timeout_s,
+            )
+            self.clock, self._snap_fd = self._start(scenario, ecu, clock, node_timeout_s)
+        except BaseException:
+            self.close()
+            raise
+
+    def _start(
+        self, scenario: Scenario, ecu: Any, clock: str | None, node_timeout_s: float
+    ) -> tuple[str, int]:
+        """Start the nodes and wait until they are up: the clock the rig runs, the gearbox's snapshot pipe."""
+        url = self.url
+        chosen = clock or ("auto" if self.external else "lockstep")
+        node_clock = "realtime" if chosen == "realtime" else "lockstep"
+        scenario_file = self.out / "scenario.toml"
+        write_atomic(scenario_file, dump_scenario(scenario.with_(clock=node_clock)))
+
+        def node_args(name: str, node_clock: str) -> list[str]:
+            args = ["--scenario", str(scenario_file), "--bus", url, "--clock", node_clock]
+            args += ["--summary", str(self.out / f"{name}.json"), "--control"]
+            return args + (["--wait-start"] if node_clock == "realtime" else [])
+
+        if self.external:
+            argv = _external_argv(ecu, url, DEFAULT_DBC)
+            self.supervisor.start_command("TCU", argv, env={"DCTSIM_BUS": url})
+            if chosen != "realtime" and self._announces(
+                "TCU", ANNOUNCE_S if chosen == "auto" else node_timeout_s
+            ):
+                chosen = "lockstep"
+            elif chosen == "lockstep":
+                raise RigSetupError(
+                    f"Rig(ecu={ecu!r}, clock='lockstep'): the ECU did not answer (no TCU_TickAck Ready "
+                    f"within {node_timeout_s:g} s); without clock= it runs in real time"
+                )
+            else:  # it keeps its own time: the rig runs in real time, the ECU outside the tick protocol
+                chosen = "realtime"
+                self.supervisor.live = ("GBX",)
+        elif ecu == "tcu":
+            chained = node_clock == "lockstep" and getattr(self.bus, "batches", False)
+            chain = ["--chain-after", "GBX"] if chained else []
+            self.supervisor.start_node("TCU", node_args("TCU", node_clock) + chain, control=True)
+            self.master.chained = chained
+        self.supervisor.start_node(
+            "GBX", node_args("GBX", "realtime" if chosen == "realtime" else "lockstep"), control=True
+        )
+        gbx = self.supervisor.procs["GBX"]
+        assert gbx.stdout is not None
+        snap_fd = gbx.stdout.fileno()
+        os.set_blocking(snap_fd, False)
+        try:
+            self.master.wait_ready(node_timeout_s + 30)
+        except RunError as exc:
+            raise RigSetupError(f"the rig's nodes did not come up: {exc}") from None
+        self.master.clock = chosen
+        self.log.started = True
+        if chosen == "realtime":
+            self.master.start_realtime()
+            self._t0 = time.perf_counter()
+        return chosen, snap_fd
+
+    def _announces(self, node: str, within_s: float) -> bool:
+        """Wait up to ``within_s`` for ``node``'s Ready; False if it does not come (the node may live on)."""
+        deadline = time.monotonic() + within_s
+        try:
+            self.master.pump(
+                lambda: self.master.acks.get(node, (0, False, False))[1] or time.monotonic() > deadline,
+                f"{node} to announce itself",
+                0.0,
+                within_s + 5,
+            )
+        except RunError as exc:
+            raise RigSetupError(f"the ECU: {exc}") from None
+        return self.master.acks.get(node, (0, False, False))[1]
+
+    def _seen(self, msg: can.Message, sim_time: float | None) -> None:
+        if msg.arbitration_id in self.master._ack_ids or msg.is_extended_id:
+            return
+        name = self.codec.name_of(msg.arbitration_id)
+        if name is None or name in CLOCK_MESSAGES:
+            return
+        t = sim_time if sim_time is not None else time.perf_counter() - self._t0
+        self._pending.append((t, name, bytes(msg.data)))
+
+    def tick(self, k: int, t: float, played: list[tuple[str, bytes]]) -> TickFrames:
+        msgs = [
+            can.Message(arbitration_id=self.codec.frame_id(n), data=d, is_extended_id=False)
+            for n, d in played
+        ]
+        try:
+            if self.clock == "lockstep":
+                self.master.run_tick(k, t, lambda _k, phase, _t: msgs if phase == 0 else [])
+            else:
+                self._realtime_tick(t, msgs)
+        except RunError as exc:
+            raise RigSetupError(f"the rig stopped at t = {t * 1e3:.1f} ms: {exc}") from None
+        self._read_snapshots()
+        frames = self._pending
+        self._pending = []
+        if self.clock == "lockstep":  # the log's order: by sender, stable within one
+            rank = {n: i for i, n in enumerate(NODE_ORDER)}
+            frames.sort(key=lambda f: rank.get(self.codec.sender(f[1]), len(NODE_ORDER)))
+        return frames
+
+    def _realtime_tick(self, t: float, msgs: list[can.Message]) -> None:
+        self.master.inject(msgs, None)  # type: ignore[arg-type]
+        deadline = self._t0 + t + self.master.period
+        while True:
+            remaining = deadline - time.perf_counter()
+            if remaining <= 0:
+                break
+            msg = self.bus.recv(remaining)
+            if msg is not None:
+                self.log.record(msg, None)
+        self.supervisor.check_alive()
+
+    def _read_snapshots(self) -> None:
+        while True:
+            try:
+                chunk = os.read(self._snap_fd, 1 << 16)
+            except BlockingIOError:
+                break
+            if not chunk:
+                break
+            self._snap_buf += chunk
+        n = SNAPSHOT.size
+        whole = len(self._snap_buf) // n * n
+        if whole:
+            self._snapshot = self._snap_buf[whole - n : whole]
+            self._snap_buf = self._snap_buf[whole:]
+
+    def inject(self, fault: Fault, sender: str) -> None:
+        proc = self.supervisor.procs.get(sender)
+        if proc is None or proc.stdin is None:
+            what = (
+                "an ECU of its own (its frames are its own)"
+                if sender == "TCU"
+                else "not one of the rig's nodes"
+            )
+            raise RigSetupError(f"inject({fault.kind!r}, {fault.message!r}): its sender {sender} is {what}")
+        proc.stdin.write(fault_line(fault))
+        proc.stdin.flush()
+
+    def plant_state(self) -> dict[str, Any]:
+        if self._snapshot is None:
+            raise RigSetupError("rig.plant: no tick has run yet")
+        return read_snapshot(self._snapshot)
+
+    def close(self) -> list[str]:
+        errors: list[str] = []
+        master = getattr(self, "master", None)
+        if master is not None:
+            with contextlib.suppress(RunError):
+                at = master.final_time_s if self.clock == "lockstep" else None
+                master.send("SIM_Control", {"Command": CONTROL_STOP}, at)
+        for proc in self.supervisor.procs.values():
+            for stream in (proc.stdin, proc.stdout):
+                if stream is not None:
+                    with contextlib.suppress(OSError):
+                        stream.close()
+        errors += self.supervisor.wait_all()
+        log = getattr(self, "log", None)
+        if log is not None:
+            log.close()
+        bus = getattr(self, "bus", None)
+        if bus is not None:
+            bus.shutdown()
+        self.supervisor.stop_server()
+        shutil.rmtree(self.out, ignore_errors=True)
+        return errors

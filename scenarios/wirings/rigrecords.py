@@ -1,0 +1,42 @@
+"""What :class:`~scenarios.wirings.rig.Rig` gives a test: frames, the plant's state, and its two errors."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from dctsim.errors import UserError
+
+
+class RigError(UserError, ValueError):
+    """A message, signal or choice the DBC does not have, or an option the rig does not take."""
+
+
+class WaitTimeout(AssertionError):
+    """:meth:`Rig.wait_for` did not see what it waited for; the message shows the signal's last values."""
+
+
+@dataclass(frozen=True)
+class Frame:
+    """A frame on the rig's bus: simulated time (s), message name, signals (choices by their DBC names)."""
+
+    t: float
+    name: str
+    signals: Mapping[str, Any]
+
+
+@dataclass(frozen=True)
+class PlantState:
+    """The plant after the last tick, read only: sleeve travel as its sensor reads it (mm) and speed (mm/s),
+    cylinder pressures (bar), cone slip (rad/s), the phase's name, engaged. The same record in process and
+    over the bus (there the gearbox process writes it after every tick)."""
+
+    time_s: float
+    sleeve_mm: float
+    sleeve_speed_mm_s: float
+    cylinder1_bar: float
+    cylinder2_bar: float
+    slip_rad_s: float
+    phase: str
+    engaged: bool
