@@ -1,6 +1,6 @@
-"""ECU tests as an engineer writes them against the rig (``dctsim.Rig``, in process, deterministic): each
-reads as a line of a test specification (the README's "Testing your ECU logic" points here), then the pytest
-plugin's fixture, ``--dctsim-keep`` and time bound, and the README's example run as written."""
+"""The rig itself (``dctsim.Rig``): its errors and messages, over the bus as in process; the pytest plugin's
+fixture, ``--dctsim-keep`` and time bound; the README's example run as written. The example suite an ECU
+engineer writes is ``test_ecu_suite.py``."""
 
 from __future__ import annotations
 
@@ -16,101 +16,9 @@ def engage(rig, gear=4):
     rig.send("VEH_ShiftRequest", SyncRequest="Engage", TargetGear=gear)
 
 
-def test_open_loop_engages_within_100_ms_and_reports_its_time():
-    with dctsim.Rig(clutch="wet", shift="up", alignment=0.25) as rig:
-        engage(rig)
-        done = rig.wait_for("TCU_SyncStatus.SyncState", "Engaged", within_ms=100)
-        assert rig.signal("TCU_SyncStatus.FaultCode") == "None"
-        assert done.signals["EngagementTime"] == pytest.approx(done.t * 1e3, abs=1.0)  # from the request at 0
-
-
-def test_the_rig_in_process_gives_simulates_engagement_to_the_last_digit():
-    expected = dctsim.simulate("dry", "down", 0.5, "sleeve-override")
-    with dctsim.Rig(clutch="dry", shift="down", alignment=0.5, strategy="sleeve-override") as rig:
-        engage(rig)
-        rig.wait_for("TCU_SyncStatus.SyncState", "Engaged", within_ms=300)
-        rig.step(15)
-        assert rig.gearbox.plant.events()["engaged"] * 1e3 == pytest.approx(expected.duration_ms, abs=1e-4)
-
-
-def test_the_override_fires_on_a_detrimental_alignment_and_not_on_a_favourable_one():
-    for alignment, overrides in ((0.25, 1), (0.75, 0)):
-        with dctsim.Rig(clutch="wet", shift="up", alignment=alignment, strategy="sleeve-override") as rig:
-            engage(rig)
-            rig.wait_for("TCU_SyncStatus.SyncState", "Engaged", within_ms=300)
-            assert rig.signal("TCU_SyncStatus.OverrideCount") == overrides, alignment
-
-
-def test_the_tcu_goes_to_safe_state_within_6_ms_of_losing_the_sleeve_signal():
-    """5 missed 1 ms frames make the timeout; the status goes out at once on the change."""
-    with dctsim.Rig(clutch="wet", shift="up") as rig:
-        engage(rig)
-        rig.wait_for("GBX_SleevePosition.SleevePosition", predicate=lambda mm: mm > 3.0, within_ms=100)
-        lost_at = rig.now
-        rig.inject("drop", "GBX_SleevePosition")
-        safe = rig.wait_for("TCU_SyncStatus.SyncState", "SafeState", within_ms=20)
-        assert safe.t - lost_at <= 6e-3 + 1e-9
-        assert rig.signal("TCU_SyncStatus.FaultCode") == "SleeveSignalTimeout"
-        cmd = rig.frames("TCU_SyncCmd")[-1].signals
-        assert (cmd["ActiveSolenoid"], cmd["IdleSolenoid"]) == (0, 0)  # both solenoids off
-
-
-def test_a_corrupt_sleeve_signal_is_an_e2e_fault_not_a_timeout():
-    with dctsim.Rig(clutch="wet", shift="up") as rig:
-        engage(rig)
-        rig.step(30)
-        rig.inject("corrupt", "GBX_SleevePosition", byte=1)
-        rig.wait_for("TCU_SyncStatus.SyncState", "SafeState", within_ms=10)
-        assert rig.signal("TCU_SyncStatus.FaultCode") == "SleeveSignalE2E"
-
-
-def test_the_gearbox_vents_when_the_command_frames_stop():
-    with dctsim.Rig(clutch="wet", shift="up") as rig:
-        engage(rig)
-        rig.step(30)
-        rig.inject("drop", "TCU_SyncCmd", for_ms=50)
-        rig.wait_for("GBX_Status.Vented", 1, within_ms=20)  # 5 ms to the timeout, GBX_Status every 10 ms
-        assert rig.signal("GBX_Status.CommandStatus") == "Timeout"
-        rig.wait_for("GBX_Status.Vented", 0, within_ms=70)  # the commands are back: taken again
-
-
-def test_disengage_returns_the_sleeve_to_neutral():
-    with dctsim.Rig(clutch="dry", shift="down", alignment=0.5) as rig:
-        engage(rig)
-        rig.wait_for("TCU_SyncStatus.SyncState", "Engaged", within_ms=150)
-        rig.send("VEH_ShiftRequest", SyncRequest="Disengage")
-        rig.wait_for("TCU_SyncStatus.SyncState", "Idle", within_ms=300)
-        assert abs(rig.plant.sleeve_mm) < 0.5 and not rig.plant.engaged
-
-
-def test_the_status_echoes_the_request_it_serves():
-    with dctsim.Rig() as rig:
-        rig.step(20)
-        assert rig.signal("TCU_SyncStatus.ServedRequest") == "None"
-        engage(rig)
-        rig.wait_for("TCU_SyncStatus.ServedRequest", "Engage", within_ms=20)
-
-
-def test_the_excitation_trigger_switches_the_tool_in_near_the_hub_and_out_when_engaged():
-    with dctsim.Rig(clutch="dry", shift="up", alignment=0.25, strategy="excitation-trigger") as rig:
-        engage(rig)
-        switched = rig.wait_for("TCU_SyncCmd.ExcitationEngage", 1, within_ms=150)
-        position = [f for f in rig.frames("GBX_SleevePosition") if f.t <= switched.t][-1]
-        assert position.signals["SleevePosition"] >= 5.7  # the calibrated trigger
-        rig.wait_for("TCU_SyncStatus.SyncState", "Engaged", within_ms=150)
-        rig.wait_for("TCU_SyncCmd.ExcitationEngage", 0, within_ms=5)
-
-
-def test_with_no_ecu_the_test_drives_the_solenoids_itself():
-    with dctsim.Rig(clutch="wet", shift="down", alignment=0.5, ecu=None) as rig:
-        rig.send("TCU_SyncCmd", ActiveSolenoid=1)
-        rig.wait_for("GBX_SleevePosition.SleevePosition", predicate=lambda mm: mm > 8.7, within_ms=200)
-        rig.step(5)
-        assert rig.plant.engaged and rig.plant.phase == "engaged"
-
-
-def test_a_failed_wait_says_what_the_signal_did():
-    with dctsim.Rig(clutch="wet") as rig:
+@pytest.mark.parametrize("clock", ["inprocess", "lockstep"])
+def test_a_failed_wait_says_what_the_signal_did(clock):
+    with dctsim.Rig(clutch="wet", clock=clock) as rig:
         rig.step(10)
         engage(rig)
         with pytest.raises(dctsim.WaitTimeout) as failed:
@@ -217,3 +125,28 @@ def test_wait_for_sees_new_frames_after_the_kept_history_is_full(monkeypatch):
         assert len(rig.frames("GBX_SleevePosition")) == 20
         engage(rig)
         rig.wait_for("TCU_SyncStatus.SyncState", "Engaged", within_ms=150)
+
+
+def test_options_the_rig_over_the_bus_cannot_take_are_one_clear_error():
+    with pytest.raises(RigError, match="one of 'inprocess', 'lockstep', 'realtime'"):
+        dctsim.Rig(clock="fast")
+    with pytest.raises(RigError, match="a command runs on a bus"):
+        dctsim.Rig(ecu="my_ecu --bus {bus}", clock="inprocess")
+    with pytest.raises(RigError, match="trace is kept in process"):
+        dctsim.Rig(clock="lockstep", trace=True)
+    with pytest.raises(RigError, match=r"cannot start TCU \(/nonexistent/ecu\)"):
+        dctsim.Rig(ecu=["/nonexistent/ecu", "{bus}"], clock="lockstep")
+
+
+def test_over_the_bus_a_users_ecus_frames_take_no_fault_and_the_gearbox_is_anothers_process():
+    import sys
+
+    ecu = [sys.executable, str(Path(__file__).resolve().parent / "clients" / "dbc_only_tcu.py"), "{bus}"]
+    with dctsim.Rig(ecu=ecu) as rig:
+        assert rig.clock == "lockstep"
+        with pytest.raises(RigError, match="its sender TCU is a user's ECU"):
+            rig.inject("drop", "TCU_SyncCmd")
+        with pytest.raises(RigError, match="runs in another process"):
+            rig.gearbox  # noqa: B018
+        rig.step(3)
+        assert rig.plant.time_s == pytest.approx(0.002)

@@ -22,8 +22,9 @@ from dctsim.plant.state import PHASE_NAMES
 from dctsim.scenarios.format.spec import Fault
 
 #: the plant's state after a tick: time s, sleeve travel mm (as its sensor reads it), sleeve speed mm/s,
-#: cylinder pressures bar (1, 2), cone slip rad/s, phase code, engaged — the fields of ``rig.plant``
-SNAPSHOT = struct.Struct("<6dB?")
+#: cylinder pressures bar (1, 2), cone slip rad/s, the time the current engagement engaged s (NaN: not yet),
+#: phase code, engaged — the fields of ``rig.plant``
+SNAPSHOT = struct.Struct("<7dB?")
 
 
 def fault_line(fault: Fault) -> bytes:
@@ -44,6 +45,7 @@ def snapshot(plant: Any) -> bytes:
         float(s.cylinder1_bar),
         float(s.cylinder2_bar),
         float(plant.S[st.SLIP]),
+        float(plant.E[st.EV_ENGAGED]),
         PHASE_NAMES.index(plant.phase),
         bool(plant.engaged),
     )
@@ -51,7 +53,7 @@ def snapshot(plant: Any) -> bytes:
 
 def read_snapshot(record: bytes) -> dict[str, Any]:
     """A :data:`SNAPSHOT` record as the fields of :class:`~scenarios.wirings.rig.PlantState`."""
-    t, sleeve, speed, p1, p2, slip, phase, engaged = SNAPSHOT.unpack(record)
+    t, sleeve, speed, p1, p2, slip, engaged_at, phase, engaged = SNAPSHOT.unpack(record)
     return {
         "time_s": t,
         "sleeve_mm": sleeve,
@@ -59,6 +61,7 @@ def read_snapshot(record: bytes) -> dict[str, Any]:
         "cylinder1_bar": p1,
         "cylinder2_bar": p2,
         "slip_rad_s": slip,
+        "engaged_at_s": None if math.isnan(engaged_at) else engaged_at,
         "phase": PHASE_NAMES[phase],
         "engaged": engaged,
     }

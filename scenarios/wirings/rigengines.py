@@ -147,6 +147,8 @@ class OverTheBus:
         self._snap_buf = b""
         self.ecu = ecu
         self._t0 = 0.0  # real time: perf_counter() of the rig's t = 0
+        self.clock = clock or "lockstep"  # until the nodes are up (an ECU command may make it "realtime")
+        self._snap_fd = -1
         try:
             self.url = self.supervisor.start_server()
             self.bus = open_bus(self.url)
@@ -161,6 +163,9 @@ class OverTheBus:
                 node_timeout_s=node_timeout_s,
             )
             self.clock, self._snap_fd = self._start(scenario, ecu, clock, node_timeout_s)
+        except RunError as exc:  # a server or a node that does not start: one line
+            self.close()
+            raise RigSetupError(f"the rig over the bus: {exc}") from None
         except BaseException:
             self.close()
             raise
@@ -292,9 +297,7 @@ class OverTheBus:
         proc = self.supervisor.procs.get(sender)
         if proc is None or proc.stdin is None:
             what = (
-                "an ECU of its own (its frames are its own)"
-                if sender == "TCU"
-                else "not one of the rig's nodes"
+                "a user's ECU (its frames are its own)" if sender == "TCU" else "not one of the rig's nodes"
             )
             raise RigSetupError(f"inject({fault.kind!r}, {fault.message!r}): its sender {sender} is {what}")
         proc.stdin.write(fault_line(fault))

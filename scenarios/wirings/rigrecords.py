@@ -29,8 +29,8 @@ class Frame:
 @dataclass(frozen=True)
 class PlantState:
     """The plant after the last tick, read only: sleeve travel as its sensor reads it (mm) and speed (mm/s),
-    cylinder pressures (bar), cone slip (rad/s), the phase's name, engaged. The same record in process and
-    over the bus (there the gearbox process writes it after every tick)."""
+    cylinder pressures (bar), cone slip (rad/s), when it engaged (s), the phase's name, engaged. The same
+    record in process and over the bus (there the gearbox process writes it after every tick)."""
 
     time_s: float
     sleeve_mm: float
@@ -38,5 +38,7 @@ class PlantState:
     cylinder1_bar: float
     cylinder2_bar: float
     slip_rad_s: float
+    #: when the current engagement engaged (plant time, s; None: not yet) — the batch run's event time
+    engaged_at_s: float | None
     phase: str
     engaged: bool
