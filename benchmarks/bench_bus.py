@@ -3,7 +3,8 @@
     python benchmarks/bench_bus.py [--quick]
 
 Prints:
-1. the local bus round trip (client → server → client → server → client), median / p99, over 2000 trips;
+1. the local bus round trip (client → server → client → server → client), median / p99, over 2000 trips,
+   and the same through python-can-remote's own server for comparison;
 2. frames/s the local bus carries from one sender to one receiver without loss (paced rates, then flat out);
 3. a 10 s real-time multi-process run (plant, TCU, requester): each node's lateness p50/p99/max, overruns;
 4. the same Table 3 case in real time N times against lockstep: duration differences.
@@ -13,6 +14,7 @@ Wall-clock figures: they vary with the machine and its load; docs/benchmarks.md 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import statistics
 import sys
 import tempfile
@@ -45,6 +47,41 @@ def round_trip(url: str, n: int = 2000) -> tuple[float, float]:
         b.shutdown()
     times = np.asarray(times) * 1e6
     return float(np.median(times)), float(np.percentile(times, 99))
+
+
+def upstream_round_trip() -> tuple[float, float]:
+    """The round trip through python-can-remote's own server (``python -m can_remote``) on 127.0.0.1."""
+    import socket
+    import subprocess
+
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    server = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "can_remote",
+            "--interface=virtual",
+            "--channel=bench",
+            "--host",
+            "127.0.0.1",
+            "--port",
+            str(port),
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        for _ in range(100):  # until it listens
+            with socket.socket() as s, contextlib.suppress(OSError):
+                s.connect(("127.0.0.1", port))
+                break
+            time.sleep(0.05)
+        return round_trip(f"ws://127.0.0.1:{port}/")
+    finally:
+        server.terminate()
+        server.wait(10)
 
 
 def throughput(url: str, rate: float | None, n: int) -> tuple[float, int, int]:
@@ -100,6 +137,11 @@ def main(argv=None) -> int:
         print(
             f"local bus round trip (client A → B → A, each hop through the server): median {med:.0f} µs, "
             f"p99 {p99:.0f} µs"
+        )
+        upstream = upstream_round_trip()
+        print(
+            f"  the same through python-can-remote 0.3's own server (threads around a virtual channel): "
+            f"median {upstream[0]:.0f} µs, p99 {upstream[1]:.0f} µs"
         )
         for rate in (2000, 5000, 10000, 20000, None):
             n = 20000 if rate is None else int(rate * 2)

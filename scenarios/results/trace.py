@@ -85,8 +85,8 @@ _CSV_ROW = ",".join(["%.9g"] * len(TRACE_COLUMNS)) + ",%s\n"
 
 
 def _csv_rows(trace: dict) -> str:
-    # one C-level format per row (≈ 3× faster than formatting value by value): the trace streams from the
-    # plant's node once a second, and a lockstep run waits for it
+    # one C-level format per row (≈ 3× faster than formatting value by value): ≈ 6 µs a row, 20 rows a tick
+    # streamed by the plant's node
     columns = [trace[c].tolist() for c in TRACE_COLUMNS]
     return "".join([_CSV_ROW % row for row in zip(*columns, _phase_names(trace), strict=True)])
 
@@ -113,10 +113,10 @@ TRACE_LIMIT_BYTES = 2_000_000_000
 
 class TraceStream:
     """A node's plant trace written as it grows: :meth:`add` appends the rows taken from the plant and flushes
-    them, so memory holds about one take (a second of rows) and whatever stops the node — SIGKILL included —
-    leaves a readable CSV, short of at most the rows since the last take. ``.parquet`` and ``.mf4`` rows are
-    streamed to ``PATH.partial.csv`` and converted by :meth:`close` on a clean stop (after a kill that CSV is
-    the trace). The file stops growing at ``limit_bytes``; ``warn`` says so once."""
+    them (the node takes them every tick), so memory holds one take and whatever stops the node — SIGKILL
+    included — leaves a readable CSV, short of at most the rows since the last take. ``.parquet`` and
+    ``.mf4`` rows are streamed to ``PATH.partial.csv`` and converted by :meth:`close` on a clean stop (after a
+    kill that CSV is the trace). The file stops growing at ``limit_bytes``; ``warn`` says so once."""
 
     def __init__(self, path: Path | str, limit_bytes: int = TRACE_LIMIT_BYTES, warn=None):
         self.path = Path(path)

@@ -2,7 +2,7 @@
 
 Accepted forms::
 
-    ws://127.0.0.1:PORT/            the local bus (python-can-remote server, see scenarios.wirings.localbus)
+    ws://127.0.0.1:PORT/            the local bus (scenarios.wirings.localbus: python-can-remote's protocol)
     virtual[:CHANNEL]               python-can's in-process bus (threads of one process only)
     socketcan:vcan0                 Linux SocketCAN (vcan or a real interface)
     INTERFACE[:CHANNEL][,key=value…]  any python-can interface, e.g. pcan:PCAN_USBBUS1,bitrate=500000

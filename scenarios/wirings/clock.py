@@ -82,7 +82,7 @@ class NodeRunner:
         stop_event: threading.Event | None = None,
         duration_s: float | None = None,
         end_when_done: bool = False,
-        each_second: Callable[[], None] | None = None,
+        each_tick: Callable[[], None] | None = None,
         warn: Callable[[str], None] | None = None,
         control: Any = None,
         chain_after: tuple[str, ...] = (),
@@ -93,7 +93,7 @@ class NodeRunner:
         #: stop at this node time (s); real time: also stop once the node is done (a requester's sequence)
         self.duration = duration_s
         self.end_when_done = end_when_done
-        self.each_second = each_second  # called once per second of node time (a trace streamed out)
+        self.each_tick = each_tick  # called after every tick (the plant's trace streamed out)
         self.warn = warn or (lambda text: None)
         #: why the node stopped by itself (None: Stop, a signal, or an error)
         self.ended: str | None = None
@@ -180,10 +180,10 @@ class NodeRunner:
             self.control.after_step()
 
     def _after_tick(self, ticks: int, realtime: bool) -> None:
-        """Once a tick has run: the trace once a second, the end conditions, a peer that fell silent."""
+        """Once a tick has run: the trace's new rows, the end conditions, a peer that fell silent."""
         per_second = max(1, round(1.0 / self.period))
-        if self.each_second is not None and ticks % per_second == 0:
-            self.each_second()
+        if self.each_tick is not None:
+            self.each_tick()
         if self.duration is not None and self.now + 0.5 * self.period >= self.duration:
             self.ended = f"its --duration of {self.duration:g} s is over"
         elif realtime and self.end_when_done and self.node.done:

@@ -59,7 +59,7 @@ def serve(
     if trace_path and plant is not None and plant.traced:
         stream = TraceStream(trace_path, trace_limit_bytes, warn)
 
-    def stream_trace() -> None:  # once a second of node time: memory holds about a second of rows
+    def stream_trace() -> None:  # every tick: its 20 rows, so no tick waits for a second's worth
         if stream is not None and plant is not None:
             stream.add(plant.take_trace())
 
@@ -76,7 +76,7 @@ def serve(
         stop_event=stop,
         duration_s=duration_s,
         end_when_done=end_when_done,
-        each_second=stream_trace if stream is not None else None,
+        each_tick=stream_trace if stream is not None else None,
         warn=warn,
         control=NodeControl(node) if control else None,
         chain_after=chain_after,

@@ -1,6 +1,6 @@
 """The processes of a run: the local bus server and the node processes, started, watched and stopped.
 
-The local bus is a python-can-remote server bound to 127.0.0.1 in a process of its own
+The local bus is a server for python-can-remote's protocol bound to 127.0.0.1 in a process of its own
 (:mod:`scenarios.wirings.localbus`); each node is ``python -m dctsim plant|ecu|veh`` with the scenario file
 of its run. A node that dies is named with the last line of its stderr; a node the scenario kills (fault
 injection) is expected to die and is carried on without.
@@ -27,7 +27,7 @@ class RunError(RunFailure, RuntimeError):
 
 
 class LocalBusServer:
-    """The python-can-remote server as a supervised child process bound to 127.0.0.1."""
+    """The local bus server as a supervised child process bound to 127.0.0.1."""
 
     def __init__(self, port: int = 0, timeout_s: float = 20.0):
         self.proc = subprocess.Popen(
