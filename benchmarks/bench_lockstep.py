@@ -4,12 +4,14 @@ bus (``Rig(clock="lockstep")``), and ``dctsim run``; and the floor the transport
     python benchmarks/bench_lockstep.py [--repeat N]         # ≈ 2 min
 
 - in process: the rig steps a wet up-shift engagement and then idles, 1.4 s of simulated time;
-- the rig over the bus: the same, timed from the first tick (the processes already up);
+- the rig over the bus: the same, timed from the first tick (the processes already up; the rig is the bus,
+  the lockstep hub);
 - ``dctsim run``: a run starts processes and a server first, so the steady rate is taken from two runs of the
   same case that differ only in length (400 and 1400 ms of simulated time): (wall₂ − wall₁) / (sim₂ − sim₁);
   with and without the plant's trace (written by the gearbox as it goes, ≈ 6 µs a row, 20 rows a tick);
-- the transport floor: a tick's three hops through the local bus (time master → A → B → time master, each
-  a client of the server in a process of its own, no work at all): the most lockstep over this bus can give.
+- the transport floor: a tick's three hops (time master → A → B → time master, no work at all) through the
+  local bus server (each node a client of the server in a process of its own) and through the lockstep hub
+  (the time master is the bus): the most lockstep over each can give.
 Prints the median of N repeats.
 """
 
@@ -76,21 +78,33 @@ while (msg := bus.recv(5)) is not None:
 """
 
 
-def transport_floor(ticks: int = 3000) -> float:
-    """µs per tick of a chain master → A → B → master through the local bus, no work in A or B."""
-    server = LocalBusServer()
+def transport_floor(hub: bool, ticks: int = 3000) -> float:
+    """µs per tick of a chain master → A → B → master, no work in A or B: through the local bus server, or
+    (``hub``) through a lockstep hub in this process."""
+    tmp = tempfile.TemporaryDirectory()
+    server = None
+    if hub:
+        from dctsim.scenarios.wirings.hub import Hub
+
+        master: can.BusABC = Hub(Path(tmp.name) / "bus.sock")
+        spec = master.spec  # type: ignore[attr-defined]
+    else:
+        server = LocalBusServer()
+        spec = server.url
+        master = open_bus(spec)
     nodes = [
         subprocess.Popen(
-            [sys.executable, "-c", ECHO, server.url, str(i), str(o)], stdout=subprocess.PIPE, text=True
+            [sys.executable, "-c", ECHO, spec, str(i), str(o)], stdout=subprocess.PIPE, text=True
         )
         for i, o in ((0x10, 0x20), (0x20, 0x30))
     ]
-    master = open_bus(server.url)
     try:
         for node in nodes:
             assert node.stdout is not None and node.stdout.readline().strip() == "up"
         master.set_filters([{"can_id": 0x30, "can_mask": 0x7FF, "extended": False}])
-        time.sleep(0.3)
+        end = time.monotonic() + 0.3
+        while time.monotonic() < end:  # the hub accepts its clients as it receives
+            master.recv(0.05)
         start = time.perf_counter()
         for k in range(ticks):
             master.send(can.Message(arbitration_id=0x10, data=k.to_bytes(4, "little"), is_extended_id=False))
@@ -98,13 +112,15 @@ def transport_floor(ticks: int = 3000) -> float:
                 pass
         return (time.perf_counter() - start) / ticks * 1e6
     finally:
-        master.shutdown()
         for node in nodes:
             node.kill()
             node.wait()
             if node.stdout is not None:
                 node.stdout.close()
-        server.stop()
+        master.shutdown()
+        if server is not None:
+            server.stop()
+        tmp.cleanup()
 
 
 def main() -> int:
@@ -126,11 +142,13 @@ def main() -> int:
             f"dctsim run, lockstep over the local bus, {'with' if trace else 'without'} the plant's trace: "
             f"{rate:.2f}× real time once running ({1 / rate:.2f} ms wall per simulated ms; median of {n})"
         )
-    floor = statistics.median(transport_floor() for _ in range(n))
-    print(
-        f"transport floor (three hops a tick, no work): {floor:.0f} µs per tick = at most "
-        f"{1e3 / floor:.1f}× real time (median of {n})"
-    )
+    for hub in (False, True):
+        floor = statistics.median(transport_floor(hub) for _ in range(n))
+        where = "the lockstep hub (the time master is the bus)" if hub else "the local bus server"
+        print(
+            f"transport floor through {where}: {floor:.0f} µs per tick (three hops, no work) = at most "
+            f"{1e3 / floor:.1f}× real time (median of {n})"
+        )
     return 0
 
 

@@ -152,3 +152,31 @@ def test_a_batch_reaches_a_client_that_takes_batches_as_one_and_others_frame_by_
         sender.shutdown()
         ours.shutdown()
         stock.shutdown()
+
+
+def test_the_lockstep_hub_forwards_each_nodes_frames_to_the_others_and_to_its_time_master(tmp_path):
+    from dctsim.scenarios.wirings.hub import Hub
+
+    hub = Hub(tmp_path / "bus.sock")
+    a, b = open_bus(hub.spec), open_bus(hub.spec)
+    try:
+        b.set_filters([{"can_id": 0x100, "can_mask": 0x7FF, "extended": False}])
+        assert hub.recv(0.2) is None  # (accepting the two, reading b's filters)
+        hub.send(_frame(0x1, b"\x00"))  # the master's tick: both nodes get it
+        assert a.recv(2).arbitration_id == 0x1
+        a.send_batch([_frame(0x100, b"\x01"), _frame(0x200, b"\x02")])
+        got = [hub.recv(2), hub.recv(2)]
+        assert [m.arbitration_id for m in got] == [0x100, 0x200]  # the master hears everything, in order
+        assert b.recv(2).arbitration_id == 0x100 and b.recv(0.2) is None  # b only what it asked for
+        assert a.recv(0.2) is None  # not its own
+        a.shutdown()
+        deadline = time.monotonic() + 5
+        while len(hub.clients) > 1 and time.monotonic() < deadline:
+            hub.recv(0.05)
+        assert len(hub.clients) == 1  # a node that left is dropped; the hub goes on
+        b.send(_frame(0x100, b"\x03"))
+        assert hub.recv(2).data == b"\x03"
+    finally:
+        b.shutdown()
+        hub.shutdown()
+    assert not (tmp_path / "bus.sock").exists()

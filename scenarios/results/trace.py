@@ -5,6 +5,7 @@ readable CSV after any stop)."""
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import importlib.util
 import os
@@ -130,16 +131,28 @@ class TraceStream:
         self.warn = warn or (lambda text: None)
         self.written = 0
         self.rows = 0
-        self.full = False
+        self.full = False  # at its limit, or the disk refused it: no more rows
         self.csv_path.parent.mkdir(parents=True, exist_ok=True)
         fd = os.open(self.csv_path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, file_mode())
         self._file = os.fdopen(fd, "w", encoding="utf-8", newline="")
         self._write(CSV_HEADER)
 
-    def _write(self, text: str) -> None:
-        self._file.write(text)
-        self._file.flush()
+    def _write(self, text: str) -> bool:
+        """Append ``text``; False (said once, the trace stops there) if the disk will not take it: the trace
+        is the run's by-product, and a full disk must not stop the plant."""
+        try:
+            self._file.write(text)
+            self._file.flush()
+        except OSError as exc:
+            if not self.full:
+                self.full = True
+                self.warn(
+                    f"cannot write {self.csv_path}: {exc.strerror or exc}; the trace stops after {self.rows} "
+                    "rows"
+                )
+            return False
         self.written += len(text)
+        return True
 
     def add(self, trace: dict) -> None:
         """Append the rows of ``trace`` (columns as Plant.take_trace gives them)."""
@@ -154,12 +167,13 @@ class TraceStream:
                 f"s: {self.rows} rows in {self.csv_path}; no more are written (--trace-limit-mb)"
             )
             return
-        self._write(text)
-        self.rows += n
+        if self._write(text):
+            self.rows += n
 
     def close(self) -> None:
         """Close the CSV; for .parquet/.mf4 convert it into the file asked for and remove it."""
-        self._file.close()
+        with contextlib.suppress(OSError):  # rows the disk refused: said by _write, the CSV whole up to them
+            self._file.close()
         if self.csv_path != self.path:
             write_trace(read_trace_csv(self.csv_path), self.path)
             self.csv_path.unlink()

@@ -3,6 +3,7 @@
 Accepted forms::
 
     ws://127.0.0.1:PORT/            the local bus (scenarios.wirings.localbus: python-can-remote's protocol)
+    hub:PATH                        a lockstep hub's socket file (scenarios.wirings.hub: a rig's own nodes)
     virtual[:CHANNEL]               python-can's in-process bus (threads of one process only)
     socketcan:vcan0                 Linux SocketCAN (vcan or a real interface)
     INTERFACE[:CHANNEL][,key=value…]  any python-can interface, e.g. pcan:PCAN_USBBUS1,bitrate=500000
@@ -54,6 +55,8 @@ def parse_bus(spec: str) -> dict[str, Any]:
     spec = (spec or "").strip()
     if not spec:
         raise BusError("--bus: empty value (examples: ws://127.0.0.1:54701/, virtual:dct, socketcan:vcan0)")
+    if spec.startswith("hub:"):  # a lockstep hub's socket file (scenarios.wirings.hub), given to our nodes
+        return {"interface": "dctsim-hub", "channel": spec[4:]}
     if is_local_bus(spec):
         url = urlparse(spec)
         try:
@@ -129,6 +132,11 @@ def open_bus(spec: str, **extra: Any) -> can.BusABC:
 
             kwargs.pop("interface")
             return LocalBus(**kwargs)
+        if interface == "dctsim-hub":
+            from dctsim.scenarios.wirings.hub import HubBus
+
+            kwargs.pop("interface")
+            return HubBus(**kwargs)
         return can.Bus(**kwargs)
     except BusError:
         raise

@@ -136,9 +136,9 @@ class LocalBus(RemoteBus):
         data = ws.read()
         if isinstance(data, bytearray):
             if data[:1] == bytes([wsframe.BINARY_MESSAGE_TYPE]):
-                return _message(bytes(data))
+                return frame_message(bytes(data))
             if data[:1] == bytes([wsframe.BATCH_MESSAGE_TYPE]):
-                self._queued.extend(_message(b) for b in wsframe.unbatch(bytes(data)))
+                self._queued.extend(frame_message(b) for b in wsframe.unbatch(bytes(data)))
                 return self._queued.popleft()
             return None
         event = json.loads(data)
@@ -164,7 +164,7 @@ class LocalBus(RemoteBus):
                 self.send(msg)
             return
         try:
-            self.remote_protocol._ws.send(bytearray(wsframe.batch([_body(m) for m in msgs])))
+            self.remote_protocol._ws.send(bytearray(wsframe.batch([frame_body(m) for m in msgs])))
         except (OSError, WebsocketClosed) as exc:
             raise can.CanOperationError(f"local bus {self.channel}: send failed: {exc}") from None
 
@@ -181,7 +181,7 @@ class LocalBus(RemoteBus):
         can.BusABC.shutdown(self)
 
 
-def _body(msg: can.Message) -> bytes:
+def frame_body(msg: can.Message) -> bytes:
     """A frame as python-can-remote's binary message body."""
     flags = (
         (IS_EXTENDED_ID if msg.is_extended_id else 0)
@@ -195,7 +195,7 @@ def _body(msg: can.Message) -> bytes:
     return bytes([wsframe.BINARY_MESSAGE_TYPE]) + head + bytes(msg.data)
 
 
-def _message(body: bytes) -> can.Message:
+def frame_message(body: bytes) -> can.Message:
     """A binary message body as a frame (python-can-remote's reading of it)."""
     timestamp, arbitration_id, dlc, flags = BINARY_MSG_STRUCT.unpack_from(body, 1)
     return can.Message(

@@ -5,11 +5,12 @@ Both take the frames the test plays for a tick and return every frame of that ti
 TCU; in real time as they came):
 
 - :class:`InProcess`: the gearbox and the ECU objects stepped here in the lockstep order (the batch wiring);
-- :class:`OverTheBus`: the local bus server, the gearbox (``dctsim plant``) and the ECU (``dctsim ecu``, or
-  a user's command) as processes, this process the time master. Lockstep: a tick is SIM_Tick phase by
-  phase, as ``dctsim run`` does it. Real time: the nodes keep their own clocks and the test's steps are
-  paced by the wall clock. Faults reach our node processes at run time through their control pipes
-  (:mod:`scenarios.wirings.control`); so does the plant's state.
+- :class:`OverTheBus`: the gearbox (``dctsim plant``) and the ECU (``dctsim ecu``, or a user's command) as
+  processes, this process the time master — and, for our own nodes in lockstep, the bus itself (the
+  lockstep hub, :mod:`scenarios.wirings.hub`); a user's ECU and real time use the local bus server.
+  Lockstep: a tick is SIM_Tick as ``dctsim run`` sends it (chained with our TCU). Real time: the nodes keep
+  their own clocks and the test's steps are paced by the wall clock. Faults reach our node processes at run
+  time through their control pipes (:mod:`scenarios.wirings.control`); so does the plant's state.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ import shutil
 import tempfile
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import can
 
@@ -38,6 +39,7 @@ from dctsim.scenarios.nodes.faults import FaultyNode
 from dctsim.scenarios.wirings.bus import open_bus
 from dctsim.scenarios.wirings.buslog import BusLog
 from dctsim.scenarios.wirings.control import SNAPSHOT, fault_line, read_snapshot, snapshot_values
+from dctsim.scenarios.wirings.hub import Hub
 from dctsim.scenarios.wirings.supervisor import RunError, Supervisor
 from dctsim.scenarios.wirings.timemaster import TimeMaster
 
@@ -150,8 +152,12 @@ class OverTheBus:
         self.clock = clock or "lockstep"  # until the nodes are up (an ECU command may make it "realtime")
         self._snap_fd = -1
         try:
-            self.url = self.supervisor.start_server()
-            self.bus = open_bus(self.url)
+            if ecu in ("tcu", None) and clock in (None, "lockstep"):  # our own nodes: the rig is the bus
+                hub = Hub(self.out / "bus.sock")
+                self.url, self.bus = hub.spec, cast(can.BusABC, hub)
+            else:  # a user's ECU, or real time: the local bus, which any program attaches to
+                self.url = self.supervisor.start_server()
+                self.bus = open_bus(self.url)
             self.log = BusLog(None, self.codec)  # the rig keeps the frames itself (write_log)
             self.log.observers.append(self._seen)
             self.master = TimeMaster(
