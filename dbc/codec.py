@@ -175,6 +175,23 @@ class Codec:
                     )
                 self._data_id[m.name] = int(attrs["E2E_DataID"].value)
             self._limits[m.name] = {s.name: (s.minimum, s.maximum) for s in m.signals}
+        #: messages of unsigned whole-number little-endian signals (the clock protocol's among them): packed
+        #: and unpacked here with integer arithmetic, bit for bit as cantools does it (tested), because they
+        #: change every tick (a tick counter) and so never hit the caches
+        self._integer_layouts: dict[str, tuple[int, tuple[tuple[str, int, int], ...]]] = {
+            m.name: (m.length, tuple((s.name, s.start, s.length) for s in m.signals))
+            for m in self.db.messages
+            if not m.is_multiplexed()
+            and m.name not in self._data_id
+            and all(
+                s.byte_order == "little_endian"
+                and not s.is_signed
+                and not s.is_float
+                and s.scale == 1
+                and s.offset == 0
+                for s in m.signals
+            )
+        }
         #: message → (signal, its values): a value table that spans the signal's whole DBC range is an
         #: enumeration, and a raw value outside it is no value at all (SyncRequest 3 of a 0…2 request)
         self._enumerations: dict[str, tuple[tuple[str, frozenset[int]], ...]] = {
@@ -282,7 +299,14 @@ class Codec:
                 if not saturate:
                     raise DbcError(f"{name}: cannot encode {key}={val!r}: above the DBC maximum {hi}")
                 values[key] = hi
-        buf = bytearray(msg.encode(values, strict=False))
+        layout = self._integer_layouts.get(name)
+        if layout is not None and all(type(v) is int for v in values.values()):
+            raw = 0
+            for signal, start, length in layout[1]:
+                raw |= (values[signal] & ((1 << length) - 1)) << start
+            buf = bytearray(raw.to_bytes(layout[0], "little"))
+        else:
+            buf = bytearray(msg.encode(values, strict=False))
         if protected:
             p01.e2e_p01_protect(buf, self._data_id[name], increment_counter=False)
         data = bytes(buf)
@@ -307,7 +331,12 @@ class Codec:
             return None
         if len(data) < msg.length:
             raise DbcError(f"frame 0x{frame_id:03X} ({msg.name}): {len(data)} bytes, DBC says {msg.length}")
-        signals = cast(dict[str, Any], msg.decode(bytes(data), decode_choices=False, scaling=True))
+        layout = self._integer_layouts.get(msg.name)
+        if layout is not None:
+            raw = int.from_bytes(data[: layout[0]], "little")
+            signals = {signal: (raw >> start) & ((1 << length) - 1) for signal, start, length in layout[1]}
+        else:
+            signals = cast(dict[str, Any], msg.decode(bytes(data), decode_choices=False, scaling=True))
         e2e_ok = None
         counter = None
         if msg.name in self._data_id:

@@ -299,3 +299,27 @@ def test_the_receive_check_takes_a_good_frame_and_ignores_an_unknown_id(codec):
     assert codec.accept(0x7FF, b"\x00") is None  # nobody's frame
     longer = codec.accept(0x200, b"\x01\xff\xff")  # longer than the DBC's 1 byte: read to its length
     assert longer is not None and longer.signals["SyncRequest"] == 1
+
+
+def test_messages_packed_with_integer_arithmetic_are_bit_for_bit_cantools():
+    """The clock protocol's messages (and the other whole-number ones) skip cantools for speed: every
+    payload and every decoding must be cantools' own, at random values over each signal's range."""
+    import random
+
+    codec = Codec()
+    assert {"SIM_Tick", "SIM_Control", "GBX_TickAck", "TCU_TickAck", "VEH_TickAck"} <= set(
+        codec._integer_layouts
+    )
+    rng = random.Random(7)
+    for name in codec._integer_layouts:
+        message = codec.message(name)
+        for _ in range(500):
+            values = {
+                s.name: rng.randint(
+                    int(s.minimum or 0), int(s.maximum if s.maximum is not None else 2**s.length - 1)
+                )
+                for s in message.signals
+            }
+            data = codec.encode(name, values)
+            assert data == message.encode(values, strict=False), (name, values)
+            assert codec.decode(message.frame_id, data).signals == message.decode(data, decode_choices=False)

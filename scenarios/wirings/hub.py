@@ -241,7 +241,7 @@ class HubBus(can.BusABC):
             if not chunk:
                 raise can.CanOperationError("lockstep hub closed")
             self._inbuf += chunk
-        return self._queued.popleft(), False
+        return self._queued.popleft(), True  # the hub applied this bus's filters already
 
     def shutdown(self) -> None:
         if self._is_shutdown:

@@ -118,10 +118,12 @@ class LocalBus(RemoteBus):
                 raise can.CanOperationError(f"local bus {self.channel}: {exc}") from None
 
     def _recv_internal(self, timeout):
+        # on dctsim's server the filters were applied there (a node's filters are set before it listens)
+        filtered = self._server_filters
         if self._queued:
-            return self._queued.popleft(), False
+            return self._queued.popleft(), filtered
         try:
-            return self._receive(timeout), False
+            return self._receive(timeout), filtered
         except WebsocketClosed as exc:
             raise can.CanOperationError(f"local bus {self.channel} closed: {exc}") from None
         except (OSError, ValueError) as exc:  # ValueError: a malformed batch or event
