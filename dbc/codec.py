@@ -21,6 +21,7 @@ import cantools
 from cantools.database.can import Database, Message
 from e2e import p01
 
+from dctsim.dbc.busload import DEFAULT_BITRATE, bus_load
 from dctsim.errors import UserError
 from dctsim.inputs import check_input_file
 
@@ -45,7 +46,6 @@ CONTRACT = (
 #: AUTOSAR E2E profile 1 counters run 0…14; 15 is reserved (invalid).
 E2E_COUNTER_MODULO = 15
 #: bit/s of a DBC that names no ``Baudrate``: the classic powertrain CAN
-DEFAULT_BITRATE = 500_000
 
 
 class DbcError(UserError, ValueError):
@@ -75,40 +75,6 @@ class Decoded:
     #: True when the message is E2E-protected and its CRC checks, None when it is not protected.
     e2e_ok: bool | None
     counter: int | None
-
-
-def frame_bits(dlc: int, extended: bool = False) -> int:
-    """Worst-case bits on the wire of one classic CAN data frame of ``dlc`` bytes, bit stuffing and the 3-bit
-    interframe space included.
-
-    Standard frames: 47 + 8·n + ⌊(34 + 8·n − 1)/4⌋ (Davis et al., "CAN schedulability analysis refuted,
-    revisited and revised", 2007), which is 55 + 10·n for every n (33 + 8·n ≡ 1 mod 4); extended:
-    67 + 8·n + ⌊(54 + 8·n − 1)/4⌋ = 80 + 10·n.
-    """
-    return (80 if extended else 55) + 10 * dlc
-
-
-def bus_load(db: Database, bitrate: int | None = None) -> dict[str, Any]:
-    """Bus load of every message with a declared cycle time (``GenMsgCycleTime``), worst-case stuffing.
-
-    Returns ``{"bitrate": …, "messages": {name: fraction}, "total": fraction}``; fractions of the bit rate.
-    Messages without a cycle time (event frames, e.g. the lockstep tick) are listed under ``event``.
-    """
-    if bitrate is None:
-        bitrate = (
-            int(db.dbc.attributes["Baudrate"].value)
-            if db.dbc and "Baudrate" in db.dbc.attributes
-            else DEFAULT_BITRATE
-        )
-    per_message = {}
-    event = []
-    for msg in db.messages:
-        if not msg.cycle_time:
-            event.append(msg.name)
-            continue
-        bits_per_s = frame_bits(msg.length, msg.is_extended_frame) * 1000.0 / msg.cycle_time
-        per_message[msg.name] = bits_per_s / bitrate
-    return {"bitrate": bitrate, "messages": per_message, "total": sum(per_message.values()), "event": event}
 
 
 class Codec:
