@@ -75,6 +75,8 @@ class Decoded:
     #: True when the message is E2E-protected and its CRC checks, None when it is not protected.
     e2e_ok: bool | None
     counter: int | None
+    #: the payload as it came (a diagnostic frame's ISO-TP bytes: its signals are not decoded)
+    data: bytes = b""
 
 
 class Codec:
@@ -141,6 +143,17 @@ class Codec:
                     )
                 self._data_id[m.name] = int(attrs["E2E_DataID"].value)
             self._limits[m.name] = {s.name: (s.minimum, s.maximum) for s in m.signals}
+        #: diagnostic messages (DiagRequest/DiagResponse = Yes): ISO-TP bytes, of any length up to the DBC's
+        self.diagnostic = frozenset(
+            m.name
+            for m in self.db.messages
+            if m.dbc
+            and any(
+                int(m.dbc.attributes[a].value) == 1
+                for a in ("DiagRequest", "DiagResponse")
+                if a in m.dbc.attributes
+            )
+        )
         #: messages of unsigned whole-number little-endian signals (the clock protocol's among them): packed
         #: and unpacked here with integer arithmetic, bit for bit as cantools does it (tested), because they
         #: change every tick (a tick counter) and so never hit the caches
@@ -308,7 +321,7 @@ class Codec:
         if msg.name in self._data_id:
             e2e_ok = p01.e2e_p01_check(bytearray(data), self._data_id[msg.name])
             counter = int(signals["AliveCounter"])
-        decoded = Decoded(msg.name, signals, e2e_ok, counter)
+        decoded = Decoded(msg.name, signals, e2e_ok, counter, data)
         if len(self._decoded) > 4096:  # bounded: sensor frames rarely repeat
             self._decoded.clear()
         self._decoded[(frame_id, data)] = decoded
@@ -346,6 +359,10 @@ class Codec:
         msg = self._by_id.get(frame_id)
         if msg is None:
             return None
+        if msg.name in self.diagnostic:
+            if not 0 < len(data) <= msg.length:
+                raise FrameRejected("short", f"frame 0x{frame_id:03X} ({msg.name}): {len(data)} bytes")
+            return Decoded(msg.name, {}, None, None, data)
         if len(data) < msg.length:
             raise FrameRejected(
                 "short", f"frame 0x{frame_id:03X} ({msg.name}): {len(data)} bytes, DBC says {msg.length}"

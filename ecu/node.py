@@ -6,12 +6,14 @@ and real time.
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import TypedDict, cast
 
 from dctsim.dbc import Codec, Decoded
 from dctsim.ecu.calibration import Calibration
 from dctsim.ecu.com import STATUS
 from dctsim.ecu.controller import RequestRecord
+from dctsim.ecu.diag.channel import DiagChannel
 from dctsim.ecu.states import FaultCode, SyncState
 from dctsim.ecu.tcu import INPUTS, FaultCount, FaultLogEntry, Tcu
 
@@ -38,21 +40,32 @@ class TcuSummary(TypedDict, total=False):
     killed_s: float | None
 
 
+#: the diagnostic requests the TCU serves (its response is TCU_DiagResponse)
+DIAG_REQUESTS = frozenset({"TST_DiagRequest", "TST_DiagFunctional"})
+
+
 class TcuNode:
     name = "TCU"
     phase = 1  # control: runs after the sensor frames of the same tick have arrived
-    receives = INPUTS
 
-    def __init__(self, strategy: str, cal: Calibration, codec: Codec):
+    def __init__(self, strategy: str, cal: Calibration, codec: Codec, nvm: Path | None = None):
         self.codec = codec
         self.tcu = Tcu(strategy, cal, codec)
         self.strategy = strategy
         self.counters: dict[str, int] = {}
         self.done = False  # the TCU runs until stopped
+        self.nvm = nvm
+        #: UDS over ISO-TP and the fault memory (persisted to ``nvm``), if the DBC has the diagnostic messages
+        self.diag = (
+            DiagChannel(self.tcu, codec, lambda code: self._label("FaultCode", code), nvm)
+            if codec.diagnostic >= DIAG_REQUESTS
+            else None
+        )
+        self.receives = INPUTS + (tuple(sorted(DIAG_REQUESTS)) if self.diag is not None else ())
 
     def warm_up(self) -> None:
         """Run every code path of the tasks once on a scratch TCU, so the first real-time tick is not late."""
-        scratch = TcuNode(self.strategy, self.tcu.cal, self.codec)
+        scratch = TcuNode(self.strategy, self.tcu.cal, self.codec)  # no NVM: its memory is thrown away
         sleeve = self.codec.encode("GBX_SleevePosition", {"SleevePosition": 1.0}, counter=0)
         request = self.codec.encode("VEH_ShiftRequest", {"SyncRequest": 1, "TargetGear": 4})
         for k in range(12):
@@ -62,7 +75,10 @@ class TcuNode:
             scratch.step(t)
 
     def on_frame(self, frame: Decoded, t: float) -> None:
-        self.tcu.receive(frame, t)
+        if frame.name in DIAG_REQUESTS and self.diag is not None:
+            self.diag.receive(frame)
+        else:
+            self.tcu.receive(frame, t)
 
     def step(self, t: float) -> list[tuple[str, bytes]]:
         """Fast task (and slow task when due) at ``t`` (s); the frames they send."""
@@ -73,6 +89,8 @@ class TcuNode:
                 counter = self.counters.get(name, 0)
                 self.counters[name] = counter + 1
             out.append((name, self.codec.encode(name, signals, counter)))
+        if self.diag is not None:
+            out += self.diag.step(t)
         return out
 
     def _label(self, signal: str, value: int) -> str:

@@ -213,6 +213,11 @@ class Tcu:
         return out
 
     @property
+    def active_faults(self) -> frozenset[FaultCode]:
+        """The input faults active now (the monitors' latest results)."""
+        return frozenset(self._active)
+
+    @property
     def active_fault(self) -> FaultCode:
         """The fault shown in FaultCode: an active input fault, else what ended the last request."""
         if self._active:

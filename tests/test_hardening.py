@@ -726,4 +726,4 @@ def test_dctsim_dbc_answers_the_bus_contract_plainly(tmp_path):
     doc = json.loads(
         subprocess.run([*DCTSIM, "dbc", "--json"], capture_output=True, text=True, timeout=60).stdout
     )
-    assert doc["total_load"] == 0.471 and len(doc["messages"]) == 13
+    assert doc["total_load"] == 0.471 and len(doc["messages"]) == 16  # the diagnostic three are events

@@ -38,9 +38,12 @@ RECEIVES = {
         "VEH_ShiftRequest",
         "GBX_TickAck",
         "VEH_TickAck",
+        "TST_DiagRequest",  # its diagnostic requests (ISO-TP frames of 1 to 8 bytes)
+        "TST_DiagFunctional",
     ),
     "VEH": ("TCU_SyncStatus",),
 }
+DIAGNOSTIC = ("TST_DiagRequest", "TST_DiagFunctional", "TCU_DiagResponse")
 CLOCK = ("SIM_Tick", "SIM_Control")
 FD_LENGTHS = (0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64)
 
@@ -56,6 +59,8 @@ def _reason(msg: can.Message) -> str | None:
     if msg.is_extended_id:
         return "extended"
     m = DB.get_message_by_frame_id(msg.arbitration_id)
+    if m.name in DIAGNOSTIC:  # an ISO-TP frame: any length but none; its bytes are the transport's
+        return "short" if len(msg.data) == 0 else None
     if len(msg.data) < m.length:
         return "short"
     values = m.decode(bytes(msg.data[: m.length]), decode_choices=False)

@@ -117,9 +117,9 @@ def test_results_and_summaries_name_states_faults_and_statuses_as_the_dbc_does()
 
 
 def test_wait_for_sees_new_frames_after_the_kept_history_is_full(monkeypatch):
-    import dctsim.scenarios.wirings.rig as rig_module
+    import dctsim.scenarios.wirings.righistory as history
 
-    monkeypatch.setattr(rig_module, "HISTORY", 20)  # each message keeps its last 20 frames
+    monkeypatch.setattr(history, "HISTORY", 20)  # each message keeps its last 20 frames
     with dctsim.Rig(clutch="wet") as rig:
         rig.step(100)  # 100 sleeve frames seen, 20 kept
         assert len(rig.frames("GBX_SleevePosition")) == 20

@@ -236,7 +236,7 @@ def _sub_function(request: bytes, length: int) -> tuple[int, bool]:
     return request[1] & 0x7F, bool(request[1] & 0x80)
 
 
-#: the snapshot record's data identifiers and their encodings (in this order), and each value's scale
+#: the snapshot record's data identifiers, their encodings and scales (in this order); readable live too
 SNAPSHOT_DIDS = (
     (0x0100, "time_s", ">I", 1e3),  # TCU time, ms
     (0x0101, "sleeve_mm", ">h", 1e3),  # sleeve position, µm
@@ -248,16 +248,21 @@ SNAPSHOT_DIDS = (
 )
 
 
+#: the range of each struct format a DID uses (values saturate to it)
+_LIMITS = {"I": (0, 2**32 - 1), "h": (-(2**15), 2**15 - 1), "H": (0, 2**16 - 1), "B": (0, 255)}
+
+
+def encode_value(fmt: str, scale: float, value: float) -> bytes:
+    """A DID's value: ``value × scale`` rounded, saturated to the format's range, packed with ``fmt``."""
+    lo, hi = _LIMITS[fmt[-1]]
+    return struct.pack(fmt, min(hi, max(lo, round(value * scale))))
+
+
 def encode_snapshot(values: Mapping[str, float]) -> bytes:
-    """A snapshot record's DIDs and values, each its 2-byte identifier then its value (saturated)."""
+    """A snapshot record's DIDs and values, each its 2-byte identifier then its value."""
     out = bytearray([len(SNAPSHOT_DIDS)])
     for did, key, fmt, scale in SNAPSHOT_DIDS:
-        lo, hi = {"I": (0, 2**32 - 1), "h": (-(2**15), 2**15 - 1), "H": (0, 2**16 - 1), "B": (0, 255)}[
-            fmt[-1]
-        ]
-        out += did.to_bytes(2, "big") + struct.pack(
-            fmt, min(hi, max(lo, round(values.get(key, 0.0) * scale)))
-        )
+        out += did.to_bytes(2, "big") + encode_value(fmt, scale, values.get(key, 0.0))
     return bytes(out)
 
 

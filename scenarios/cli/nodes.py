@@ -90,6 +90,11 @@ def add(sub: Any) -> None:
     node_options(ec)
     ec.add_argument("--strategy", choices=STRATEGIES, default=None)
     ec.add_argument("--calibration", metavar="FILE")
+    ec.add_argument(
+        "--nvm",
+        metavar="FILE",
+        help="keep the fault memory (DTCs) in FILE across restarts, as an ECU's NVM (default: in memory)",
+    )
     ec.set_defaults(func=run_node)
 
     vh = sub.add_parser(
@@ -171,7 +176,8 @@ def run_node(args: argparse.Namespace) -> int:
     bus = bus_default(args)
     sc = node_scenario(args)
     codec = Codec()
-    nodes = build_nodes(sc, codec, trace=bool(getattr(args, "trace", None)), self_kill=True)
+    nvm = Path(args.nvm) if getattr(args, "nvm", None) else None
+    nodes = build_nodes(sc, codec, trace=bool(getattr(args, "trace", None)), self_kill=True, nvm=nvm)
     node = {"plant": nodes.gbx, "ecu": nodes.tcu, "veh": nodes.veh}[args.command]
     if args.control and not isinstance(node, FaultyNode):  # faults come at run time: the wrapper is there
         node = FaultyNode(node, [], codec, self_kill=True)

@@ -59,9 +59,11 @@ def build_nodes(
     cal: Calibration | None = None,
     trace: bool = False,
     self_kill: bool = False,
+    nvm: Path | None = None,
 ) -> RigNodes:
     """The GBX, VEH and TCU nodes of a scenario (parameters and calibration loaded and validated), each with
-    the scenario's faults that live in it (``self_kill``: a kill fault SIGKILLs this process)."""
+    the scenario's faults that live in it (``self_kill``: a kill fault SIGKILLs this process); ``nvm``: the
+    file the TCU keeps its fault memory in (None: in memory only)."""
     if params is None:
         params = load_params(
             scenario.params, scenario.param_set, clutch=None if scenario.params else scenario.clutch
@@ -92,7 +94,7 @@ def build_nodes(
         period_s=period,
         drive=drive,
     )
-    tcu = TcuNode(scenario.strategy, cal, codec)
+    tcu = TcuNode(scenario.strategy, cal, codec, nvm)
     return RigNodes(
         wrap(gbx, scenario.faults, codec, self_kill),
         wrap(veh, scenario.faults, codec, self_kill),

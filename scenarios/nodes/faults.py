@@ -88,6 +88,11 @@ class FaultyNode:
             name, signals, counter if self.codec.is_protected(name) else None, unchecked=unchecked
         )
 
+    def step_with(self, t: float, frames: list[tuple[str, bytes]]) -> list[tuple[str, bytes]]:
+        """``frames`` through the faults, for a node whose frames are given to it (a rig's test)."""
+        self.node.frames = frames  # type: ignore[attr-defined]
+        return self.step(t)
+
     def step(self, t: float) -> list[tuple[str, bytes]]:
         if self.killed_s is None and any(f.kind == "kill" and f.active(t) for f in self.faults):
             self.killed_s = t

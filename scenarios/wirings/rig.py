@@ -22,7 +22,6 @@ DBC names (``SyncRequest="Engage"``, ``SyncState`` reads ``"Engaged"``).
 
 from __future__ import annotations
 
-import itertools
 import math
 from collections import deque
 from collections.abc import Callable, Mapping
@@ -30,18 +29,17 @@ from pathlib import Path
 from typing import Any
 
 from dctsim.dbc import Codec
-from dctsim.dbc.codec import FrameRejected
 from dctsim.ecu import load_calibration
 from dctsim.plant import load_params
 from dctsim.plant.model import RPM
 from dctsim.scenarios.format.scenario import Scenario, load_scenario
 from dctsim.scenarios.format.spec import Fault
 from dctsim.scenarios.nodes.assembly import calibration_file
+from dctsim.scenarios.nodes.faults import FaultyNode
 from dctsim.scenarios.wirings.rigengines import InProcess, OverTheBus, RigSetupError
+from dctsim.scenarios.wirings.righistory import BusHistory
 from dctsim.scenarios.wirings.rigrecords import Frame, PlantState, RigError, WaitTimeout
 
-#: the frames of each message the rig keeps for :meth:`Rig.frames` (a minute of a 1 ms message)
-HISTORY = 60_000
 #: the nodes' own notion of the run's length (s): a rig runs as long as its test steps it
 RIG_MAX_S = 3600.0
 #: a traced rig keeps the plant's trace of the last this many seconds (≈ 4 MB of rows a second)
@@ -50,9 +48,11 @@ TRACE_KEPT_S = 10
 VEHICLE = ("VEH_ShiftRequest", "VEH_DriveState")
 #: Rig(clock=…): None picks "inprocess", or for an ECU command lockstep if it answers, else real time
 CLOCKS = (None, "inprocess", "lockstep", "realtime")
+#: what a test sends as bytes (a diagnostic tester's ISO-TP frames)
+DIAGNOSTIC_REQUESTS = ("TST_DiagRequest", "TST_DiagFunctional")
 
 
-class Rig:
+class Rig(BusHistory):
     """See the module's description. Use as a context manager; ``step``/``wait_for`` advance the time."""
 
     def __init__(
@@ -72,6 +72,7 @@ class Rig:
         max_s: float = 600.0,
         trace: bool = False,
         log: str | Path | None = None,
+        nvm: str | Path | None = None,
     ):
         if clock not in CLOCKS:
             raise RigError(f"Rig(clock={clock!r}): one of {', '.join(repr(c) for c in CLOCKS if c)}")
@@ -106,22 +107,22 @@ class Rig:
         if cal:
             changes["calibration_set"] = {**sc.calibration_set, **cal}
         self.scenario = sc.with_(**changes)
-        self.codec = Codec()
+        BusHistory.__init__(self, Codec())
         self._trace_chunks: deque[dict] = deque(maxlen=TRACE_KEPT_S)
         sc = self.scenario
+        nvm_path = Path(nvm).resolve() if nvm is not None else None  # our TCU's fault memory (a file)
         plant_params = load_params(sc.params, sc.param_set, clutch=None if sc.params else sc.clutch)
         self.period = load_calibration(calibration_file(sc), sc.calibration_set).fast_period_ms * 1e-3
         try:
             if clock == "inprocess":
-                self.engine: InProcess | OverTheBus = InProcess(sc, self.codec, ecu, trace)
+                self.engine: InProcess | OverTheBus = InProcess(sc, self.codec, ecu, trace, nvm_path)
             else:
-                self.engine = OverTheBus(sc, self.codec, ecu=ecu, clock=clock)
+                self.engine = OverTheBus(sc, self.codec, ecu=ecu, clock=clock, nvm=nvm_path)
         except RigSetupError as exc:
             raise RigError(str(exc)) from None
         #: the clock the rig runs (an ECU command that does not answer SIM_Tick makes it "realtime")
         self.clock = self.engine.clock
         self.ecu = ecu
-        self._ids = {m.name: m.frame_id for m in self.codec.db.messages}
         self._played = VEHICLE + (() if ecu is not None else ("TCU_SyncCmd",))
         self._held: dict[str, dict[str, Any]] = {
             "VEH_ShiftRequest": {"SyncRequest": 0, "TargetGear": 4},
@@ -134,11 +135,10 @@ class Rig:
             self._held["TCU_SyncCmd"] = {"ActiveSolenoid": 0, "IdleSolenoid": 0, "ExcitationEngage": 0}
         self._counters = dict.fromkeys(self._held, 0)
         self._every = {n: max(1, round(self.codec.period_s(n) / self.period)) for n in self._held}
-        #: per message: (time, payload) of the last HISTORY frames (decoded when read), and how many ever came
-        self._history: dict[str, deque[tuple[float, bytes]]] = {}
-        self._count: dict[str, int] = {}
-        self._choice_names: dict[str, dict[str, dict[int, str]]] = {}
-        self._raw: deque[tuple[float, int, bytes]] = deque(maxlen=20 * HISTORY)  # for write_log
+        self._once: list[tuple[str, bytes]] = []  # frames to send once, with the next tick (send_frame)
+        #: the test's own frames go out through the faults on them (the scenario's, and inject's)
+        self._player = FaultyNode(_Played(), [f for f in sc.faults if f.message in self._held], self.codec)
+        self._diag: Any = None
         self.tick = -1  # the first step runs t = 0, as a batch run does
         self.now = 0.0
         self.closed = False
@@ -211,6 +211,9 @@ class Rig:
             delay_s=delay_ms * 1e-3,
             **options,
         )
+        if message in self._held:  # one of the test's own messages
+            self._player.faults.append(fault)
+            return
         try:
             self.engine.inject(fault, self.codec.sender(message))
         except RigSetupError as exc:
@@ -236,12 +239,31 @@ class Rig:
             frames = self.engine.tick(self.tick, t, self._played_frames())
         except RigSetupError as exc:
             raise RigError(str(exc)) from None
-        for t_frame, name, data in frames:
-            self._history.setdefault(name, deque(maxlen=HISTORY)).append((t_frame, data))
-            self._count[name] = self._count.get(name, 0) + 1
-            self._raw.append((t_frame, self._ids[name], data))
+        self.record(frames)
+
+    def send_frame(self, message: str, data: bytes) -> None:
+        """Send one frame of ``message`` as it is (no codec: a tester's ISO-TP frame), with the next tick."""
+        if message not in DIAGNOSTIC_REQUESTS:
+            raise RigError(
+                f"send_frame({message!r}): the test sends {', '.join(DIAGNOSTIC_REQUESTS)} as bytes"
+            )
+        self._once.append((message, bytes(data)))
+
+    @property
+    def diag(self) -> Any:
+        """A udsoncan client on the rig's bus, a tester of the TCU (its requests step the rig)."""
+        if self._diag is None:
+            from dctsim.scenarios.wirings.rigdiag import rig_client
+
+            self._diag = rig_client(self)
+        return self._diag
 
     def _played_frames(self) -> list[tuple[str, bytes]]:
+        out = self._player.step_with(self.now, self._cyclic_frames())
+        out, self._once = self._once + out, []
+        return out
+
+    def _cyclic_frames(self) -> list[tuple[str, bytes]]:
         out = []
         for name, signals in self._held.items():
             if self.tick % self._every[name]:
@@ -250,45 +272,6 @@ class Rig:
             self._counters[name] += 1
             out.append((name, self.codec.encode(name, signals, counter)))
         return out
-
-    def _decoded(self, message: str, data: bytes) -> dict | None:
-        """A frame's signals (raw values), or None if the DBC refuses it (a foreign node's bad frame)."""
-        try:
-            decoded = self.codec.accept(self._ids[message], data)
-        except FrameRejected:
-            return None
-        return decoded.signals if decoded is not None else None
-
-    def _names(self, message: str) -> dict[str, dict[int, str]]:
-        """The signals of ``message`` that have DBC choice names (looked up once per message)."""
-        names = self._choice_names.get(message)
-        if names is None:
-            db = self.codec.message(message)
-            names = {s.name: self.codec.choices(message, s.name) for s in db.signals if s.choices}
-            self._choice_names[message] = names
-        return names
-
-    def _value(self, message: str, signal: str, raw: Any) -> Any:
-        names = self._names(message).get(signal)
-        return names.get(int(raw), raw) if names else raw
-
-    def _frame(self, message: str, t: float, raw: dict) -> Frame:
-        return Frame(t, message, {k: self._value(message, k, v) for k, v in raw.items()})
-
-    def _decoded_history(self, message: str, frames: Any) -> list[tuple[float, dict]]:
-        """``frames`` (time, payload) of ``message`` decoded; those the DBC refuses left out."""
-        out = []
-        for t, data in frames:
-            raw = self._decoded(message, data)
-            if raw is not None:
-                out.append((t, raw))
-        return out
-
-    def _since(self, message: str, seen: int) -> list[tuple[float, dict]]:
-        """The frames of ``message`` after the first ``seen`` ever (those still kept), decoded."""
-        history = self._history.get(message, deque())
-        new = min(self._count.get(message, 0) - seen, len(history))
-        return self._decoded_history(message, list(itertools.islice(reversed(history), new))[::-1])
 
     def wait_for(
         self,
@@ -320,50 +303,6 @@ class Rig:
         )
 
     # -- outputs ---------------------------------------------------------------------------------------
-    def _split(self, signal: str) -> tuple[str, str]:
-        message, _, name = signal.partition(".")
-        try:
-            db = self.codec.message(message)
-        except Exception:
-            raise RigError(f"{signal!r}: no message {message!r} in the DBC") from None
-        if name not in {s.name for s in db.signals}:
-            raise RigError(f"{signal!r}: {message} has no signal {name!r}")
-        return message, name
-
-    def _changes(self, message: str, name: str, last: int = 8) -> str:
-        changes: list[tuple[float, Any]] = []
-        for t, raw in self._decoded_history(message, self._history.get(message, ())):
-            value = self._value(message, name, raw[name])
-            if not changes or changes[-1][1] != value:
-                changes.append((t, value))
-        if not changes:
-            return f"none: no {message} frame was seen"
-        return ", ".join(f"{v!r} from {t * 1e3:.1f} ms" for t, v in changes[-last:])
-
-    def last_frames(self, n: int = 6) -> list[Frame]:
-        """The last ``n`` frames of each message seen, in time order (what a failing test's report shows)."""
-        frames = [
-            self._frame(message, t, raw)
-            for message, history in self._history.items()
-            for t, raw in self._decoded_history(message, list(itertools.islice(reversed(history), n)))
-        ]
-        return sorted(frames, key=lambda f: f.t)[-4 * n :]
-
-    def signal(self, signal: str) -> Any:
-        """The last value of ``Message.Signal`` on the bus (a choice by its DBC name); None if not seen."""
-        message, name = self._split(signal)
-        for _, data in reversed(self._history.get(message, ())):
-            raw = self._decoded(message, data)
-            if raw is not None:
-                return self._value(message, name, raw[name])
-        return None
-
-    def frames(self, message: str) -> list[Frame]:
-        """The frames of ``message`` seen so far (the last :data:`HISTORY`), decoded, simulated times."""
-        self._split(f"{message}.{self.codec.message(message).signals[0].name}")
-        history = self._decoded_history(message, self._history.get(message, ()))
-        return [self._frame(message, t, raw) for t, raw in history]
-
     def trace(self) -> dict[str, Any]:
         """The plant's internal trace of the last :data:`TRACE_KEPT_S` seconds (SI columns; needs
         ``trace=True``, in process)."""
@@ -374,23 +313,6 @@ class Rig:
         chunks = [*self._trace_chunks, self.gearbox.plant.trace()]
         return {k: np.concatenate([c[k] for c in chunks]) for k in chunks[-1]}
 
-    def write_log(self, path: str | Path) -> Path:
-        """The frames of the rig's bus so far (the last 1.2 M) as a log any python-can tool reads (format by
-        suffix), simulated time stamps."""
-        import can
-
-        from dctsim.scenarios.wirings.buslog import open_writer
-
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        writer = open_writer(path)
-        for t, frame_id, data in self._raw:
-            writer.on_message_received(
-                can.Message(timestamp=t, arbitration_id=frame_id, data=data, is_extended_id=False)
-            )
-        writer.stop()
-        return path
-
     @property
     def plant(self) -> PlantState:
         """The plant's state after the last tick (over the bus: the record its process wrote then)."""
@@ -398,3 +320,27 @@ class Rig:
             return PlantState(**self.engine.plant_state())
         except RigSetupError as exc:
             raise RigError(str(exc)) from None
+
+
+class _Played:
+    """The test as a node for :class:`FaultyNode`: its frames of a tick, given by the rig."""
+
+    name = "TEST"
+    phase = 0
+    receives: tuple[str, ...] = ()
+    done = False
+
+    def __init__(self) -> None:
+        self.frames: list[tuple[str, bytes]] = []
+
+    def step(self, t: float) -> list[tuple[str, bytes]]:
+        return self.frames
+
+    def on_frame(self, frame: Any, t: float) -> None:
+        """The test reads the bus through the rig."""
+
+    def warm_up(self) -> None:
+        """Nothing to warm up."""
+
+    def summary(self) -> dict[str, Any]:
+        return {}

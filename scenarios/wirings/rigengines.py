@@ -58,10 +58,10 @@ class InProcess:
 
     clock = "inprocess"
 
-    def __init__(self, scenario: Scenario, codec: Codec, ecu: Any, trace: bool):
+    def __init__(self, scenario: Scenario, codec: Codec, ecu: Any, trace: bool, nvm: Path | None = None):
         self.codec = codec
         # the nodes see a one-second run: the plant's trace starts that small and is taken once a second
-        rig = build_nodes(scenario.with_(max_s=1.0), codec, trace=trace)
+        rig = build_nodes(scenario.with_(max_s=1.0), codec, trace=trace, nvm=nvm)
         self.gearbox = rig.gearbox
         gbx = rig.gbx if isinstance(rig.gbx, FaultyNode) else FaultyNode(rig.gbx, [], codec)
         nodes: list[Node] = [gbx]
@@ -135,6 +135,7 @@ class OverTheBus:
         ecu: Any,
         clock: str | None,
         node_timeout_s: float = 30.0,
+        nvm: Path | None = None,
     ):
         self.codec = codec
         self.out = Path(tempfile.mkdtemp(prefix="dctsim-rig-"))
@@ -168,7 +169,7 @@ class OverTheBus:
                 clock="lockstep",
                 node_timeout_s=node_timeout_s,
             )
-            self.clock, self._snap_fd = self._start(scenario, ecu, clock, node_timeout_s)
+            self.clock, self._snap_fd = self._start(scenario, ecu, clock, node_timeout_s, nvm)
         except RunError as exc:  # a server or a node that does not start: one line
             self.close()
             raise RigSetupError(f"the rig over the bus: {exc}") from None
@@ -177,7 +178,7 @@ class OverTheBus:
             raise
 
     def _start(
-        self, scenario: Scenario, ecu: Any, clock: str | None, node_timeout_s: float
+        self, scenario: Scenario, ecu: Any, clock: str | None, node_timeout_s: float, nvm: Path | None
     ) -> tuple[str, int]:
         """Start the nodes and wait until they are up: the clock the rig runs, the gearbox's snapshot pipe."""
         url = self.url
@@ -207,9 +208,15 @@ class OverTheBus:
                 chosen = "realtime"
                 self.supervisor.live = ("GBX",)
         elif ecu == "tcu":
+            if nvm is not None:
+                node_args_extra = ["--nvm", str(nvm)]
+            else:
+                node_args_extra = []
             chained = node_clock == "lockstep" and getattr(self.bus, "batches", False)
             chain = ["--chain-after", "GBX"] if chained else []
-            self.supervisor.start_node("TCU", node_args("TCU", node_clock) + chain, control=True)
+            self.supervisor.start_node(
+                "TCU", node_args("TCU", node_clock) + chain + node_args_extra, control=True
+            )
             self.master.chained = chained
         self.supervisor.start_node(
             "GBX", node_args("GBX", "realtime" if chosen == "realtime" else "lockstep"), control=True

@@ -2,7 +2,7 @@
 cantools and autosar-e2e, no import of dctsim. What ``dctsim.Rig(ecu=[sys.executable, __file__, "{bus}"])``
 runs as "a user's ECU".
 
-    python dbc_only_tcu.py ws://127.0.0.1:PORT/ [--dbc FILE] [--realtime]
+    python dbc_only_tcu.py ws://127.0.0.1:PORT/ [--dbc FILE] [--realtime] [--timeout-ms N]
 
 An open-loop synchroniser controller: on an Engage request it energises the active solenoid until the sleeve
 has been at the engaged position for three frames, on Disengage the idle solenoid until the sleeve is back in
@@ -33,8 +33,9 @@ INPUT = {"Ok": 0, "Init": 1, "E2eError": 2, "Timeout": 3}
 
 
 class Tcu:
-    def __init__(self, db):
+    def __init__(self, db, timeout_ticks: int = TIMEOUT_TICKS):
         self.db = db
+        self.timeout_ticks = timeout_ticks
         self.cmd = db.get_message_by_name("TCU_SyncCmd")
         self.status = db.get_message_by_name("TCU_SyncStatus")
         self.sleeve = db.get_message_by_name("GBX_SleevePosition")
@@ -75,7 +76,7 @@ class Tcu:
         self.since_sleeve += 1
         if self.input == "E2eError":
             self._fail("SleeveSignalE2E")
-        elif self.since_sleeve > TIMEOUT_TICKS and self.position is not None:
+        elif self.since_sleeve > self.timeout_ticks and self.position is not None:
             self.input = "Timeout"
             self._fail("SleeveSignalTimeout")
         if self.state != "SafeState" and self.last_request != self.served and self.last_request:
@@ -130,10 +131,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("bus")
     ap.add_argument("--dbc", default=str(Path(__file__).resolve().parents[2] / "dbc" / "dctsim.dbc"))
     ap.add_argument("--realtime", action="store_true")
+    ap.add_argument("--timeout-ms", type=int, default=TIMEOUT_TICKS, help="sleeve signal timeout (default 5)")
     args = ap.parse_args(argv)
     db = cantools.database.load_file(args.dbc)
     tick, control, ack = (db.get_message_by_name(n) for n in ("SIM_Tick", "SIM_Control", "TCU_TickAck"))
-    tcu = Tcu(db)
+    tcu = Tcu(db, args.timeout_ms)
     bus = can.Bus(args.bus, interface="remote")
     stop = []
     signal.signal(signal.SIGTERM, lambda *_: stop.append(1))

@@ -1,0 +1,204 @@
+"""The TCU's diagnostic channel: UDS over ISO-TP (ISO 15765-2, the ``can-isotp`` package) on the DBC's
+diagnostic messages, its fault memory fed with the TCU's test results every tick, and its data identifiers.
+
+Requests come on ``TST_DiagRequest`` (0x7E1, physical) and ``TST_DiagFunctional`` (0x7DF, functional, single
+frames); responses go on ``TCU_DiagResponse`` (0x7E9), padded to 8 bytes with 0xCC. ISO-TP runs inside the
+TCU's fast task: frames received during a tick are taken at its start, a complete request is answered in the
+same tick (well inside P2 = 50 ms), and a long response's consecutive frames go out as the tester's flow
+control allows — in lockstep at the tester's separation time in ticks, so runs stay deterministic.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import struct
+from collections import deque
+from collections.abc import Callable
+from pathlib import Path
+
+import isotp
+
+from dctsim.dbc import Codec, Decoded
+from dctsim.ecu.diag.dtc import BY_FAULT, DtcMemory
+from dctsim.ecu.diag.uds import SNAPSHOT_DIDS, UdsServer, encode_value
+from dctsim.ecu.states import FaultCode, SyncState
+
+PHYSICAL_ID, FUNCTIONAL_ID, RESPONSE_ID = 0x7E1, 0x7DF, 0x7E9
+ISOTP_PARAMS = {
+    "stmin": 0,
+    "blocksize": 0,
+    "tx_padding": 0xCC,
+    "tx_data_min_length": 8,
+    "rx_flowcontrol_timeout": 1000,
+    "rx_consecutive_frame_timeout": 1000,
+    "max_frame_size": 4095,
+    "blocking_send": False,
+}
+#: the part number and software identification a tester reads (ISO 14229-1 Annex C: 0xF187, 0xF189)
+PART_NUMBER = b"DCTSIM-TCU-0001"
+SOFTWARE_VERSION = b"dctsim-tcu 1.0"
+#: test results: the input monitors (failed while their fault is active, passed while the input is OK)
+INPUT_TESTS = {
+    FaultCode.SLEEVE_SIGNAL_TIMEOUT: "sleeve",
+    FaultCode.SLEEVE_SIGNAL_E2E: "sleeve",
+    FaultCode.SLEEVE_IMPLAUSIBLE: "sleeve",
+    FaultCode.PRESSURE_IMPLAUSIBLE: "pressure",
+    FaultCode.PRESSURE_SIGNAL_TIMEOUT: "pressure",
+    FaultCode.REQUEST_TIMEOUT: "request",
+}
+
+
+class DiagChannel:
+    """ISO-TP + UDS + DTC memory for one :class:`~ecu.tcu.Tcu`; ``fault_name``: a FaultCode's DBC name."""
+
+    def __init__(self, tcu, codec: Codec, fault_name: Callable[[FaultCode], str], nvm: Path | None = None):
+        self.tcu = tcu
+        self.codec = codec
+        self.fault_name = fault_name
+        self.memory = DtcMemory(nvm)
+        if nvm is not None and nvm.exists() and self.memory.problem is None:
+            self.memory.new_operation_cycle()  # a TCU start: the next operation cycle
+        self.uds = UdsServer(self.memory, self._dids(), on_reset=self._reset)
+        self._rx: dict[int, deque[isotp.CanMessage]] = {PHYSICAL_ID: deque(), FUNCTIONAL_ID: deque()}
+        self._tx: list[tuple[str, bytes]] = []
+        self.layers = {
+            rxid: isotp.TransportLayerLogic(
+                self._reader(rxid),
+                self._write,
+                isotp.Address(isotp.AddressingMode.Normal_11bits, rxid=rxid, txid=RESPONSE_ID),
+                error_handler=self._transport_error,
+                params=ISOTP_PARAMS,
+            )
+            for rxid in (PHYSICAL_ID, FUNCTIONAL_ID)
+        }
+        self.transport_errors = 0
+        self.responses = 0
+        self._last: dict[FaultCode, bool] = {}
+        self._fault_before = FaultCode.NONE
+        self._state_before = SyncState.IDLE
+        self._now = 0.0
+
+    # -- ISO-TP ------------------------------------------------------------------------------------------
+    def _reader(self, rxid: int) -> Callable[[float], isotp.CanMessage | None]:
+        queue = self._rx[rxid]
+
+        def read(timeout: float = 0.0) -> isotp.CanMessage | None:
+            return queue.popleft() if queue else None
+
+        return read
+
+    def _write(self, msg: isotp.CanMessage) -> None:
+        self._tx.append(("TCU_DiagResponse", bytes(msg.data)))
+
+    def _transport_error(self, error: Exception) -> None:
+        self.transport_errors += 1  # an ISO-TP frame out of sequence, a timeout: counted, never raised
+
+    def receive(self, frame: Decoded) -> None:
+        frame_id = PHYSICAL_ID if frame.name == "TST_DiagRequest" else FUNCTIONAL_ID
+        self._rx[frame_id].append(
+            isotp.CanMessage(arbitration_id=frame_id, data=frame.data, dlc=len(frame.data))
+        )
+
+    def step(self, t: float) -> list[tuple[str, bytes]]:
+        """Take the tick's test results, serve the requests that are complete; the frames to send."""
+        self._now = t
+        self._observe(t)
+        physical = self.layers[PHYSICAL_ID]
+        for layer in self.layers.values():
+            layer.process()
+            while layer.available():
+                request = layer.recv()
+                response = self.uds.handle(bytes(request), t) if request else None
+                if response is not None:  # to a functional request too: physically, as ISO 14229 asks
+                    physical.send(response)
+                    self.responses += 1
+        physical.process()
+        out, self._tx = self._tx, []
+        return out
+
+    # -- test results --------------------------------------------------------------------------------------
+    def _snapshot(self, t: float) -> dict[str, float]:
+        com = self.tcu.com
+        return {
+            "time_s": t,
+            "sleeve_mm": float(com.value("GBX_SleevePosition", "SleevePosition", 0.0)),
+            "cylinder1_bar": float(com.value("GBX_Pressures", "Cylinder1Pressure", 0.0)),
+            "cylinder2_bar": float(com.value("GBX_Pressures", "Cylinder2Pressure", 0.0)),
+            "output_rpm": float(com.value("GBX_Speeds", "OutputShaftSpeed", 0.0)),
+            "target_gear_rpm": float(com.value("GBX_Speeds", "TargetGearSpeed", 0.0)),
+            "state": int(self.tcu.controller.state),
+        }
+
+    def _report(self, code: FaultCode, failed: bool, t: float) -> None:
+        if self._last.get(code) is failed:
+            return
+        self._last[code] = failed
+        name = self.fault_name(code)
+        if name in BY_FAULT:
+            self.memory.report(name, failed, self._snapshot(t) if failed else None)
+
+    def _observe(self, t: float) -> None:
+        tcu = self.tcu
+        ok = {
+            "sleeve": tcu.sleeve_status == "OK",
+            "pressure": tcu.pressure_status == "OK",
+            "request": tcu.com.status("VEH_ShiftRequest", t) == "OK",
+        }
+        active = tcu.active_faults
+        for code, source in INPUT_TESTS.items():
+            if code in active:
+                self._report(code, True, t)
+            elif ok[source]:
+                self._report(code, False, t)
+        ctl = tcu.controller
+        if ctl.fault != self._fault_before and ctl.fault not in (FaultCode.NONE, *INPUT_TESTS):
+            self._last.pop(ctl.fault, None)
+            self._report(ctl.fault, True, t)
+        state = SyncState(ctl.state)
+        if state == SyncState.ENGAGED and self._state_before != SyncState.ENGAGED:
+            for code in (FaultCode.ENGAGEMENT_TIMEOUT, FaultCode.OVERRIDE_RETRIES_EXHAUSTED):
+                self._report(code, False, t)
+        if state == SyncState.IDLE and self._state_before == SyncState.DISENGAGING:
+            self._report(FaultCode.DISENGAGEMENT_TIMEOUT, False, t)
+        self._fault_before, self._state_before = ctl.fault, state
+
+    def _reset(self) -> None:
+        self._last.clear()
+
+    # -- data identifiers ------------------------------------------------------------------------------------
+    def _dids(self) -> dict[int, Callable[[], bytes]]:
+        tcu = self.tcu
+        cal_id = hashlib.sha256(repr(sorted(vars(tcu.cal).items())).encode()).digest()[:4]
+
+        def live(key: str, fmt: str, scale: float) -> Callable[[], bytes]:
+            return lambda: encode_value(fmt, scale, self._snapshot(self._now)[key])
+
+        dids: dict[int, Callable[[], bytes]] = {
+            did: live(key, fmt, scale) for did, key, fmt, scale in SNAPSHOT_DIDS
+        }
+        dids.update(
+            {
+                0xF187: lambda: PART_NUMBER,
+                0xF189: lambda: SOFTWARE_VERSION,
+                0xF1A0: lambda: cal_id,  # the calibration's identification: 4 bytes of its hash
+                0x0107: lambda: struct.pack(">B", int(tcu.active_fault)),
+                0x0108: lambda: struct.pack(
+                    ">BBB",
+                    min(255, sum(f["count"] for f in tcu.faults.values())),
+                    min(255, tcu.controller.override_count),
+                    min(255, tcu.controller.retries),
+                ),
+            }
+        )
+        return dids
+
+
+#: every data identifier the TCU serves and its layout (struct formats), for a tester's decoding
+DID_FORMATS = {
+    **{did: fmt for did, _, fmt, _ in SNAPSHOT_DIDS},
+    0xF187: f"{len(PART_NUMBER)}s",
+    0xF189: f"{len(SOFTWARE_VERSION)}s",
+    0xF1A0: ">I",
+    0x0107: ">B",
+    0x0108: ">BBB",
+}

@@ -1,0 +1,119 @@
+"""The TCU's diagnostics on the bus, in lockstep: udsoncan (``rig.diag``) over can-isotp as the tester, the
+TCU serving over its own ISO-TP layer. Every fault scenario leaves its DTC, with the freeze frame of the
+moment the TCU detected the fault; clear, re-read; the NVM across a restart; security; and a tester that
+polls all the time changes nothing of the control."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from udsoncan.exceptions import NegativeResponseException
+
+import dctsim
+from dctsim.ecu.diag import dtc as d
+from dctsim.scenarios.format import load_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+FAULTS = sorted((ROOT / "scenarios" / "files" / "faults").glob("*.toml"))
+EXPECTING_A_DTC = [
+    p for p in FAULTS if (sc := load_scenario(p)).expect is not None and sc.expect.fault_code in d.BY_FAULT
+]
+
+
+def play(rig, scenario) -> None:
+    """The scenario's request sequence, sent at its times, then to its end."""
+    for step in scenario.steps:
+        rig.step(max(1, round(step.at_s * 1e3) - round(rig.now * 1e3)))
+        rig.send("VEH_ShiftRequest", SyncRequest=step.request.capitalize(), TargetGear=4)
+    rig.step(round(scenario.max_s * 1e3) - round(rig.now * 1e3))
+
+
+@pytest.mark.parametrize("path", EXPECTING_A_DTC, ids=lambda p: p.stem)
+def test_each_fault_scenario_leaves_its_confirmed_dtc_with_the_freeze_frame_of_its_detection(path):
+    scenario = load_scenario(path)
+    fault = scenario.expect.fault_code
+    number = d.BY_FAULT[fault].number
+    with dctsim.Rig(scenario) as rig:
+        play(rig, scenario)
+        tester = rig.diag
+        listed = tester.get_dtc_by_status_mask(d.CONFIRMED).service_data.dtcs
+        assert number in {x.id for x in listed}, f"{fault}: {[hex(x.id) for x in listed]}"
+        status = next(x for x in listed if x.id == number).status.get_byte_as_int()
+        assert status & (d.TEST_FAILED_THIS_CYCLE | d.PENDING | d.CONFIRMED | d.FAILED_SINCE_CLEAR) == 0x2E
+        assert not status & (d.NOT_COMPLETED_SINCE_CLEAR | d.NOT_COMPLETED_THIS_CYCLE)
+        (record,) = tester.get_dtc_snapshot_by_dtc_number(number, record_number=1).service_data.dtcs
+        frame = {s.did: s.data[0] for s in record.snapshots}
+        # the TCU sends its status at once when the fault comes: that frame's time is the detection's
+        detected = next(f.t for f in rig.frames("TCU_SyncStatus") if f.signals["FaultCode"] == fault)
+        assert frame[0x0100] == round(detected * 1e3)  # the TCU's time of detection, ms
+        sleeve = [f for f in rig.frames("GBX_SleevePosition") if f.t <= detected + 1e-9]
+        if fault != "SleeveSignalE2E" and sleeve:  # the position the TCU last took (E2E: the last good one)
+            assert abs(frame[0x0101] - round(sleeve[-1].signals["SleevePosition"] * 1e3)) <= 1
+        extended = tester.get_dtc_extended_data_by_dtc_number(number, record_number=1, data_size=1)
+        assert extended.service_data.dtcs[0].extended_data[0].raw_data[0] >= 1  # occurrences
+        tester.clear_dtc(0xFFFFFF)
+        assert tester.get_dtc_by_status_mask(d.CONFIRMED).service_data.dtcs == []
+
+
+def test_a_restarted_tcu_still_reports_its_confirmed_dtc(tmp_path):
+    nvm = tmp_path / "tcu_nvm.json"
+    with dctsim.Rig(clutch="wet", shift="up", nvm=nvm) as rig:
+        rig.send("VEH_ShiftRequest", SyncRequest="Engage", TargetGear=4)
+        rig.step(30)
+        rig.inject("drop", "GBX_SleevePosition")
+        rig.wait_for("TCU_SyncStatus.SyncState", "SafeState", within_ms=20)
+    with dctsim.Rig(clutch="wet", shift="up", nvm=nvm) as restarted:  # a new operation cycle
+        listed = restarted.diag.get_dtc_by_status_mask(d.CONFIRMED).service_data.dtcs
+        (found,) = [x for x in listed if x.id == d.BY_FAULT["SleeveSignalTimeout"].number]
+        status = found.status.get_byte_as_int()
+        assert status & d.CONFIRMED and status & d.PENDING and not status & d.TEST_FAILED_THIS_CYCLE
+    nvm.write_text("garbage")
+    with dctsim.Rig(clutch="wet", shift="up", nvm=nvm) as corrupt:  # reported and reset, no crash
+        assert corrupt.diag.get_dtc_by_status_mask(d.CONFIRMED).service_data.dtcs == []
+
+
+def test_security_unlocks_with_udsoncans_algorithm_and_locks_out_after_three_bad_keys():
+    with dctsim.Rig() as rig:
+        tester = rig.diag
+        tester.change_session(3)
+        tester.unlock_security_access(1)
+        tester.ecu_reset(1)  # back to default, locked
+        tester.change_session(3)
+        for expected in (0x35, 0x35, 0x36):
+            seed = tester.request_seed(1).service_data.seed
+            with pytest.raises(NegativeResponseException) as refused:
+                tester.send_key(2, bytes(b ^ 0xFF for b in seed))
+            assert refused.value.response.code == expected
+        with pytest.raises(NegativeResponseException) as locked:
+            tester.request_seed(1)
+        assert locked.value.response.code == 0x37
+
+
+def test_a_tester_polling_every_10_ms_changes_nothing_of_the_control():
+    control = ("GBX_SleevePosition", "GBX_Pressures", "TCU_SyncCmd", "TCU_SyncStatus")
+
+    def engagement(polled: bool):
+        with dctsim.Rig(clutch="dry", shift="down", alignment=0.5, strategy="sleeve-override") as rig:
+            rig.send("VEH_ShiftRequest", SyncRequest="Engage", TargetGear=4)
+            while rig.now < 0.15:
+                if polled:
+                    rig.diag.read_data_by_identifier([0x0101, 0x0102])  # a multi-frame answer
+                    rig.diag.get_dtc_by_status_mask(0xFF)
+                rig.step(max(1, 10 - round(rig.now * 1e3) % 10))
+            return {m: rig.frames(m) for m in control}, rig.plant
+
+    quiet, polled = engagement(False), engagement(True)
+    assert polled == quiet
+
+
+def test_over_the_bus_the_tester_reads_the_tcus_dtc_in_lockstep():
+    with dctsim.Rig(clutch="wet", shift="up", clock="lockstep") as rig:
+        rig.send("VEH_ShiftRequest", SyncRequest="Engage", TargetGear=4)
+        rig.step(30)
+        rig.inject("corrupt", "GBX_SleevePosition", byte=1)
+        rig.wait_for("TCU_SyncStatus.SyncState", "SafeState", within_ms=20)
+        listed = rig.diag.get_dtc_by_status_mask(d.CONFIRMED).service_data.dtcs
+        assert {x.id for x in listed} == {d.BY_FAULT["SleeveSignalE2E"].number}
+        version = rig.diag.read_data_by_identifier(0xF189).service_data.values[0xF189][0]
+        assert version.startswith(b"dctsim-tcu")
