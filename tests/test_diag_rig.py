@@ -117,3 +117,52 @@ def test_over_the_bus_the_tester_reads_the_tcus_dtc_in_lockstep():
         assert {x.id for x in listed} == {d.BY_FAULT["SleeveSignalE2E"].number}
         version = rig.diag.read_data_by_identifier(0xF189).service_data.values[0xF189][0]
         assert version.startswith(b"dctsim-tcu")
+
+
+def test_dctsim_diag_reads_the_tcu_on_a_real_time_bus_and_says_what_it_cannot():
+    """The one real-time test of diagnostics (bounded: a few requests of 2 s at most each): the command
+    line tester against the TCU of a real-time rig whose vehicle has gone quiet (the test does not step)."""
+    import subprocess
+    import sys
+    import time
+
+    def diag(url, *what):
+        return subprocess.run(
+            [sys.executable, "-m", "dctsim", "diag", "--bus", url, *what],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+
+    with dctsim.Rig(clutch="wet", shift="up", clock="realtime") as rig:
+        rig.step(20)
+        url = rig.engine.url
+        time.sleep(0.3)  # the vehicle's frames stop: the TCU times the request out
+        listed = diag(url, "dtc", "--mask", "0x08")
+        assert listed.returncode == 0 and "P1719 (RequestTimeout)" in listed.stdout
+        assert "confirmedDTC" in listed.stdout
+        version = diag(url, "read", "0xF189")
+        assert (version.returncode, version.stdout.strip()) == (0, "0xF189 = dctsim-tcu 1.0")
+        unknown = diag(url, "read", "0x1234")
+        assert (
+            unknown.returncode == 2
+            and unknown.stderr.count("\n") == 1
+            and "not a data identifier" in unknown.stderr
+        )
+    from dctsim.scenarios.wirings.supervisor import LocalBusServer
+
+    server = LocalBusServer()  # a bus with no TCU on it
+    try:
+        silent = subprocess.run(
+            [sys.executable, "-m", "dctsim", "diag", "--bus", server.url, "--timeout", "0.5", "dtc"],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+    finally:
+        server.stop()
+    assert (
+        silent.returncode == 1
+        and "no answer from the TCU" in silent.stderr
+        and silent.stderr.count("\n") == 1
+    )

@@ -1,0 +1,155 @@
+"""``dctsim diag``: a diagnostic tester of the TCU on any bus — udsoncan over can-isotp, a thin client.
+
+dctsim diag --bus ws://127.0.0.1:PORT/ dtc [--mask 0xFF]     the DTCs, their status bits decoded
+dctsim diag --bus … snapshot P1712                            a DTC's freeze frames
+dctsim diag --bus … read 0xF189 0x0101                        data identifiers
+dctsim diag --bus … clear                                     ClearDiagnosticInformation (all DTCs)
+dctsim diag --bus … session extended                          DiagnosticSessionControl
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from typing import Any
+
+from dctsim.errors import RunFailure, UserError
+from dctsim.scenarios.cli.common import bus_default
+
+STATUS_BITS = (
+    "testFailed",
+    "testFailedThisOperationCycle",
+    "pendingDTC",
+    "confirmedDTC",
+    "testNotCompletedSinceLastClear",
+    "testFailedSinceLastClear",
+    "testNotCompletedThisOperationCycle",
+    "warningIndicatorRequested",
+)
+
+
+class DiagError(RunFailure, RuntimeError):
+    """The TCU did not answer, or answered negatively; one line."""
+
+
+def _number(text: str) -> int:
+    try:
+        return int(text, 0)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number (0x… or decimal)") from None
+
+
+def add(sub: Any) -> None:
+    p = sub.add_parser("diag", help="a UDS tester of the TCU (udsoncan over ISO-TP) on a bus")
+    p.add_argument("--bus", metavar="BUS", help="the bus the TCU is on (default: $DCTSIM_BUS)")
+    p.add_argument("--timeout", type=float, default=2.0, metavar="S", help="per request (default 2 s)")
+    what = p.add_subparsers(dest="what", required=True)
+    dtc = what.add_parser("dtc", help="the DTCs whose status has a bit of MASK")
+    dtc.add_argument("--mask", type=_number, default=0xFF)
+    snap = what.add_parser("snapshot", help="a DTC's snapshot records (freeze frames)")
+    snap.add_argument("dtc", help="P1712 or 0x171200")
+    read = what.add_parser("read", help="data identifiers")
+    read.add_argument("dids", nargs="+", type=_number)
+    what.add_parser("clear", help="clear every DTC")
+    session = what.add_parser("session", help="change the diagnostic session")
+    session.add_argument("session", choices=("default", "extended"))
+    p.set_defaults(func=run_diag)
+
+
+def _dtc_number(text: str) -> int:
+    from dctsim.ecu.diag.dtc import DtcDefinition
+
+    if text[:1].upper() in "PCBU" and len(text) == 5:
+        return DtcDefinition(text.upper(), "", "").number
+    try:
+        return int(text, 0)
+    except ValueError:
+        raise UserError(f"diag snapshot {text!r}: a DTC is P1712 or 0x171200") from None
+
+
+def _code(number: int) -> str:
+    from dctsim.ecu.diag.dtc import BY_NUMBER
+
+    known = BY_NUMBER.get(number)
+    if known is not None:
+        return f"{known.code} ({known.fault})"
+    return f"0x{number:06X}"
+
+
+def run_diag(args: argparse.Namespace) -> int:
+    import isotp
+    import udsoncan
+    from udsoncan.client import Client
+    from udsoncan.connections import PythonIsoTpConnection
+    from udsoncan.exceptions import NegativeResponseException, TimeoutException
+
+    from dctsim.ecu.diag import security_key
+    from dctsim.ecu.diag.channel import DID_FORMATS
+    from dctsim.scenarios.wirings.bus import open_bus
+
+    for name in ("UdsClient", "Connection", "isotp"):  # their log lines would repeat ours: one line only
+        logging.getLogger(name).disabled = True
+    bus = open_bus(bus_default(args))
+    address = isotp.Address(isotp.AddressingMode.Normal_11bits, txid=0x7E1, rxid=0x7E9)
+    stack = isotp.CanStack(bus, address=address, params={"tx_padding": 0xCC, "tx_data_min_length": 8})
+    config: Any = dict(udsoncan.configs.default_client_config)
+    config.update(
+        data_identifiers=dict(DID_FORMATS),
+        request_timeout=args.timeout,
+        p2_timeout=args.timeout,
+        use_server_timing=False,
+        dtc_snapshot_did_size=2,
+        security_algo=lambda level, seed, params=None: security_key(int.from_bytes(seed, "big")).to_bytes(
+            4, "big"
+        ),
+    )
+    try:
+        with Client(PythonIsoTpConnection(stack), config=config) as client:
+            return _ask(client, args)
+    except NegativeResponseException as exc:
+        raise DiagError(f"the TCU refused: {exc.response.code_name} (0x{exc.response.code:02X})") from None
+    except TimeoutException:
+        where = args.bus or "the bus"
+        raise DiagError(f"no answer from the TCU within {args.timeout:g} s (is it on {where}?)") from None
+    finally:
+        bus.shutdown()
+
+
+def _ask(client: Any, args: argparse.Namespace) -> int:
+    if args.what == "dtc":
+        dtcs = client.get_dtc_by_status_mask(args.mask).service_data.dtcs
+        for dtc in dtcs:
+            status = dtc.status.get_byte_as_int()
+            bits = ", ".join(name for i, name in enumerate(STATUS_BITS) if status >> i & 1)
+            print(f"{_code(dtc.id):32s} status 0x{status:02X}: {bits or '-'}")
+        if not dtcs:
+            print(f"no DTC with a status bit of 0x{args.mask:02X}")
+    elif args.what == "snapshot":
+        number = _dtc_number(args.dtc)
+        (dtc,) = client.get_dtc_snapshot_by_dtc_number(number, record_number=0xFF).service_data.dtcs or (
+            None,
+        )
+        if dtc is None or not dtc.snapshots:
+            print(f"{_code(number)}: no snapshot (not failed since the last clear)")
+        for snap in dtc.snapshots if dtc is not None else ():
+            print(f"record {snap.record_number}  0x{snap.did:04X} = {snap.data[0]}")
+    elif args.what == "read":
+        from dctsim.ecu.diag.channel import DID_FORMATS
+
+        unknown = [f"0x{d:04X}" for d in args.dids if d not in DID_FORMATS]
+        if unknown:
+            known = ", ".join(f"0x{d:04X}" for d in sorted(DID_FORMATS))
+            raise UserError(f"diag read {', '.join(unknown)}: not a data identifier of the TCU ({known})")
+        values = client.read_data_by_identifier(args.dids).service_data.values
+        for did, value in values.items():
+            shown = value[0].decode(errors="replace") if isinstance(value[0], bytes) else value
+            print(f"0x{did:04X} = {shown}")
+    elif args.what == "clear":
+        client.clear_dtc(0xFFFFFF)
+        print("DTCs cleared")
+    elif args.what == "session":
+        client.change_session(1 if args.session == "default" else 3)
+        print(f"{args.session} session")
+    sys.stdout.flush()
+    return 0
