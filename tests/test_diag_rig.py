@@ -166,3 +166,41 @@ def test_dctsim_diag_reads_the_tcu_on_a_real_time_bus_and_says_what_it_cannot():
         and "no answer from the TCU" in silent.stderr
         and silent.stderr.count("\n") == 1
     )
+
+
+def _engagement(path, polled: bool):
+    """A Table 3 case on the rig (the lockstep order): every control frame and the plant at its end, with or
+    without a tester reading two data identifiers every 10 ms (an answer of two frames and a flow control);
+    and the bus's bits per second (worst-case stuffing, as the DBC's bus-load figure counts them)."""
+    from dctsim.dbc import frame_bits
+
+    scenario = load_scenario(path)
+    control = ("GBX_SleevePosition", "GBX_Pressures", "GBX_Speeds", "TCU_SyncCmd", "TCU_SyncStatus")
+    with dctsim.Rig(scenario) as rig:
+        (request,) = scenario.steps
+        rig.step(round(request.at_s * 1e3))
+        rig.send("VEH_ShiftRequest", SyncRequest="Engage", TargetGear=4)
+        while rig.now < scenario.max_s:
+            if polled:
+                rig.diag.read_data_by_identifier([0x0101, 0x0106])
+            rig.step(max(1, 10 - round(rig.now * 1e3) % 10))
+        bits = sum(frame_bits(len(f[2])) for f in rig._raw) / (rig.now + rig.period)
+        return {m: rig.frames(m) for m in control}, rig.plant, bits
+
+
+@pytest.mark.slow
+def test_the_36_table3_engagements_are_the_same_with_a_tester_polling_every_10_ms():
+    for path in sorted((ROOT / "scenarios" / "files" / "table3").glob("*.toml")):
+        quiet, polled = _engagement(path, False), _engagement(path, True)
+        assert polled[:2] == quiet[:2], path.stem
+
+
+def test_with_a_tester_polling_every_10_ms_the_bus_load_stays_under_60_percent():
+    from dctsim.dbc import Codec
+
+    path = ROOT / "scenarios" / "files" / "table3" / "wet_up_sleeve_override_a25.toml"
+    _, _, quiet_bits = _engagement(path, False)
+    _, _, polled_bits = _engagement(path, True)
+    bitrate = Codec().bitrate()
+    assert polled_bits > quiet_bits  # the tester's frames are on the bus
+    assert polled_bits / bitrate <= 0.60, f"{quiet_bits / bitrate:.1%} → {polled_bits / bitrate:.1%}"
