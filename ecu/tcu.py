@@ -96,6 +96,8 @@ class Tcu:
         self.faults: dict[str, FaultCount] = {}
         self.fault_log: list[FaultLogEntry] = []
         self._active: set[FaultCode] = set()
+        #: a request from a diagnostic routine, in place of the vehicle's until the controller has taken it
+        self.routine_request: SyncRequest | None = None
 
     def receive(self, frame: Decoded, t: float) -> None:
         if self.com.receive(frame, t) and frame.name == "GBX_SleevePosition":
@@ -189,9 +191,13 @@ class Tcu:
         request = SyncRequest(raw_request) if raw_request in REQUESTS else SyncRequest.NONE
         if FaultCode.REQUEST_TIMEOUT in self._active:
             request = self.controller.last_request  # the requester is gone: no new request edge
+        if self.routine_request is not None:  # a tester's routine (test engagement, disengagement)
+            request = self.routine_request
         ctl = self.controller
         before = ctl.fault
         self.command = ctl.fast_task(t, position, request, SLEEVE_FAULT.get(self.sleeve_status))
+        if self.routine_request is not None and ctl.last_request == self.routine_request:
+            self.routine_request = None  # taken (an edge): the vehicle's request applies again
         self._log_controller_fault(before, t)
         out.append(
             (

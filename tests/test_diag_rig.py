@@ -204,3 +204,39 @@ def test_with_a_tester_polling_every_10_ms_the_bus_load_stays_under_60_percent()
     bitrate = Codec().bitrate()
     assert polled_bits > quiet_bits  # the tester's frames are on the bus
     assert polled_bits / bitrate <= 0.60, f"{quiet_bits / bitrate:.1%} → {polled_bits / bitrate:.1%}"
+
+
+def test_the_test_engagement_routine_engages_when_conditions_allow_and_reports_its_result():
+    from udsoncan.services import RoutineControl
+
+    with dctsim.Rig(clutch="wet", shift="up", alignment=0.25) as rig:
+        rig.step(10)
+        tester = rig.diag
+        with pytest.raises(NegativeResponseException) as refused:
+            tester.start_routine(0x0201)
+        assert refused.value.response.code == 0x7F  # not in the default session
+        tester.change_session(3)
+        with pytest.raises(NegativeResponseException) as refused:
+            tester.start_routine(0x0201)
+        assert refused.value.response.code == 0x33  # not unlocked
+        tester.unlock_security_access(1)
+        with pytest.raises(NegativeResponseException) as refused:
+            tester.start_routine(0x0999)
+        assert refused.value.response.code == 0x31
+        tester.start_routine(0x0201)
+        done = rig.wait_for("TCU_SyncStatus.SyncState", "Engaged", within_ms=150)
+        result = tester.get_routine_result(0x0201).service_data.routine_status_record
+        assert result[0] == 4 and int.from_bytes(result[1:3], "big") / 100 == pytest.approx(
+            done.signals["EngagementTime"], abs=0.01
+        )
+        assert rig.plant.engaged
+        rig.send("VEH_ShiftRequest", SyncRequest="Engage", TargetGear=4)  # the vehicle asks now
+        rig.step(20)
+        with pytest.raises(NegativeResponseException) as refused:
+            tester.start_routine(0x0202)
+        assert refused.value.response.code == 0x22  # conditions not correct
+        rig.send("VEH_ShiftRequest", SyncRequest="None")
+        rig.step(20)
+        assert tester.routine_control(0x0202, RoutineControl.ControlType.startRoutine).positive
+        rig.wait_for("TCU_SyncStatus.SyncState", "Idle", within_ms=300)
+        assert abs(rig.plant.sleeve_mm) < 0.5

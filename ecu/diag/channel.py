@@ -20,8 +20,15 @@ import isotp
 
 from dctsim.dbc import Codec, Decoded
 from dctsim.ecu.diag.dtc import BY_FAULT, DtcMemory
-from dctsim.ecu.diag.uds import SNAPSHOT_DIDS, UdsServer, encode_value
-from dctsim.ecu.states import FaultCode, SyncState
+from dctsim.ecu.diag.uds import (
+    CONDITIONS_NOT_CORRECT,
+    SNAPSHOT_DIDS,
+    START_ROUTINE,
+    Negative,
+    UdsServer,
+    encode_value,
+)
+from dctsim.ecu.states import FaultCode, SyncRequest, SyncState
 
 PHYSICAL_ID, FUNCTIONAL_ID, RESPONSE_ID = 0x7E1, 0x7DF, 0x7E9
 ISOTP_PARAMS = {
@@ -58,7 +65,7 @@ class DiagChannel:
         self.memory = DtcMemory(nvm)
         if nvm is not None and nvm.exists() and self.memory.problem is None:
             self.memory.new_operation_cycle()  # a TCU start: the next operation cycle
-        self.uds = UdsServer(self.memory, self._dids(), on_reset=self._reset)
+        self.uds = UdsServer(self.memory, self._dids(), on_reset=self._reset, routines=self._routines())
         self._rx: dict[int, deque[isotp.CanMessage]] = {PHYSICAL_ID: deque(), FUNCTIONAL_ID: deque()}
         self._tx: list[tuple[str, bytes]] = []
         self.layers = {
@@ -164,6 +171,32 @@ class DiagChannel:
 
     def _reset(self) -> None:
         self._last.clear()
+
+    # -- routines ------------------------------------------------------------------------------------------
+    def _routines(self) -> dict[int, Callable[[int, bytes], bytes]]:
+        """0x0201 test engagement, 0x0202 test disengagement: started when the sleeve is at rest (neutral,
+        engaged, failed) and the vehicle asks for nothing; results: the state and the engagement time."""
+        tcu = self.tcu
+
+        def routine(request: SyncRequest, allowed: tuple[SyncState, ...]) -> Callable[[int, bytes], bytes]:
+            def run(sub: int, options: bytes) -> bytes:
+                ctl = tcu.controller
+                if sub == START_ROUTINE:
+                    vehicle = int(tcu.com.value("VEH_ShiftRequest", "SyncRequest", 0))
+                    if SyncState(ctl.state) not in allowed or vehicle != SyncRequest.NONE:
+                        raise Negative(CONDITIONS_NOT_CORRECT)
+                    tcu.routine_request = request
+                    return b""
+                time_ms = (ctl.engagement_time_s or 0.0) * 1e3 if request == SyncRequest.ENGAGE else 0.0
+                return bytes([int(ctl.state)]) + encode_value(">H", 1e2, time_ms)  # state, 0.01 ms
+
+            return run
+
+        rest = (SyncState.IDLE, SyncState.FAILED, SyncState.ENGAGED)
+        return {
+            0x0201: routine(SyncRequest.ENGAGE, (SyncState.IDLE, SyncState.FAILED)),
+            0x0202: routine(SyncRequest.DISENGAGE, rest),
+        }
 
     # -- data identifiers ------------------------------------------------------------------------------------
     def _dids(self) -> dict[int, Callable[[], bytes]]:

@@ -6,8 +6,8 @@ Services: DiagnosticSessionControl (0x10: default, extended; P2 50 ms, P2* 5000 
 reset — a new operation cycle), ClearDiagnosticInformation (0x14), ReadDTCInformation (0x19: sub-functions
 0x01, 0x02, 0x04, 0x06), ReadDataByIdentifier (0x22), SecurityAccess (0x27: level 1, seed 0x01 / key 0x02,
 the key algorithm in :func:`security_key`, locked for 10 s after 3 invalid keys), TesterPresent (0x3E),
-ControlDTCSetting (0x85: on, off; extended session). A sub-function's bit 7 suppresses the positive
-response where ISO 14229 allows it.
+RoutineControl (0x31: start and results, extended session and security), ControlDTCSetting (0x85: on,
+off; extended session). A sub-function's bit 7 suppresses the positive response where ISO 14229 allows it.
 """
 
 from __future__ import annotations
@@ -39,6 +39,7 @@ S3_S = 5.0
 MAX_ATTEMPTS = 3
 LOCKOUT_S = 10.0
 SEED_LEVEL, KEY_LEVEL = 0x01, 0x02
+START_ROUTINE, ROUTINE_RESULTS = 0x01, 0x03
 #: ReadDTCInformation's DTC format identifier: ISO 14229-1 DTC format
 DTC_FORMAT_14229 = 0x01
 
@@ -67,6 +68,9 @@ class UdsServer:
     dids: Mapping[int, Callable[[], bytes]]
     #: ECUReset: what the ECU does on a hard reset (a new operation cycle); the server resets itself too
     on_reset: Callable[[], None] = lambda: None
+    #: RoutineControl: routine identifier → a function of (sub-function, option bytes) giving the status
+    #: record (start 0x01, results 0x03; it raises Negative for conditions not correct)
+    routines: Mapping[int, Callable[[int, bytes], bytes]] = field(default_factory=dict)
     session: int = DEFAULT_SESSION
     unlocked: bool = False
     seed: int | None = None
@@ -219,6 +223,21 @@ class UdsServer:
             return head + _extended(record, record_no)
         raise Negative(SUB_FUNCTION_NOT_SUPPORTED)
 
+    def routine_control(self, request: bytes, now: float) -> bytes | None:
+        if len(request) < 4:
+            raise Negative(INCORRECT_LENGTH)
+        sub, routine = request[1] & 0x7F, int.from_bytes(request[2:4], "big")
+        if self.session == DEFAULT_SESSION:
+            raise Negative(SERVICE_NOT_SUPPORTED_IN_SESSION)
+        run = self.routines.get(routine)
+        if run is None:
+            raise Negative(REQUEST_OUT_OF_RANGE)
+        if not self.unlocked:
+            raise Negative(SECURITY_ACCESS_DENIED)
+        if sub not in (START_ROUTINE, ROUTINE_RESULTS):
+            raise Negative(SUB_FUNCTION_NOT_SUPPORTED)
+        return request[1:4] + run(sub, request[4:])  # raises Negative (conditions not correct …)
+
     def control_dtc_setting(self, request: bytes, now: float) -> bytes | None:
         sub, suppress = _sub_function(request, 2)
         if sub not in (0x01, 0x02):
@@ -292,6 +311,7 @@ SERVICES: dict[int, Callable[[UdsServer, bytes, float], bytes | None]] = {
     0x19: UdsServer.read_dtcs,
     0x22: UdsServer.read_data,
     0x27: UdsServer.security_access,
+    0x31: UdsServer.routine_control,
     0x3E: UdsServer.tester_present,
     0x85: UdsServer.control_dtc_setting,
 }
