@@ -35,6 +35,7 @@ class TcuSummary(TypedDict, total=False):
     e2e: dict[str, dict[str, int]]
     sleeve_input: str
     pressure_input: str
+    dtcs: dict[str, int]  # DTC code → its ISO 14229 status byte at the end
     clock: dict  # added by the node runner: the node's clock figures
     faults_injected: dict[str, int]  # added by fault injection
     killed_s: float | None
@@ -133,4 +134,5 @@ class TcuNode:
             "e2e": self.tcu.com.counters(),
             "sleeve_input": self._label("SleeveInputStatus", STATUS[self.tcu.sleeve_status]),
             "pressure_input": self._label("PressureInputStatus", STATUS[self.tcu.pressure_status]),
+            **({"dtcs": self.diag.memory.statuses()} if self.diag is not None else {}),
         }

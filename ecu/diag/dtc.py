@@ -37,6 +37,17 @@ NOT_COMPLETED_SINCE_CLEAR = 0x10
 FAILED_SINCE_CLEAR = 0x20
 NOT_COMPLETED_THIS_CYCLE = 0x40
 WARNING_INDICATOR = 0x80
+#: the status bits by their ISO 14229-1 names (bit 0 first)
+STATUS_BIT_NAMES = (
+    "testFailed",
+    "testFailedThisOperationCycle",
+    "pendingDTC",
+    "confirmedDTC",
+    "testNotCompletedSinceLastClear",
+    "testFailedSinceLastClear",
+    "testNotCompletedThisOperationCycle",
+    "warningIndicatorRequested",
+)
 #: the status bits this memory supports (ReadDTCInformation's DTCStatusAvailabilityMask)
 AVAILABILITY_MASK = 0x7F
 #: the status of a DTC never tested since the last clear
@@ -76,6 +87,7 @@ DTCS = (
     DtcDefinition("P1719", "RequestTimeout", "shift request signal missing (VEH_ShiftRequest)"),
 )
 BY_FAULT = {d.fault: d for d in DTCS}
+BY_CODE = {d.code: d for d in DTCS}
 BY_NUMBER = {d.number: d for d in DTCS}
 
 
@@ -167,6 +179,10 @@ class DtcMemory:
 
     def status_of(self, fault: str) -> int:
         return self.records[BY_FAULT[fault].number].status
+
+    def statuses(self) -> dict[str, int]:
+        """Each DTC's status byte, by its code (P1712 …): what a run's summary reports."""
+        return {d.code: self.records[d.number].status for d in DTCS}
 
     # -- NVM -----------------------------------------------------------------------------------------------
     def save(self) -> None:

@@ -17,17 +17,6 @@ from typing import Any
 from dctsim.errors import RunFailure, UserError
 from dctsim.scenarios.cli.common import bus_default
 
-STATUS_BITS = (
-    "testFailed",
-    "testFailedThisOperationCycle",
-    "pendingDTC",
-    "confirmedDTC",
-    "testNotCompletedSinceLastClear",
-    "testFailedSinceLastClear",
-    "testNotCompletedThisOperationCycle",
-    "warningIndicatorRequested",
-)
-
 
 class DiagError(RunFailure, RuntimeError):
     """The TCU did not answer, or answered negatively; one line."""
@@ -117,11 +106,13 @@ def run_diag(args: argparse.Namespace) -> int:
 
 
 def _ask(client: Any, args: argparse.Namespace) -> int:
+    from dctsim.ecu.diag.dtc import STATUS_BIT_NAMES
+
     if args.what == "dtc":
         dtcs = client.get_dtc_by_status_mask(args.mask).service_data.dtcs
         for dtc in dtcs:
             status = dtc.status.get_byte_as_int()
-            bits = ", ".join(name for i, name in enumerate(STATUS_BITS) if status >> i & 1)
+            bits = ", ".join(name for i, name in enumerate(STATUS_BIT_NAMES) if status >> i & 1)
             print(f"{_code(dtc.id):32s} status 0x{status:02X}: {bits or '-'}")
         if not dtcs:
             print(f"no DTC with a status bit of 0x{args.mask:02X}")

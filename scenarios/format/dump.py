@@ -88,7 +88,12 @@ def dump_scenario(sc: Scenario) -> str:
         for key in sorted(EXPECT_FIELDS):
             value = getattr(sc.expect, key)
             low = getattr(sc.expect, key.replace("_within_", "_after_"), None) if "_within_" in key else None
-            if value is not None and low is not None:
+            if key == "dtc" and value is not None:
+                entries = ", ".join(
+                    f"{code} = [{', '.join(_toml_value(b) for b in bits)}]" for code, bits in value.items()
+                )
+                lines.append(f"dtc = {{ {entries} }}")
+            elif value is not None and low is not None:
                 lines.append(f"{key} = [{_toml_value(low)}, {_toml_value(value)}]")
             elif value is not None:
                 lines.append(f"{key} = {_toml_value(value)}")

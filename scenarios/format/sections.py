@@ -6,7 +6,7 @@ from __future__ import annotations
 import functools
 import re
 from pathlib import Path
-from typing import NoReturn
+from typing import Any, NoReturn
 
 from dctsim.dbc import Codec
 from dctsim.errors import UserError
@@ -150,7 +150,7 @@ def _codec() -> Codec:
 
 
 FAULT_FIELDS = {"kind", "message", "node", "from_ms", "to_ms", "delay_ms", "byte", "signal", "value", "skip"}
-EXPECT_FIELDS = {"fault_code", "detected_within_ms", "final_state", "vented_within_ms", "engaged"}
+EXPECT_FIELDS = {"fault_code", "detected_within_ms", "final_state", "vented_within_ms", "engaged", "dtc"}
 
 
 def parse_faults(doc, path) -> tuple[Fault, ...]:
@@ -259,6 +259,7 @@ def parse_expect(doc, path) -> Expect | None:
         None,
         one_of(tuple(codec.choices("TCU_SyncStatus", "SyncState").values())),
     )
+    dtc = _expected_dtcs(raw.get("dtc"), path)
     detected_after, detected_within = _window(raw, "detected_within_ms", path)
     vented_after, vented_within = _window(raw, "vented_within_ms", path)
     return Expect(
@@ -269,7 +270,33 @@ def parse_expect(doc, path) -> Expect | None:
         take(raw, "engaged", bool, path, "expect", None),
         detected_after,
         vented_after,
+        dtc,
     )
+
+
+def _expected_dtcs(value: Any, path: Path) -> dict[str, tuple[str, ...]] | None:
+    """``dtc = { P1712 = ["confirmedDTC", …], … }``: each DTC and the status bits it must have set."""
+    from dctsim.ecu.diag.dtc import BY_CODE, STATUS_BIT_NAMES
+
+    if value is None:
+        return None
+    if not isinstance(value, dict):
+        fail(path, "expect.dtc", f"expected a table of DTC = [status bits], got {value!r}")
+    out = {}
+    for code, bits in value.items():
+        if code not in BY_CODE:
+            fail(path, f"expect.dtc.{code}", f"not a DTC of the TCU ({', '.join(BY_CODE)})")
+        if not isinstance(bits, list) or not all(isinstance(b, str) for b in bits):
+            fail(path, f"expect.dtc.{code}", f"expected a list of status bit names, got {bits!r}")
+        unknown = [b for b in bits if b not in STATUS_BIT_NAMES]
+        if unknown:
+            fail(
+                path,
+                f"expect.dtc.{code}",
+                f"{', '.join(unknown)}: not a status bit ({', '.join(STATUS_BIT_NAMES)})",
+            )
+        out[code] = tuple(bits)
+    return out
 
 
 def _window(raw: dict, key: str, path: Path) -> tuple[float | None, float | None]:

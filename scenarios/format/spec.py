@@ -8,6 +8,7 @@ expectations. Times in seconds.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 from dctsim.dbc import Codec
@@ -82,3 +83,5 @@ class Expect:
     #: the windows' lower ends (``detected_within_ms = [LOW, HIGH]``): an earlier reaction is a failure too
     detected_after_ms: float | None = None
     vented_after_ms: float | None = None
+    #: DTC code (P1712 …) → the ISO 14229 status bits it must have set when the run ends
+    dtc: Mapping[str, tuple[str, ...]] | None = None

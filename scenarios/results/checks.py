@@ -121,4 +121,17 @@ def check(
                 f"first engagement: {outcome or ('engaged' if engaged else 'not engaged')}",
             )
         )
+    if expect.dtc:
+        from dctsim.ecu.diag.dtc import STATUS_BIT_NAMES
+
+        statuses = (tcu or {}).get("dtcs", {})
+        for code, bits in expect.dtc.items():
+            status = statuses.get(code)
+            if status is None:
+                checks.append(Check(f"DTC {code}", False, "the TCU reported no fault memory"))
+                continue
+            missing = [b for b in bits if not status >> STATUS_BIT_NAMES.index(b) & 1]
+            have = ", ".join(n for k, n in enumerate(STATUS_BIT_NAMES) if status >> k & 1) or "none"
+            detail = f"status 0x{status:02X} ({have})" + (f"; lacks {', '.join(missing)}" if missing else "")
+            checks.append(Check(f"DTC {code} {' '.join(bits)}", not missing, detail))
     return checks
