@@ -111,6 +111,8 @@ class DiagChannel:
         self._now = t
         self._observe(t)
         physical = self.layers[PHYSICAL_ID]
+        if not any(self._rx.values()) and all(_idle(layer) for layer in self.layers.values()):
+            return []  # nothing came, nothing is on its way: no tick pays for ISO-TP
         for layer in self.layers.values():
             layer.process()
             while layer.available():
@@ -235,3 +237,12 @@ DID_FORMATS = {
     0x0107: ">B",
     0x0108: ">BBB",
 }
+
+
+def _idle(layer: isotp.TransportLayerLogic) -> bool:
+    """The layer neither receives nor sends anything (its timers then have nothing to watch)."""
+    return (
+        layer.rx_state == layer.RxState.IDLE
+        and layer.tx_state == layer.TxState.IDLE
+        and layer.tx_queue.empty()
+    )
