@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 import tomllib
@@ -145,12 +146,28 @@ def load_calibration(
     missing = [f.name for f in fields(Calibration) if f.name not in values]
     if missing:
         raise CalibrationError(f"{path}: missing {missing[0]}")
-    cal = Calibration(**values)
+    return _related(Calibration(**values), str(path))
+
+
+def _related(cal: Calibration, where: str) -> Calibration:
+    """``cal`` if its values hold together (the relations between keys), else a CalibrationError."""
     if not cal.hub_zone_mm < cal.engaged_mm:
-        raise CalibrationError(f"{path}: position.hub_zone_mm must be below position.engaged_mm")
+        raise CalibrationError(f"{where}: position.hub_zone_mm must be below position.engaged_mm")
     for key in ("task.slow_period_ms", "position.velocity_span_ms"):  # both are counted in fast ticks
         if getattr(cal, KEYS[key][0]) % cal.fast_period_ms:
-            raise CalibrationError(f"{path}: {key} must be a whole multiple of task.fast_period_ms")
+            raise CalibrationError(f"{where}: {key} must be a whole multiple of task.fast_period_ms")
     if not cal.neutral_window_mm < cal.disengage_release_mm:
-        raise CalibrationError(f"{path}: disengage.release_mm must be above position.neutral_window_mm")
+        raise CalibrationError(f"{where}: disengage.release_mm must be above position.neutral_window_mm")
     return cal
+
+
+def recalibrated(cal: Calibration, values: Mapping[str, object], where: str = "calibration") -> Calibration:
+    """``cal`` with ``values`` (key → value, as in a file) in place of its own, validated like a file: each
+    value in its range, and the relations between keys (a CalibrationError names the first that fails)."""
+    changes = {}
+    for key, value in values.items():
+        if key not in KEYS:
+            raise CalibrationError(f"{where}: unknown key {key!r}")
+        attr, checked = _check(key, value, where)
+        changes[attr] = checked
+    return _related(dataclasses.replace(cal, **changes), where)

@@ -36,6 +36,9 @@ class TcuSummary(TypedDict, total=False):
     sleeve_input: str
     pressure_input: str
     dtcs: dict[str, int]  # DTC code → its ISO 14229 status byte at the end
+    calibration_written: dict[str, float]  # calibration values a tester wrote (in NVM)
+    restarts: int  # ECUResets
+    nvm_problem: str  # why the NVM file was reset or not written
     clock: dict  # added by the node runner: the node's clock figures
     faults_injected: dict[str, int]  # added by fault injection
     killed_s: float | None
@@ -52,17 +55,32 @@ class TcuNode:
     def __init__(self, strategy: str, cal: Calibration, codec: Codec, nvm: Path | None = None):
         self.codec = codec
         self.tcu = Tcu(strategy, cal, codec)
+        self.restarts = 0
         self.strategy = strategy
         self.counters: dict[str, int] = {}
         self.done = False  # the TCU runs until stopped
         self.nvm = nvm
         #: UDS over ISO-TP and the fault memory (persisted to ``nvm``), if the DBC has the diagnostic messages
         self.diag = (
-            DiagChannel(self.tcu, codec, lambda code: self._label("FaultCode", code), nvm)
+            DiagChannel(self.tcu, codec, lambda code: self._label("FaultCode", code), nvm, self.restart)
             if codec.diagnostic >= DIAG_REQUESTS
             else None
         )
+        if self.diag is not None and self.diag.memory.calibration:  # a tester wrote values: they apply now
+            self.tcu = Tcu(strategy, self.diag.calibration(), codec)
+            self.diag.attach(self.tcu)
         self.receives = INPUTS + (tuple(sorted(DIAG_REQUESTS)) if self.diag is not None else ())
+
+    def restart(self) -> None:
+        """ECUReset: the TCU's software starts again — controller, monitors and inputs from their initial
+        states, with the calibration values written to its NVM. What the rig has recorded (requests, fault
+        log) and the frames' alive counters go on."""
+        assert self.diag is not None
+        before = self.tcu
+        self.tcu = Tcu(self.strategy, self.diag.calibration(), self.codec)
+        self.tcu.carry_history(before)
+        self.diag.attach(self.tcu)
+        self.restarts += 1
 
     def warm_up(self) -> None:
         """Run every code path of the tasks once on a scratch TCU, so the first real-time tick is not late."""
@@ -134,5 +152,15 @@ class TcuNode:
             "e2e": self.tcu.com.counters(),
             "sleeve_input": self._label("SleeveInputStatus", STATUS[self.tcu.sleeve_status]),
             "pressure_input": self._label("PressureInputStatus", STATUS[self.tcu.pressure_status]),
-            **({"dtcs": self.diag.memory.statuses()} if self.diag is not None else {}),
+            **(self._diag_summary() if self.diag is not None else {}),
+        }
+
+    def _diag_summary(self) -> dict:
+        assert self.diag is not None
+        memory = self.diag.memory
+        return {
+            "dtcs": memory.statuses(),
+            "calibration_written": dict(memory.calibration),
+            "restarts": self.restarts,
+            **({"nvm_problem": memory.problem} if memory.problem else {}),
         }

@@ -99,6 +99,13 @@ class Tcu:
         #: a request from a diagnostic routine, in place of the vehicle's until the controller has taken it
         self.routine_request: SyncRequest | None = None
 
+    def carry_history(self, before: Tcu) -> None:
+        """After a restart: what the TCU ``before`` recorded (requests, faults, fault log) goes on here — the
+        rig's record of the run, not the ECU's memory."""
+        self.faults = before.faults
+        self.fault_log = before.fault_log
+        self.controller.records = before.controller.records
+
     def receive(self, frame: Decoded, t: float) -> None:
         if self.com.receive(frame, t) and frame.name == "GBX_SleevePosition":
             self._judge_sleeve(frame)

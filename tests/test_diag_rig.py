@@ -149,6 +149,20 @@ def test_dctsim_diag_reads_the_tcu_on_a_real_time_bus_and_says_what_it_cannot():
             and unknown.stderr.count("\n") == 1
             and "not a data identifier" in unknown.stderr
         )
+        written = diag(url, "write", "override.stop_speed_mm_s", "20")
+        assert written.returncode == 0 and "override.stop_speed_mm_s = 20 written (0x0302)" in written.stdout
+        assert diag(url, "read", "0x0109").stdout.strip() == "0x0109 = 1"  # pending until the reset
+        assert diag(url, "reset").returncode == 0
+        assert diag(url, "read", "0x0109", "0x0302").stdout.split("\n")[:2] == [
+            "0x0109 = 0",
+            "0x0302 = 200  (override.stop_speed_mm_s = 20)",
+        ]
+        wrong = diag(url, "write", "override.nothing", "1")
+        assert (
+            wrong.returncode == 2
+            and "not a writable calibration" in wrong.stderr
+            and wrong.stderr.count("\n") == 1
+        )
     from dctsim.scenarios.wirings.supervisor import LocalBusServer
 
     server = LocalBusServer()  # a bus with no TCU on it

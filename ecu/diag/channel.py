@@ -19,9 +19,14 @@ from pathlib import Path
 import isotp
 
 from dctsim.dbc import Codec, Decoded
+from dctsim.ecu.calibration import Calibration, CalibrationError, recalibrated
+from dctsim.ecu.diag.caldids import CALIBRATION_DIDS, PENDING_DID, CalibrationDid
 from dctsim.ecu.diag.dtc import BY_FAULT, DtcMemory
 from dctsim.ecu.diag.uds import (
     CONDITIONS_NOT_CORRECT,
+    GENERAL_PROGRAMMING_FAILURE,
+    INCORRECT_LENGTH,
+    REQUEST_OUT_OF_RANGE,
     SNAPSHOT_DIDS,
     START_ROUTINE,
     Negative,
@@ -55,17 +60,40 @@ INPUT_TESTS = {
 }
 
 
-class DiagChannel:
-    """ISO-TP + UDS + DTC memory for one :class:`~ecu.tcu.Tcu`; ``fault_name``: a FaultCode's DBC name."""
+#: the TCU's states in which the sleeve moves under its control: no ECUReset then
+MOVING = frozenset(
+    {SyncState.ENGAGING, SyncState.HUB_ZONE, SyncState.OVERRIDE_RETRACT, SyncState.DISENGAGING}
+)
 
-    def __init__(self, tcu, codec: Codec, fault_name: Callable[[FaultCode], str], nvm: Path | None = None):
+
+class DiagChannel:
+    """ISO-TP + UDS + DTC memory for one :class:`~ecu.tcu.Tcu`; ``fault_name``: a FaultCode's DBC name;
+    ``restart``: what an ECUReset does to the TCU (its node starts it again, :meth:`attach` follows)."""
+
+    def __init__(
+        self,
+        tcu,
+        codec: Codec,
+        fault_name: Callable[[FaultCode], str],
+        nvm: Path | None = None,
+        restart: Callable[[], None] = lambda: None,
+    ):
         self.tcu = tcu
         self.codec = codec
         self.fault_name = fault_name
+        self.restart = restart
+        #: the calibration the TCU was started with; written values apply on top of it
+        self.base_calibration: Calibration = tcu.cal
         self.memory = DtcMemory(nvm)
         if nvm is not None and nvm.exists() and self.memory.problem is None:
             self.memory.new_operation_cycle()  # a TCU start: the next operation cycle
-        self.uds = UdsServer(self.memory, self._dids(), on_reset=self._reset, routines=self._routines())
+        self.uds = UdsServer(
+            self.memory,
+            self._dids(),
+            on_reset=self._reset,
+            routines=self._routines(),
+            writers={did: self._writer(d) for did, d in CALIBRATION_DIDS.items()},
+        )
         self._rx: dict[int, deque[isotp.CanMessage]] = {PHYSICAL_ID: deque(), FUNCTIONAL_ID: deque()}
         self._tx: list[tuple[str, bytes]] = []
         self.layers = {
@@ -172,16 +200,69 @@ class DiagChannel:
         self._fault_before, self._state_before = ctl.fault, state
 
     def _reset(self) -> None:
+        if SyncState(self.tcu.controller.state) in MOVING:
+            raise Negative(CONDITIONS_NOT_CORRECT)
+        self.restart()
+
+    def attach(self, tcu) -> None:
+        """Serve ``tcu`` from now on (the TCU started again): its monitors' results are reported afresh."""
+        self.tcu = tcu
         self._last.clear()
+        self._fault_before = FaultCode.NONE
+        self._state_before = SyncState.IDLE
+
+    # -- calibration -------------------------------------------------------------------------------------
+    def calibration(self) -> Calibration:
+        """The calibration a start applies: the base one with the values written to NVM. Values that no
+        longer fit (the TCU started with another calibration) are reported in ``memory.problem`` and
+        dropped, never a failed start."""
+        try:
+            return recalibrated(self.base_calibration, self.memory.calibration, "calibration in NVM")
+        except CalibrationError as exc:
+            self.memory.problem = f"{exc}; the written calibration values are dropped"
+            self.memory.calibration.clear()
+            self.memory.save()
+            return self.base_calibration
+
+    def pending(self) -> int:
+        """How many written values are not in effect yet (they apply at the next ECUReset or start)."""
+        written = self.memory.calibration
+        return sum(
+            1
+            for d in CALIBRATION_DIDS.values()
+            if d.key in written and d.encode(written[d.key]) != d.encode(d.current(self.tcu.cal))
+        )
+
+    def _writer(self, d: CalibrationDid) -> Callable[[bytes], None]:
+        def write(data: bytes) -> None:
+            try:
+                value = d.decode(data)
+            except ValueError:
+                raise Negative(INCORRECT_LENGTH) from None
+            try:
+                recalibrated(self.base_calibration, {**self.memory.calibration, d.key: value}, "written")
+            except CalibrationError:
+                raise Negative(REQUEST_OUT_OF_RANGE) from None  # out of range, or breaks a relation
+            if not self.memory.write_calibration(d.key, value):
+                raise Negative(GENERAL_PROGRAMMING_FAILURE)
+
+        return write
+
+    def _applying(self, d: CalibrationDid) -> Callable[[], bytes]:
+        def read() -> bytes:
+            written = self.memory.calibration
+            return d.encode(written[d.key] if d.key in written else d.current(self.tcu.cal))
+
+        return read
 
     # -- routines ------------------------------------------------------------------------------------------
     def _routines(self) -> dict[int, Callable[[int, bytes], bytes]]:
         """0x0201 test engagement, 0x0202 test disengagement: started when the sleeve is at rest (neutral,
         engaged, failed) and the vehicle asks for nothing; results: the state and the engagement time."""
-        tcu = self.tcu
 
         def routine(request: SyncRequest, allowed: tuple[SyncState, ...]) -> Callable[[int, bytes], bytes]:
             def run(sub: int, options: bytes) -> bytes:
+                tcu = self.tcu
                 ctl = tcu.controller
                 if sub == START_ROUTINE:
                     vehicle = int(tcu.com.value("VEH_ShiftRequest", "SyncRequest", 0))
@@ -202,8 +283,8 @@ class DiagChannel:
 
     # -- data identifiers ------------------------------------------------------------------------------------
     def _dids(self) -> dict[int, Callable[[], bytes]]:
-        tcu = self.tcu
-        cal_id = hashlib.sha256(repr(sorted(vars(tcu.cal).items())).encode()).digest()[:4]
+        def cal_id() -> bytes:  # the calibration in effect: 4 bytes of its hash
+            return hashlib.sha256(repr(sorted(vars(self.tcu.cal).items())).encode()).digest()[:4]
 
         def live(key: str, fmt: str, scale: float) -> Callable[[], bytes]:
             return lambda: encode_value(fmt, scale, self._snapshot(self._now)[key])
@@ -215,16 +296,18 @@ class DiagChannel:
             {
                 0xF187: lambda: PART_NUMBER,
                 0xF189: lambda: SOFTWARE_VERSION,
-                0xF1A0: lambda: cal_id,  # the calibration's identification: 4 bytes of its hash
-                0x0107: lambda: struct.pack(">B", int(tcu.active_fault)),
+                0xF1A0: cal_id,
+                0x0107: lambda: struct.pack(">B", int(self.tcu.active_fault)),
                 0x0108: lambda: struct.pack(
                     ">BBB",
-                    min(255, sum(f["count"] for f in tcu.faults.values())),
-                    min(255, tcu.controller.override_count),
-                    min(255, tcu.controller.retries),
+                    min(255, sum(f["count"] for f in self.tcu.faults.values())),
+                    min(255, self.tcu.controller.override_count),
+                    min(255, self.tcu.controller.retries),
                 ),
+                PENDING_DID: lambda: struct.pack(">B", self.pending()),
             }
         )
+        dids.update({did: self._applying(d) for did, d in CALIBRATION_DIDS.items()})
         return dids
 
 
@@ -236,6 +319,8 @@ DID_FORMATS = {
     0xF1A0: ">I",
     0x0107: ">B",
     0x0108: ">BBB",
+    PENDING_DID: ">B",
+    **{did: d.fmt for did, d in CALIBRATION_DIDS.items()},
 }
 
 

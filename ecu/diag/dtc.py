@@ -16,8 +16,10 @@ The status bits (ISO 14229-1:2020 Annex D.2) follow the test results the TCU rep
 
 Snapshot record 1 is the plant at the first failure since the last clear, record 2 at the most recent one;
 extended data record 1 is the occurrence counter (failures since the last clear, saturating at 255),
-record 2 the aging counter. The memory is written to its NVM file (JSON, atomically) whenever it changes; a
-file that cannot be read is reported (``problem``) and the memory starts empty — never a crash.
+record 2 the aging counter. The memory is written to its NVM file (JSON, atomically) whenever it changes,
+with the calibration values a tester wrote (:mod:`ecu.diag.caldids`); a file that cannot be read is
+reported (``problem``) and the memory starts empty, a file that cannot be written is reported and the TCU
+goes on — never a crash.
 """
 
 from __future__ import annotations
@@ -54,7 +56,9 @@ AVAILABILITY_MASK = 0x7F
 CLEARED_STATUS = NOT_COMPLETED_SINCE_CLEAR | NOT_COMPLETED_THIS_CYCLE
 CONFIRM_CYCLES = 1
 AGING_CYCLES = 40
-NVM_VERSION = 1
+NVM_VERSION = 2
+#: NVM layouts this memory reads (version 1 had no calibration values)
+NVM_READABLE = (1, 2)
 
 
 @dataclass(frozen=True)
@@ -114,6 +118,8 @@ class DtcMemory:
     problem: str | None = None
     #: ControlDTCSetting off: test results are not recorded
     recording: bool = True
+    #: calibration values a tester wrote (key → value), kept with the DTCs; applied at the next start
+    calibration: dict[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if not self.records:
@@ -184,25 +190,48 @@ class DtcMemory:
         """Each DTC's status byte, by its code (P1712 …): what a run's summary reports."""
         return {d.code: self.records[d.number].status for d in DTCS}
 
+    def write_calibration(self, key: str, value: float) -> bool:
+        """Keep a calibration value a tester wrote; False if the NVM file could not be written (the value
+        is then not kept)."""
+        before = self.calibration.get(key)
+        self.calibration[key] = value
+        if self.save():
+            return True
+        if before is None:
+            del self.calibration[key]
+        else:
+            self.calibration[key] = before
+        return False
+
     # -- NVM -----------------------------------------------------------------------------------------------
-    def save(self) -> None:
-        """Write the memory to its NVM file, atomically (a reader sees the old file or the new one)."""
+    def save(self) -> bool:
+        """Write the memory to its NVM file, atomically (a reader sees the old file or the new one); False,
+        with ``problem`` saying why, when the file system refuses (the TCU goes on from memory)."""
         if self.path is None:
-            return
+            return True
         text = json.dumps(
-            {"version": NVM_VERSION, "dtcs": {f"{n:06X}": asdict(r) for n, r in self.records.items()}}
+            {
+                "version": NVM_VERSION,
+                "dtcs": {f"{n:06X}": asdict(r) for n, r in self.records.items()},
+                "calibration": self.calibration,
+            }
         )
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=self.path.parent, prefix=f".{self.path.name}.")
+        tmp = None
         try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(dir=self.path.parent, prefix=f".{self.path.name}.")
             with os.fdopen(fd, "w", encoding="utf-8") as f:
                 f.write(text)
                 f.flush()
                 os.fsync(f.fileno())
             os.replace(tmp, self.path)
+        except OSError as exc:
+            self.problem = f"{self.path}: cannot write the NVM file ({exc.strerror or exc})"
+            return False
         finally:
-            if os.path.exists(tmp):
+            if tmp is not None and os.path.exists(tmp):
                 os.unlink(tmp)
+        return True
 
     def _load(self) -> None:
         assert self.path is not None
@@ -210,7 +239,7 @@ class DtcMemory:
             return
         try:
             raw: Any = json.loads(self.path.read_text(encoding="utf-8"))
-            if not isinstance(raw, dict) or raw.get("version") != NVM_VERSION:
+            if not isinstance(raw, dict) or raw.get("version") not in NVM_READABLE:
                 raise ValueError(f"not a version-{NVM_VERSION} DTC memory")
             loaded = {}
             for key, fields in raw["dtcs"].items():
@@ -221,8 +250,15 @@ class DtcMemory:
                 if not isinstance(record.status, int) or not 0 <= record.status <= 0xFF:
                     raise ValueError(f"DTC {key}: status {record.status!r}")
                 loaded[number] = record
+            calibration = raw.get("calibration", {})
+            if not isinstance(calibration, dict) or not all(
+                isinstance(k, str) and isinstance(v, (int, float)) and not isinstance(v, bool)
+                for k, v in calibration.items()
+            ):
+                raise ValueError("calibration values are not key → number")
         except (OSError, ValueError, TypeError, KeyError, AttributeError) as exc:
             self.problem = f"{self.path}: unreadable DTC memory ({exc}); reset to empty"
             self.save()
             return
         self.records.update(loaded)
+        self.calibration = dict(calibration)

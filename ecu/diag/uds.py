@@ -3,11 +3,13 @@ with the sessions, security and negative response codes a production ECU gives. 
 so the session timeout and the security delay are simulated time in lockstep.
 
 Services: DiagnosticSessionControl (0x10: default, extended; P2 50 ms, P2* 5000 ms), ECUReset (0x11: hard
-reset — a new operation cycle), ClearDiagnosticInformation (0x14), ReadDTCInformation (0x19: sub-functions
-0x01, 0x02, 0x04, 0x06), ReadDataByIdentifier (0x22), SecurityAccess (0x27: level 1, seed 0x01 / key 0x02,
-the key algorithm in :func:`security_key`, locked for 10 s after 3 invalid keys), TesterPresent (0x3E),
-RoutineControl (0x31: start and results, extended session and security), ControlDTCSetting (0x85: on,
-off; extended session). A sub-function's bit 7 suppresses the positive response where ISO 14229 allows it.
+reset — the TCU restarts, a new operation cycle; conditions not correct while the sleeve moves),
+ClearDiagnosticInformation (0x14), ReadDTCInformation (0x19: sub-functions 0x01, 0x02, 0x04, 0x06),
+ReadDataByIdentifier (0x22), WriteDataByIdentifier (0x2E: extended session and security), SecurityAccess
+(0x27: level 1, seed 0x01 / key 0x02, the key algorithm in :func:`security_key`, locked for 10 s after 3
+invalid keys), TesterPresent (0x3E), RoutineControl (0x31: start and results, extended session and
+security), ControlDTCSetting (0x85: on, off; extended session). A sub-function's bit 7 suppresses the
+positive response where ISO 14229 allows it.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ REQUEST_SEQUENCE_ERROR = 0x24
 REQUEST_OUT_OF_RANGE = 0x31
 SECURITY_ACCESS_DENIED = 0x33
 INVALID_KEY = 0x35
+GENERAL_PROGRAMMING_FAILURE = 0x72
 EXCEEDED_ATTEMPTS = 0x36
 TIME_DELAY_NOT_EXPIRED = 0x37
 SUB_FUNCTION_NOT_SUPPORTED_IN_SESSION = 0x7E
@@ -66,8 +69,12 @@ class UdsServer:
 
     dtcs: DtcMemory
     dids: Mapping[int, Callable[[], bytes]]
-    #: ECUReset: what the ECU does on a hard reset (a new operation cycle); the server resets itself too
+    #: ECUReset: what the ECU does on a hard reset (it raises Negative when it may not reset now); the
+    #: server then resets itself and starts a new operation cycle
     on_reset: Callable[[], None] = lambda: None
+    #: WriteDataByIdentifier: identifier → a function taking the data record (it raises Negative for a
+    #: wrong length, a value out of range, a failed write)
+    writers: Mapping[int, Callable[[bytes], None]] = field(default_factory=dict)
     #: RoutineControl: routine identifier → a function of (sub-function, option bytes) giving the status
     #: record (start 0x01, results 0x03; it raises Negative for conditions not correct)
     routines: Mapping[int, Callable[[int, bytes], bytes]] = field(default_factory=dict)
@@ -126,9 +133,9 @@ class UdsServer:
         sub, suppress = _sub_function(request, 2)
         if sub != 0x01:  # hardReset only
             raise Negative(SUB_FUNCTION_NOT_SUPPORTED)
+        self.on_reset()  # first: it may refuse (conditions not correct)
         self._enter(DEFAULT_SESSION)
         self.dtcs.new_operation_cycle()
-        self.on_reset()
         return None if suppress else bytes([sub])
 
     def tester_present(self, request: bytes, now: float) -> bytes | None:
@@ -190,6 +197,18 @@ class UdsServer:
         if not out:
             raise Negative(REQUEST_OUT_OF_RANGE)
         return bytes(out)
+
+    def write_data(self, request: bytes, now: float) -> bytes | None:
+        if len(request) < 4:
+            raise Negative(INCORRECT_LENGTH)
+        did = request[1:3]
+        write = self.writers.get(int.from_bytes(did, "big"))
+        if write is None or self.session == DEFAULT_SESSION:  # ISO 14229-1: not in this session → 0x31
+            raise Negative(REQUEST_OUT_OF_RANGE)
+        if not self.unlocked:
+            raise Negative(SECURITY_ACCESS_DENIED)
+        write(request[3:])
+        return did
 
     def clear_dtcs(self, request: bytes, now: float) -> bytes | None:
         if len(request) != 4:
@@ -311,6 +330,7 @@ SERVICES: dict[int, Callable[[UdsServer, bytes, float], bytes | None]] = {
     0x19: UdsServer.read_dtcs,
     0x22: UdsServer.read_data,
     0x27: UdsServer.security_access,
+    0x2E: UdsServer.write_data,
     0x31: UdsServer.routine_control,
     0x3E: UdsServer.tester_present,
     0x85: UdsServer.control_dtc_setting,

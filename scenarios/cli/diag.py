@@ -5,6 +5,11 @@ dctsim diag --bus … snapshot P1712                            a DTC's freeze f
 dctsim diag --bus … read 0xF189 0x0101                        data identifiers
 dctsim diag --bus … clear                                     ClearDiagnosticInformation (all DTCs)
 dctsim diag --bus … session extended                          DiagnosticSessionControl
+dctsim diag --bus … write override.stop_speed_mm_s 20         a calibration value (applies at the next reset)
+dctsim diag --bus … reset                                     ECUReset (the TCU restarts)
+dctsim diag --bus … routine engage                            RoutineControl: start, then its results
+
+``write`` and ``routine`` open the extended session and unlock security first, as a workshop tester does.
 """
 
 from __future__ import annotations
@@ -43,7 +48,33 @@ def add(sub: Any) -> None:
     what.add_parser("clear", help="clear every DTC")
     session = what.add_parser("session", help="change the diagnostic session")
     session.add_argument("session", choices=("default", "extended"))
+    write = what.add_parser("write", help="a calibration value (key or DID), in the key's unit")
+    write.add_argument("key", help="e.g. override.stop_speed_mm_s or 0x0302")
+    write.add_argument("value", type=float)
+    what.add_parser("reset", help="ECUReset: the TCU restarts with the calibration values written")
+    routine = what.add_parser("routine", help="start a routine, then read its results")
+    routine.add_argument("routine", choices=sorted(ROUTINES))
     p.set_defaults(func=run_diag)
+
+
+#: the TCU's routines by name (RoutineControl identifiers)
+ROUTINES = {"engage": 0x0201, "disengage": 0x0202, "learn": 0x0203}
+
+
+def _calibration_did(text: str):
+    """The writable DID named by a calibration key or a number."""
+    from dctsim.ecu.diag.caldids import CALIBRATION_DIDS
+
+    for d in CALIBRATION_DIDS.values():
+        if text == d.key:
+            return d
+    try:
+        return CALIBRATION_DIDS[int(text, 0)]
+    except (ValueError, KeyError):
+        known = ", ".join(f"{d.key} (0x{d.did:04X})" for d in CALIBRATION_DIDS.values())
+        raise UserError(
+            f"diag write {text!r}: not a writable calibration value (these are {known})"
+        ) from None
 
 
 def _dtc_number(text: str) -> int:
@@ -133,14 +164,45 @@ def _ask(client: Any, args: argparse.Namespace) -> int:
             known = ", ".join(f"0x{d:04X}" for d in sorted(DID_FORMATS))
             raise UserError(f"diag read {', '.join(unknown)}: not a data identifier of the TCU ({known})")
         values = client.read_data_by_identifier(args.dids).service_data.values
+        from dctsim.ecu.diag.caldids import CALIBRATION_DIDS
+
         for did, value in values.items():
-            shown = value[0].decode(errors="replace") if isinstance(value[0], bytes) else value
-            print(f"0x{did:04X} = {shown}")
+            if isinstance(value[0], bytes):
+                shown = value[0].decode(errors="replace")
+            else:  # a struct's fields, one or more numbers
+                shown = " ".join(str(v) for v in value)
+            cal = CALIBRATION_DIDS.get(did)
+            unit = f"  ({cal.key} = {value[0] / cal.scale:g})" if cal is not None else ""
+            print(f"0x{did:04X} = {shown}{unit}")
     elif args.what == "clear":
         client.clear_dtc(0xFFFFFF)
         print("DTCs cleared")
     elif args.what == "session":
         client.change_session(1 if args.session == "default" else 3)
         print(f"{args.session} session")
+    elif args.what == "reset":
+        client.ecu_reset(1)
+        print("the TCU restarted")
+    elif args.what in ("write", "routine"):
+        client.change_session(3)
+        client.unlock_security_access(1)
+        _write(client, args) if args.what == "write" else _routine(client, args)
     sys.stdout.flush()
     return 0
+
+
+def _write(client: Any, args: argparse.Namespace) -> None:
+    d = _calibration_did(args.key)
+    raw = round(args.value * d.scale)
+    client.write_data_by_identifier(d.did, raw)
+    print(f"{d.key} = {raw / d.scale:g} written (0x{d.did:04X}); it applies at the next reset or start")
+
+
+def _routine(client: Any, args: argparse.Namespace) -> None:
+    from udsoncan.services import RoutineControl
+
+    rid = ROUTINES[args.routine]
+    client.routine_control(rid, RoutineControl.ControlType.startRoutine)
+    print(f"routine {args.routine} (0x{rid:04X}) started")
+    record = client.routine_control(rid, RoutineControl.ControlType.requestRoutineResults)
+    print(f"results: {record.service_data.routine_status_record.hex(' ') or '-'}")
