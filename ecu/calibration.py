@@ -54,6 +54,10 @@ KEYS: dict[str, tuple[str, float, float, bool]] = {
     "plausibility.pressure_min_bar": ("pressure_min_bar", -5, 0, False),
     "plausibility.pressure_max_bar": ("pressure_max_bar", 1, 400, False),
     "plausibility.debounce": ("plausibility_debounce", 1, 100, True),
+    "learn.creep_speed_mm_s": ("learn_creep_speed_mm_s", 1, 200, False),
+    "learn.band_mm": ("learn_band_mm", 0.001, 1, False),
+    "learn.following_error_mm": ("learn_following_error_mm", 0.01, 5, False),
+    "learn.timeout_ms": ("learn_timeout_ms", 100, 100000, True),
 }
 
 
@@ -88,6 +92,10 @@ class Calibration:
     pressure_min_bar: float
     pressure_max_bar: float
     plausibility_debounce: int
+    learn_creep_speed_mm_s: float
+    learn_band_mm: float
+    learn_following_error_mm: float
+    learn_timeout_ms: int
 
 
 def _check(key: str, value, where: str):

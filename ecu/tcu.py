@@ -20,6 +20,7 @@ from dctsim.dbc.codec import E2E_COUNTER_MODULO
 from dctsim.ecu.calibration import Calibration
 from dctsim.ecu.com import STATUS, ComLayer
 from dctsim.ecu.controller import Command, SyncController
+from dctsim.ecu.learn import PositionLearn
 from dctsim.ecu.states import FaultCode, SyncRequest, SyncState
 from dctsim.ecu.strategies import make_strategy
 
@@ -98,6 +99,8 @@ class Tcu:
         self._active: set[FaultCode] = set()
         #: a request from a diagnostic routine, in place of the vehicle's until the controller has taken it
         self.routine_request: SyncRequest | None = None
+        #: the position learn a tester started (the latest; it commands the solenoids while it runs)
+        self.learn: PositionLearn | None = None
 
     def carry_history(self, before: Tcu) -> None:
         """After a restart: what the TCU ``before`` recorded (requests, faults, fault log) goes on here — the
@@ -202,7 +205,12 @@ class Tcu:
             request = self.routine_request
         ctl = self.controller
         before = ctl.fault
-        self.command = ctl.fast_task(t, position, request, SLEEVE_FAULT.get(self.sleeve_status))
+        if self.learn is not None and self.learn.running:  # a workshop routine drives the sleeve
+            if request != SyncRequest.NONE:
+                self.learn.abort("vehicle request")  # back to neutral first, then the request is served
+            self.command = self.learn.step(t, position)
+        else:
+            self.command = ctl.fast_task(t, position, request, SLEEVE_FAULT.get(self.sleeve_status))
         if self.routine_request is not None and ctl.last_request == self.routine_request:
             self.routine_request = None  # taken (an edge): the vehicle's request applies again
         self._log_controller_fault(before, t)

@@ -157,6 +157,8 @@ def test_dctsim_diag_reads_the_tcu_on_a_real_time_bus_and_says_what_it_cannot():
             "0x0109 = 0",
             "0x0302 = 200  (override.stop_speed_mm_s = 20)",
         ]
+        learned = diag(url, "routine", "learn")
+        assert learned.returncode == 0 and "results: completed; ring contact 2.5" in learned.stdout
         wrong = diag(url, "write", "override.nothing", "1")
         assert (
             wrong.returncode == 2
@@ -182,7 +184,7 @@ def test_dctsim_diag_reads_the_tcu_on_a_real_time_bus_and_says_what_it_cannot():
     )
 
 
-def _engagement(path, polled: bool):
+def _engagement(path, polled: bool, clock: str = "inprocess"):
     """A Table 3 case on the rig (the lockstep order): every control frame and the plant at its end, with or
     without a tester reading two data identifiers every 10 ms (an answer of two frames and a flow control);
     and the bus's bits per second (worst-case stuffing, as the DBC's bus-load figure counts them)."""
@@ -190,7 +192,7 @@ def _engagement(path, polled: bool):
 
     scenario = load_scenario(path)
     control = ("GBX_SleevePosition", "GBX_Pressures", "GBX_Speeds", "TCU_SyncCmd", "TCU_SyncStatus")
-    with dctsim.Rig(scenario) as rig:
+    with dctsim.Rig(scenario, clock=clock) as rig:
         (request,) = scenario.steps
         rig.step(round(request.at_s * 1e3))
         rig.send("VEH_ShiftRequest", SyncRequest="Engage", TargetGear=4)
@@ -198,7 +200,7 @@ def _engagement(path, polled: bool):
             if polled:
                 rig.diag.read_data_by_identifier([0x0101, 0x0106])
             rig.step(max(1, 10 - round(rig.now * 1e3) % 10))
-        bits = sum(frame_bits(len(f[2])) for f in rig._raw) / (rig.now + rig.period)
+        bits = sum(frame_bits(len(data)) for _, _, data in rig.raw_frames()) / (rig.now + rig.period)
         return {m: rig.frames(m) for m in control}, rig.plant, bits
 
 
@@ -207,6 +209,15 @@ def test_the_36_table3_engagements_are_the_same_with_a_tester_polling_every_10_m
     for path in sorted((ROOT / "scenarios" / "files" / "table3").glob("*.toml")):
         quiet, polled = _engagement(path, False), _engagement(path, True)
         assert polled[:2] == quiet[:2], path.stem
+
+
+def test_over_the_bus_a_tester_polling_every_10_ms_changes_nothing_of_a_table3_engagement():
+    """The processes on the bus in lockstep, the tester's requests and the TCU's answers on it: the same
+    control frames and plant as the quiet engagement in process."""
+    path = ROOT / "scenarios" / "files" / "table3" / "dry_down_sleeve_override_a75.toml"
+    quiet = _engagement(path, False)
+    polled = _engagement(path, True, clock="lockstep")
+    assert polled[:2] == quiet[:2]
 
 
 def test_with_a_tester_polling_every_10_ms_the_bus_load_stays_under_60_percent():

@@ -10,7 +10,7 @@ import pytest
 
 from dctsim.dbc import Codec
 from dctsim.ecu import FaultCode, SyncRequest, SyncState, load_calibration
-from dctsim.ecu.calibration import CalibrationError
+from dctsim.ecu.calibration import KEYS, CalibrationError
 from dctsim.ecu.controller import SyncController
 from dctsim.ecu.node import TcuNode
 from dctsim.ecu.strategies import make_strategy
@@ -258,7 +258,7 @@ PARTNER = {
 
 def test_the_documented_table_names_every_key_with_its_shipped_value():
     shipped = load_calibration()
-    assert len(DOCUMENTED_RANGES) == 29
+    assert len(DOCUMENTED_RANGES) == len(KEYS) == 33
     for key, (value, lo, hi, _whole) in DOCUMENTED_RANGES.items():
         assert lo <= value <= hi, key
         cal = load_calibration(overrides={key: value})

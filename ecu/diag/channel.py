@@ -27,12 +27,14 @@ from dctsim.ecu.diag.uds import (
     GENERAL_PROGRAMMING_FAILURE,
     INCORRECT_LENGTH,
     REQUEST_OUT_OF_RANGE,
+    REQUEST_SEQUENCE_ERROR,
     SNAPSHOT_DIDS,
     START_ROUTINE,
     Negative,
     UdsServer,
     encode_value,
 )
+from dctsim.ecu.learn import PositionLearn
 from dctsim.ecu.states import FaultCode, SyncRequest, SyncState
 
 PHYSICAL_ID, FUNCTIONAL_ID, RESPONSE_ID = 0x7E1, 0x7DF, 0x7E9
@@ -279,7 +281,29 @@ class DiagChannel:
         return {
             0x0201: routine(SyncRequest.ENGAGE, (SyncState.IDLE, SyncState.FAILED)),
             0x0202: routine(SyncRequest.DISENGAGE, rest),
+            0x0203: self._learn,
         }
+
+    def _learn(self, sub: int, options: bytes) -> bytes:
+        """0x0203 hub-contact position learn (:mod:`ecu.learn`): started in neutral (Idle), the sleeve signal
+        good and the vehicle asking for nothing; results: status, ring and hub contact (µm), reason."""
+        tcu = self.tcu
+        if sub == START_ROUTINE:
+            vehicle = int(tcu.com.value("VEH_ShiftRequest", "SyncRequest", 0))
+            neutral = abs(float(tcu.com.value("GBX_SleevePosition", "SleevePosition", 0.0)))
+            if (
+                SyncState(tcu.controller.state) != SyncState.IDLE
+                or vehicle != SyncRequest.NONE
+                or tcu.sleeve_status != "OK"
+                or neutral >= tcu.cal.neutral_window_mm
+                or (tcu.learn is not None and tcu.learn.running)
+            ):
+                raise Negative(CONDITIONS_NOT_CORRECT)
+            tcu.learn = PositionLearn(tcu.cal, self._now)
+            return b""
+        if tcu.learn is None:
+            raise Negative(REQUEST_SEQUENCE_ERROR)  # results of a learn never started
+        return tcu.learn.record()
 
     # -- data identifiers ------------------------------------------------------------------------------------
     def _dids(self) -> dict[int, Callable[[], bytes]]:

@@ -199,10 +199,51 @@ def _write(client: Any, args: argparse.Namespace) -> None:
 
 
 def _routine(client: Any, args: argparse.Namespace) -> None:
+    """Start the routine, then read its results until it has ended (at most ``--timeout`` × 5)."""
+    import time
+
     from udsoncan.services import RoutineControl
 
     rid = ROUTINES[args.routine]
     client.routine_control(rid, RoutineControl.ControlType.startRoutine)
     print(f"routine {args.routine} (0x{rid:04X}) started")
-    record = client.routine_control(rid, RoutineControl.ControlType.requestRoutineResults)
-    print(f"results: {record.service_data.routine_status_record.hex(' ') or '-'}")
+    deadline = time.monotonic() + 5 * args.timeout
+    while True:
+        record = client.routine_control(rid, RoutineControl.ControlType.requestRoutineResults)
+        status = record.service_data.routine_status_record
+        if _ended(args.routine, status) or time.monotonic() > deadline:
+            break
+        time.sleep(0.05)
+    print(f"results: {_results(args.routine, status)}")
+
+
+def _ended(routine: str, status: bytes) -> bool:
+    from dctsim.ecu.learn import RUNNING
+    from dctsim.ecu.states import SyncState
+
+    if routine == "learn":
+        return bool(status) and status[0] != RUNNING
+    at_rest = (
+        SyncState.ENGAGED if routine == "engage" else SyncState.IDLE,
+        SyncState.FAILED,
+        SyncState.SAFE_STATE,
+    )
+    return bool(status) and status[0] in at_rest
+
+
+def _results(routine: str, status: bytes) -> str:
+    from dctsim.ecu.learn import NOT_FOUND, REASONS
+    from dctsim.ecu.states import SyncState
+
+    if routine != "learn" or len(status) != 6:
+        state = SyncState(status[0]).name if status and status[0] in set(SyncState) else "?"
+        time_ms = int.from_bytes(status[1:3], "big") / 100 if len(status) >= 3 else 0.0
+        return f"state {state}, engagement time {time_ms:g} ms"
+    ring, hub = int.from_bytes(status[1:3], "big"), int.from_bytes(status[3:5], "big")
+    words = {1: "running", 2: "completed", 3: "aborted"}.get(status[0], "?")
+    reason = {v: k for k, v in REASONS.items()}.get(status[5], "?")
+
+    def mm(raw: int) -> str:
+        return "not found" if raw == NOT_FOUND else f"{raw / 1e3:.3f} mm"
+
+    return f"{words}{' (' + reason + ')' if reason else ''}; ring contact {mm(ring)}, hub contact {mm(hub)}"

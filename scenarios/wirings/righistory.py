@@ -144,3 +144,8 @@ class BusHistory:
             )
         writer.stop()
         return path
+
+    def raw_frames(self) -> list[tuple[float, int, bytes]]:
+        """The latest frames on the bus as (simulated time s, arbitration ID, data), oldest first — what
+        :meth:`write_log` writes."""
+        return list(self._raw)
