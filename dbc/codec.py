@@ -22,6 +22,7 @@ from cantools.database.can import Database, Message
 from e2e import p01
 
 from dctsim.dbc.busload import DEFAULT_BITRATE, bus_load
+from dctsim.dbc.packing import Layout, layout_of, pack, unpack
 from dctsim.errors import UserError
 from dctsim.inputs import check_input_file
 
@@ -154,22 +155,12 @@ class Codec:
                 if a in m.dbc.attributes
             )
         )
-        #: messages of unsigned whole-number little-endian signals (the clock protocol's among them): packed
-        #: and unpacked here with integer arithmetic, bit for bit as cantools does it (tested), because they
-        #: change every tick (a tick counter) and so never hit the caches
-        self._integer_layouts: dict[str, tuple[int, tuple[tuple[str, int, int], ...]]] = {
-            m.name: (m.length, tuple((s.name, s.start, s.length) for s in m.signals))
+        #: messages packed here rather than by cantools (little-endian whole-number signals: all of the
+        #: embedded DBC's but the diagnostic ones), bit for bit as cantools does it (tested)
+        self._layouts: dict[str, Layout] = {
+            m.name: layout
             for m in self.db.messages
-            if not m.is_multiplexed()
-            and m.name not in self._data_id
-            and all(
-                s.byte_order == "little_endian"
-                and not s.is_signed
-                and not s.is_float
-                and s.scale == 1
-                and s.offset == 0
-                for s in m.signals
-            )
+            if m.name not in self.diagnostic and (layout := layout_of(m)) is not None
         }
         #: message → (signal, its values): a value table that spans the signal's whole DBC range is an
         #: enumeration, and a raw value outside it is no value at all (SyncRequest 3 of a 0…2 request)
@@ -278,12 +269,9 @@ class Codec:
                 if not saturate:
                     raise DbcError(f"{name}: cannot encode {key}={val!r}: above the DBC maximum {hi}")
                 values[key] = hi
-        layout = self._integer_layouts.get(name)
-        if layout is not None and all(type(v) is int for v in values.values()):
-            raw = 0
-            for signal, start, length in layout[1]:
-                raw |= (values[signal] & ((1 << length) - 1)) << start
-            buf = bytearray(raw.to_bytes(layout[0], "little"))
+        layout = self._layouts.get(name)
+        if layout is not None:
+            buf = bytearray(pack(layout, values))
         else:
             buf = bytearray(msg.encode(values, strict=False))
         if protected:
@@ -310,10 +298,9 @@ class Codec:
             return None
         if len(data) < msg.length:
             raise DbcError(f"frame 0x{frame_id:03X} ({msg.name}): {len(data)} bytes, DBC says {msg.length}")
-        layout = self._integer_layouts.get(msg.name)
+        layout = self._layouts.get(msg.name)
         if layout is not None:
-            raw = int.from_bytes(data[: layout[0]], "little")
-            signals = {signal: (raw >> start) & ((1 << length) - 1) for signal, start, length in layout[1]}
+            signals = unpack(layout, data)
         else:
             signals = cast(dict[str, Any], msg.decode(bytes(data), decode_choices=False, scaling=True))
         e2e_ok = None

@@ -230,7 +230,8 @@ class Plant:
         S = self.S
         slip, tool = float(S[st.SLIP]), float(S[st.TOOL_SPEED])
         bound = 10.0 * (abs(S[st.HUB_SPEED]) + abs(S[st.ENGINE_SPEED] / self.params.target_ratio) + 100.0)
-        if np.isfinite(S).all() and abs(slip) < bound and abs(tool) < bound:
+        # the sum is finite only if every element is (an inf or a nan carries through): one numpy call
+        if math.isfinite(float(S.sum())) and abs(slip) < bound and abs(tool) < bound:
             return
         raise PlantDiverged(
             f"plant diverged at t = {self.time * 1e3:.1f} ms: slip {slip:.4g} rad/s, tool {tool:.4g} rad/s "

@@ -301,25 +301,44 @@ def test_the_receive_check_takes_a_good_frame_and_ignores_an_unknown_id(codec):
     assert longer is not None and longer.signals["SyncRequest"] == 1
 
 
-def test_messages_packed_with_integer_arithmetic_are_bit_for_bit_cantools():
-    """The clock protocol's messages (and the other whole-number ones) skip cantools for speed: every
-    payload and every decoding must be cantools' own, at random values over each signal's range."""
+def test_messages_packed_without_cantools_are_bit_for_bit_cantools():
+    """Every message but the diagnostic ones skips cantools' encode and decode for speed: every payload and
+    every decoding must be cantools' own, at random values over each signal's range (whole numbers, and
+    scaled physical values of any precision, signed and unsigned)."""
     import random
 
+    from e2e import p01
+
     codec = Codec()
-    assert {"SIM_Tick", "SIM_Control", "GBX_TickAck", "TCU_TickAck", "VEH_TickAck"} <= set(
-        codec._integer_layouts
-    )
+    assert set(codec._layouts) == {m.name for m in codec.db.messages} - codec.diagnostic
     rng = random.Random(7)
-    for name in codec._integer_layouts:
+    for name in codec._layouts:
         message = codec.message(name)
-        for _ in range(500):
-            values = {
-                s.name: rng.randint(
-                    int(s.minimum or 0), int(s.maximum if s.maximum is not None else 2**s.length - 1)
+        for k in range(500):
+            values = {}
+            for s in message.signals:
+                lo = s.minimum if s.minimum is not None else s.conversion.raw_to_scaled(0, False)
+                hi = (
+                    s.maximum if s.maximum is not None else s.conversion.raw_to_scaled(2**s.length - 1, False)
                 )
-                for s in message.signals
-            }
-            data = codec.encode(name, values)
-            assert data == message.encode(values, strict=False), (name, values)
-            assert codec.decode(message.frame_id, data).signals == message.decode(data, decode_choices=False)
+                whole = s.scale == 1 and s.offset == 0
+                values[s.name] = rng.randint(int(lo), int(hi)) if whole or k % 2 else rng.uniform(lo, hi)
+            if codec.is_protected(name):
+                values.pop("CRC"), values.pop("AliveCounter")
+                counter = rng.randrange(15)
+                data = codec.encode(name, values, counter=counter)
+                expected = bytearray(
+                    message.encode({**values, "CRC": 0, "AliveCounter": counter}, strict=False)
+                )
+                from e2e import p01
+
+                p01.e2e_p01_protect(expected, codec.data_id(name), increment_counter=False)
+                assert data == bytes(expected), (name, values)
+            else:
+                data = codec.encode(name, values)
+                assert data == message.encode(values, strict=False), (name, values)
+            decoded = codec.decode(message.frame_id, data).signals
+            assert decoded == message.decode(data, decode_choices=False), (name, values)
+            assert all(
+                type(decoded[n]) is type(v) for n, v in message.decode(data, decode_choices=False).items()
+            )
