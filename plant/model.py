@@ -177,6 +177,12 @@ class Plant:
         """The excitation tool is switched in (the command as taken)."""
         return self._excite
 
+    def resume(self, t: float) -> None:
+        """Go on from time ``t`` (s) with the state as it is: a plant left unintegrated while at rest (a
+        gearbox's idle rail) is brought to now without integrating the time between."""
+        self._steps = round(t / self.dt)
+        self.S[st.TIME] = self._steps * self.dt
+
     def advance_to(self, t_end: float) -> None:
         """Integrate from the current time to ``t_end`` (s) with the current command held."""
         n = round(t_end / self.dt) - self._steps

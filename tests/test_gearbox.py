@@ -1,0 +1,100 @@
+"""The whole gearbox's plant: four double-sided synchronisers on two input shafts, each side the paper's
+synchroniser. The paper's 4th-gear engagement inside it is the single synchroniser's to the last digit; the
+other gears engage from their shafts' speeds; the shift gate never lets two gears onto one shaft; rails at
+rest cost nothing."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from dctsim.plant import Plant, load_params
+from dctsim.plant.gearbox import RAILS, SHAFT_OF_GEAR, Gearbox, gear_params, ratio
+from dctsim.plant.params import CLUTCH_FILES
+
+RPM = 2 * math.pi / 60
+
+
+def run(box: Gearbox, until_ms: int, start_ms: int, **commands) -> None:
+    """Step ``box`` 1 ms at a time to ``until_ms``, the rail commands held from ``start_ms`` on."""
+    first = round(box.time * 1e3) + 1
+    for k in range(first, until_ms + 1):
+        if k == start_ms + 1:
+            for rail, (minus, plus) in commands.items():
+                box.command(rail.replace("_", "/"), minus, plus)
+        box.advance_to(k * 1e-3)
+
+
+@pytest.mark.parametrize("clutch", ["wet", "dry"])
+@pytest.mark.parametrize("shift", ["up", "down"])
+def test_the_4th_gear_preselection_is_the_single_synchroniser_to_the_last_digit(clutch, shift):
+    single = Plant(load_params(CLUTCH_FILES[clutch]), shift, alignment=0.25, trace=False)
+    box = Gearbox(clutch, shift, alignment=0.25)
+    for k in range(1, 301):
+        single.command(active=k > 10)
+        single.advance_to(k * 1e-3)
+    run(box, 300, 10, **{"2_4": (False, True)})
+    inside = box.rails["2/4"].plants["4"]
+    assert inside.events() == single.events() and single.events()["engaged"] is not None
+    assert (inside.S == single.S).all()
+    assert box.engaged_gears() == {"odd": None, "even": "4"}
+    assert box.position_mm("2/4") == pytest.approx(single.sensors().sleeve_position_mm, abs=0)
+
+
+def test_each_gear_is_derived_from_the_4th_gear_set_as_documented():
+    p4 = load_params(CLUTCH_FILES["wet"])
+    for gear in ("1", "2", "3", "5", "6", "7", "R"):
+        p = gear_params("wet", gear)
+        assert p.target_ratio == ratio(p4, gear)
+        assert p.gear_inertia == pytest.approx(p4.gear_inertia * (p.target_ratio / p4.target_ratio) ** 2)
+        size = max(1.0, (p.target_ratio / p4.target_ratio) ** 0.5)
+        assert (
+            p.chamfer_radius == pytest.approx(p4.chamfer_radius * size)
+            and p.chamfer_count == p4.chamfer_count
+        )
+    assert gear_params("wet", "4") == p4
+    assert [ratio(p4, g) for g in "1234567"] == sorted((ratio(p4, g) for g in "1234567"), reverse=True)
+
+
+@pytest.mark.parametrize("clutch", ["wet", "dry"])
+def test_2nd_engages_at_minus_travel_of_its_rail_from_the_floating_shafts_speed(clutch):
+    box = Gearbox(clutch, "up")
+    out = 1000 * RPM
+    box.set_drive(out, ratio(box.params["4"], "1") * out, "odd")  # pulling away in 1st
+    run(box, 300, 300)  # the even shaft dragged towards the new drum speed
+    run(box, 700, 300, **{"2_4": (True, False)})
+    assert box.engaged_gears() == {"odd": None, "even": "2"}
+    assert box.position_mm("2/4") < -8.5
+    # engaged: the even shaft turns with the output through 2nd
+    assert box.shaft_speed("even") == pytest.approx(out * ratio(box.params["4"], "2"), rel=1e-6)
+
+
+def test_a_change_of_mind_goes_through_neutral_to_the_other_side_of_the_rail():
+    box = Gearbox("wet", "up")
+    out = 1200 * RPM
+    box.set_drive(out, ratio(box.params["4"], "3") * out, "odd")  # 3rd at 1200 rpm output
+    run(box, 300, 300)
+    run(box, 330, 300, **{"2_4": (False, True)})  # on its way to 4th ...
+    assert 0.5 < box.position_mm("2/4") < 8.0 and box.engaged_gears()["even"] is None
+    run(box, 900, 330, **{"2_4": (True, False)})  # ... the driver kicks down: 2nd instead
+    assert box.engaged_gears()["even"] == "2" and box.position_mm("2/4") < -8.5
+    assert set(box.rails["2/4"].plants) == {"2", "4"}
+
+
+def test_the_shift_gate_refuses_a_second_gear_on_a_shaft_and_idle_rails_cost_nothing():
+    box = Gearbox("wet", "up")
+    run(box, 300, 10, **{"2_4": (False, True)})
+    assert box.engaged_gears()["even"] == "4"
+    run(box, 400, 300, **{"2_4": (False, False), "6_R": (True, False)})  # 6th on the same shaft
+    assert box.rails["6/R"].refused > 0 and box.position_mm("6/R") == 0.0
+    assert box.engaged_gears() == {"odd": None, "even": "4"}
+    assert box.rails["1/3"].steps == box.rails["5/7"].steps == box.rails["6/R"].steps == 0
+    rested = box.rails["2/4"].steps
+    run(box, 500, 400, **{"6_R": (False, False)})
+    assert not box.rails["2/4"].moving and box.rails["2/4"].steps == rested  # engaged, at rest: frozen
+
+
+def test_layout():
+    assert {SHAFT_OF_GEAR[g] for g in "1357"} == {"odd"} and {SHAFT_OF_GEAR[g] for g in "246R"} == {"even"}
+    assert sorted(g for pair in RAILS.values() for g in pair) == sorted("1234567R")
