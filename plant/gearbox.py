@@ -22,8 +22,10 @@ Physics, and what is taken as given:
   drag — the paper's initial condition, and what its plant converges to before it is put to rest; while a
   synchroniser works on it, the shaft is that synchroniser's gear (its plant's slip).
 - The rails of one shaft are gated (a mechanical interlock, as shift gates have): a rail may leave neutral
-  only while the other rail of its shaft rests in neutral; a command that would move it anyway is refused
-  and counted (:attr:`Rail.refused`), never two gears on one shaft.
+  only while the other rail of its shaft rests in neutral, and no rail moves on the shaft behind the closed
+  clutch (its torque holds an engaged sleeve fast; no synchroniser brings the engine to a gear's speed); a
+  command that would move one anyway is refused and counted (:attr:`Rail.refused`) — never two gears on one
+  shaft.
 - A rail at rest (in neutral, or engaged and locked) with both solenoids off is not integrated: its plant
   is frozen until a solenoid is energised, so idle rails cost next to nothing. It is put to rest when the
   sleeve has stopped, its pressures are below 1 % of supply and (in neutral) its gear's slip has settled.
@@ -137,10 +139,19 @@ class Gearbox:
     worked on the shaft (the paper's 4th on the even shaft at the start), which goes on in neutral under its
     drag — so a pre-selection starts from the shaft as the single synchroniser has it, to the last digit."""
 
-    def __init__(self, clutch: str = "wet", shift: str = "up", alignment: float = 0.25, path=None):
+    def __init__(
+        self,
+        clutch: str = "wet",
+        shift: str = "up",
+        alignment: float = 0.25,
+        path=None,
+        engaged: tuple[str, ...] = (),
+    ):
         """``shift``: the drive at the start, as the paper's cases have it — the odd clutch closed with 3rd
         (``"up"``) or 5th (``"down"``) carrying the engine at the parameter set's output speed, the even
-        shaft floating at the drum's speed, every sleeve in neutral."""
+        shaft floating at the drum's speed, every sleeve in neutral. ``engaged``: gears engaged at the
+        start (at most one a shaft), e.g. ``("1",)`` to pull away; :meth:`set_drive` then gives the
+        drive."""
         if shift not in SHIFTS:
             raise ValueError(f"shift must be one of {SHIFTS}, not {shift!r}")
         if clutch not in CLUTCH_FILES:
@@ -154,14 +165,21 @@ class Gearbox:
         self.time = 0.0
         self._steps = 0
         self.output_speed = p4.output_speed
-        engaged = p4.upshift_ratio if shift == "up" else p4.downshift_ratio  # 3rd or 5th carries the engine
-        self.engine_speed = engaged * p4.output_speed
+        carrying = p4.upshift_ratio if shift == "up" else p4.downshift_ratio  # 3rd or 5th: the engine
+        self.engine_speed = carrying * p4.output_speed
         self.driving: str | None = "odd"
         #: each floating shaft's carrier rail (its plant integrates the shaft), None behind a closed clutch
         self.carrier: dict[str, str | None] = {"odd": None, "even": "2/4"}
         even = self.rails["2/4"]
         even.side = "4"
         self._place(even, "4")
+        shafts = [SHAFT_OF_GEAR[g] for g in engaged]
+        if len(set(shafts)) != len(shafts) or not set(engaged) <= set(GEARS):
+            raise ValueError(f"engaged: at most one of {GEARS} a shaft, not {engaged!r}")
+        for gear in engaged:
+            rail = self.rails[RAIL_OF_GEAR[gear]]
+            rail.side = gear
+            self._place(rail, gear).start_engaged()
 
     # -- inputs --------------------------------------------------------------------------------------
     def set_drive(self, output_speed: float, engine_speed: float, driving: str | None) -> None:
@@ -224,7 +242,11 @@ class Gearbox:
         rail.moving = commanded or not self._at_rest(plant, slip_before)
 
     def _gate_open(self, rail: Rail) -> bool:
-        """The other rail of the shaft rests in neutral (the shift gate lets this one move)."""
+        """The rail's shaft is not behind the closed clutch (whose torque holds an engaged sleeve fast, and
+        whose engine no synchroniser can bring to a gear's speed), and the shaft's other rail rests in
+        neutral (the shift gate)."""
+        if self.driving == rail.shaft:
+            return False
         return all(self.rails[other].in_neutral for other in SHAFTS[rail.shaft] if other != rail.name)
 
     def _hand_over(self, rail: Rail, gear: str) -> None:
@@ -281,7 +303,12 @@ class Gearbox:
 
     # -- outputs ---------------------------------------------------------------------------------------
     def shaft_speed(self, shaft: str) -> float:
-        """An input shaft's speed, rad/s: the engine's behind a closed clutch, else its carrier's gear's."""
+        """An input shaft's speed, rad/s: through its engaged gear, else the engine's behind a closed clutch,
+        else its carrier's gear's."""
+        gear = self.engaged_gears()[shaft]
+        if gear is not None:
+            mirror = -1.0 if gear == "R" else 1.0
+            return mirror * self.output_speed * self.params[gear].target_ratio
         if self.driving == shaft:
             return self.engine_speed
         carrier = self.carrier[shaft]

@@ -177,6 +177,20 @@ class Plant:
         """The excitation tool is switched in (the command as taken)."""
         return self._excite
 
+    def start_engaged(self) -> None:
+        """Begin with the gear engaged: the sleeve at full travel, its teeth between the gear's (the splines
+        interlocked, the ring passed), the gear turning with the hub — a gearbox that starts in a gear."""
+        S, M = self.S, self.M
+        S[st.POSITION] = self.params.full_travel
+        S[st.VELOCITY] = 0.0
+        S[st.SLIP] = S[st.TOOL_SPEED] = 0.0
+        S[st.OFFSET] = -0.5 * self.params.chamfer_pitch  # a tooth gap in front of each tooth
+        M[st.RING] = st.RING_PASSED
+        M[st.CONE_STUCK] = 0
+        M[st.OFFSET_SET] = 1
+        M[st.LOCKED] = 1
+        M[st.TAKE_ALIGNMENT] = 0
+
     def resume(self, t: float) -> None:
         """Go on from time ``t`` (s) with the state as it is: a plant left unintegrated while at rest (a
         gearbox's idle rail) is brought to now without integrating the time between."""

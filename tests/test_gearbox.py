@@ -98,3 +98,18 @@ def test_the_shift_gate_refuses_a_second_gear_on_a_shaft_and_idle_rails_cost_not
 def test_layout():
     assert {SHAFT_OF_GEAR[g] for g in "1357"} == {"odd"} and {SHAFT_OF_GEAR[g] for g in "246R"} == {"even"}
     assert sorted(g for pair in RAILS.values() for g in pair) == sorted("1234567R")
+
+
+def test_a_gearbox_can_start_in_gear_and_disengage_it():
+    box = Gearbox("dry", engaged=("1",))
+    out = 300 * RPM
+    box.set_drive(out, ratio(box.params["4"], "1") * out, "odd")
+    assert box.engaged_gears() == {"odd": "1", "even": None} and box.position_mm("1/3") < -8.5
+    assert box.shaft_speed("odd") == pytest.approx(out * 3.58)
+    run(box, 50, 0, **{"1_3": (False, True)})  # behind the closed clutch: refused
+    assert box.rails["1/3"].steps == 0 and box.rails["1/3"].refused == 50
+    box.set_drive(out, ratio(box.params["4"], "1") * out, None)  # both clutches open
+    run(box, 400, 50, **{"1_3": (False, True)})  # the idle chamber pushes it out of 1st, on towards 3rd
+    assert box.engaged_gears()["odd"] == "3"
+    with pytest.raises(ValueError, match="at most one"):
+        Gearbox("dry", engaged=("1", "3"))
