@@ -58,6 +58,12 @@ class SyncController:
         self.retries = 0  # engagement attempts repeated after a timeout, this request
         self._attempt_start = 0.0  # s: when the current engagement attempt began (set before ENGAGING)
 
+    def reframe(self) -> None:
+        """The position's frame has turned round (a double-sided rail now works towards its other gear):
+        the velocity estimate starts afresh."""
+        self._history.clear()
+        self.velocity_mm_s = None
+
     @property
     def last_request(self) -> SyncRequest:
         """The request last acted on (held as it is when the requester's frames are lost)."""

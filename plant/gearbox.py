@@ -108,6 +108,7 @@ class Rail:
     toward_minus: bool = False  # the solenoids as commanded
     toward_plus: bool = False
     refused: int = 0  # ticks a command was refused by the shift gate (the shaft's other rail not in neutral)
+    seized: bool = False  # a fault injected: the fork no longer moves, whatever is commanded
     steps: int = 0  # plant steps integrated (a rail at rest adds none)
 
     def sign(self, gear: str) -> float:
@@ -216,7 +217,13 @@ class Gearbox:
         self._steps += n
         self.time = self._steps * self.dt
 
+    def seize(self, rail: str) -> None:
+        """Fault injection: ``rail``'s fork seizes where it is (its sleeve moves no more)."""
+        self.rails[rail].seized = True
+
     def _advance_rail(self, rail: Rail, t_end: float, n: int) -> None:
+        if rail.seized:
+            return
         commanded = rail.toward_minus or rail.toward_plus
         if commanded and not self._gate_open(rail):
             rail.refused += 1

@@ -1,0 +1,237 @@
+"""The TCU's pre-selection layer for the whole gearbox: which gear to engage on the idle input shaft, and
+the interlocks around it. Pure and time-stepped like the rest of the ECU; one synchroniser controller per
+rail, the very :class:`~ecu.controller.SyncController` of the single synchroniser.
+
+Each tick, from the vehicle's drive (output speed, pedal, the gear carrying the engine, a driver's request
+if any) the manager picks the target on the idle shaft — the driver's request, else the shift schedule's
+next gear (up while the vehicle gains speed, down while it loses it; a kick-down goes straight to the gear
+the schedule wants at full pedal, the nearest one on the idle shaft) — then:
+
+1. anything else engaged on the idle shaft is disengaged first (back to neutral);
+2. once both rails of that shaft rest in neutral, the target's rail engages it with its strategy;
+3. rails on the shaft that carries the engine are never commanded (their controllers only follow).
+
+Interlocks, each a fault in :attr:`PreselectionManager.faults` (time, fault, rail or gear):
+``PreselectOnDrivenShaft`` — a request for a gear on the shaft that carries the engine is refused;
+``RailNotInNeutral`` — a rail that does not reach neutral (its controller fails the disengagement) blocks
+every engagement on its shaft; ``TwoGearsOnShaft`` — both rails of a shaft seen out of neutral at once (the
+gearbox's own gate should make it impossible): every rail of that shaft is released; a rail whose position
+signal is lost goes to its SafeState (its controller's sleeve-signal faults) and blocks its shaft, the
+other shaft goes on.
+
+Positions are each rail's travel as its sensor reads it, mm, + towards its +travel gear (``plant.gearbox``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from enum import IntEnum
+
+from dctsim.ecu.calibration import Calibration
+from dctsim.ecu.controller import SyncController
+from dctsim.ecu.states import FaultCode, SyncRequest, SyncState
+from dctsim.ecu.strategies import make_strategy
+
+#: (gear at −travel, gear at +travel) of each rail and its shaft — the TCU's knowledge of the layout
+RAILS = {"1/3": ("1", "3"), "5/7": ("5", "7"), "2/4": ("2", "4"), "6/R": ("6", "R")}
+SHAFT_OF_RAIL = {"1/3": "odd", "5/7": "odd", "2/4": "even", "6/R": "even"}
+RAIL_OF_GEAR = {g: rail for rail, pair in RAILS.items() for g in pair}
+SHAFT_OF_GEAR = {g: SHAFT_OF_RAIL[rail] for g, rail in RAIL_OF_GEAR.items()}
+FORWARD = ("1", "2", "3", "4", "5", "6", "7")
+#: the gear ratios the schedule works with (the gearbox's, plant/gearbox.py)
+RATIOS = {"1": 3.58, "2": 2.34, "3": 1.52, "4": 1.08, "5": 0.8879, "6": 0.73, "7": 0.61}
+
+
+class PreselectFault(IntEnum):
+    """The pre-selection layer's faults (numbered after the synchroniser controller's FaultCode)."""
+
+    PRESELECT_ON_DRIVEN_SHAFT = 16
+    RAIL_NOT_IN_NEUTRAL = 17
+    TWO_GEARS_ON_SHAFT = 18
+
+
+@dataclass(frozen=True)
+class ShiftSchedule:
+    """Shift points as engine speeds, rpm, rising with the pedal (0 … 1): up-shift above ``up``, down-shift
+    below ``down`` — the gap between them is the hysteresis that keeps a steady drive from hunting."""
+
+    up_idle_rpm: float = 2000.0
+    up_full_rpm: float = 5500.0
+    down_idle_rpm: float = 1100.0
+    down_full_rpm: float = 3000.0
+    kick_down_pedal: float = 0.95
+
+    def up(self, pedal: float) -> float:
+        return self.up_idle_rpm + (self.up_full_rpm - self.up_idle_rpm) * pedal
+
+    def down(self, pedal: float) -> float:
+        return self.down_idle_rpm + (self.down_full_rpm - self.down_idle_rpm) * pedal
+
+    def gear(self, current: str, output_rpm: float, pedal: float) -> str:
+        """The gear to drive in: ``current`` moved up or down one step at a time while its engine speed is
+        past a shift point; at a kick-down, the lowest gear that stays below the full-pedal up-shift."""
+        k = FORWARD.index(current)
+        if pedal >= self.kick_down_pedal:
+            for g in FORWARD:
+                if RATIOS[g] * output_rpm < self.up(1.0):
+                    return g if FORWARD.index(g) < k else current
+        while k < len(FORWARD) - 1 and RATIOS[FORWARD[k]] * output_rpm > self.up(pedal):
+            k += 1
+        while k > 0 and RATIOS[FORWARD[k]] * output_rpm < self.down(pedal):
+            k -= 1
+        return FORWARD[k]
+
+
+@dataclass
+class Drive:
+    """What the vehicle says this tick."""
+
+    output_rpm: float
+    driving_gear: str | None  # the gear carrying the engine (its clutch closed); None: neither clutch
+    pedal: float = 0.0
+    request: str | None = None  # a driver's explicit gear to pre-select, else the schedule decides
+
+
+@dataclass
+class RailControl:
+    """One rail: its controller, which of its gears the controller's frame points to, its request."""
+
+    name: str
+    controller: SyncController
+    side: str | None = None
+    request: SyncRequest = SyncRequest.NONE
+
+    def frame(self, position_mm: float | None) -> float | None:
+        """The rail's travel in its controller's frame (+ towards ``side``)."""
+        if position_mm is None or self.side is None:
+            return position_mm
+        return position_mm if self.side == RAILS[self.name][1] else -position_mm
+
+
+@dataclass
+class PreselectionManager:
+    cal: Calibration
+    strategies: Mapping[str, str] = field(default_factory=dict)  # rail → strategy (default open loop)
+    schedule: ShiftSchedule = field(default_factory=ShiftSchedule)
+    rails: dict[str, RailControl] = field(init=False)
+    target: str | None = field(default=None, init=False)
+    faults: list[tuple[float, str, str]] = field(default_factory=list, init=False)
+    _blocked: set[str] = field(default_factory=set, init=False)  # shafts no engagement may start on
+    _last_output_rpm: float | None = field(default=None, init=False)
+    _trend: float = field(default=0.0, init=False)
+
+    def __post_init__(self) -> None:
+        self.rails = {}
+        for name in RAILS:
+            strategy = make_strategy(self.strategies.get(name, "open-loop"), self.cal)
+            self.rails[name] = RailControl(name, SyncController(strategy, self.cal))
+
+    # -- the target ------------------------------------------------------------------------------------
+    def _choose(self, t: float, drive: Drive) -> str | None:
+        driving = drive.driving_gear
+        if drive.request is not None:
+            if driving is not None and SHAFT_OF_GEAR[drive.request] == SHAFT_OF_GEAR[driving]:
+                self._fault(t, PreselectFault.PRESELECT_ON_DRIVEN_SHAFT, drive.request)
+                return self.target  # refused: what was pre-selected stays
+            return drive.request
+        if driving is None or driving not in FORWARD:
+            return self.target
+        wanted = self.schedule.gear(driving, drive.output_rpm, drive.pedal)
+        if wanted == driving:  # the next gear the drive is heading for
+            k = FORWARD.index(driving) + (1 if self._trend >= 0 else -1)
+            wanted = FORWARD[min(max(k, 0), len(FORWARD) - 1)]
+        if SHAFT_OF_GEAR[wanted] == SHAFT_OF_GEAR[driving]:  # a kick-down past the idle shaft's gears
+            k = FORWARD.index(wanted)
+            wanted = FORWARD[k + 1] if k + 1 < FORWARD.index(driving) else FORWARD[max(k - 1, 0)]
+        return wanted if SHAFT_OF_GEAR[wanted] != SHAFT_OF_GEAR[driving] else self.target
+
+    def _fault(self, t: float, fault: PreselectFault, where: str) -> None:
+        if not self.faults or self.faults[-1][1:] != (fault.name, where):
+            self.faults.append((t, fault.name, where))
+
+    # -- the tick --------------------------------------------------------------------------------------
+    def step(
+        self,
+        t: float,
+        positions: Mapping[str, float | None],
+        drive: Drive,
+        input_faults: Mapping[str, FaultCode | None] | None = None,
+    ) -> dict[str, tuple[bool, bool]]:
+        """One fast-task tick at ``t`` (s): each rail's solenoids (towards its −gear, towards its +gear)."""
+        if self._last_output_rpm is not None:
+            self._trend = 0.9 * self._trend + 0.1 * (drive.output_rpm - self._last_output_rpm)
+        self._last_output_rpm = drive.output_rpm
+        self.target = self._choose(t, drive)
+        driven = SHAFT_OF_GEAR[drive.driving_gear] if drive.driving_gear is not None else None
+        faults = input_faults or {}
+        self._watch(t, positions)
+        for shaft in ("odd", "even"):
+            if shaft != driven:
+                self._plan(shaft, positions)
+        out = {}
+        for name, rail in self.rails.items():
+            ctl = rail.controller
+            cmd = ctl.fast_task(t, rail.frame(positions.get(name)), rail.request, faults.get(name))
+            if ctl.state == SyncState.FAILED and ctl.fault == FaultCode.DISENGAGEMENT_TIMEOUT:
+                self._blocked.add(SHAFT_OF_RAIL[name])
+                self._fault(t, PreselectFault.RAIL_NOT_IN_NEUTRAL, name)
+            if ctl.state == SyncState.SAFE_STATE:
+                self._blocked.add(SHAFT_OF_RAIL[name])
+            if SHAFT_OF_RAIL[name] == driven or rail.side is None:
+                out[name] = (False, False)  # the shaft behind the closed clutch: never commanded
+                continue
+            toward_side, away = cmd.active, cmd.idle
+            plus = rail.side == RAILS[name][1]
+            out[name] = (away, toward_side) if plus else (toward_side, away)
+        return out
+
+    def _watch(self, t: float, positions: Mapping[str, float | None]) -> None:
+        """Never two gears on one shaft: both rails seen out of neutral release the shaft."""
+        window = self.cal.neutral_window_mm
+        for shaft in ("odd", "even"):
+            names = [n for n in RAILS if SHAFT_OF_RAIL[n] == shaft]
+            out = [n for n in names if (x := positions.get(n)) is not None and abs(x) >= window]
+            if len(out) == 2:
+                self._fault(t, PreselectFault.TWO_GEARS_ON_SHAFT, shaft)
+                self._blocked.add(shaft)
+                for n in names:
+                    self.rails[n].request = SyncRequest.DISENGAGE
+
+    def _plan(self, shaft: str, positions: Mapping[str, float | None]) -> None:
+        """The idle shaft: disengage what is not the target, then engage the target."""
+        names = [n for n in RAILS if SHAFT_OF_RAIL[n] == shaft]
+        target = self.target if self.target is not None and SHAFT_OF_GEAR.get(self.target) == shaft else None
+        window = self.cal.neutral_window_mm
+        for n in names:
+            rail = self.rails[n]
+            x = positions.get(n)
+            keeps = target is not None and RAIL_OF_GEAR[target] == n and rail.side == target
+            if keeps:
+                continue
+            if rail.request == SyncRequest.ENGAGE or (x is not None and abs(x) >= window):
+                rail.request = SyncRequest.DISENGAGE  # not the target: back to neutral
+        if target is None or shaft in self._blocked:
+            return
+        rail = self.rails[RAIL_OF_GEAR[target]]
+        if rail.side == target and rail.request == SyncRequest.ENGAGE:
+            return
+        at_rest = all(
+            (x := positions.get(n)) is not None
+            and abs(x) < window
+            and self.rails[n].controller.state in (SyncState.IDLE, SyncState.FAILED)
+            for n in names
+        )
+        if not at_rest:
+            return
+        if rail.side != target:
+            rail.side = target
+            rail.controller.reframe()
+        rail.request = SyncRequest.ENGAGE
+
+    def start_in(self, gear: str) -> None:
+        """The gearbox starts with ``gear`` engaged: its rail's controller is told so (it confirms it from
+        the position in its first ticks)."""
+        rail = self.rails[RAIL_OF_GEAR[gear]]
+        rail.side = gear
+        rail.request = SyncRequest.ENGAGE
