@@ -7,6 +7,16 @@ from typing import Any
 from cantools.database.can import Database
 
 DEFAULT_BITRATE = 500_000
+#: the rig's two configurations, by the DBC's ``Configuration`` attribute of each message (Single, Gearbox
+#: or Both; Single where none is given): the single synchroniser, the whole gearbox
+CONFIGURATIONS = ("single", "gearbox")
+_CONFIGURATION_NAMES = ("single", "gearbox", "both")
+
+
+def configuration(msg: Any) -> str:
+    """The configuration whose bus carries ``msg``: single, gearbox or both."""
+    attrs = msg.dbc.attributes if msg.dbc else {}
+    return _CONFIGURATION_NAMES[int(attrs["Configuration"].value)] if "Configuration" in attrs else "single"
 
 
 def frame_bits(dlc: int, extended: bool = False) -> int:
@@ -20,8 +30,9 @@ def frame_bits(dlc: int, extended: bool = False) -> int:
     return (80 if extended else 55) + 10 * dlc
 
 
-def bus_load(db: Database, bitrate: int | None = None) -> dict[str, Any]:
-    """Bus load of every message with a declared cycle time (``GenMsgCycleTime``), worst-case stuffing.
+def bus_load(db: Database, bitrate: int | None = None, config: str = "single") -> dict[str, Any]:
+    """Bus load of every message of configuration ``config`` (single, gearbox) with a declared cycle time
+    (``GenMsgCycleTime``), worst-case stuffing.
 
     Returns ``{"bitrate": …, "messages": {name: fraction}, "total": fraction}``; fractions of the bit rate.
     Messages without a cycle time (event frames, e.g. the lockstep tick) are listed under ``event``.
@@ -35,6 +46,8 @@ def bus_load(db: Database, bitrate: int | None = None) -> dict[str, Any]:
     per_message = {}
     event = []
     for msg in db.messages:
+        if configuration(msg) not in (config, "both"):
+            continue
         if not msg.cycle_time:
             event.append(msg.name)
             continue

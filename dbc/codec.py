@@ -216,8 +216,9 @@ class Codec:
         attrs = self.db.dbc.attributes if self.db.dbc else {}
         return int(attrs["Baudrate"].value) if "Baudrate" in attrs else DEFAULT_BITRATE
 
-    def bus_load(self) -> dict[str, Any]:
-        return bus_load(self.db, self.bitrate())
+    def bus_load(self, config: str = "single") -> dict[str, Any]:
+        """The bus load of configuration ``config``: single (the synchroniser) or gearbox (the whole)."""
+        return bus_load(self.db, self.bitrate(), config)
 
     # -- encode / decode ------------------------------------------------------------------------
     def encode(

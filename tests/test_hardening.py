@@ -719,11 +719,12 @@ def test_dctsim_dbc_answers_the_bus_contract_plainly(tmp_path):
     proc = subprocess.run([*DCTSIM, "dbc"], capture_output=True, text=True, cwd=tmp_path, timeout=60)
     assert proc.returncode == 0, proc.stderr
     lines = proc.stdout.splitlines()
-    assert "  0x0B0  GBX_SleevePosition       4    1 ms  GBX    ID 4273     19.00 %" in lines
-    assert (
-        lines[-1] == "  bus load of the cyclic messages (worst-case bit stuffing): 47.1 %"
+    assert "  0x0B0  GBX_SleevePosition       4    1 ms  GBX    ID 4273     19.00 %  single" in lines
+    assert lines[-1].startswith(
+        "  bus load of the cyclic messages (worst-case bit stuffing): 47.1 % single synchroniser, "
     )  # as the README says
     doc = json.loads(
         subprocess.run([*DCTSIM, "dbc", "--json"], capture_output=True, text=True, timeout=60).stdout
     )
-    assert doc["total_load"] == 0.471 and len(doc["messages"]) == 16  # the diagnostic three are events
+    assert doc["total_load"] == 0.471 and len(doc["messages"]) == 21  # the diagnostic three are events
+    assert doc["total_load_gearbox"] < 0.6

@@ -110,9 +110,23 @@ def _davis_bits(dlc):
     return 47 + 8 * dlc + math.floor((34 + 8 * dlc - 1) / 4)
 
 
+def _configuration(m):
+    attrs = m.dbc.attributes
+    return (
+        ("single", "gearbox", "both")[int(attrs["Configuration"].value)]
+        if "Configuration" in attrs
+        else "single"
+    )
+
+
 def test_the_bus_load_is_the_documented_47_1_percent():
-    """Σ bits/cycle over the DBC's cyclic messages at 500 kbit/s, computed here from the DBC's lengths and
-    cycle times: the README's 47.1 %."""
-    total = sum(_davis_bits(m.length) * 1000.0 / m.cycle_time for m in CODEC.db.messages if m.cycle_time)
-    assert total / 500_000 == pytest.approx(0.471, abs=5e-4)
-    assert CODEC.bus_load()["total"] == pytest.approx(total / 500_000, rel=1e-12)
+    """Σ bits/cycle over the DBC's cyclic messages of the single-synchroniser bus at 500 kbit/s, computed here
+    from the DBC's lengths and cycle times: the README's 47.1 %; the whole gearbox's bus stays under 60 %."""
+    for config, documented in (("single", 0.471), ("gearbox", 0.524)):
+        total = sum(
+            _davis_bits(m.length) * 1000.0 / m.cycle_time
+            for m in CODEC.db.messages
+            if m.cycle_time and _configuration(m) in (config, "both")
+        )
+        assert total / 500_000 == pytest.approx(documented, abs=5e-4)
+        assert CODEC.bus_load(config)["total"] == pytest.approx(total / 500_000, rel=1e-12)

@@ -8,6 +8,7 @@ import json
 from typing import Any
 
 from dctsim.dbc import Codec
+from dctsim.dbc.busload import CONFIGURATIONS, configuration
 
 
 def add(sub: Any) -> None:
@@ -18,7 +19,10 @@ def add(sub: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     codec = Codec()
-    load = codec.bus_load()
+    loads = {config: codec.bus_load(config) for config in CONFIGURATIONS}
+    load = {"bitrate": loads["single"]["bitrate"], "messages": {}}
+    for each in loads.values():
+        load["messages"].update(each["messages"])
     rows = []
     for msg in sorted(codec.db.messages, key=lambda m: m.frame_id):
         rows.append(
@@ -29,6 +33,7 @@ def run(args: argparse.Namespace) -> int:
                 "cycle_ms": msg.cycle_time,
                 "sender": codec.sender(msg.name),
                 "e2e_data_id": codec.data_id(msg.name),
+                "configuration": configuration(msg),
                 "load": round(load["messages"][msg.name], 9) if msg.name in load["messages"] else None,
             }
         )
@@ -38,7 +43,8 @@ def run(args: argparse.Namespace) -> int:
                 {
                     "dbc": str(codec.path),
                     "bitrate": load["bitrate"],
-                    "total_load": round(load["total"], 9),
+                    "total_load": round(loads["single"]["total"], 9),
+                    "total_load_gearbox": round(loads["gearbox"]["total"], 9),
                     "messages": rows,
                 },
                 indent=2,
@@ -48,12 +54,20 @@ def run(args: argparse.Namespace) -> int:
     print(f"{codec.path}: {len(rows)} messages, {load['bitrate'] // 1000} kbit/s")
     print(
         f"  {'ID':>5s}  {'message':20s} {'bytes':>5s} {'cycle':>7s}  {'sender':6s} {'E2E':10s} {'load':>7s}"
+        "  bus"
     )
     for r in rows:
         cycle = f"{r['cycle_ms']} ms" if r["cycle_ms"] else "event"
         e2e = f"ID {r['e2e_data_id']}" if r["e2e_data_id"] else "—"
         share = f"{r['load'] * 100:6.2f} %" if r["load"] is not None else "      —"
         name, sender = r["name"], r["sender"]
-        print(f"  0x{r['id']:03X}  {name:20s} {r['bytes']:5d} {cycle:>7s}  {sender:6s} {e2e:10s} {share}")
-    print(f"  bus load of the cyclic messages (worst-case bit stuffing): {load['total'] * 100:.1f} %")
+        print(
+            f"  0x{r['id']:03X}  {name:20s} {r['bytes']:5d} {cycle:>7s}  {sender:6s} {e2e:10s} {share}"
+            f"  {r['configuration']}"
+        )
+    single, whole = loads["single"]["total"] * 100, loads["gearbox"]["total"] * 100
+    print(
+        "  bus load of the cyclic messages (worst-case bit stuffing): "
+        f"{single:.1f} % single synchroniser, {whole:.1f} % whole gearbox"
+    )
     return 0

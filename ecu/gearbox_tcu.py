@@ -1,0 +1,150 @@
+"""The TCU of the whole gearbox as a bus node (``TCU`` of the whole-gearbox configuration): the
+pre-selection layer (:mod:`ecu.preselect`) on ``GBX_RailPositions`` and ``VEH_GearboxDrive``, commanding
+``TCU_RailCmd`` every fast tick and reporting ``TCU_GearboxStatus`` (cyclic, and at once on a change).
+
+Input monitoring as the single synchroniser's TCU does it (:class:`~ecu.com.ComLayer`: E2E profile 1
+receive checks, timeouts in DBC cycles): the rail positions lost or failing E2E take every rail that is
+moving to its SafeState; one rail's sensor reading its invalid value (the signal's minimum, −10.24 mm, a
+sensor's own diagnosis) or outside the plausible range takes that rail alone (SleeveImplausible), and the
+others go on.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from dctsim.dbc import Codec, Decoded
+from dctsim.ecu.calibration import Calibration
+from dctsim.ecu.com import ComLayer
+from dctsim.ecu.preselect import RAILS, Drive, PreselectFault, PreselectionManager
+from dctsim.ecu.states import FaultCode, SyncState
+
+STEMS = {"1/3": "Rail13", "5/7": "Rail57", "2/4": "Rail24", "6/R": "Rail6R"}
+GEAR_OF_CODE = {0: None, **{k: str(k) for k in range(1, 8)}, 8: "R"}
+CODE_OF_GEAR = {g: k for k, g in GEAR_OF_CODE.items() if g is not None}
+INPUTS = ("GBX_RailPositions", "VEH_GearboxDrive", "GBX_ShaftSpeeds")
+#: GBX_RailPositions: the raw minimum is a sensor's "invalid"
+INVALID_POSITION_MM = -10.24
+LOST = {"TIMEOUT": FaultCode.SLEEVE_SIGNAL_TIMEOUT, "E2E_ERROR": FaultCode.SLEEVE_SIGNAL_E2E}
+
+
+class GearboxTcuNode:
+    name = "TCU"
+    phase = 1
+    receives = INPUTS
+
+    def __init__(
+        self,
+        cal: Calibration,
+        codec: Codec,
+        strategies: dict[str, str] | None = None,
+        engaged: tuple[str, ...] = (),
+    ):
+        self.codec = codec
+        self.cal = cal
+        self.manager = PreselectionManager(cal, strategies or {})
+        for gear in engaged:
+            self.manager.start_in(gear)
+        self.com = ComLayer(
+            {name: codec.cycle_time_s(name) for name in INPUTS},
+            cal.input_timeout_cycles,
+            protected={n for n in INPUTS if codec.is_protected(n)},
+            e2e_max_delta=cal.e2e_max_delta,
+            e2e_error_debounce=cal.e2e_error_debounce,
+            e2e_ok_debounce=cal.e2e_ok_debounce,
+        )
+        self.counter = 0
+        self._fast_tick = 0
+        self._ticks_per_slow = cal.slow_period_ms // cal.fast_period_ms
+        self._sent: tuple | None = None
+        self.commands: dict[str, tuple[bool, bool]] = dict.fromkeys(RAILS, (False, False))
+        self._drive_held = Drive(0.0, engaged[0] if engaged else None)  # until the vehicle is heard
+        self.done = False
+
+    def on_frame(self, frame: Decoded, t: float) -> None:
+        self.com.receive(frame, t)
+
+    def _positions(self, t: float) -> tuple[dict[str, float | None], dict[str, FaultCode | None]]:
+        status = self.com.status("GBX_RailPositions", t)
+        positions: dict[str, float | None] = {}
+        faults: dict[str, FaultCode | None] = {}
+        cal = self.cal
+        for rail in RAILS:
+            if status != "OK":
+                positions[rail], faults[rail] = None, LOST.get(status)
+                continue
+            x = float(self.com.value("GBX_RailPositions", f"{STEMS[rail]}Position", 0.0))
+            if x <= INVALID_POSITION_MM or not cal.position_min_mm <= x <= cal.position_max_mm:
+                positions[rail], faults[rail] = None, FaultCode.SLEEVE_IMPLAUSIBLE
+            else:
+                positions[rail], faults[rail] = x, None
+        return positions, faults
+
+    def _drive(self, t: float) -> Drive:
+        """The vehicle's drive; while it is not heard (at the start, or lost) the last one, without a
+        request: nothing new starts on a guess about which shaft carries the engine."""
+        value = self.com.value
+        if self.com.status("VEH_GearboxDrive", t) != "OK":
+            held = self._drive_held
+            return Drive(held.output_rpm, held.driving_gear, held.pedal, None)
+        self._drive_held = Drive(
+            float(value("VEH_GearboxDrive", "OutputShaftSpeed", 0.0)),
+            GEAR_OF_CODE.get(int(value("VEH_GearboxDrive", "DrivingGear", 0))),
+            float(value("VEH_GearboxDrive", "Pedal", 0.0)) / 100.0,
+            GEAR_OF_CODE.get(int(value("VEH_GearboxDrive", "GearRequest", 0))),
+        )
+        return self._drive_held
+
+    def step(self, t: float) -> list[tuple[str, bytes]]:
+        positions, faults = self._positions(t)
+        self.commands = self.manager.step(t, positions, self._drive(t), faults)
+        signals = {}
+        for rail, (minus, plus) in self.commands.items():
+            low, high = RAILS[rail]
+            signals[f"{STEMS[rail]}Gear{low}"] = int(minus)
+            signals[f"{STEMS[rail]}Gear{high}"] = int(plus)
+        out = [("TCU_RailCmd", self.codec.encode("TCU_RailCmd", signals, self.counter))]
+        self.counter += 1
+        status = self.status_signals(positions)
+        now = tuple(status.values())
+        if self._fast_tick % self._ticks_per_slow == 0 or now != self._sent:
+            out.append(("TCU_GearboxStatus", self.codec.encode("TCU_GearboxStatus", status)))
+            self._sent = now
+        self._fast_tick += 1
+        return out
+
+    def status_signals(self, positions: dict[str, float | None]) -> dict[str, int]:
+        m = self.manager
+        engaged = {"odd": 0, "even": 0}
+        for rail, rc in m.rails.items():
+            if rc.controller.state == SyncState.ENGAGED and rc.side is not None:
+                shaft = "odd" if rail in ("1/3", "5/7") else "even"
+                engaged[shaft] = CODE_OF_GEAR[rc.side]
+        fault = m.faults[-1][1] if m.faults else None
+        return {
+            **{f"{STEMS[r]}State": int(rc.controller.state) for r, rc in m.rails.items()},
+            "TargetGear": CODE_OF_GEAR.get(m.target, 0) if m.target is not None else 0,
+            "OddGear": engaged["odd"],
+            "EvenGear": engaged["even"],
+            "Fault": int(PreselectFault[fault]) if fault is not None else 0,
+            "FaultOccurrences": min(255, len(m.faults)),
+        }
+
+    def summary(self) -> dict[str, Any]:
+        m = self.manager
+        return {
+            "node": self.name,
+            "configuration": "gearbox",
+            "target": m.target,
+            "faults": [{"t": t, "fault": f, "where": w} for t, f, w in m.faults],
+            "rails": {
+                rail: {
+                    "side": rc.side,
+                    "state": SyncState(rc.controller.state).name,
+                    "fault": FaultCode(rc.controller.fault).name,
+                    "requests": rc.controller.records,
+                }
+                for rail, rc in m.rails.items()
+            },
+            "e2e": self.com.counters(),
+        }

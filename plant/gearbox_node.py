@@ -1,0 +1,147 @@
+"""The whole gearbox as a bus node (``GBX`` of the whole-gearbox configuration): takes ``TCU_RailCmd`` and
+``VEH_GearboxDrive``, publishes ``GBX_RailPositions`` (1 ms, E2E), ``GBX_ShaftSpeeds`` and ``GBX_Status``
+(10 ms).
+
+Pure and time-stepped (the node contract of :mod:`dbc.lockstep`). Its receive protection is the single
+gearbox's: a command that fails its E2E check changes nothing, and without a valid ``TCU_RailCmd`` for
+:data:`~plant.node.COMMAND_TIMEOUT_CYCLES` cycles every solenoid is released (vented) until valid frames
+come again.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from dctsim.dbc import Codec, Decoded
+from dctsim.dbc.e2e import INVALID, E2EReceiver
+from dctsim.plant.gearbox import GEARS, RAILS, SHAFTS, Gearbox
+from dctsim.plant.model import RPM
+from dctsim.plant.node import COMMAND_TIMEOUT_CYCLES, STATUS_CHOICES
+
+#: rail → its signal stem in the DBC (Rail13Position, Rail13Gear1 …)
+STEMS = {"1/3": "Rail13", "5/7": "Rail57", "2/4": "Rail24", "6/R": "Rail6R"}
+#: gear codes of the DBC's gear signals (0 none, 8 reverse)
+GEAR_CODES = {**{g: int(g) for g in GEARS if g != "R"}, "R": 8}
+CLUTCHES = {0: None, 1: "odd", 2: "even"}
+
+
+class WholeGearboxNode:
+    name = "GBX"
+    phase = 0
+    receives = ("TCU_RailCmd", "VEH_GearboxDrive")
+
+    def __init__(
+        self,
+        codec: Codec,
+        clutch: str = "wet",
+        engaged: tuple[str, ...] = (),
+        *,
+        period_s: float = 1e-3,
+        command_timeout_cycles: int = COMMAND_TIMEOUT_CYCLES,
+    ):
+        self.codec = codec
+        self.box = Gearbox(clutch, engaged=engaged)
+        self.period = period_s
+        self.e2e = E2EReceiver()
+        self._command_timeout = command_timeout_cycles * codec.period_s("TCU_RailCmd")
+        self._last_command_s: float | None = None
+        self._commands: dict[str, tuple[bool, bool]] = dict.fromkeys(RAILS, (False, False))
+        self.command_status = "INIT"
+        self.vents: list[dict[str, Any]] = []
+        self.counter = 0
+        self.every = {
+            name: max(1, round(codec.period_s(name) / period_s))
+            for name in ("GBX_RailPositions", "GBX_ShaftSpeeds", "GBX_Status")
+        }
+        self.drive_changes: list[tuple[float, float, float, str | None]] = []
+        self.done = False
+
+    def on_frame(self, frame: Decoded, t: float) -> None:
+        if frame.name == "TCU_RailCmd":
+            if not self.e2e.receive(frame):
+                return
+            self._last_command_s = t
+            s = frame.signals
+            for rail, (minus, plus) in RAILS.items():
+                stem = STEMS[rail]
+                self._commands[rail] = (bool(s[f"{stem}Gear{minus}"]), bool(s[f"{stem}Gear{plus}"]))
+            if self.command_status in ("OK", "INIT"):
+                self._apply()
+        elif frame.name == "VEH_GearboxDrive":
+            s = frame.signals
+            clutch = CLUTCHES.get(int(s["ClosedClutch"]))
+            output, engine = float(s["OutputShaftSpeed"]), float(s["EngineSpeed"])
+            if (output, engine, clutch) != (self.drive_changes[-1][1:] if self.drive_changes else None):
+                self.box.set_drive(output / RPM, engine / RPM, clutch)
+                self.drive_changes.append((t, output, engine, clutch))
+
+    def _apply(self) -> None:
+        for rail, (minus, plus) in self._commands.items():
+            self.box.command(rail, minus, plus)
+
+    def _supervise(self, t: float) -> None:
+        """Release every solenoid when TCU_RailCmd is lost (E2E invalid, or none valid for the timeout)."""
+        if self.e2e.state == INVALID:
+            status = "E2E_ERROR"
+        elif self._last_command_s is None:
+            status = "INIT"
+        elif t - self._last_command_s > self._command_timeout + 1e-9:
+            status = "TIMEOUT"
+        else:
+            status = "OK"
+        lost = ("E2E_ERROR", "TIMEOUT")
+        if status in lost and self.command_status not in lost:
+            for rail in RAILS:
+                self.box.command(rail)
+            self.vents.append({"t": t, "reason": status})
+        elif status == "OK" and self.command_status in lost:
+            self._apply()
+            self.vents[-1]["recovered_s"] = t
+        self.command_status = status
+
+    def step(self, t: float) -> list[tuple[str, bytes]]:
+        self._supervise(t)
+        self.box.advance_to(t)
+        k = round(t / self.period)
+        out = []
+        if k % self.every["GBX_Status"] == 0:
+            status = {
+                "CommandStatus": STATUS_CHOICES[self.command_status],
+                "Vented": int(self.command_status in ("E2E_ERROR", "TIMEOUT")),
+            }
+            out.append(("GBX_Status", self.codec.encode("GBX_Status", status)))
+        if k % self.every["GBX_RailPositions"] == 0:
+            positions = {f"{STEMS[r]}Position": self.box.position_mm(r) for r in RAILS}
+            data = self.codec.encode("GBX_RailPositions", positions, self.counter, saturate=True)
+            out.append(("GBX_RailPositions", data))
+            self.counter += 1
+        if k % self.every["GBX_ShaftSpeeds"] == 0:
+            speeds = {
+                "OddShaftSpeed": abs(self.box.shaft_speed("odd")) * RPM,
+                "EvenShaftSpeed": abs(self.box.shaft_speed("even")) * RPM,
+                "OutputShaftSpeed": self.box.output_speed * RPM,
+            }
+            out.append(("GBX_ShaftSpeeds", self.codec.encode("GBX_ShaftSpeeds", speeds, saturate=True)))
+        return out
+
+    def summary(self) -> dict[str, Any]:
+        box = self.box
+        return {
+            "node": self.name,
+            "configuration": "gearbox",
+            "clutch": box.clutch,
+            "time_s": box.time,
+            "engaged": {shaft: box.engaged_gears()[shaft] for shaft in SHAFTS},
+            "rails": {
+                rail: {
+                    "position_mm": box.position_mm(rail),
+                    "steps": r.steps,
+                    "refused": r.refused,
+                    "episodes": {gear: [*p.episodes(), p.events()] for gear, p in r.plants.items()},
+                }
+                for rail, r in box.rails.items()
+            },
+            "command_status": self.command_status,
+            "vents": self.vents,
+            "command_e2e": dict(self.e2e.counts),
+        }
