@@ -61,6 +61,9 @@ class GearboxTcuNode:
         self._drive_held = Drive(0.0, engaged[0] if engaged else None)  # until the vehicle is heard
         self.done = False
 
+    def warm_up(self) -> None:
+        """Nothing to compile ahead: a lockstep node is never late."""
+
     def on_frame(self, frame: Decoded, t: float) -> None:
         self.com.receive(frame, t)
 

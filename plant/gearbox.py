@@ -46,6 +46,8 @@ RAILS = {"1/3": ("1", "3"), "5/7": ("5", "7"), "2/4": ("2", "4"), "6/R": ("6", "
 SHAFTS = {"odd": ("1/3", "5/7"), "even": ("2/4", "6/R")}
 SHAFT_OF_RAIL = {rail: shaft for shaft, rails in SHAFTS.items() for rail in rails}
 GEARS = ("1", "2", "3", "4", "5", "6", "7", "R")
+#: the plant that carries a shaft floating in neutral at the start: the paper's 4th on the even shaft, 3rd
+REFERENCE = {"odd": ("1/3", "3"), "even": ("2/4", "4")}
 RAIL_OF_GEAR = {gear: rail for rail, pair in RAILS.items() for gear in pair}
 SHAFT_OF_GEAR = {gear: SHAFT_OF_RAIL[rail] for gear, rail in RAIL_OF_GEAR.items()}
 #: ratios of the gears the parameter set does not give [EST]: a progressive 7-speed spread of ≈ 5.9 about
@@ -147,12 +149,13 @@ class Gearbox:
         alignment: float = 0.25,
         path=None,
         engaged: tuple[str, ...] = (),
+        drive: tuple[float, float, str | None] | None = None,
     ):
         """``shift``: the drive at the start, as the paper's cases have it — the odd clutch closed with 3rd
         (``"up"``) or 5th (``"down"``) carrying the engine at the parameter set's output speed, the even
         shaft floating at the drum's speed, every sleeve in neutral. ``engaged``: gears engaged at the
-        start (at most one a shaft), e.g. ``("1",)`` to pull away; :meth:`set_drive` then gives the
-        drive."""
+        start (at most one a shaft), e.g. ``("1",)`` to pull away; ``drive``: the start's (output speed,
+        engine speed, rad/s, the shaft behind the closed clutch) instead of the paper's."""
         if shift not in SHIFTS:
             raise ValueError(f"shift must be one of {SHIFTS}, not {shift!r}")
         if clutch not in CLUTCH_FILES:
@@ -169,18 +172,27 @@ class Gearbox:
         carrying = p4.upshift_ratio if shift == "up" else p4.downshift_ratio  # 3rd or 5th: the engine
         self.engine_speed = carrying * p4.output_speed
         self.driving: str | None = "odd"
-        #: each floating shaft's carrier rail (its plant integrates the shaft), None behind a closed clutch
-        self.carrier: dict[str, str | None] = {"odd": None, "even": "2/4"}
-        even = self.rails["2/4"]
-        even.side = "4"
-        self._place(even, "4")
+        if drive is not None:
+            self.output_speed, self.engine_speed, self.driving = drive
         shafts = [SHAFT_OF_GEAR[g] for g in engaged]
         if len(set(shafts)) != len(shafts) or not set(engaged) <= set(GEARS):
             raise ValueError(f"engaged: at most one of {GEARS} a shaft, not {engaged!r}")
+        #: each floating shaft's carrier rail (its plant integrates the shaft), None behind a closed clutch
+        self.carrier: dict[str, str | None] = {"odd": None, "even": None}
         for gear in engaged:
             rail = self.rails[RAIL_OF_GEAR[gear]]
             rail.side = gear
             self._place(rail, gear).start_engaged()
+        for shaft, (name, gear) in REFERENCE.items():
+            if shaft == self.driving:
+                continue
+            if shaft in shafts:  # its engaged gear carries it
+                self.carrier[shaft] = RAIL_OF_GEAR[engaged[shafts.index(shaft)]]
+                continue
+            rail = self.rails[name]  # floating in neutral: its reference gear's plant, at the drum's speed
+            rail.side = gear
+            self._place(rail, gear)
+            self.carrier[shaft] = name
 
     # -- inputs --------------------------------------------------------------------------------------
     def set_drive(self, output_speed: float, engine_speed: float, driving: str | None) -> None:

@@ -35,12 +35,13 @@ class WholeGearboxNode:
         codec: Codec,
         clutch: str = "wet",
         engaged: tuple[str, ...] = (),
+        drive: tuple[float, float, str | None] | None = None,
         *,
         period_s: float = 1e-3,
         command_timeout_cycles: int = COMMAND_TIMEOUT_CYCLES,
     ):
         self.codec = codec
-        self.box = Gearbox(clutch, engaged=engaged)
+        self.box = Gearbox(clutch, engaged=engaged, drive=drive)  # drive: rad/s as Gearbox takes it
         self.period = period_s
         self.e2e = E2EReceiver()
         self._command_timeout = command_timeout_cycles * codec.period_s("TCU_RailCmd")
@@ -55,6 +56,9 @@ class WholeGearboxNode:
         }
         self.drive_changes: list[tuple[float, float, float, str | None]] = []
         self.done = False
+
+    def warm_up(self) -> None:
+        """Nothing to compile ahead: a lockstep node is never late."""
 
     def on_frame(self, frame: Decoded, t: float) -> None:
         if frame.name == "TCU_RailCmd":
@@ -137,7 +141,7 @@ class WholeGearboxNode:
                     "position_mm": box.position_mm(rail),
                     "steps": r.steps,
                     "refused": r.refused,
-                    "episodes": {gear: [*p.episodes(), p.events()] for gear, p in r.plants.items()},
+                    "episodes": {gear: p.episodes() for gear, p in r.plants.items()},
                 }
                 for rail, r in box.rails.items()
             },

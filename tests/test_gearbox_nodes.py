@@ -7,20 +7,15 @@ from __future__ import annotations
 import pytest
 
 from dctsim.dbc import Codec
-from dctsim.ecu.calibration import load_calibration
-from dctsim.ecu.gearbox_tcu import GearboxTcuNode
-from dctsim.plant.gearbox_node import WholeGearboxNode
-from dctsim.scenarios.nodes.drive import SEQUENCES, DriveVehicle
+from dctsim.scenarios.nodes.drive import SEQUENCES
 from dctsim.scenarios.wirings.batch import run_direct
+from dctsim.scenarios.wirings.drive import build
 
 
 def drive(name: str, clutch: str = "dry"):
     codec = Codec()
     seq = SEQUENCES[name]
-    engaged = (seq.start_gear, *seq.preselected)
-    gbx = WholeGearboxNode(codec, clutch, engaged)
-    tcu = GearboxTcuNode(load_calibration(), codec, engaged=engaged)
-    veh = DriveVehicle(codec, seq)
+    gbx, veh, tcu = (build(role, seq, clutch, codec) for role in ("GBX", "VEH", "TCU"))
     log: list[tuple[float, int, bytes]] = []
     run_direct((gbx, veh, tcu), codec, 1e-3, seq.duration_s, sink=lambda t, i, d: log.append((t, i, d)))
     return gbx, tcu, veh, log
@@ -47,3 +42,30 @@ def test_the_drive_sequences_end_as_they_should():
 
 def test_the_log_is_the_same_byte_for_byte_run_to_run():
     assert drive("launch")[3] == drive("launch")[3]
+
+
+def test_a_launch_in_lockstep_over_the_bus_is_byte_identical_run_to_run_and_to_batch(tmp_path):
+    """The three nodes as processes on the local bus, the time master ticking: every pre-selection engaged
+    with its phases reported per rail, the log the same byte for byte in a second run, and its node frames
+    those of the batch run."""
+    from dctsim.scenarios.wirings.drive import run_drive
+
+    first = run_drive("launch", "dry", "lockstep", tmp_path / "a")
+    second = run_drive("launch", "dry", "lockstep", tmp_path / "b")
+    batch = run_drive("launch", "dry", "batch", tmp_path / "c")
+    assert [s["gear"] for s in first.shifts] == ["2", "3", "4", "5", "6", "7"]
+    assert first.log_path.read_bytes() == second.log_path.read_bytes()
+    clock = {f" {i:03X}#" for i in range(1, 6)}  # SIM_Tick, SIM_Control, the acks: lockstep's own
+    node_frames = [
+        line for line in first.log_path.read_text().splitlines() if not any(c in line for c in clock)
+    ]
+    assert node_frames == batch.log_path.read_text().splitlines()
+    engaged = [
+        episode
+        for body in first.summaries["GBX"]["rails"].values()
+        for episodes in body["episodes"].values()
+        for episode in episodes
+        if episode["engaged"] is not None
+    ]
+    assert len(engaged) == 6  # 2nd … 7th, each with every phase
+    assert all(None not in (e["cone_contact"], e["synchronised"], e["hub_contact"]) for e in engaged)

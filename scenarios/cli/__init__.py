@@ -13,11 +13,11 @@ import sys
 from pathlib import Path
 
 from dctsim.errors import RunFailure, UserError
-from dctsim.scenarios.cli import dbc, diag, nodes, replay, run, simulate, sweep, table3
+from dctsim.scenarios.cli import dbc, diag, drive, nodes, replay, run, simulate, sweep, table3
 from dctsim.scenarios.cli.common import Parser
 from dctsim.scenarios.wirings.bus import ALLOW_REMOTE_ENV
 
-COMMANDS = (simulate, table3, nodes, run, replay, sweep, dbc, diag)
+COMMANDS = (simulate, table3, nodes, run, replay, sweep, dbc, diag, drive)
 
 
 def build_parser() -> argparse.ArgumentParser:

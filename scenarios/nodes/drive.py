@@ -67,6 +67,9 @@ class DriveVehicle:
         self.done = False
         self._last_t: float | None = None
 
+    def warm_up(self) -> None:
+        """Nothing to compile ahead: a lockstep node is never late."""
+
     def on_frame(self, frame: Decoded, t: float) -> None:
         self.status = dict(frame.signals)
 

@@ -1,0 +1,76 @@
+"""The plot of a drive sequence, from its bus log: each rail's travel, the shaft speeds, the gears (the one
+carrying the engine, the one pre-selected) and each rail's solenoids."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import can
+
+from dctsim.dbc import Codec
+from dctsim.scenarios.reports.plots import plt, save
+
+STEMS = {"1/3": "Rail13", "5/7": "Rail57", "2/4": "Rail24", "6/R": "Rail6R"}
+PAIRS = {"1/3": ("1", "3"), "5/7": ("5", "7"), "2/4": ("2", "4"), "6/R": ("6", "R")}
+
+
+def _series(log: Path, codec: Codec) -> dict[str, list[tuple[float, dict[str, Any]]]]:
+    wanted = ("GBX_RailPositions", "GBX_ShaftSpeeds", "VEH_GearboxDrive", "TCU_GearboxStatus", "TCU_RailCmd")
+    ids = {codec.frame_id(name): name for name in wanted}
+    out: dict[str, list[tuple[float, dict[str, Any]]]] = {name: [] for name in wanted}
+    for msg in can.LogReader(str(log)):
+        name = ids.get(msg.arbitration_id)
+        if name is None:
+            continue
+        decoded = codec.decode(msg.arbitration_id, bytes(msg.data))
+        if decoded is not None:
+            out[name].append((msg.timestamp, decoded.signals))
+    return out
+
+
+def plot_drive(log: Path, path: Path, result: Any = None) -> Path:
+    codec = Codec()
+    s = _series(log, codec)
+    fig, axes = plt.subplots(4, 1, figsize=(10, 9), sharex=True)
+    travel, speeds, gears, valves = axes
+    for rail, stem in STEMS.items():
+        points = s["GBX_RailPositions"]
+        travel.plot([t for t, _ in points], [v[f"{stem}Position"] for _, v in points], label=f"rail {rail}")
+    travel.set_ylabel("sleeve travel, mm\n(+ towards the higher gear)")
+    travel.legend(loc="upper right", ncol=4, fontsize=8)
+    for signal, label in (
+        ("OddShaftSpeed", "odd input"),
+        ("EvenShaftSpeed", "even input"),
+        ("OutputShaftSpeed", "output"),
+    ):
+        points = s["GBX_ShaftSpeeds"]
+        speeds.plot([t for t, _ in points], [v[signal] for _, v in points], label=label)
+    speeds.set_ylabel("speed, rpm")
+    speeds.legend(loc="upper right", fontsize=8)
+    drive = s["VEH_GearboxDrive"]
+    status = s["TCU_GearboxStatus"]
+    gears.step(
+        [t for t, _ in drive], [v["DrivingGear"] for _, v in drive], where="post", label="carrying the engine"
+    )
+    gears.step(
+        [t for t, _ in status],
+        [v["TargetGear"] for _, v in status],
+        where="post",
+        ls="--",
+        label="pre-selection target",
+    )
+    gears.set_ylabel("gear (8 = R)")
+    gears.legend(loc="upper right", fontsize=8)
+    commands = s["TCU_RailCmd"]
+    for k, (rail, stem) in enumerate(STEMS.items()):
+        low, high = PAIRS[rail]
+        t = [c for c, _ in commands]
+        level = [2 * k + (v[f"{stem}Gear{high}"] - v[f"{stem}Gear{low}"]) * 0.4 for _, v in commands]
+        valves.step(t, level, where="post", lw=0.8)
+    valves.set_yticks([0, 2, 4, 6], [f"{r} ({PAIRS[r][0]}↓ {PAIRS[r][1]}↑)" for r in STEMS])
+    valves.set_ylabel("solenoids")
+    valves.set_xlabel("time, s")
+    if result is not None:
+        fig.suptitle(f"drive sequence {result.sequence} ({result.clutch} clutch, {result.clock})")
+    return save(fig, path, rect=(0, 0, 1, 0.97))

@@ -1,0 +1,159 @@
+"""Drive sequences of the whole gearbox: its gearbox, TCU and vehicle nodes in batch (one process, the
+lockstep order) or in lockstep over the local bus (three processes and the time master), the bus log and
+the nodes' summaries written to the output folder.
+
+The log of a lockstep run is the same byte for byte run to run (the time master's order, simulated
+timestamps); batch gives the same sequence of frames.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import can
+
+from dctsim.dbc import Codec
+from dctsim.dbc.lockstep import CONTROL_STOP
+from dctsim.ecu.calibration import load_calibration
+from dctsim.ecu.gearbox_tcu import GearboxTcuNode
+from dctsim.ecu.preselect import RATIOS, SHAFT_OF_GEAR
+from dctsim.errors import UserError
+from dctsim.plant.gearbox_node import WholeGearboxNode
+from dctsim.plant.model import RPM
+from dctsim.scenarios.format.files import write_atomic
+from dctsim.scenarios.nodes.drive import SEQUENCES, DriveSequence, DriveVehicle
+from dctsim.scenarios.wirings.batch import run_direct
+from dctsim.scenarios.wirings.bus import open_bus
+from dctsim.scenarios.wirings.buslog import BusLog, open_writer
+from dctsim.scenarios.wirings.supervisor import RunError, Supervisor
+from dctsim.scenarios.wirings.timemaster import TimeMaster
+
+ROLES = ("GBX", "VEH", "TCU")
+CLUTCHES = ("wet", "dry")
+
+
+def sequence_named(name: str) -> DriveSequence:
+    if name not in SEQUENCES:
+        raise UserError(f"drive {name!r}: no such drive sequence (there are {', '.join(SEQUENCES)})")
+    return SEQUENCES[name]
+
+
+def build(role: str, sequence: DriveSequence, clutch: str, codec: Codec):
+    """The node ``role`` (GBX, VEH, TCU) of the whole gearbox for ``sequence``."""
+    engaged = (sequence.start_gear, *sequence.preselected)
+    if role == "GBX":
+        output = sequence.start_rpm / RPM
+        drive = (output, RATIOS[sequence.start_gear] * output, SHAFT_OF_GEAR[sequence.start_gear])
+        return WholeGearboxNode(codec, clutch, engaged, drive)
+    if role == "TCU":
+        return GearboxTcuNode(load_calibration(), codec, engaged=engaged)
+    return DriveVehicle(codec, sequence)
+
+
+@dataclass
+class DriveResult:
+    sequence: str
+    clutch: str
+    clock: str
+    shifts: list[dict[str, Any]]
+    faults: list[dict[str, Any]]
+    engagements: dict[str, list[dict[str, Any]]]  # rail → its engage requests (state, time, …)
+    log_path: Path | None
+    summaries: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+
+def _result(
+    sequence: DriveSequence, clutch: str, clock: str, summaries: dict, log: Path | None
+) -> DriveResult:
+    tcu = summaries["TCU"]
+    return DriveResult(
+        sequence.name,
+        clutch,
+        clock,
+        summaries["VEH"]["shifts"],
+        tcu["faults"],
+        {
+            rail: [r for r in body["requests"] if r["request"] == "engage"]
+            for rail, body in tcu["rails"].items()
+        },
+        log,
+        summaries,
+    )
+
+
+def run_drive(name: str, clutch: str = "wet", clock: str = "batch", out: Path | None = None) -> DriveResult:
+    """Run the drive sequence ``name``; ``out``: where the log (``bus.log``, candump with simulated
+    timestamps) and the summaries go."""
+    sequence = sequence_named(name)
+    if clutch not in CLUTCHES:
+        raise UserError(f"--clutch {clutch!r}: must be wet or dry")
+    if clock not in ("batch", "lockstep"):
+        raise UserError(f"--clock {clock!r}: a drive sequence runs in batch or lockstep")
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+    log_path = out / "bus.log" if out is not None else None  # candump: no wall-clock header
+    if clock == "batch":
+        codec = Codec()
+        nodes = {role: build(role, sequence, clutch, codec) for role in ROLES}
+        frames: list[tuple[float, int, bytes]] = []
+        run_direct(tuple(nodes.values()), codec, 1e-3, sequence.duration_s, sink=lambda *f: frames.append(f))
+        summaries = {role: node.summary() for role, node in nodes.items()}
+        if log_path is not None:
+            writer = open_writer(log_path)
+            for t, frame_id, data in frames:
+                writer.on_message_received(
+                    can.Message(timestamp=t, arbitration_id=frame_id, data=data, is_extended_id=False)
+                )
+            writer.stop()
+    else:
+        if out is None:
+            raise UserError("a lockstep drive needs --out (its nodes write their summaries there)")
+        summaries = _lockstep(sequence, clutch, out, log_path)
+    if out is not None:
+        for role, summary in summaries.items():
+            write_atomic(out / f"{role}.json", json.dumps(summary, indent=1, default=str))
+    return _result(sequence, clutch, clock, summaries, log_path)
+
+
+def _lockstep(sequence: DriveSequence, clutch: str, out: Path, log_path: Path | None) -> dict[str, dict]:
+    codec = Codec()
+    supervisor = Supervisor(out, ROLES, set())
+    url = supervisor.start_server()
+    bus = open_bus(url)
+    buslog = BusLog(log_path, codec)
+    master = TimeMaster(bus, codec, buslog, supervisor, clock="lockstep")
+    errors: list[str] = []
+    try:
+        for role in ROLES:
+            argv = [sys.executable, "-m", "dctsim", "drive-node", role.lower(), "--sequence", sequence.name]
+            argv += ["--clutch", clutch, "--bus", url, "--summary", str(out / f"{role}.json")]
+            supervisor.start_command(role, argv)
+        master.wait_ready(60)
+        buslog.started = True
+        master.run_lockstep(round(sequence.duration_s * 1e3) + 2, lambda tick, t, done: done)
+    except RunError as exc:
+        errors.append(str(exc))
+    finally:
+        with contextlib.suppress(RunError):  # the bus may be gone already
+            master.send("SIM_Control", {"Command": CONTROL_STOP}, master.final_time_s)
+        errors += supervisor.wait_all()
+        buslog.close()
+        bus.shutdown()
+        supervisor.stop_server()
+    if errors:
+        raise RunError("; ".join(errors))
+    if buslog.error is not None:
+        raise RunError(buslog.error)
+    summaries = {}
+    for role in ROLES:
+        path = out / f"{role}.json"
+        try:
+            summaries[role] = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, ValueError) as exc:
+            raise RunError(f"node {role} left no summary ({path}: {exc})") from None
+    return summaries
