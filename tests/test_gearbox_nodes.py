@@ -4,6 +4,8 @@ same byte for byte run to run."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 from dctsim.dbc import Codec
@@ -69,3 +71,25 @@ def test_a_launch_in_lockstep_over_the_bus_is_byte_identical_run_to_run_and_to_b
     ]
     assert len(engaged) == 6  # 2nd … 7th, each with every phase
     assert all(None not in (e["cone_contact"], e["synchronised"], e["hub_contact"]) for e in engaged)
+
+
+@pytest.mark.parametrize("clutch", ["wet", "dry"])
+def test_the_paper_s_4th_gear_pre_selected_in_the_whole_gearbox_is_the_table3_engagement(clutch):
+    """3rd carrying the engine at the parameter set's 3000 rpm output, the schedule pre-selects 4th at once:
+    the engagement (phases and duration from the TCU's command) is Table 3's open-loop θ_H = δ/4 case of the
+    single synchroniser within 0.1 ms — over the whole gearbox's own messages and TCU layer."""
+    from dctsim.scenarios.format import load_scenario
+    from dctsim.scenarios.nodes.drive import DriveSequence, DriveStep
+    from dctsim.scenarios.wirings.batch import run_sequence
+
+    here = Path(__file__).resolve().parents[1] / "scenarios" / "files" / "table3"
+    (single,), _ = run_sequence(load_scenario(here / f"{clutch}_up_open_loop_a25.toml"))
+    codec = Codec()
+    seq = DriveSequence("paper-4th", "3", 3000.0, (DriveStep(0.0, 0.0, 0.3),), 0.4)
+    gbx, veh, tcu = (build(role, seq, clutch, codec) for role in ("GBX", "VEH", "TCU"))
+    run_direct((gbx, veh, tcu), codec, 1e-3, seq.duration_s)
+    (request,) = [r for r in tcu.manager.rails["2/4"].controller.records if r["request"] == "engage"]
+    (episode,) = gbx.box.rails["2/4"].plants["4"].episodes()
+    for phase, at_ms in single.phases.items():
+        assert (episode[phase] - request["requested_s"]) * 1e3 == pytest.approx(at_ms, abs=0.1), phase
+    assert request["engagement_time_s"] * 1e3 == single.ecu_engagement_time_ms
