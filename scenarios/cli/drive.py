@@ -13,6 +13,8 @@ from typing import Any
 
 from dctsim.scenarios.nodes.drive import SEQUENCES
 
+PHASES = ("cone_contact", "synchronised", "unblocked", "hub_contact", "interlocked", "engaged")
+
 
 def add(sub: Any) -> None:
     d = sub.add_parser("drive", help="a drive sequence of the whole gearbox (four rails, pre-selection)")
@@ -45,10 +47,9 @@ def run(args: argparse.Namespace) -> int:
         out = Path(args.out) if args.out else (Path(tmp) if args.clock == "lockstep" or args.plot else None)
         result = run_drive(args.sequence, args.clutch, args.clock, out)
         print(f"{result.sequence} ({result.clutch} clutch, {result.clock}):")
-        print(
-            "  shifts: "
-            + (", ".join(f"{s['gear']} at {s['t'] * 1e3:.0f} ms" for s in result.shifts) or "none")
-        )
+        shifts = ", ".join(f"{s['gear']} at {s['t'] * 1e3:.0f} ms" for s in result.shifts)
+        print(f"  shifts: {shifts or 'none'}")
+        episodes = result.summaries["GBX"]["rails"]
         for rail, engagements in result.engagements.items():
             if engagements:
                 done = ", ".join(
@@ -57,13 +58,13 @@ def run(args: argparse.Namespace) -> int:
                     for e in engagements
                 )
                 print(f"  rail {rail}: {done}")
-        print(
-            "  faults: "
-            + (
-                ", ".join(f"{f['fault']} ({f['where']}) at {f['t'] * 1e3:.0f} ms" for f in result.faults)
-                or "none"
-            )
-        )
+            for gear, runs in episodes[rail]["episodes"].items():
+                for run in runs:
+                    if run.get("engaged") is not None:
+                        times = ", ".join(f"{p.replace('_', ' ')} {run[p] * 1e3:.1f}" for p in PHASES)
+                        print(f"    gear {gear}: {times} ms")
+        faults = ", ".join(f"{f['fault']} ({f['where']}) at {f['t'] * 1e3:.0f} ms" for f in result.faults)
+        print(f"  faults: {faults or 'none'}")
         if args.plot and result.log_path is not None:
             print(f"  plot: {plot_drive(result.log_path, Path(args.plot), result)}")
         if args.out:
