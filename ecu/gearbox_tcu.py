@@ -16,13 +16,13 @@ from typing import Any
 from dctsim.dbc import Codec, Decoded
 from dctsim.ecu.calibration import Calibration
 from dctsim.ecu.com import ComLayer
-from dctsim.ecu.preselect import RAILS, Drive, PreselectFault, PreselectionManager
+from dctsim.ecu.diag.gearbox import GearboxDiag
+from dctsim.ecu.preselect import CODE_OF_GEAR, GEAR_OF_CODE, RAILS, Drive, PreselectFault, PreselectionManager
 from dctsim.ecu.states import FaultCode, SyncState
 
 STEMS = {"1/3": "Rail13", "5/7": "Rail57", "2/4": "Rail24", "6/R": "Rail6R"}
-GEAR_OF_CODE = {0: None, **{k: str(k) for k in range(1, 8)}, 8: "R"}
-CODE_OF_GEAR = {g: k for k, g in GEAR_OF_CODE.items() if g is not None}
 INPUTS = ("GBX_RailPositions", "VEH_GearboxDrive", "GBX_ShaftSpeeds")
+DIAG_REQUESTS = frozenset({"TST_DiagRequest", "TST_DiagFunctional"})
 #: GBX_RailPositions: the raw minimum is a sensor's "invalid"
 INVALID_POSITION_MM = -10.24
 LOST = {"TIMEOUT": FaultCode.SLEEVE_SIGNAL_TIMEOUT, "E2E_ERROR": FaultCode.SLEEVE_SIGNAL_E2E}
@@ -31,7 +31,7 @@ LOST = {"TIMEOUT": FaultCode.SLEEVE_SIGNAL_TIMEOUT, "E2E_ERROR": FaultCode.SLEEV
 class GearboxTcuNode:
     name = "TCU"
     phase = 1
-    receives = INPUTS
+    receives: tuple[str, ...] = INPUTS
 
     def __init__(
         self,
@@ -39,6 +39,7 @@ class GearboxTcuNode:
         codec: Codec,
         strategies: dict[str, str] | None = None,
         engaged: tuple[str, ...] = (),
+        nvm=None,
     ):
         self.codec = codec
         self.cal = cal
@@ -60,12 +61,18 @@ class GearboxTcuNode:
         self.commands: dict[str, tuple[bool, bool]] = dict.fromkeys(RAILS, (False, False))
         self._drive_held = Drive(0.0, engaged[0] if engaged else None)  # until the vehicle is heard
         self.done = False
+        #: UDS over ISO-TP and the fault memory, if the DBC has the diagnostic messages
+        self.diag = GearboxDiag(self, nvm) if codec.diagnostic >= DIAG_REQUESTS else None
+        self.receives = INPUTS + (tuple(sorted(DIAG_REQUESTS)) if self.diag is not None else ())
 
     def warm_up(self) -> None:
         """Nothing to compile ahead: a lockstep node is never late."""
 
     def on_frame(self, frame: Decoded, t: float) -> None:
-        self.com.receive(frame, t)
+        if frame.name in DIAG_REQUESTS and self.diag is not None:
+            self.diag.receive(frame)
+        else:
+            self.com.receive(frame, t)
 
     def _positions(self, t: float) -> tuple[dict[str, float | None], dict[str, FaultCode | None]]:
         status = self.com.status("GBX_RailPositions", t)
@@ -114,6 +121,8 @@ class GearboxTcuNode:
             out.append(("TCU_GearboxStatus", self.codec.encode("TCU_GearboxStatus", status)))
             self._sent = now
         self._fast_tick += 1
+        if self.diag is not None:
+            out += self.diag.step(t, positions, faults)
         return out
 
     def status_signals(self, positions: dict[str, float | None]) -> dict[str, int]:
@@ -150,4 +159,5 @@ class GearboxTcuNode:
                 for rail, rc in m.rails.items()
             },
             "e2e": self.com.counters(),
+            **({"dtcs": self.diag.memory.statuses()} if self.diag is not None else {}),
         }

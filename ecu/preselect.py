@@ -39,6 +39,9 @@ SHAFT_OF_RAIL = {"1/3": "odd", "5/7": "odd", "2/4": "even", "6/R": "even"}
 RAIL_OF_GEAR = {g: rail for rail, pair in RAILS.items() for g in pair}
 SHAFT_OF_GEAR = {g: SHAFT_OF_RAIL[rail] for g, rail in RAIL_OF_GEAR.items()}
 FORWARD = ("1", "2", "3", "4", "5", "6", "7")
+#: the DBC's gear codes (0 none, 8 reverse)
+GEAR_OF_CODE: dict[int, str | None] = {0: None, **{k: str(k) for k in range(1, 8)}, 8: "R"}
+CODE_OF_GEAR = {g: k for k, g in GEAR_OF_CODE.items() if g is not None}
 #: the gear ratios the schedule works with (the gearbox's, plant/gearbox.py)
 RATIOS = {"1": 3.58, "2": 2.34, "3": 1.52, "4": 1.08, "5": 0.8879, "6": 0.73, "7": 0.61}
 

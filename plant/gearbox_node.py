@@ -10,6 +10,7 @@ come again.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 from dctsim.dbc import Codec, Decoded
@@ -23,6 +24,8 @@ STEMS = {"1/3": "Rail13", "5/7": "Rail57", "2/4": "Rail24", "6/R": "Rail6R"}
 #: gear codes of the DBC's gear signals (0 none, 8 reverse)
 GEAR_CODES = {**{g: int(g) for g in GEARS if g != "R"}, "R": 8}
 CLUTCHES = {0: None, 1: "odd", 2: "even"}
+#: GBX_RailPositions: a sensor's "invalid", the signal's minimum
+INVALID_MM = -10.24
 
 
 class WholeGearboxNode:
@@ -55,7 +58,14 @@ class WholeGearboxNode:
             for name in ("GBX_RailPositions", "GBX_ShaftSpeeds", "GBX_Status")
         }
         self.drive_changes: list[tuple[float, float, float, str | None]] = []
+        #: fault injection: rail → when its sensor fails (it reads its invalid value from then on), s
+        self.failed_sensors: dict[str, float] = {}
         self.done = False
+
+    def fail_sensor(self, rail: str, at_s: float = 0.0) -> None:
+        """Fault injection: ``rail``'s position sensor fails at ``at_s`` (it sends the signal's minimum, its
+        "invalid")."""
+        self.failed_sensors[rail] = at_s
 
     def warm_up(self) -> None:
         """Nothing to compile ahead: a lockstep node is never late."""
@@ -115,7 +125,12 @@ class WholeGearboxNode:
             }
             out.append(("GBX_Status", self.codec.encode("GBX_Status", status)))
         if k % self.every["GBX_RailPositions"] == 0:
-            positions = {f"{STEMS[r]}Position": self.box.position_mm(r) for r in RAILS}
+            positions = {
+                f"{STEMS[r]}Position": INVALID_MM
+                if t >= self.failed_sensors.get(r, math.inf) - 1e-9
+                else self.box.position_mm(r)
+                for r in RAILS
+            }
             data = self.codec.encode("GBX_RailPositions", positions, self.counter, saturate=True)
             out.append(("GBX_RailPositions", data))
             self.counter += 1

@@ -93,3 +93,65 @@ def test_the_paper_s_4th_gear_pre_selected_in_the_whole_gearbox_is_the_table3_en
     for phase, at_ms in single.phases.items():
         assert (episode[phase] - request["requested_s"]) * 1e3 == pytest.approx(at_ms, abs=0.1), phase
     assert request["engagement_time_s"] * 1e3 == single.ecu_engagement_time_ms
+
+
+def test_a_change_of_mind_in_real_time_ends_in_2nd(tmp_path):
+    """The one real-time test of the whole gearbox (bounded: 0.8 s of sequence, the SIL timing profile's
+    input timeouts): three processes on their own clocks, the change of mind done as in lockstep."""
+    from dctsim.scenarios.wirings.drive import run_drive
+
+    result = run_drive("change-of-mind", "wet", "realtime", tmp_path)
+    rails = result.summaries["TCU"]["rails"]
+    assert rails["2/4"]["side"] == "2" and rails["2/4"]["state"] == "ENGAGED", rails["2/4"]
+    assert result.summaries["GBX"]["engaged"]["even"] == "2"
+    assert all(result.summaries[r]["clock"]["ticks"] >= 800 for r in ("GBX", "TCU", "VEH"))
+
+
+def _dtcs(tcu) -> dict[int, int]:
+    """ReadDTCInformation 0x02 (mask 0xFF) of the TCU's UDS server, built and read with udsoncan."""
+    from udsoncan import Request, Response
+    from udsoncan.services import ReadDTCInformation
+
+    request = Request(ReadDTCInformation, subfunction=0x02, data=bytes([0xFF]))
+    response = Response.from_payload(tcu.diag.uds.handle(request.get_payload(), 1.0))
+    ReadDTCInformation.interpret_response(response, subfunction=0x02)
+    return {dtc.id: dtc.status.get_byte_as_int() for dtc in response.service_data.dtcs}
+
+
+def _run_with(seq, prepare=None, clutch="dry"):
+    codec = Codec()
+    gbx, veh, tcu = (build(role, seq, clutch, codec) for role in ("GBX", "VEH", "TCU"))
+    if prepare is not None:
+        prepare(gbx)
+    run_direct((gbx, veh, tcu), codec, 1e-3, seq.duration_s)
+    return gbx, tcu
+
+
+def test_each_interlock_leaves_its_fault_and_its_confirmed_dtc():
+    from dctsim.ecu.diag.dtc import BY_FAULT, CONFIRMED
+    from dctsim.scenarios.nodes.drive import DriveSequence, DriveStep
+
+    driven = DriveSequence("driven", "3", 1200.0, (DriveStep(0.0, 0.0, 0.3, "5"),), 0.3)
+    _, tcu = _run_with(driven)
+    assert tcu.manager.faults[0][1:] == ("PRESELECT_ON_DRIVEN_SHAFT", "5")
+    assert _dtcs(tcu)[BY_FAULT["PreselectOnDrivenShaft"].number] & CONFIRMED
+
+    stuck = SEQUENCES["kick-down"]
+    gbx, tcu = _run_with(stuck, lambda g: g.box.seize("6/R"))
+    assert ("RAIL_NOT_IN_NEUTRAL", "6/R") in [f[1:] for f in tcu.manager.faults]
+    assert _dtcs(tcu)[BY_FAULT["RailNotInNeutral"].number] & CONFIRMED
+    assert gbx.box.engaged_gears() == {"odd": "7", "even": "6"}  # made safe: nothing else moved
+
+    blind = DriveSequence("blind", "3", 1200.0, (DriveStep(0.0, 0.0, 0.3),), 0.3)
+    gbx, tcu = _run_with(blind, lambda g: g.fail_sensor("1/3"))  # a rail of the driving shaft
+    assert tcu.manager.rails["2/4"].controller.state.name == "ENGAGED"  # 4th pre-selected all the same
+    dtcs = _dtcs(tcu)
+    assert dtcs[BY_FAULT["Rail13Position"].number] & CONFIRMED
+    assert not dtcs.get(BY_FAULT["Rail24Position"].number, 0) & CONFIRMED
+
+    gbx, tcu = _run_with(blind, lambda g: g.fail_sensor("2/4", at_s=0.03))  # mid-engagement of 4th
+    rail = tcu.manager.rails["2/4"].controller
+    assert rail.state.name == "SAFE_STATE" and rail.fault.name == "SLEEVE_IMPLAUSIBLE"
+    assert tcu.commands["2/4"] == (False, False)  # both solenoids off
+    assert _dtcs(tcu)[BY_FAULT["Rail24Position"].number] & CONFIRMED
+    assert gbx.box.engaged_gears()["odd"] == "3"  # the driving shaft goes on

@@ -12,16 +12,14 @@ from __future__ import annotations
 
 import hashlib
 import struct
-from collections import deque
 from collections.abc import Callable
 from pathlib import Path
-
-import isotp
 
 from dctsim.dbc import Codec, Decoded
 from dctsim.ecu.calibration import Calibration, CalibrationError, recalibrated
 from dctsim.ecu.diag.caldids import CALIBRATION_DIDS, PENDING_DID, CalibrationDid
 from dctsim.ecu.diag.dtc import BY_FAULT, DtcMemory
+from dctsim.ecu.diag.transport import IsoTpServer
 from dctsim.ecu.diag.uds import (
     CONDITIONS_NOT_CORRECT,
     GENERAL_PROGRAMMING_FAILURE,
@@ -37,17 +35,6 @@ from dctsim.ecu.diag.uds import (
 from dctsim.ecu.learn import PositionLearn
 from dctsim.ecu.states import FaultCode, SyncRequest, SyncState
 
-PHYSICAL_ID, FUNCTIONAL_ID, RESPONSE_ID = 0x7E1, 0x7DF, 0x7E9
-ISOTP_PARAMS = {
-    "stmin": 0,
-    "blocksize": 0,
-    "tx_padding": 0xCC,
-    "tx_data_min_length": 8,
-    "rx_flowcontrol_timeout": 1000,
-    "rx_consecutive_frame_timeout": 1000,
-    "max_frame_size": 4095,
-    "blocking_send": False,
-}
 #: the part number and software identification a tester reads (ISO 14229-1 Annex C: 0xF187, 0xF189)
 PART_NUMBER = b"DCTSIM-TCU-0001"
 SOFTWARE_VERSION = b"dctsim-tcu 1.0"
@@ -96,64 +83,25 @@ class DiagChannel:
             routines=self._routines(),
             writers={did: self._writer(d) for did, d in CALIBRATION_DIDS.items()},
         )
-        self._rx: dict[int, deque[isotp.CanMessage]] = {PHYSICAL_ID: deque(), FUNCTIONAL_ID: deque()}
-        self._tx: list[tuple[str, bytes]] = []
-        self.layers = {
-            rxid: isotp.TransportLayerLogic(
-                self._reader(rxid),
-                self._write,
-                isotp.Address(isotp.AddressingMode.Normal_11bits, rxid=rxid, txid=RESPONSE_ID),
-                error_handler=self._transport_error,
-                params=ISOTP_PARAMS,
-            )
-            for rxid in (PHYSICAL_ID, FUNCTIONAL_ID)
-        }
-        self.transport_errors = 0
-        self.responses = 0
+        self.transport = IsoTpServer(self.uds.handle)
         self._last: dict[FaultCode, bool] = {}
         self._fault_before = FaultCode.NONE
         self._state_before = SyncState.IDLE
         self._now = 0.0
 
     # -- ISO-TP ------------------------------------------------------------------------------------------
-    def _reader(self, rxid: int) -> Callable[[float], isotp.CanMessage | None]:
-        queue = self._rx[rxid]
-
-        def read(timeout: float = 0.0) -> isotp.CanMessage | None:
-            return queue.popleft() if queue else None
-
-        return read
-
-    def _write(self, msg: isotp.CanMessage) -> None:
-        self._tx.append(("TCU_DiagResponse", bytes(msg.data)))
-
-    def _transport_error(self, error: Exception) -> None:
-        self.transport_errors += 1  # an ISO-TP frame out of sequence, a timeout: counted, never raised
-
     def receive(self, frame: Decoded) -> None:
-        frame_id = PHYSICAL_ID if frame.name == "TST_DiagRequest" else FUNCTIONAL_ID
-        self._rx[frame_id].append(
-            isotp.CanMessage(arbitration_id=frame_id, data=frame.data, dlc=len(frame.data))
-        )
+        self.transport.receive(frame)
 
     def step(self, t: float) -> list[tuple[str, bytes]]:
         """Take the tick's test results, serve the requests that are complete; the frames to send."""
         self._now = t
         self._observe(t)
-        physical = self.layers[PHYSICAL_ID]
-        if not any(self._rx.values()) and all(_idle(layer) for layer in self.layers.values()):
-            return []  # nothing came, nothing is on its way: no tick pays for ISO-TP
-        for layer in self.layers.values():
-            layer.process()
-            while layer.available():
-                request = layer.recv()
-                response = self.uds.handle(bytes(request), t) if request else None
-                if response is not None:  # to a functional request too: physically, as ISO 14229 asks
-                    physical.send(response)
-                    self.responses += 1
-        physical.process()
-        out, self._tx = self._tx, []
-        return out
+        return self.transport.step(t)
+
+    @property
+    def responses(self) -> int:
+        return self.transport.responses
 
     # -- test results --------------------------------------------------------------------------------------
     def _snapshot(self, t: float) -> dict[str, float]:
@@ -346,12 +294,3 @@ DID_FORMATS = {
     PENDING_DID: ">B",
     **{did: d.fmt for did, d in CALIBRATION_DIDS.items()},
 }
-
-
-def _idle(layer: isotp.TransportLayerLogic) -> bool:
-    """The layer neither receives nor sends anything (its timers then have nothing to watch)."""
-    return (
-        layer.rx_state == layer.RxState.IDLE
-        and layer.tx_state == layer.TxState.IDLE
-        and layer.tx_queue.empty()
-    )

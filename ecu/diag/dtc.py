@@ -90,9 +90,21 @@ DTCS = (
     DtcDefinition("P1718", "PressureSignalTimeout", "cylinder pressure signal missing (GBX_Pressures)"),
     DtcDefinition("P1719", "RequestTimeout", "shift request signal missing (VEH_ShiftRequest)"),
 )
-BY_FAULT = {d.fault: d for d in DTCS}
-BY_CODE = {d.code: d for d in DTCS}
-BY_NUMBER = {d.number: d for d in DTCS}
+#: the whole gearbox's TCU: its pre-selection layer's faults, and each rail's position signal
+GEARBOX_DTCS = (
+    DtcDefinition(
+        "P1720", "PreselectOnDrivenShaft", "pre-selection asked for on the shaft carrying the engine"
+    ),
+    DtcDefinition("P1721", "RailNotInNeutral", "a rail did not reach neutral: its shaft is blocked"),
+    DtcDefinition("P1722", "TwoGearsOnShaft", "both rails of one shaft seen out of neutral"),
+    DtcDefinition("P1723", "Rail13Position", "rail 1/3 position signal lost or implausible"),
+    DtcDefinition("P1724", "Rail57Position", "rail 5/7 position signal lost or implausible"),
+    DtcDefinition("P1725", "Rail24Position", "rail 2/4 position signal lost or implausible"),
+    DtcDefinition("P1726", "Rail6RPosition", "rail 6/R position signal lost or implausible"),
+)
+BY_FAULT = {d.fault: d for d in DTCS + GEARBOX_DTCS}
+BY_CODE = {d.code: d for d in DTCS + GEARBOX_DTCS}
+BY_NUMBER = {d.number: d for d in DTCS + GEARBOX_DTCS}
 
 
 @dataclass
@@ -110,7 +122,8 @@ class DtcRecord:
 
 @dataclass
 class DtcMemory:
-    """The DTCs of :data:`DTCS` and their records, persisted to ``path`` (None: kept in memory only)."""
+    """The DTCs of ``definitions`` (the single synchroniser's TCU's :data:`DTCS` by default) and their
+    records, persisted to ``path`` (None: kept in memory only)."""
 
     path: Path | None = None
     records: dict[int, DtcRecord] = field(default_factory=dict)
@@ -120,10 +133,11 @@ class DtcMemory:
     recording: bool = True
     #: calibration values a tester wrote (key → value), kept with the DTCs; applied at the next start
     calibration: dict[str, float] = field(default_factory=dict)
+    definitions: tuple[DtcDefinition, ...] = DTCS
 
     def __post_init__(self) -> None:
         if not self.records:
-            self.records = {d.number: DtcRecord() for d in DTCS}
+            self.records = {d.number: DtcRecord() for d in self.definitions}
         if self.path is not None:
             self._load()
 
@@ -188,7 +202,7 @@ class DtcMemory:
 
     def statuses(self) -> dict[str, int]:
         """Each DTC's status byte, by its code (P1712 …): what a run's summary reports."""
-        return {d.code: self.records[d.number].status for d in DTCS}
+        return {d.code: self.records[d.number].status for d in self.definitions}
 
     def write_calibration(self, key: str, value: float) -> bool:
         """Keep a calibration value a tester wrote; False if the NVM file could not be written (the value

@@ -20,7 +20,12 @@ def add(sub: Any) -> None:
     d = sub.add_parser("drive", help="a drive sequence of the whole gearbox (four rails, pre-selection)")
     d.add_argument("sequence", choices=sorted(SEQUENCES), help="the drive sequence")
     d.add_argument("--clutch", choices=("wet", "dry"), default="wet")
-    d.add_argument("--clock", choices=("batch", "lockstep"), default="batch")
+    d.add_argument(
+        "--clock",
+        choices=("batch", "lockstep", "realtime"),
+        default="batch",
+        help="batch (one process), lockstep or realtime (three processes on the local bus)",
+    )
     d.add_argument("--out", metavar="DIR", help="write bus.log and the nodes' summaries here")
     d.add_argument("--plot", metavar="FILE.png", help="plot rail travel, shaft speeds, gears, solenoids")
     d.set_defaults(func=run)
@@ -30,6 +35,7 @@ def add(sub: Any) -> None:
     n.add_argument("--clutch", choices=("wet", "dry"), default="wet")
     n.add_argument("--bus", required=True, metavar="BUS")
     n.add_argument("--summary", metavar="FILE.json")
+    n.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
     n.set_defaults(func=run_node)
 
 
@@ -44,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
 
         raise UserError(f"--plot {args.plot}: a .png file")
     with tempfile.TemporaryDirectory(prefix="dctsim-drive-") as tmp:
-        out = Path(args.out) if args.out else (Path(tmp) if args.clock == "lockstep" or args.plot else None)
+        out = Path(args.out) if args.out else (Path(tmp) if args.clock != "batch" or args.plot else None)
         result = run_drive(args.sequence, args.clutch, args.clock, out)
         print(f"{result.sequence} ({result.clutch} clutch, {result.clock}):")
         shifts = ", ".join(f"{s['gear']} at {s['t'] * 1e3:.0f} ms" for s in result.shifts)
@@ -78,13 +84,15 @@ def run_node(args: argparse.Namespace) -> int:
     from dctsim.scenarios.wirings.process import serve
 
     codec = Codec()
-    node = build(args.role.upper(), sequence_named(args.sequence), args.clutch, codec)
+    realtime = args.clock == "realtime"
+    node = build(args.role.upper(), sequence_named(args.sequence), args.clutch, codec, realtime)
     return serve(
         node,
         codec,
         bus_spec=args.bus,
-        clock="lockstep",
-        wait_start=False,
+        clock=args.clock,
+        wait_start=realtime,
         period_s=1e-3,
         summary_path=args.summary,
+        end_when_done=realtime and node.name == "VEH",
     )

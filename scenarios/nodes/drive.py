@@ -12,8 +12,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from dctsim.dbc import Codec, Decoded
-from dctsim.ecu.gearbox_tcu import CODE_OF_GEAR, GEAR_OF_CODE
-from dctsim.ecu.preselect import RATIOS, SHAFT_OF_GEAR, ShiftSchedule
+from dctsim.ecu.preselect import CODE_OF_GEAR, GEAR_OF_CODE, RATIOS, SHAFT_OF_GEAR, ShiftSchedule
 
 
 @dataclass(frozen=True)

@@ -19,12 +19,13 @@ import can
 
 from dctsim.dbc import Codec
 from dctsim.dbc.lockstep import CONTROL_STOP
-from dctsim.ecu.calibration import load_calibration
+from dctsim.ecu.calibration import SIL_CALIBRATION, load_calibration
 from dctsim.ecu.gearbox_tcu import GearboxTcuNode
 from dctsim.ecu.preselect import RATIOS, SHAFT_OF_GEAR
 from dctsim.errors import UserError
 from dctsim.plant.gearbox_node import WholeGearboxNode
 from dctsim.plant.model import RPM
+from dctsim.plant.node import COMMAND_TIMEOUT_CYCLES, SIL_COMMAND_TIMEOUT_CYCLES
 from dctsim.scenarios.format.files import write_atomic
 from dctsim.scenarios.nodes.drive import SEQUENCES, DriveSequence, DriveVehicle
 from dctsim.scenarios.wirings.batch import run_direct
@@ -43,15 +44,18 @@ def sequence_named(name: str) -> DriveSequence:
     return SEQUENCES[name]
 
 
-def build(role: str, sequence: DriveSequence, clutch: str, codec: Codec):
-    """The node ``role`` (GBX, VEH, TCU) of the whole gearbox for ``sequence``."""
+def build(role: str, sequence: DriveSequence, clutch: str, codec: Codec, realtime: bool = False):
+    """The node ``role`` (GBX, VEH, TCU) of the whole gearbox for ``sequence``; ``realtime``: with the SIL
+    timing profile's input timeouts (a desktop OS's deadlines, docs/calibration.md)."""
     engaged = (sequence.start_gear, *sequence.preselected)
     if role == "GBX":
         output = sequence.start_rpm / RPM
         drive = (output, RATIOS[sequence.start_gear] * output, SHAFT_OF_GEAR[sequence.start_gear])
-        return WholeGearboxNode(codec, clutch, engaged, drive)
+        timeout = SIL_COMMAND_TIMEOUT_CYCLES if realtime else COMMAND_TIMEOUT_CYCLES
+        return WholeGearboxNode(codec, clutch, engaged, drive, command_timeout_cycles=timeout)
     if role == "TCU":
-        return GearboxTcuNode(load_calibration(), codec, engaged=engaged)
+        cal = load_calibration(SIL_CALIBRATION if realtime else None)
+        return GearboxTcuNode(cal, codec, engaged=engaged)
     return DriveVehicle(codec, sequence)
 
 
@@ -92,8 +96,8 @@ def run_drive(name: str, clutch: str = "wet", clock: str = "batch", out: Path | 
     sequence = sequence_named(name)
     if clutch not in CLUTCHES:
         raise UserError(f"--clutch {clutch!r}: must be wet or dry")
-    if clock not in ("batch", "lockstep"):
-        raise UserError(f"--clock {clock!r}: a drive sequence runs in batch or lockstep")
+    if clock not in ("batch", "lockstep", "realtime"):
+        raise UserError(f"--clock {clock!r}: a drive sequence runs in batch, lockstep or realtime")
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
     log_path = out / "bus.log" if out is not None else None  # candump: no wall-clock header
@@ -112,35 +116,45 @@ def run_drive(name: str, clutch: str = "wet", clock: str = "batch", out: Path | 
             writer.stop()
     else:
         if out is None:
-            raise UserError("a lockstep drive needs --out (its nodes write their summaries there)")
-        summaries = _lockstep(sequence, clutch, out, log_path)
+            raise UserError(f"a {clock} drive needs --out (its nodes write their summaries there)")
+        summaries = _processes(sequence, clutch, out, log_path, clock)
     if out is not None:
         for role, summary in summaries.items():
             write_atomic(out / f"{role}.json", json.dumps(summary, indent=1, default=str))
     return _result(sequence, clutch, clock, summaries, log_path)
 
 
-def _lockstep(sequence: DriveSequence, clutch: str, out: Path, log_path: Path | None) -> dict[str, dict]:
+def _processes(
+    sequence: DriveSequence, clutch: str, out: Path, log_path: Path | None, clock: str
+) -> dict[str, dict]:
+    """The three nodes as processes on the local bus, the time master here (lockstep), or their own clocks
+    started together (real time, until the vehicle's sequence is done)."""
     codec = Codec()
     supervisor = Supervisor(out, ROLES, set())
     url = supervisor.start_server()
     bus = open_bus(url)
     buslog = BusLog(log_path, codec)
-    master = TimeMaster(bus, codec, buslog, supervisor, clock="lockstep")
+    master = TimeMaster(bus, codec, buslog, supervisor, clock=clock)
     errors: list[str] = []
     try:
         for role in ROLES:
             argv = [sys.executable, "-m", "dctsim", "drive-node", role.lower(), "--sequence", sequence.name]
             argv += ["--clutch", clutch, "--bus", url, "--summary", str(out / f"{role}.json")]
-            supervisor.start_command(role, argv)
+            supervisor.start_command(role, [*argv, "--clock", clock])
         master.wait_ready(60)
         buslog.started = True
-        master.run_lockstep(round(sequence.duration_s * 1e3) + 2, lambda tick, t, done: done)
+        if clock == "lockstep":
+            master.run_lockstep(round(sequence.duration_s * 1e3) + 2, lambda tick, t, done: done)
+        else:
+            master.start_realtime()
+            master.acks["VEH"] = (0, False, False)
+            master.pump(lambda: master.acks["VEH"][2], "VEH to finish", None, sequence.duration_s + 10)
     except RunError as exc:
         errors.append(str(exc))
     finally:
         with contextlib.suppress(RunError):  # the bus may be gone already
-            master.send("SIM_Control", {"Command": CONTROL_STOP}, master.final_time_s)
+            stop_at = master.final_time_s if clock == "lockstep" else None
+            master.send("SIM_Control", {"Command": CONTROL_STOP}, stop_at)
         errors += supervisor.wait_all()
         buslog.close()
         bus.shutdown()
