@@ -1,17 +1,22 @@
-"""How fast the whole gearbox runs in batch against real time, for docs/benchmarks.md.
+"""How fast the whole gearbox runs in batch against real time, and how late its nodes are in real time,
+for docs/benchmarks.md.
 
-    python benchmarks/bench_gearbox.py [--repeat N]        # ≈ 30 s
+    python benchmarks/bench_gearbox.py [--repeat N]        # ≈ 1 min
 
 For each drive sequence and clutch: × real time of ``run_drive(…, "batch")`` (gearbox, TCU with the
 pre-selection layer, vehicle; encoded frames in the lockstep order), median of N runs after one warm-up;
 and, for scale, the single synchroniser's batch engagement (Table 3's wet up-shift, open loop) the same way.
-Wall-clock figures: they vary with the machine and its load.
+Then in real time (three processes on the local bus): each node's lateness p50 / p99 / max over the
+launch (4 s), against the single synchroniser's nodes over a 2.5 s shift sequence (``dctsim run … --clock
+realtime``). Wall-clock figures: they vary with the machine and its load.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import statistics
+import tempfile
 import time
 from pathlib import Path
 
@@ -20,7 +25,9 @@ from dctsim.scenarios.nodes.drive import SEQUENCES
 from dctsim.scenarios.wirings.batch import run_sequence
 from dctsim.scenarios.wirings.drive import run_drive
 
-CASE = Path(__file__).resolve().parents[1] / "scenarios" / "files" / "table3" / "wet_up_open_loop_a25.toml"
+FILES = Path(__file__).resolve().parents[1] / "scenarios" / "files"
+CASE = FILES / "table3" / "wet_up_open_loop_a25.toml"
+SEQUENCE = FILES / "sequences" / "city_traffic_dry_excitation.toml"
 
 
 def rate(run, simulated_s: float, repeat: int) -> float:
@@ -44,6 +51,23 @@ def main() -> None:
         for clutch in ("wet", "dry"):
             x = rate(lambda n=name, c=clutch: run_drive(n, c, "batch"), sequence.duration_s, args.repeat)
             print(f"whole gearbox, {name:15s} {clutch}: {x:5.2f}× real time ({sequence.duration_s:g} s)")
+    from dctsim.scenarios.wirings.runner import run
+
+    with tempfile.TemporaryDirectory() as tmp:
+        run_drive("launch", "wet", "realtime", Path(tmp) / "whole")
+        lateness("whole gearbox, launch, real time", Path(tmp) / "whole")
+        run(load_scenario(SEQUENCE).with_(clock="realtime"), out=Path(tmp) / "single")
+        lateness("single synchroniser, city traffic sequence, real time", Path(tmp) / "single")
+
+
+def lateness(title: str, out: Path) -> None:
+    print(title)
+    for node in ("GBX", "TCU", "VEH"):
+        c = json.loads((out / f"{node}.json").read_text())["clock"]
+        print(
+            f"  {node}: {c['ticks']} ticks, lateness p50 {c['lateness_p50_ms']:.3f} ms, p99 "
+            f"{c['lateness_p99_ms']:.3f} ms, max {c['lateness_max_ms']:.3f} ms, {c['overruns']} overruns"
+        )
 
 
 if __name__ == "__main__":

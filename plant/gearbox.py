@@ -282,6 +282,15 @@ class Gearbox:
             S[st.P_ACTIVE], S[st.P_IDLE] = B[st.P_IDLE], B[st.P_ACTIVE]
             S[st.PS_ACTIVE], S[st.PS_IDLE] = B[st.PS_IDLE], B[st.PS_ACTIVE]
 
+    def make_plants(self) -> None:
+        """Make every gear's plant now (otherwise each is made at its first use), each resolving its compiled
+        step, so that a real-time tick never pays for it."""
+        for rail in self.rails.values():
+            for gear in (rail.minus, rail.plus):
+                if gear not in rail.plants:
+                    plant = Plant(self.params[gear], "up", alignment=self.alignment, trace=False)
+                    rail.plants[gear] = plant
+
     def _place(self, rail: Rail, gear: str, shaft_speed: float | None = None) -> Plant:
         """``gear``'s plant (made at its first use) with its gear free at the speed of its shaft (the drum's
         unless given) and the sleeve at rest in neutral."""

@@ -68,7 +68,15 @@ class WholeGearboxNode:
         self.failed_sensors[rail] = at_s
 
     def warm_up(self) -> None:
-        """Nothing to compile ahead: a lockstep node is never late."""
+        """Before a real-time start: load the compiled plant step and make every gear's plant (a plant made
+        mid-run, or the first call of the step, would make a tick late by tens of milliseconds)."""
+        self.box.make_plants()
+        scratch = Gearbox(self.box.clutch)
+        scratch.make_plants()
+        for rail in RAILS:
+            scratch.command(rail, toward_plus=True)
+        for k in range(1, 13):
+            scratch.advance_to(k * 1e-3)
 
     def on_frame(self, frame: Decoded, t: float) -> None:
         if frame.name == "TCU_RailCmd":

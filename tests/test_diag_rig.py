@@ -134,10 +134,14 @@ def test_dctsim_diag_reads_the_tcu_on_a_real_time_bus_and_says_what_it_cannot():
             timeout=60,
         )
 
-    with dctsim.Rig(clutch="wet", shift="up", clock="realtime") as rig:
+    from dctsim.ecu.calibration import SIL_CALIBRATION
+
+    # the SIL timing profile: a loaded host's late frames must not time the sleeve input out (the learn
+    # routine needs it good to start)
+    with dctsim.Rig(clutch="wet", shift="up", clock="realtime", calibration=SIL_CALIBRATION) as rig:
         rig.step(20)
         url = rig.engine.url
-        time.sleep(0.3)  # the vehicle's frames stop: the TCU times the request out
+        time.sleep(0.8)  # the vehicle's frames stop: the TCU times the request out (SIL: after 500 ms)
         listed = diag(url, "dtc", "--mask", "0x08")
         assert listed.returncode == 0 and "P1719 (RequestTimeout)" in listed.stdout
         assert "confirmedDTC" in listed.stdout
