@@ -152,6 +152,7 @@ class GearboxTcuNode:
             "rails": {
                 rail: {
                     "side": rc.side,
+                    "strategy": rc.controller.strategy.name,
                     "state": SyncState(rc.controller.state).name,
                     "fault": FaultCode(rc.controller.fault).name,
                     "requests": rc.controller.records,

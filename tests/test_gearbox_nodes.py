@@ -155,3 +155,23 @@ def test_each_interlock_leaves_its_fault_and_its_confirmed_dtc():
     assert tcu.commands["2/4"] == (False, False)  # both solenoids off
     assert _dtcs(tcu)[BY_FAULT["Rail24Position"].number] & CONFIRMED
     assert gbx.box.engaged_gears()["odd"] == "3"  # the driving shaft goes on
+
+
+def test_each_rail_runs_the_strategy_it_is_given():
+    from dctsim.scenarios.wirings.drive import run_drive, strategies_of
+
+    result = run_drive("kick-down", "wet", strategies=strategies_of(["2/4=sleeve-override"]))
+    assert [s["gear"] for s in result.shifts] == ["4"]
+    (engagement,) = result.engagements["2/4"]
+    assert engagement["state"] == "ENGAGED"
+    rails = result.summaries["TCU"]["rails"]
+    assert {r: body["strategy"] for r, body in rails.items()} == {
+        "1/3": "open-loop",
+        "5/7": "open-loop",
+        "2/4": "sleeve-override",
+        "6/R": "open-loop",
+    }
+    from dctsim.errors import UserError
+
+    with pytest.raises(UserError, match="no rail '9/9'"):
+        strategies_of(["9/9=open-loop"])

@@ -28,6 +28,12 @@ def add(sub: Any) -> None:
     )
     d.add_argument("--out", metavar="DIR", help="write bus.log and the nodes' summaries here")
     d.add_argument("--plot", metavar="FILE.png", help="plot rail travel, shaft speeds, gears, solenoids")
+    d.add_argument(
+        "--strategy",
+        action="append",
+        metavar="RAIL=NAME",
+        help="a rail's synchroniser strategy, e.g. 2/4=sleeve-override (repeatable; default open-loop)",
+    )
     d.set_defaults(func=run)
     n = sub.add_parser("drive-node", help="one node of a drive sequence on a bus (lockstep)")
     n.add_argument("role", choices=("gbx", "tcu", "veh"))
@@ -36,6 +42,7 @@ def add(sub: Any) -> None:
     n.add_argument("--bus", required=True, metavar="BUS")
     n.add_argument("--summary", metavar="FILE.json")
     n.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
+    n.add_argument("--strategy", action="append", metavar="RAIL=NAME")
     n.set_defaults(func=run_node)
 
 
@@ -43,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
     import tempfile
 
     from dctsim.scenarios.reports.drive_plot import plot_drive
-    from dctsim.scenarios.wirings.drive import run_drive
+    from dctsim.scenarios.wirings.drive import run_drive, strategies_of
 
     if args.plot and not args.plot.lower().endswith(".png"):
         from dctsim.errors import UserError
@@ -51,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--plot {args.plot}: a .png file")
     with tempfile.TemporaryDirectory(prefix="dctsim-drive-") as tmp:
         out = Path(args.out) if args.out else (Path(tmp) if args.clock != "batch" or args.plot else None)
-        result = run_drive(args.sequence, args.clutch, args.clock, out)
+        result = run_drive(args.sequence, args.clutch, args.clock, out, strategies_of(args.strategy))
         print(f"{result.sequence} ({result.clutch} clutch, {result.clock}):")
         shifts = ", ".join(f"{s['gear']} at {s['t'] * 1e3:.0f} ms" for s in result.shifts)
         print(f"  shifts: {shifts or 'none'}")
@@ -80,12 +87,14 @@ def run(args: argparse.Namespace) -> int:
 
 def run_node(args: argparse.Namespace) -> int:
     from dctsim.dbc import Codec
-    from dctsim.scenarios.wirings.drive import build, sequence_named
+    from dctsim.scenarios.wirings.drive import build, sequence_named, strategies_of
     from dctsim.scenarios.wirings.process import serve
 
     codec = Codec()
     realtime = args.clock == "realtime"
-    node = build(args.role.upper(), sequence_named(args.sequence), args.clutch, codec, realtime)
+    sequence = sequence_named(args.sequence)
+    strategies = strategies_of(args.strategy)
+    node = build(args.role.upper(), sequence, args.clutch, codec, realtime, strategies)
     return serve(
         node,
         codec,

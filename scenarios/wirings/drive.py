@@ -21,7 +21,8 @@ from dctsim.dbc import Codec
 from dctsim.dbc.lockstep import CONTROL_STOP
 from dctsim.ecu.calibration import SIL_CALIBRATION, load_calibration
 from dctsim.ecu.gearbox_tcu import GearboxTcuNode
-from dctsim.ecu.preselect import RATIOS, SHAFT_OF_GEAR
+from dctsim.ecu.preselect import RAILS, RATIOS, SHAFT_OF_GEAR
+from dctsim.ecu.strategies import STRATEGIES
 from dctsim.errors import UserError
 from dctsim.plant.gearbox_node import WholeGearboxNode
 from dctsim.plant.model import RPM
@@ -44,9 +45,30 @@ def sequence_named(name: str) -> DriveSequence:
     return SEQUENCES[name]
 
 
-def build(role: str, sequence: DriveSequence, clutch: str, codec: Codec, realtime: bool = False):
+def strategies_of(assignments: list[str] | None) -> dict[str, str]:
+    """``["2/4=sleeve-override", …]`` → rail → strategy (every rail open loop unless given)."""
+    out = {}
+    for text in assignments or ():
+        rail, _, strategy = text.partition("=")
+        if rail not in RAILS:
+            raise UserError(f"--strategy {text!r}: no rail {rail!r} (the rails are {', '.join(RAILS)})")
+        if strategy not in STRATEGIES:
+            raise UserError(f"--strategy {text!r}: the strategies are {', '.join(STRATEGIES)}")
+        out[rail] = strategy
+    return out
+
+
+def build(
+    role: str,
+    sequence: DriveSequence,
+    clutch: str,
+    codec: Codec,
+    realtime: bool = False,
+    strategies: dict[str, str] | None = None,
+):
     """The node ``role`` (GBX, VEH, TCU) of the whole gearbox for ``sequence``; ``realtime``: with the SIL
-    timing profile's input timeouts (a desktop OS's deadlines, docs/calibration.md)."""
+    timing profile's input timeouts (a desktop OS's deadlines, docs/calibration.md); ``strategies``: rail →
+    its synchroniser strategy (open loop where none is given)."""
     engaged = (sequence.start_gear, *sequence.preselected)
     if role == "GBX":
         output = sequence.start_rpm / RPM
@@ -55,7 +77,7 @@ def build(role: str, sequence: DriveSequence, clutch: str, codec: Codec, realtim
         return WholeGearboxNode(codec, clutch, engaged, drive, command_timeout_cycles=timeout)
     if role == "TCU":
         cal = load_calibration(SIL_CALIBRATION if realtime else None)
-        return GearboxTcuNode(cal, codec, engaged=engaged)
+        return GearboxTcuNode(cal, codec, strategies, engaged=engaged)
     return DriveVehicle(codec, sequence)
 
 
@@ -90,7 +112,13 @@ def _result(
     )
 
 
-def run_drive(name: str, clutch: str = "wet", clock: str = "batch", out: Path | None = None) -> DriveResult:
+def run_drive(
+    name: str,
+    clutch: str = "wet",
+    clock: str = "batch",
+    out: Path | None = None,
+    strategies: dict[str, str] | None = None,
+) -> DriveResult:
     """Run the drive sequence ``name``; ``out``: where the log (``bus.log``, candump with simulated
     timestamps) and the summaries go."""
     sequence = sequence_named(name)
@@ -103,7 +131,7 @@ def run_drive(name: str, clutch: str = "wet", clock: str = "batch", out: Path | 
     log_path = out / "bus.log" if out is not None else None  # candump: no wall-clock header
     if clock == "batch":
         codec = Codec()
-        nodes = {role: build(role, sequence, clutch, codec) for role in ROLES}
+        nodes = {role: build(role, sequence, clutch, codec, strategies=strategies) for role in ROLES}
         frames: list[tuple[float, int, bytes]] = []
         run_direct(tuple(nodes.values()), codec, 1e-3, sequence.duration_s, sink=lambda *f: frames.append(f))
         summaries = {role: node.summary() for role, node in nodes.items()}
@@ -117,7 +145,7 @@ def run_drive(name: str, clutch: str = "wet", clock: str = "batch", out: Path | 
     else:
         if out is None:
             raise UserError(f"a {clock} drive needs --out (its nodes write their summaries there)")
-        summaries = _processes(sequence, clutch, out, log_path, clock)
+        summaries = _processes(sequence, clutch, out, log_path, clock, strategies or {})
     if out is not None:
         for role, summary in summaries.items():
             write_atomic(out / f"{role}.json", json.dumps(summary, indent=1, default=str))
@@ -125,7 +153,12 @@ def run_drive(name: str, clutch: str = "wet", clock: str = "batch", out: Path | 
 
 
 def _processes(
-    sequence: DriveSequence, clutch: str, out: Path, log_path: Path | None, clock: str
+    sequence: DriveSequence,
+    clutch: str,
+    out: Path,
+    log_path: Path | None,
+    clock: str,
+    strategies: dict[str, str],
 ) -> dict[str, dict]:
     """The three nodes as processes on the local bus, the time master here (lockstep), or their own clocks
     started together (real time, until the vehicle's sequence is done)."""
@@ -140,6 +173,7 @@ def _processes(
         for role in ROLES:
             argv = [sys.executable, "-m", "dctsim", "drive-node", role.lower(), "--sequence", sequence.name]
             argv += ["--clutch", clutch, "--bus", url, "--summary", str(out / f"{role}.json")]
+            argv += [arg for rail, name in strategies.items() for arg in ("--strategy", f"{rail}={name}")]
             supervisor.start_command(role, [*argv, "--clock", clock])
         master.wait_ready(60)
         buslog.started = True
