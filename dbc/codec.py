@@ -237,8 +237,9 @@ class Codec:
         ``unchecked`` skips the range check (fault injection: a value outside the DBC range, still within
         what the signal's bits hold).
         """
-        # command and status frames repeat (a held command, a counter cycling 0…14): look them up
-        cache_key = None if saturate or unchecked else (name, counter, *signals.items())
+        # command, status and resting sensors' frames repeat (a held command, a counter cycling 0…14): look
+        # them up
+        cache_key = None if unchecked else (name, counter, saturate, *signals.items())
         if cache_key is not None:
             hit = self._encoded.get(cache_key)
             if hit is not None:
