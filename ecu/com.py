@@ -51,6 +51,19 @@ class ComLayer:
             name: (us(ct * timeout_cycles) if ct else None) for name, ct in cycle_times_s.items()
         }
 
+    @classmethod
+    def for_inputs(cls, codec, names, cal) -> ComLayer:
+        """The COM layer of a TCU receiving ``names``: their DBC cycle times, E2E on the protected ones, the
+        timeouts and E2E debounces of calibration ``cal``."""
+        return cls(
+            {name: codec.cycle_time_s(name) for name in names},
+            cal.input_timeout_cycles,
+            protected={n for n in names if codec.is_protected(n)},
+            e2e_max_delta=cal.e2e_max_delta,
+            e2e_error_debounce=cal.e2e_error_debounce,
+            e2e_ok_debounce=cal.e2e_ok_debounce,
+        )
+
     def receive(self, frame: Decoded, t: float) -> bool:
         """Accept one decoded frame received at ``t`` (s). Returns True if its values were taken."""
         status = self.inputs.get(frame.name)

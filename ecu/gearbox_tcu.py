@@ -46,14 +46,7 @@ class GearboxTcuNode:
         self.manager = PreselectionManager(cal, strategies or {})
         for gear in engaged:
             self.manager.start_in(gear)
-        self.com = ComLayer(
-            {name: codec.cycle_time_s(name) for name in INPUTS},
-            cal.input_timeout_cycles,
-            protected={n for n in INPUTS if codec.is_protected(n)},
-            e2e_max_delta=cal.e2e_max_delta,
-            e2e_error_debounce=cal.e2e_error_debounce,
-            e2e_ok_debounce=cal.e2e_ok_debounce,
-        )
+        self.com = ComLayer.for_inputs(codec, INPUTS, cal)
         self.counter = 0
         self._fast_tick = 0
         self._ticks_per_slow = cal.slow_period_ms // cal.fast_period_ms

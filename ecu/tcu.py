@@ -71,14 +71,7 @@ class Tcu:
         self.codec = codec
         self.strategy = make_strategy(strategy, cal)
         self.controller = SyncController(self.strategy, cal)
-        self.com = ComLayer(
-            {name: codec.cycle_time_s(name) for name in INPUTS},
-            cal.input_timeout_cycles,
-            protected={n for n in INPUTS if codec.is_protected(n)},
-            e2e_max_delta=cal.e2e_max_delta,
-            e2e_error_debounce=cal.e2e_error_debounce,
-            e2e_ok_debounce=cal.e2e_ok_debounce,
-        )
+        self.com = ComLayer.for_inputs(codec, INPUTS, cal)
         self.command = Command()
         self._fast_tick = 0
         self._sent: tuple | None = None  # (SyncState, FaultCode) of the last status sent

@@ -14,10 +14,10 @@ import math
 from typing import Any
 
 from dctsim.dbc import Codec, Decoded
-from dctsim.dbc.e2e import INVALID, E2EReceiver
+from dctsim.dbc.e2e import E2EReceiver
 from dctsim.plant.gearbox import GEARS, RAILS, SHAFTS, Gearbox
 from dctsim.plant.model import RPM
-from dctsim.plant.node import COMMAND_TIMEOUT_CYCLES, STATUS_CHOICES
+from dctsim.plant.node import COMMAND_TIMEOUT_CYCLES, LOST, STATUS_CHOICES, command_status
 
 #: rail → its signal stem in the DBC (Rail13Position, Rail13Gear1 …)
 STEMS = {"1/3": "Rail13", "5/7": "Rail57", "2/4": "Rail24", "6/R": "Rail6R"}
@@ -103,20 +103,12 @@ class WholeGearboxNode:
 
     def _supervise(self, t: float) -> None:
         """Release every solenoid when TCU_RailCmd is lost (E2E invalid, or none valid for the timeout)."""
-        if self.e2e.state == INVALID:
-            status = "E2E_ERROR"
-        elif self._last_command_s is None:
-            status = "INIT"
-        elif t - self._last_command_s > self._command_timeout + 1e-9:
-            status = "TIMEOUT"
-        else:
-            status = "OK"
-        lost = ("E2E_ERROR", "TIMEOUT")
-        if status in lost and self.command_status not in lost:
+        status = command_status(self.e2e, self._last_command_s, t, self._command_timeout)
+        if status in LOST and self.command_status not in LOST:
             for rail in RAILS:
                 self.box.command(rail)
             self.vents.append({"t": t, "reason": status})
-        elif status == "OK" and self.command_status in lost:
+        elif status == "OK" and self.command_status in LOST:
             self._apply()
             self.vents[-1]["recovered_s"] = t
         self.command_status = status
@@ -129,7 +121,7 @@ class WholeGearboxNode:
         if k % self.every["GBX_Status"] == 0:
             status = {
                 "CommandStatus": STATUS_CHOICES[self.command_status],
-                "Vented": int(self.command_status in ("E2E_ERROR", "TIMEOUT")),
+                "Vented": int(self.command_status in LOST),
             }
             out.append(("GBX_Status", self.codec.encode("GBX_Status", status)))
         if k % self.every["GBX_RailPositions"] == 0:

@@ -24,6 +24,22 @@ MAX_COMMAND_CHANGES = 100_000
 STATUS_CHOICES = {"OK": 0, "INIT": 1, "E2E_ERROR": 2, "TIMEOUT": 3}
 
 
+#: command statuses in which the gearbox has vented its solenoids
+LOST = ("E2E_ERROR", "TIMEOUT")
+
+
+def command_status(e2e: E2EReceiver, last_command_s: float | None, t: float, timeout_s: float) -> str:
+    """A command's receive-side status at ``t`` (s): E2E_ERROR (debounced), INIT (none valid yet), TIMEOUT
+    (none valid for ``timeout_s``) or OK."""
+    if e2e.state == INVALID:
+        return "E2E_ERROR"
+    if last_command_s is None:
+        return "INIT"
+    if t - last_command_s > timeout_s + 1e-9:
+        return "TIMEOUT"
+    return "OK"
+
+
 class Vent(TypedDict, total=False):
     """One loss of the solenoid command: when (s), why, when both cylinders were vented, when it recovered."""
 
@@ -146,18 +162,11 @@ class GearboxNode:
         """Vent (both solenoids off) when TCU_SyncCmd is lost: E2E invalid, or nothing valid for 5 cycles.
         The command is taken again once valid frames arrive. The excitation tool keeps its coupling: it steps
         in once per engagement (:meth:`Plant.command`), so a vent must not cost the engagement its tool."""
-        if self.e2e.state == INVALID:
-            status = "E2E_ERROR"
-        elif self._last_command_s is None:
-            status = "INIT"
-        elif t - self._last_command_s > self._command_timeout + 1e-9:
-            status = "TIMEOUT"
-        else:
-            status = "OK"
-        if status in ("E2E_ERROR", "TIMEOUT") and self.command_status not in ("E2E_ERROR", "TIMEOUT"):
+        status = command_status(self.e2e, self._last_command_s, t, self._command_timeout)
+        if status in LOST and self.command_status not in LOST:
             self.plant.command(excitation=self.plant.excitation)  # the solenoids vent; the tool stays put
             self.vents.append({"t": t, "reason": self._status_label(status), "vented_s": None})
-        elif status == "OK" and self.command_status in ("E2E_ERROR", "TIMEOUT"):
+        elif status == "OK" and self.command_status in LOST:
             self.plant.command(*self._pending)
             self.vents[-1]["recovered_s"] = t
         self.command_status = status

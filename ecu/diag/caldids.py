@@ -10,7 +10,6 @@ engagement). Reading one gives the value that will apply then: the written one, 
 from __future__ import annotations
 
 import struct
-from collections.abc import Mapping
 from dataclasses import dataclass
 
 from dctsim.ecu.calibration import KEYS, Calibration
@@ -58,11 +57,3 @@ CALIBRATION_DIDS = {
 }
 #: the number of written values not yet in effect (0 after an ECUReset or a start)
 PENDING_DID = 0x0109
-
-
-def applying(cal: Calibration, written: Mapping[str, float]) -> dict[int, bytes]:
-    """Each writable DID's bytes: the written value if there is one, else the value of ``cal``."""
-    return {
-        did: d.encode(written[d.key] if d.key in written else d.current(cal))
-        for did, d in CALIBRATION_DIDS.items()
-    }

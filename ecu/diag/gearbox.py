@@ -47,7 +47,6 @@ class GearboxDiag:
         self._positions: Mapping[str, float | None] = {}
         self._last: dict[str, bool] = {}
         self._seen_faults = 0
-        self._now = 0.0
 
     def _dids(self) -> dict[int, Callable[[], bytes]]:
         def travel(rail: str) -> Callable[[], bytes]:
@@ -78,7 +77,7 @@ class GearboxDiag:
         self, t: float, positions: Mapping[str, float | None], faults: Mapping[str, FaultCode | None]
     ) -> list[tuple[str, bytes]]:
         """The tick's test results, then the requests complete at ``t``; the frames to send."""
-        self._now, self._positions = t, positions
+        self._positions = positions
         for rail, stem in STEMS.items():
             self._report(f"{stem}Position", faults.get(rail) is not None, t)
         new = self.node.manager.faults[self._seen_faults :]
