@@ -18,7 +18,7 @@ from typing import TypedDict
 import numpy as np
 
 from dctsim.errors import RunFailure
-from dctsim.plant import dynamics
+from dctsim.plant import dynamics, rest
 from dctsim.plant import state as st
 from dctsim.plant.jit import direct
 from dctsim.plant.params import PlantParams
@@ -81,6 +81,8 @@ class Plant:
 
     One *episode* runs from the sleeve leaving neutral to its return behind the cone (disengagement):
     :meth:`episodes` gives the phase events of each.
+
+    ``hold_at_rest``: a plant at rest is held rather than integrated (:mod:`plant.rest`; off only to compare).
     """
 
     def __init__(
@@ -91,6 +93,7 @@ class Plant:
         trace: bool = True,
         trace_capacity_s: float = 0.05,
         later_alignments: tuple = (),
+        hold_at_rest: bool = True,
     ):
         for value in (alignment, *later_alignments):
             if value is not None and not (0.0 <= value < 1.0):
@@ -123,6 +126,12 @@ class Plant:
         self._tool_armed = True  # the tool may step in (once per engagement)
         self.tool_switch_ins_refused = 0
         self._advance: Callable[..., int] | None = None  # the compiled step loop, resolved on first use
+        self._hold: Callable[..., int] | None = None  # plant.rest's, resolved on first use
+        self._settled: Callable[..., bool] | None = None
+        self._before = (self.S.copy(), self.M.copy())  # the state a tick began from (commands off)
+        self._held = (self.S.copy(), self.M.copy())  # the state held at rest
+        self.resting = False  # at rest (plant.rest): held, not integrated
+        self._may_rest = hold_at_rest
         if trace:
             dynamics.record(self.S, self.M, self._trace, 0)
             self._rows = 1
@@ -222,11 +231,20 @@ class Plant:
             self._rows,
             self._trace_every,
         )
+        quiet = self._may_rest and not (self._active or self._idle or self._excite)
+        if quiet and self.resting and self._hold_for(n):
+            return
+        self.resting = False
+        if quiet:
+            np.copyto(self._before[0], self.S)
+            np.copyto(self._before[1], self.M)
         if self._advance is None:  # resolved once: every later call has the same argument types
             self._advance = direct(dynamics.advance, *args)
         advance = self._advance
         self._rows = advance(*args)
         self._steps += n
+        if quiet:
+            self._settle()
         if self.M[st.EPISODES] > len(self._episodes):  # an episode ended: keep its events, aim the next
             ended = self._events(st.N_EVENTS)
             self._episodes.append(ended)
@@ -242,6 +260,28 @@ class Plant:
         # the time is the step count times dt, not a running sum, so ticks stay exact
         self.S[st.TIME] = self._steps * self.dt
         self._check_range()
+
+    def _hold_for(self, n: int) -> bool:
+        """Pass ``n`` steps at rest (the clock and the trace only); False if the state has been changed from
+        outside since it was held (then it is integrated again)."""
+        if self._hold is None:
+            self._hold = direct(rest.hold, self.S, self.M, *self._held, n, self.dt, self._trace, 0, 1)
+        rows = self._hold(self.S, self.M, *self._held, n, self.dt, self._trace, self._rows, self._trace_every)
+        if rows < 0:
+            return False
+        self._rows = rows
+        self._steps += n
+        self.S[st.TIME] = self._steps * self.dt
+        return True
+
+    def _settle(self) -> None:
+        """After a tick with every command off: hold the plant from now on if it is at rest (plant.rest)."""
+        if self._settled is None:
+            self._settled = direct(rest.settled, self.S, self.M, self.params, *self._before)
+        if self._settled(self.S, self.M, self.params, *self._before):
+            np.copyto(self._held[0], self.S)
+            np.copyto(self._held[1], self.M)
+            self.resting = True
 
     def _check_range(self) -> None:
         """Raise PlantDiverged once the state is not finite, or |slip| or the tool's speed relative to the hub
