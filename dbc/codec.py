@@ -239,6 +239,8 @@ class Codec:
         """
         # command, status and resting sensors' frames repeat (a held command, a counter cycling 0…14): look
         # them up
+        if counter is not None:
+            counter %= E2E_COUNTER_MODULO  # a sender's running count: the frame is the same every 15
         cache_key = None if unchecked else (name, counter, saturate, *signals.items())
         if cache_key is not None:
             hit = self._encoded.get(cache_key)
@@ -251,7 +253,7 @@ class Codec:
             if counter is None:
                 raise DbcError(f"{name}: E2E-protected message needs an alive counter")
             values["CRC"] = 0
-            values["AliveCounter"] = counter % E2E_COUNTER_MODULO
+            values["AliveCounter"] = counter
         # the checks cantools' strict mode makes (every signal given, none unknown, in range), done here
         # directly on the numbers: strict encoding was a third of a batch engagement's time
         if values.keys() != self._signal_names[name]:
