@@ -11,7 +11,15 @@ the time master, for which it is a python-can bus (``send``, ``send_batch``, ``r
 need the local bus server; runs with them use it.
 
 A message on the socket: its length (2 bytes, little-endian), then a frame batch as the local bus server's
-batches are (:func:`~scenarios.wirings.wsframe.batch`), or (type 3) a client's acceptance filters as JSON.
+batches are (:func:`~scenarios.wirings.wsframe.batch`), or (type 3) a client's acceptance filters as JSON,
+or (type 4) the frame IDs it waits on, as JSON.
+
+A client that names the frames it waits on (a lockstep node: its tick, or the acks it is chained after, and
+SIM_Control) is woken only by them: what else comes for it is held and goes out, in order, in one write with
+the next of them — a node then wakes once a tick instead of once for the other node's frames and again for
+its tick (each wake-up costs a process switch and a read on a 2-core machine). Held frames also go out once
+the hub has had nothing to read for :data:`HOLD_S`, so a client that waits on something else still gets
+everything, late.
 """
 
 from __future__ import annotations
@@ -33,6 +41,8 @@ from dctsim.scenarios.wirings.remote import frame_body, frame_message
 
 LENGTH = struct.Struct("<H")
 FILTERS_TYPE = 3
+WAKE_TYPE = 4
+HOLD_S = 1e-3  # s: held frames go out after this long with nothing to read
 
 
 def _take(buf: bytearray) -> bytes | None:
@@ -57,6 +67,8 @@ class _Client:
         self.inbuf = bytearray()
         self.filters: list[tuple[int, int]] | None = None
         self._wanted: dict[int, bool] = {}
+        self.wake: frozenset[int] | None = None  # the frame IDs that wake it (None: every frame)
+        self.held: list[bytes] = []  # frame bodies waiting for one that wakes it
 
     def wants(self, arbitration_id: int) -> bool:
         if self.filters is None:
@@ -105,7 +117,12 @@ class Hub(can.BusABC):
         deadline = None if timeout is None else time.monotonic() + timeout
         while not self._received:
             remaining = None if deadline is None else max(0.0, deadline - time.monotonic())
-            for key, _ in self.selector.select(remaining):
+            holding = any(c.held for c in self.clients.values())
+            wait = HOLD_S if holding and (remaining is None or remaining > HOLD_S) else remaining
+            ready = self.selector.select(wait)
+            if holding and not ready:
+                self._release()
+            for key, _ in ready:
                 if key.fileobj is self.listener:
                     self._accept()
                 else:
@@ -117,6 +134,7 @@ class Hub(can.BusABC):
     def shutdown(self) -> None:
         if self._is_shutdown:
             return
+        self._release()
         for client in list(self.clients.values()):
             self._drop(client)
         self.selector.close()
@@ -149,6 +167,9 @@ class Hub(can.BusABC):
                     given = json.loads(payload[1:])
                     client.filters = None if given is None else [(int(i), int(m)) for i, m in given]
                     client._wanted = {}
+                elif payload[:1] == bytes([WAKE_TYPE]):
+                    given = json.loads(payload[1:])
+                    client.wake = None if given is None else frozenset(int(i) for i in given)
                 else:
                     self._forward(client, wsframe.unbatch(payload))
             except (ValueError, TypeError, wsframe.ProtocolError):
@@ -171,14 +192,29 @@ class Hub(can.BusABC):
         for client in list(self.clients.values()):
             if client is sender:
                 continue
-            wanted = [b for i, b in stamped if client.wants(i)]
-            if wanted:
-                try:
-                    client.sock.sendall(_frame(wsframe.batch(wanted)))
-                except OSError:
-                    self._drop(client)
+            wanted = [(i, b) for i, b in stamped if client.wants(i)]
+            if not wanted:
+                continue
+            client.held += [b for _, b in wanted]
+            if client.wake is None or any(i in client.wake for i, _ in wanted):
+                self._send_held(client)
         if sender is not None:
             self._received.extend(frame_message(b) for _, b in stamped)
+
+    def _send_held(self, client: _Client) -> None:
+        bodies, client.held = client.held, []
+        for start in range(0, len(bodies), 255):  # a message's length is 2 bytes: 255 bodies of ≤ 256 fit
+            try:
+                client.sock.sendall(_frame(wsframe.batch(bodies[start : start + 255])))
+            except OSError:
+                self._drop(client)
+                return
+
+    def _release(self) -> None:
+        """Every held frame out (nothing to read for a while, or the hub closing)."""
+        for client in list(self.clients.values()):
+            if client.held:
+                self._send_held(client)
 
     def _drop(self, client: _Client) -> None:
         if self.clients.pop(client.sock, None) is None:
@@ -210,6 +246,11 @@ class HubBus(can.BusABC):
     def _apply_filters(self, filters) -> None:
         given = [[f["can_id"], f["can_mask"]] for f in filters] if filters else None
         self._write(bytes([FILTERS_TYPE]) + json.dumps(given).encode())
+
+    def set_wake_ids(self, ids: list[int] | None) -> None:
+        """Be woken only by frames with these IDs (others are held for the next of them); None: by every
+        frame."""
+        self._write(bytes([WAKE_TYPE]) + json.dumps(None if ids is None else sorted(ids)).encode())
 
     def _write(self, payload: bytes) -> None:
         try:

@@ -37,6 +37,7 @@ from dctsim.scenarios.format.spec import Fault
 from dctsim.scenarios.nodes.assembly import calibration_file
 from dctsim.scenarios.nodes.faults import FaultyNode
 from dctsim.scenarios.wirings.rigengines import InProcess, OverTheBus, RigSetupError
+from dctsim.scenarios.wirings.righere import GearboxHere
 from dctsim.scenarios.wirings.righistory import BusHistory
 from dctsim.scenarios.wirings.rigrecords import Frame, PlantState, RigError, WaitTimeout
 
@@ -117,7 +118,9 @@ class Rig(BusHistory):
             if clock == "inprocess":
                 self.engine: InProcess | OverTheBus = InProcess(sc, self.codec, ecu, trace, nvm_path)
             else:
-                self.engine = OverTheBus(sc, self.codec, ecu=ecu, clock=clock, nvm=nvm_path)
+                here = ecu == "tcu" and clock == "lockstep"  # our TCU: the gearbox here, the bus between
+                engine = GearboxHere if here else OverTheBus
+                self.engine = engine(sc, self.codec, ecu=ecu, clock=clock, nvm=nvm_path)
         except RigSetupError as exc:
             raise RigError(str(exc)) from None
         #: the clock the rig runs (an ECU command that does not answer SIM_Tick makes it "realtime")

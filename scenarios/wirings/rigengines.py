@@ -143,8 +143,7 @@ class OverTheBus:
         if external and not isinstance(ecu, str | list | tuple):
             raise RigSetupError("Rig(ecu=…): over the bus the ECU is 'tcu', None, or a command (str or list)")
         self.external = external
-        live = ("GBX", "TCU") if ecu is not None else ("GBX",)
-        self.supervisor = Supervisor(self.out, live, set())
+        self.supervisor = Supervisor(self.out, self._processes(ecu), set())
         self._pending: TickFrames = []
         self._snapshot: bytes | None = None
         self._snap_buf = b""
@@ -177,6 +176,16 @@ class OverTheBus:
             self.close()
             raise
 
+    def _processes(self, ecu: Any) -> tuple[str, ...]:
+        """The nodes that run as processes."""
+        return ("GBX", "TCU") if ecu is not None else ("GBX",)
+
+    def _scenario_file(self, scenario: Scenario, node_clock: str) -> Path:
+        """The scenario as the node processes read it (``--scenario``)."""
+        path = self.out / "scenario.toml"
+        write_atomic(path, dump_scenario(scenario.with_(clock=node_clock)))
+        return path
+
     def _start(
         self, scenario: Scenario, ecu: Any, clock: str | None, node_timeout_s: float, nvm: Path | None
     ) -> tuple[str, int]:
@@ -184,8 +193,7 @@ class OverTheBus:
         url = self.url
         chosen = clock or ("auto" if self.external else "lockstep")
         node_clock = "realtime" if chosen == "realtime" else "lockstep"
-        scenario_file = self.out / "scenario.toml"
-        write_atomic(scenario_file, dump_scenario(scenario.with_(clock=node_clock)))
+        scenario_file = self._scenario_file(scenario, node_clock)
 
         def node_args(name: str, node_clock: str) -> list[str]:
             args = ["--scenario", str(scenario_file), "--bus", url, "--clock", node_clock]
