@@ -4,8 +4,8 @@ bus (``Rig(clock="lockstep")``), and ``dctsim run``; and the floor the transport
     python benchmarks/bench_lockstep.py [--repeat N]         # ≈ 2 min
 
 - in process: the rig steps a wet up-shift engagement and then idles, 1.4 s of simulated time;
-- the rig over the bus: the same, timed from the first tick (the processes already up; the rig is the bus,
-  the lockstep hub);
+- the rig over the bus: the same, timed from the first tick (the TCU's process already up; the rig is the
+  bus, the lockstep hub, and the gearbox);
 - ``dctsim run``: a run starts processes and a server first, so the steady rate is taken from two runs of the
   same case that differ only in length (400 and 1400 ms of simulated time): (wall₂ − wall₁) / (sim₂ − sim₁);
   with and without the plant's trace (written by the gearbox as it goes, ≈ 6 µs a row, 20 rows a tick);
