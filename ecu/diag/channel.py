@@ -87,6 +87,7 @@ class DiagChannel:
         self._last: dict[FaultCode, bool] = {}
         self._fault_before = FaultCode.NONE
         self._state_before = SyncState.IDLE
+        self._inputs_before: tuple | None = None  # what the last tick's results were taken from
         self._now = 0.0
 
     # -- ISO-TP ------------------------------------------------------------------------------------------
@@ -126,18 +127,23 @@ class DiagChannel:
 
     def _observe(self, t: float) -> None:
         tcu = self.tcu
+        ctl = tcu.controller
         ok = {
             "sleeve": tcu.sleeve_status == "OK",
             "pressure": tcu.pressure_status == "OK",
             "request": tcu.com.status("VEH_ShiftRequest", t) == "OK",
         }
         active = tcu.active_faults
+        # every result below is a function of these: a tick that changed none of them reports nothing
+        inputs = (*ok.values(), active, ctl.fault, ctl.state)
+        if inputs == self._inputs_before:
+            return
+        self._inputs_before = inputs
         for code, source in INPUT_TESTS.items():
             if code in active:
                 self._report(code, True, t)
             elif ok[source]:
                 self._report(code, False, t)
-        ctl = tcu.controller
         if ctl.fault != self._fault_before and ctl.fault not in (FaultCode.NONE, *INPUT_TESTS):
             self._last.pop(ctl.fault, None)
             self._report(ctl.fault, True, t)
@@ -160,6 +166,7 @@ class DiagChannel:
         self._last.clear()
         self._fault_before = FaultCode.NONE
         self._state_before = SyncState.IDLE
+        self._inputs_before = None
 
     # -- calibration -------------------------------------------------------------------------------------
     def calibration(self) -> Calibration:

@@ -18,7 +18,11 @@ PHASES = ("cone_contact", "synchronised", "unblocked", "hub_contact", "interlock
 
 def add(sub: Any) -> None:
     d = sub.add_parser("drive", help="a drive sequence of the whole gearbox (four rails, pre-selection)")
-    d.add_argument("sequence", choices=sorted(SEQUENCES), help="the drive sequence")
+    d.add_argument(
+        "sequence",
+        metavar="SEQUENCE",
+        help=f"a drive sequence: {', '.join(sorted(SEQUENCES))}, or a drive-sequence file (.toml)",
+    )
     d.add_argument("--clutch", choices=("wet", "dry"), default="wet")
     d.add_argument(
         "--clock",
@@ -37,7 +41,7 @@ def add(sub: Any) -> None:
     d.set_defaults(func=run)
     n = sub.add_parser("drive-node", help="one node of a drive sequence on a bus (lockstep)")
     n.add_argument("role", choices=("gbx", "tcu", "veh"))
-    n.add_argument("--sequence", choices=sorted(SEQUENCES), required=True)
+    n.add_argument("--sequence", required=True, metavar="NAME|FILE.toml")
     n.add_argument("--clutch", choices=("wet", "dry"), default="wet")
     n.add_argument("--bus", required=True, metavar="BUS")
     n.add_argument("--summary", metavar="FILE.json")

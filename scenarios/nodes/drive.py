@@ -1,51 +1,22 @@
-"""The vehicle of the whole gearbox (``VEH`` of the whole-gearbox configuration): a drive sequence — the
-output shaft's speed changing at a rate, the pedal, a driver's gear request at set times — and the clutch
-swap, done when the shift schedule wants the gear the TCU has pre-selected and the TCU reports it engaged
-on the idle shaft. Publishes ``VEH_GearboxDrive`` every 10 ms; reads ``TCU_GearboxStatus``.
+"""The vehicle of the whole gearbox (``VEH`` of the whole-gearbox configuration): a drive sequence
+(:mod:`scenarios.format.drive`) — the output shaft's speed changing at a rate, the pedal, a driver's gear
+request at set times — and the clutch swap, done when the shift schedule wants the gear the TCU has
+pre-selected and the TCU reports it engaged on the idle shaft. Publishes ``VEH_GearboxDrive`` every 10 ms;
+reads ``TCU_GearboxStatus``.
 
 Pure and time-stepped; speeds in rpm, times in s.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from typing import Any
 
 from dctsim.dbc import Codec, Decoded
 from dctsim.ecu.preselect import CODE_OF_GEAR, GEAR_OF_CODE, RATIOS, SHAFT_OF_GEAR, ShiftSchedule
+from dctsim.scenarios.format.drive import DriveSequence, DriveStep, shipped_drives
 
-
-@dataclass(frozen=True)
-class DriveStep:
-    """From ``at_s`` on: the output speed's rate of change (rpm/s), the pedal (0 … 1), a driver's request."""
-
-    at_s: float
-    rate_rpm_s: float
-    pedal: float
-    request: str | None = None
-
-
-@dataclass
-class DriveSequence:
-    name: str
-    start_gear: str
-    start_rpm: float
-    steps: tuple[DriveStep, ...]
-    duration_s: float
-    preselected: tuple[str, ...] = field(default=())  # gears engaged on the idle shaft at the start
-
-
-#: the shipped drive sequences
-SEQUENCES = {
-    "launch": DriveSequence("launch", "1", 400.0, (DriveStep(0.0, 1500.0, 0.3),), 4.0),
-    "kick-down": DriveSequence(
-        "kick-down", "7", 4000.0, (DriveStep(0.0, 0.0, 0.3), DriveStep(0.3, 0.0, 1.0)), 1.0, ("6",)
-    ),
-    "change-of-mind": DriveSequence(
-        "change-of-mind", "3", 1200.0, (DriveStep(0.0, 0.0, 0.3), DriveStep(0.03, 0.0, 0.3, "2")), 0.8
-    ),
-    "coast-down": DriveSequence("coast-down", "7", 4500.0, (DriveStep(0.0, -1500.0, 0.0),), 2.6, ("6",)),
-}
+#: the shipped drive sequences (``scenarios/files/drive``)
+SEQUENCES = shipped_drives()
 
 
 class DriveVehicle:

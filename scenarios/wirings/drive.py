@@ -27,6 +27,7 @@ from dctsim.errors import UserError
 from dctsim.plant.gearbox_node import WholeGearboxNode
 from dctsim.plant.model import RPM
 from dctsim.plant.node import COMMAND_TIMEOUT_CYCLES, SIL_COMMAND_TIMEOUT_CYCLES
+from dctsim.scenarios.format.drive import load_drive
 from dctsim.scenarios.format.files import write_atomic
 from dctsim.scenarios.nodes.drive import SEQUENCES, DriveSequence, DriveVehicle
 from dctsim.scenarios.wirings.batch import run_direct
@@ -39,10 +40,17 @@ ROLES = ("GBX", "VEH", "TCU")
 CLUTCHES = ("wet", "dry")
 
 
-def sequence_named(name: str) -> DriveSequence:
-    if name not in SEQUENCES:
-        raise UserError(f"drive {name!r}: no such drive sequence (there are {', '.join(SEQUENCES)})")
-    return SEQUENCES[name]
+def sequence_named(name: str | Path | DriveSequence) -> DriveSequence:
+    """A shipped drive sequence by name, or a drive-sequence file (``….toml``, scenarios.format.drive)."""
+    if isinstance(name, DriveSequence):
+        return name
+    if str(name) in SEQUENCES:
+        return SEQUENCES[str(name)]
+    if str(name).endswith(".toml") or Path(name).exists():
+        return load_drive(name)
+    raise UserError(
+        f"drive {str(name)!r}: no such drive sequence (there are {', '.join(SEQUENCES)}; or a .toml file)"
+    )
 
 
 def strategies_of(assignments: list[str] | None) -> dict[str, str]:
@@ -113,14 +121,14 @@ def _result(
 
 
 def run_drive(
-    name: str,
+    name: str | Path | DriveSequence,
     clutch: str = "wet",
     clock: str = "batch",
     out: Path | None = None,
     strategies: dict[str, str] | None = None,
 ) -> DriveResult:
-    """Run the drive sequence ``name``; ``out``: where the log (``bus.log``, candump with simulated
-    timestamps) and the summaries go."""
+    """Run the drive sequence ``name`` (shipped, a file, or a :class:`DriveSequence`); ``out``: where the log
+    (``bus.log``, candump with simulated timestamps) and the summaries go."""
     sequence = sequence_named(name)
     if clutch not in CLUTCHES:
         raise UserError(f"--clutch {clutch!r}: must be wet or dry")
@@ -171,7 +179,10 @@ def _processes(
     errors: list[str] = []
     try:
         for role in ROLES:
-            argv = [sys.executable, "-m", "dctsim", "drive-node", role.lower(), "--sequence", sequence.name]
+            source = sequence.name if SEQUENCES.get(sequence.name) is sequence else sequence.path
+            if source is None:
+                raise UserError(f"drive {sequence.name!r}: made in code, it runs in batch (on a bus: a file)")
+            argv = [sys.executable, "-m", "dctsim", "drive-node", role.lower(), "--sequence", str(source)]
             argv += ["--clutch", clutch, "--bus", url, "--summary", str(out / f"{role}.json")]
             argv += [arg for rail, name in strategies.items() for arg in ("--strategy", f"{rail}={name}")]
             supervisor.start_command(role, [*argv, "--clock", clock])
