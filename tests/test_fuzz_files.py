@@ -18,6 +18,7 @@ from dctsim.ecu import load_calibration
 from dctsim.errors import UserError
 from dctsim.plant.params import load_params
 from dctsim.scenarios.format import load_scenario
+from dctsim.scenarios.format.drive import load_drive
 from dctsim.scenarios.nodes.assembly import build_nodes
 from dctsim.scenarios.studies.sweep.spec import load_spec
 
@@ -28,6 +29,7 @@ SHIPPED = {
     "params": ROOT / "plant" / "params" / "wet_4th.toml",
     "calibration": ROOT / "ecu" / "calibration.toml",
     "sweep": ROOT / "scenarios" / "files" / "sweeps" / "monte_carlo_wet_up.toml",
+    "drive": ROOT / "scenarios" / "files" / "drive" / "kick-down.toml",
 }
 CODEC = Codec()
 
@@ -96,6 +98,8 @@ def _load(kind: str, path: Path) -> None:
         load_params(path)
     elif kind == "calibration":
         load_calibration(path)
+    elif kind == "drive":
+        load_drive(path)
     else:
         load_spec(path)
 
