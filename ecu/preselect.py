@@ -212,7 +212,16 @@ class PreselectionManager:
             keeps = target is not None and RAIL_OF_GEAR[target] == n and rail.side == target
             if keeps:
                 continue
-            if rail.request == SyncRequest.ENGAGE or (x is not None and abs(x) >= window):
+            out_of_neutral = x is not None and abs(x) >= window
+            if (
+                out_of_neutral
+                and rail.request == SyncRequest.DISENGAGE
+                and rail.controller.state == SyncState.IDLE
+            ):
+                # out of neutral again after its disengagement ended (carried on past it: a late frame in real
+                # time made the sleeve look still): no request this tick, so the next is an edge, a fresh one
+                rail.request = SyncRequest.NONE
+            elif rail.request == SyncRequest.ENGAGE or out_of_neutral:
                 rail.request = SyncRequest.DISENGAGE  # not the target: back to neutral
         if target is None or shaft in self._blocked:
             return

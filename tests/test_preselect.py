@@ -110,6 +110,34 @@ def test_a_change_of_mind_cancels_4th_for_2nd_on_the_same_rail_through_neutral()
     assert box.engaged_gears()["even"] == "2" and manager.faults == []
 
 
+def test_a_rail_out_of_neutral_again_after_its_disengagement_is_disengaged_afresh():
+    """The change of mind's disengagement has ended (IDLE) but the rail is seen at the 2nd gear's ring, where
+    a sleeve that carried on past neutral would be (in real time a late position frame can make a moving
+    sleeve look still): the layer disengages it again instead of waiting for a neutral that never comes."""
+    box, manager, vehicle = rig(gear="3", output_rpm=1200.0, rate=0.0)
+    run(box, manager, vehicle, 0.03)
+    vehicle.request = "2"
+    ctl = manager.rails["2/4"].controller
+    seen: dict[str, float] = {}
+
+    def carried_on(t, positions):
+        if not seen and ctl.state == SyncState.IDLE and len(ctl.records) == 2:
+            seen["idle_s"] = t
+        if seen and t < seen["idle_s"] + 0.02:
+            return {**positions, "2/4": -2.5}  # at 2nd's ring, in the rail's own sign
+        return positions
+
+    run(box, manager, vehicle, 0.8, t0=0.03, each=carried_on)
+    assert seen, "the disengagement never ended"
+    assert [(r["request"], r["state"]) for r in ctl.records] == [
+        ("engage", "Superseded"),
+        ("disengage", "IDLE"),
+        ("disengage", "IDLE"),  # the fresh one
+        ("engage", "ENGAGED"),
+    ]
+    assert box.engaged_gears()["even"] == "2"
+
+
 def test_a_request_on_the_driven_shaft_is_refused_with_a_fault():
     box, manager, vehicle = rig(gear="3", output_rpm=1200.0, rate=0.0)
     vehicle.request = "5"  # on the odd shaft, which carries the engine
