@@ -8,8 +8,9 @@ time. The status of an input is one of :data:`STATUS`, reported on the bus in ``
 
 from __future__ import annotations
 
-from collections.abc import Collection
+from collections.abc import Collection, Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 from dctsim.dbc import Decoded
 from dctsim.dbc.e2e import INVALID, VALID, E2EReceiver
@@ -78,6 +79,10 @@ class ComLayer:
 
     def value(self, message: str, signal: str, default=None):
         return self.inputs[message].signals.get(signal, default)
+
+    def signals(self, message: str) -> Mapping[str, Any]:
+        """The last valid frame's signals of ``message`` (the same object until another frame is taken)."""
+        return self.inputs[message].signals
 
     def status(self, message: str, t: float) -> str:
         """OK, INIT (nothing valid yet), E2E_ERROR (debounced) or TIMEOUT, at time ``t`` (s)."""

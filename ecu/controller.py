@@ -22,6 +22,11 @@ class Command:
     excitation: bool = False
 
 
+RELEASED = Command()  # both solenoids off, no excitation
+#: the states in which, with no new request and no request open, a tick changes nothing
+RESTING = frozenset({SyncState.IDLE, SyncState.ENGAGED, SyncState.FAILED, SyncState.SAFE_STATE})
+
+
 class RequestRecord(TypedDict, total=False):
     """One request the TCU served: what, when (s), and how it ended (state and fault names, overrides and
     retries of an engagement, the TCU's own engagement time in s). ``completed_s`` is absent while open."""
@@ -172,6 +177,10 @@ class SyncController:
         why not, once the sleeve input has failed (timeout, E2E, implausible) rather than not yet arrived."""
         cal = self.cal
         self._estimate_velocity(t, position_mm)
+        if request == self._last_request and self.state in RESTING and (
+            not self.records or "completed_s" in self.records[-1]
+        ):
+            return RELEASED  # nothing to act on, nothing to time, nothing to close: what the steps below give
         if request != self._last_request:  # act on request edges
             pending = False
             # a new request also leaves SafeState/Failed, once the sleeve input is valid again (healed)

@@ -14,13 +14,13 @@ from __future__ import annotations
 from typing import Any
 
 from dctsim.dbc import Codec, Decoded
+from dctsim.dbc.rails import COMMAND_SIGNALS, POSITION_SIGNAL, STATE_SIGNAL
 from dctsim.ecu.calibration import Calibration
 from dctsim.ecu.com import ComLayer
 from dctsim.ecu.diag.gearbox import GearboxDiag
 from dctsim.ecu.preselect import CODE_OF_GEAR, GEAR_OF_CODE, RAILS, Drive, PreselectFault, PreselectionManager
 from dctsim.ecu.states import FaultCode, SyncState
 
-STEMS = {"1/3": "Rail13", "5/7": "Rail57", "2/4": "Rail24", "6/R": "Rail6R"}
 INPUTS = ("GBX_RailPositions", "VEH_GearboxDrive", "GBX_ShaftSpeeds")
 DIAG_REQUESTS = frozenset({"TST_DiagRequest", "TST_DiagFunctional"})
 #: GBX_RailPositions: the raw minimum is a sensor's "invalid"
@@ -53,6 +53,7 @@ class GearboxTcuNode:
         self._sent: tuple | None = None
         self.commands: dict[str, tuple[bool, bool]] = dict.fromkeys(RAILS, (False, False))
         self._drive_held = Drive(0.0, engaged[0] if engaged else None)  # until the vehicle is heard
+        self._drive_from: Any = None  # the VEH_GearboxDrive signals _drive_held was made from
         self.done = False
         #: UDS over ISO-TP and the fault memory, if the DBC has the diagnostic messages
         self.diag = GearboxDiag(self, nvm) if codec.diagnostic >= DIAG_REQUESTS else None
@@ -72,11 +73,12 @@ class GearboxTcuNode:
         positions: dict[str, float | None] = {}
         faults: dict[str, FaultCode | None] = {}
         cal = self.cal
+        signals = self.com.signals("GBX_RailPositions")
         for rail in RAILS:
             if status != "OK":
                 positions[rail], faults[rail] = None, LOST.get(status)
                 continue
-            x = float(self.com.value("GBX_RailPositions", f"{STEMS[rail]}Position", 0.0))
+            x = float(signals.get(POSITION_SIGNAL[rail], 0.0))
             if x <= INVALID_POSITION_MM or not cal.position_min_mm <= x <= cal.position_max_mm:
                 positions[rail], faults[rail] = None, FaultCode.SLEEVE_IMPLAUSIBLE
             else:
@@ -86,16 +88,18 @@ class GearboxTcuNode:
     def _drive(self, t: float) -> Drive:
         """The vehicle's drive; while it is not heard (at the start, or lost) the last one, without a
         request: nothing new starts on a guess about which shaft carries the engine."""
-        value = self.com.value
         if self.com.status("VEH_GearboxDrive", t) != "OK":
             held = self._drive_held
             return Drive(held.output_rpm, held.driving_gear, held.pedal, None)
-        self._drive_held = Drive(
-            float(value("VEH_GearboxDrive", "OutputShaftSpeed", 0.0)),
-            GEAR_OF_CODE.get(int(value("VEH_GearboxDrive", "DrivingGear", 0))),
-            float(value("VEH_GearboxDrive", "Pedal", 0.0)) / 100.0,
-            GEAR_OF_CODE.get(int(value("VEH_GearboxDrive", "GearRequest", 0))),
-        )
+        signals = self.com.signals("VEH_GearboxDrive")
+        if signals is not self._drive_from:  # a frame with other values (the codec hands out one per payload)
+            self._drive_from = signals
+            self._drive_held = Drive(
+                float(signals.get("OutputShaftSpeed", 0.0)),
+                GEAR_OF_CODE.get(int(signals.get("DrivingGear", 0))),
+                float(signals.get("Pedal", 0.0)) / 100.0,
+                GEAR_OF_CODE.get(int(signals.get("GearRequest", 0))),
+            )
         return self._drive_held
 
     def step(self, t: float) -> list[tuple[str, bytes]]:
@@ -103,9 +107,9 @@ class GearboxTcuNode:
         self.commands = self.manager.step(t, positions, self._drive(t), faults)
         signals = {}
         for rail, (minus, plus) in self.commands.items():
-            low, high = RAILS[rail]
-            signals[f"{STEMS[rail]}Gear{low}"] = int(minus)
-            signals[f"{STEMS[rail]}Gear{high}"] = int(plus)
+            low, high = COMMAND_SIGNALS[rail]
+            signals[low] = int(minus)
+            signals[high] = int(plus)
         out = [("TCU_RailCmd", self.codec.encode("TCU_RailCmd", signals, self.counter))]
         self.counter += 1
         status = self.status_signals(positions)
@@ -126,14 +130,13 @@ class GearboxTcuNode:
                 shaft = "odd" if rail in ("1/3", "5/7") else "even"
                 engaged[shaft] = CODE_OF_GEAR[rc.side]
         fault = m.faults[-1][1] if m.faults else None
-        return {
-            **{f"{STEMS[r]}State": int(rc.controller.state) for r, rc in m.rails.items()},
-            "TargetGear": CODE_OF_GEAR.get(m.target, 0) if m.target is not None else 0,
-            "OddGear": engaged["odd"],
-            "EvenGear": engaged["even"],
-            "Fault": int(PreselectFault[fault]) if fault is not None else 0,
-            "FaultOccurrences": min(255, len(m.faults)),
-        }
+        out = {STATE_SIGNAL[r]: int(rc.controller.state) for r, rc in m.rails.items()}
+        out["TargetGear"] = CODE_OF_GEAR.get(m.target, 0) if m.target is not None else 0
+        out["OddGear"] = engaged["odd"]
+        out["EvenGear"] = engaged["even"]
+        out["Fault"] = int(PreselectFault[fault]) if fault is not None else 0
+        out["FaultOccurrences"] = min(255, len(m.faults))
+        return out
 
     def summary(self) -> dict[str, Any]:
         m = self.manager

@@ -36,6 +36,7 @@ from dctsim.ecu.strategies import make_strategy
 #: (gear at −travel, gear at +travel) of each rail and its shaft — the TCU's knowledge of the layout
 RAILS = {"1/3": ("1", "3"), "5/7": ("5", "7"), "2/4": ("2", "4"), "6/R": ("6", "R")}
 SHAFT_OF_RAIL = {"1/3": "odd", "5/7": "odd", "2/4": "even", "6/R": "even"}
+RAILS_OF_SHAFT = {shaft: tuple(r for r in RAILS if SHAFT_OF_RAIL[r] == shaft) for shaft in ("odd", "even")}
 RAIL_OF_GEAR = {g: rail for rail, pair in RAILS.items() for g in pair}
 SHAFT_OF_GEAR = {g: SHAFT_OF_RAIL[rail] for g, rail in RAIL_OF_GEAR.items()}
 FORWARD = ("1", "2", "3", "4", "5", "6", "7")
@@ -193,7 +194,7 @@ class PreselectionManager:
         """Never two gears on one shaft: both rails seen out of neutral release the shaft."""
         window = self.cal.neutral_window_mm
         for shaft in ("odd", "even"):
-            names = [n for n in RAILS if SHAFT_OF_RAIL[n] == shaft]
+            names = RAILS_OF_SHAFT[shaft]
             out = [n for n in names if (x := positions.get(n)) is not None and abs(x) >= window]
             if len(out) == 2:
                 self._fault(t, PreselectFault.TWO_GEARS_ON_SHAFT, shaft)
@@ -203,7 +204,7 @@ class PreselectionManager:
 
     def _plan(self, shaft: str, positions: Mapping[str, float | None]) -> None:
         """The idle shaft: disengage what is not the target, then engage the target."""
-        names = [n for n in RAILS if SHAFT_OF_RAIL[n] == shaft]
+        names = RAILS_OF_SHAFT[shaft]
         target = self.target if self.target is not None and SHAFT_OF_GEAR.get(self.target) == shaft else None
         window = self.cal.neutral_window_mm
         for n in names:

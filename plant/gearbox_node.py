@@ -15,12 +15,11 @@ from typing import Any
 
 from dctsim.dbc import Codec, Decoded
 from dctsim.dbc.e2e import E2EReceiver
+from dctsim.dbc.rails import COMMAND_SIGNALS, POSITION_SIGNAL
 from dctsim.plant.gearbox import GEARS, RAILS, SHAFTS, Gearbox
 from dctsim.plant.model import RPM
 from dctsim.plant.node import COMMAND_TIMEOUT_CYCLES, LOST, STATUS_CHOICES, command_status
 
-#: rail → its signal stem in the DBC (Rail13Position, Rail13Gear1 …)
-STEMS = {"1/3": "Rail13", "5/7": "Rail57", "2/4": "Rail24", "6/R": "Rail6R"}
 #: gear codes of the DBC's gear signals (0 none, 8 reverse)
 GEAR_CODES = {**{g: int(g) for g in GEARS if g != "R"}, "R": 8}
 CLUTCHES = {0: None, 1: "odd", 2: "even"}
@@ -84,9 +83,8 @@ class WholeGearboxNode:
                 return
             self._last_command_s = t
             s = frame.signals
-            for rail, (minus, plus) in RAILS.items():
-                stem = STEMS[rail]
-                self._commands[rail] = (bool(s[f"{stem}Gear{minus}"]), bool(s[f"{stem}Gear{plus}"]))
+            for rail, (minus, plus) in COMMAND_SIGNALS.items():
+                self._commands[rail] = (bool(s[minus]), bool(s[plus]))
             if self.command_status in ("OK", "INIT"):
                 self._apply()
         elif frame.name == "VEH_GearboxDrive":
@@ -126,7 +124,7 @@ class WholeGearboxNode:
             out.append(("GBX_Status", self.codec.encode("GBX_Status", status)))
         if k % self.every["GBX_RailPositions"] == 0:
             positions = {
-                f"{STEMS[r]}Position": INVALID_MM
+                POSITION_SIGNAL[r]: INVALID_MM
                 if t >= self.failed_sensors.get(r, math.inf) - 1e-9
                 else self.box.position_mm(r)
                 for r in RAILS

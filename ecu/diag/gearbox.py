@@ -15,6 +15,7 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 
 from dctsim.dbc import Decoded
+from dctsim.dbc.rails import POSITION_SIGNAL
 from dctsim.ecu.diag.dtc import GEARBOX_DTCS, DtcMemory
 from dctsim.ecu.diag.transport import IsoTpServer
 from dctsim.ecu.diag.uds import UdsServer, encode_value
@@ -23,7 +24,6 @@ from dctsim.ecu.states import FaultCode
 
 PART_NUMBER = b"DCTSIM-TCU-7DCT"
 SOFTWARE_VERSION = b"dctsim-tcu-7dct 1.0"
-STEMS = {"1/3": "Rail13", "5/7": "Rail57", "2/4": "Rail24", "6/R": "Rail6R"}
 #: live data identifiers: each rail's travel (µm, int16), the target and the engaged gears (codes)
 RAIL_DIDS = {0x0110: "1/3", 0x0111: "5/7", 0x0112: "2/4", 0x0113: "6/R"}
 DID_FORMATS = {
@@ -78,8 +78,10 @@ class GearboxDiag:
     ) -> list[tuple[str, bytes]]:
         """The tick's test results, then the requests complete at ``t``; the frames to send."""
         self._positions = positions
-        for rail, stem in STEMS.items():
-            self._report(f"{stem}Position", faults.get(rail) is not None, t)
+        for rail, name in POSITION_SIGNAL.items():  # each rail's DTC is named as its position signal
+            self._report(name, faults.get(rail) is not None, t)
+        if len(self.node.manager.faults) == self._seen_faults:
+            return self.transport.step(t)
         new = self.node.manager.faults[self._seen_faults :]
         self._seen_faults = len(self.node.manager.faults)
         reported = {name for _, name, _ in new}

@@ -9,10 +9,8 @@ from typing import Any
 import can
 
 from dctsim.dbc import Codec
+from dctsim.dbc.rails import COMMAND_SIGNALS, POSITION_SIGNAL, RAIL_SIGNALS
 from dctsim.scenarios.reports.plots import plt, save
-
-STEMS = {"1/3": "Rail13", "5/7": "Rail57", "2/4": "Rail24", "6/R": "Rail6R"}
-PAIRS = {"1/3": ("1", "3"), "5/7": ("5", "7"), "2/4": ("2", "4"), "6/R": ("6", "R")}
 
 
 def _series(log: Path, codec: Codec) -> dict[str, list[tuple[float, dict[str, Any]]]]:
@@ -34,9 +32,9 @@ def plot_drive(log: Path, path: Path, result: Any = None) -> Path:
     s = _series(log, codec)
     fig, axes = plt.subplots(4, 1, figsize=(10, 9), sharex=True)
     travel, speeds, gears, valves = axes
-    for rail, stem in STEMS.items():
+    for rail, name in POSITION_SIGNAL.items():
         points = s["GBX_RailPositions"]
-        travel.plot([t for t, _ in points], [v[f"{stem}Position"] for _, v in points], label=f"rail {rail}")
+        travel.plot([t for t, _ in points], [v[name] for _, v in points], label=f"rail {rail}")
     travel.set_ylabel("sleeve travel, mm\n(+ towards the higher gear)")
     travel.legend(loc="upper right", ncol=4, fontsize=8)
     for signal, label in (
@@ -63,12 +61,12 @@ def plot_drive(log: Path, path: Path, result: Any = None) -> Path:
     gears.set_ylabel("gear (8 = R)")
     gears.legend(loc="upper right", fontsize=8)
     commands = s["TCU_RailCmd"]
-    for k, (rail, stem) in enumerate(STEMS.items()):
-        low, high = PAIRS[rail]
+    for k, (low, high) in enumerate(COMMAND_SIGNALS.values()):
         t = [c for c, _ in commands]
-        level = [2 * k + (v[f"{stem}Gear{high}"] - v[f"{stem}Gear{low}"]) * 0.4 for _, v in commands]
+        level = [2 * k + (v[high] - v[low]) * 0.4 for _, v in commands]
         valves.step(t, level, where="post", lw=0.8)
-    valves.set_yticks([0, 2, 4, 6], [f"{r} ({PAIRS[r][0]}↓ {PAIRS[r][1]}↑)" for r in STEMS])
+    ticks = [f"{rail} ({minus}↓ {plus}↑)" for rail, (_, minus, plus) in RAIL_SIGNALS.items()]
+    valves.set_yticks([0, 2, 4, 6], ticks)
     valves.set_ylabel("solenoids")
     valves.set_xlabel("time, s")
     if result is not None:
