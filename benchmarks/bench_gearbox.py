@@ -1,14 +1,15 @@
 """How fast the whole gearbox runs in batch against real time, and how late its nodes are in real time,
 for docs/benchmarks.md.
 
-    python benchmarks/bench_gearbox.py [--repeat N]        # ≈ 1 min
+    python benchmarks/bench_gearbox.py [--repeat N] [--realtime-repeat N]   # ≈ 2 min
 
 For each drive sequence and clutch: × real time of ``run_drive(…, "batch")`` (gearbox, TCU with the
 pre-selection layer, vehicle; encoded frames in the lockstep order), median of N runs after one warm-up;
 and, for scale, the single synchroniser's batch engagement (Table 3's wet up-shift, open loop) the same way.
 Then in real time (three processes on the local bus): each node's lateness p50 / p99 / max over the
 launch (4 s), against the single synchroniser's nodes over a 2.5 s shift sequence (``dctsim run … --clock
-realtime``). Wall-clock figures: they vary with the machine and its load.
+realtime``), the two in turn ``--realtime-repeat`` times, and the median of the gearbox nodes' p99.
+Wall-clock figures: they vary with the machine and its load.
 """
 
 from __future__ import annotations
@@ -43,6 +44,7 @@ def rate(run, simulated_s: float, repeat: int) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--realtime-repeat", type=int, default=5, help="real-time runs of each configuration")
     args = parser.parse_args()
     scenario = load_scenario(CASE)
     single = rate(lambda: run_sequence(scenario), scenario.max_s, args.repeat)
@@ -53,14 +55,26 @@ def main() -> None:
             print(f"whole gearbox, {name:15s} {clutch}: {x:5.2f}× real time ({sequence.duration_s:g} s)")
     from dctsim.scenarios.wirings.runner import run
 
-    with tempfile.TemporaryDirectory() as tmp:
-        run_drive("launch", "wet", "realtime", Path(tmp) / "whole")
-        lateness("whole gearbox, launch, real time", Path(tmp) / "whole")
-        run(load_scenario(SEQUENCE).with_(clock="realtime"), out=Path(tmp) / "single")
-        lateness("single synchroniser, city traffic sequence, real time", Path(tmp) / "single")
+    # real-time lateness is mostly the host's scheduling: the two configurations run in turn, several times,
+    # and the gearbox nodes' p99 is compared by its median
+    p99: dict[str, list[float]] = {"whole": [], "single": []}
+    for k in range(args.realtime_repeat):
+        with tempfile.TemporaryDirectory() as tmp:
+            run_drive("launch", "wet", "realtime", Path(tmp) / "whole")
+            title = f"whole gearbox, launch, real time (run {k + 1})"
+            p99["whole"].append(lateness(title, Path(tmp) / "whole"))
+            run(load_scenario(SEQUENCE).with_(clock="realtime"), out=Path(tmp) / "single")
+            title = f"single synchroniser, city traffic sequence, real time (run {k + 1})"
+            p99["single"].append(lateness(title, Path(tmp) / "single"))
+    whole, single = (statistics.median(p99[c]) for c in ("whole", "single"))
+    print(
+        f"gearbox node's lateness p99, median of {args.realtime_repeat}: whole gearbox {whole:.3f} ms, "
+        f"single synchroniser {single:.3f} ms (ratio {whole / single:.2f})"
+    )
 
 
-def lateness(title: str, out: Path) -> None:
+def lateness(title: str, out: Path) -> float:
+    """Print each node's lateness; the gearbox node's p99, ms."""
     print(title)
     for node in ("GBX", "TCU", "VEH"):
         c = json.loads((out / f"{node}.json").read_text())["clock"]
@@ -68,6 +82,7 @@ def lateness(title: str, out: Path) -> None:
             f"  {node}: {c['ticks']} ticks, lateness p50 {c['lateness_p50_ms']:.3f} ms, p99 "
             f"{c['lateness_p99_ms']:.3f} ms, max {c['lateness_max_ms']:.3f} ms, {c['overruns']} overruns"
         )
+    return float(json.loads((out / "GBX.json").read_text())["clock"]["lateness_p99_ms"])
 
 
 if __name__ == "__main__":

@@ -177,8 +177,10 @@ class SyncController:
         why not, once the sleeve input has failed (timeout, E2E, implausible) rather than not yet arrived."""
         cal = self.cal
         self._estimate_velocity(t, position_mm)
-        if request == self._last_request and self.state in RESTING and (
-            not self.records or "completed_s" in self.records[-1]
+        if (
+            request == self._last_request
+            and self.state in RESTING
+            and (not self.records or "completed_s" in self.records[-1])
         ):
             return RELEASED  # nothing to act on, nothing to time, nothing to close: what the steps below give
         if request != self._last_request:  # act on request edges

@@ -290,6 +290,7 @@ class Gearbox:
                 if gear not in rail.plants:
                     plant = Plant(self.params[gear], "up", alignment=self.alignment, trace=False)
                     rail.plants[gear] = plant
+                rail.plants[gear].load_kernels()
 
     def _place(self, rail: Rail, gear: str, shaft_speed: float | None = None) -> Plant:
         """``gear``'s plant (made at its first use) with its gear free at the speed of its shaft (the drum's

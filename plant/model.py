@@ -217,20 +217,7 @@ class Plant:
                 grown = np.zeros((max(need, 2 * self._trace.shape[0]), st.N_TRACE))
                 grown[: self._rows] = self._trace[: self._rows]
                 self._trace = grown
-        args = (
-            self.S,
-            self.M,
-            self.E,
-            self.params,
-            self._active,
-            self._idle,
-            self._excite,
-            n,
-            self.dt,
-            self._trace,
-            self._rows,
-            self._trace_every,
-        )
+        args = self._step_args(n)
         quiet = self._may_rest and not (self._active or self._idle or self._excite)
         if quiet and self.resting and self._hold_for(n):
             return
@@ -238,9 +225,10 @@ class Plant:
         if quiet:
             np.copyto(self._before[0], self.S)
             np.copyto(self._before[1], self.M)
-        if self._advance is None:  # resolved once: every later call has the same argument types
-            self._advance = direct(dynamics.advance, *args)
+        if self._advance is None:
+            self.load_kernels()
         advance = self._advance
+        assert advance is not None
         self._rows = advance(*args)
         self._steps += n
         if quiet:
@@ -261,11 +249,36 @@ class Plant:
         self.S[st.TIME] = self._steps * self.dt
         self._check_range()
 
+    def _step_args(self, n: int) -> tuple:
+        return (
+            self.S,
+            self.M,
+            self.E,
+            self.params,
+            self._active,
+            self._idle,
+            self._excite,
+            n,
+            self.dt,
+            self._trace,
+            self._rows,
+            self._trace_every,
+        )
+
+    def load_kernels(self) -> None:
+        """Resolve the compiled step, hold and rest check now: the first use in a process loads each from
+        numba's cache (tens of ms), which a real-time tick must not pay. Every later call has the same
+        argument types."""
+        self._advance = direct(dynamics.advance, *self._step_args(1))
+        self._hold = direct(rest.hold, self.S, self.M, *self._held, 1, self.dt, self._trace, 0, 1)
+        self._settled = direct(rest.settled, self.S, self.M, self.params, *self._before)
+
     def _hold_for(self, n: int) -> bool:
         """Pass ``n`` steps at rest (the clock and the trace only); False if the state has been changed from
         outside since it was held (then it is integrated again)."""
         if self._hold is None:
-            self._hold = direct(rest.hold, self.S, self.M, *self._held, n, self.dt, self._trace, 0, 1)
+            self.load_kernels()
+        assert self._hold is not None
         rows = self._hold(self.S, self.M, *self._held, n, self.dt, self._trace, self._rows, self._trace_every)
         if rows < 0:
             return False
@@ -277,7 +290,8 @@ class Plant:
     def _settle(self) -> None:
         """After a tick with every command off: hold the plant from now on if it is at rest (plant.rest)."""
         if self._settled is None:
-            self._settled = direct(rest.settled, self.S, self.M, self.params, *self._before)
+            self.load_kernels()
+        assert self._settled is not None
         if self._settled(self.S, self.M, self.params, *self._before):
             np.copyto(self._held[0], self.S)
             np.copyto(self._held[1], self.M)

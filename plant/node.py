@@ -129,6 +129,7 @@ class GearboxNode:
         scratch.plant.command(True, False, True)
         for k in range(12):
             scratch.step(k * self.period)
+        self.plant.load_kernels()  # the step, and the hold at rest a real-time run reaches later
 
     def on_frame(self, frame: Decoded, t: float) -> None:
         """TCU_SyncCmd → the actuator command, held until the next one; VEH_DriveState → hub and drum
