@@ -138,6 +138,16 @@ def test_options_the_rig_over_the_bus_cannot_take_are_one_clear_error():
         dctsim.Rig(ecu=["/nonexistent/ecu", "{bus}"], clock="lockstep")
 
 
+def test_in_lockstep_with_our_tcu_the_gearbox_steps_in_the_test_s_process_and_the_tcu_is_the_process():
+    with dctsim.Rig(clutch="wet", clock="lockstep") as rig:
+        assert sorted(rig.engine.supervisor.procs) == ["TCU"]  # one process: the ECU, on the bus
+        engage(rig)
+        rig.wait_for("TCU_SyncStatus.SyncState", "Engaged", within_ms=200)
+        rig.step(2)
+        assert rig.gearbox.plant.engaged and rig.plant.engaged
+        assert rig.plant.sleeve_mm == pytest.approx(rig.gearbox.plant.sensors().sleeve_position_mm)
+
+
 def test_over_the_bus_a_users_ecus_frames_take_no_fault_and_the_gearbox_is_anothers_process():
     import sys
 

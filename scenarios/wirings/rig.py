@@ -166,8 +166,9 @@ class Rig(BusHistory):
 
     @property
     def gearbox(self) -> Any:
-        """The gearbox node itself (in process only: over the bus it is another process's)."""
-        if not isinstance(self.engine, InProcess):
+        """The gearbox node itself (in process, and in lockstep with our TCU, where the rig steps it;
+        otherwise it is another process's)."""
+        if not isinstance(self.engine, InProcess | GearboxHere):
             raise RigError("rig.gearbox: the gearbox runs in another process (read rig.plant)")
         return self.engine.gearbox
 
