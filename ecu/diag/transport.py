@@ -49,6 +49,9 @@ class IsoTpServer:
         }
         self.transport_errors = 0
         self.responses = 0
+        #: the layers were idle at the end of the last step and nothing has come since: a layer only changes
+        #: state in our calls (its timers run in process()), so the next step has nothing to do either
+        self._quiet = False
 
     def _reader(self, rxid: int) -> Callable[[float], isotp.CanMessage | None]:
         queue = self._rx[rxid]
@@ -69,11 +72,15 @@ class IsoTpServer:
         self._rx[frame_id].append(
             isotp.CanMessage(arbitration_id=frame_id, data=frame.data, dlc=len(frame.data))
         )
+        self._quiet = False
 
     def step(self, t: float) -> list[tuple[str, bytes]]:
         """Serve the requests complete at ``t`` (s); the frames to send."""
         physical = self.layers[PHYSICAL_ID]
+        if self._quiet:
+            return []
         if not any(self._rx.values()) and all(_idle(layer) for layer in self.layers.values()):
+            self._quiet = True
             return []  # nothing came, nothing is on its way: no tick pays for ISO-TP
         for layer in self.layers.values():
             layer.process()
