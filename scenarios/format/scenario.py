@@ -171,10 +171,7 @@ def load_scenario(path: str | Path) -> Scenario:
 
 def shipped_scenarios(subdir: str | None = None) -> list[Path]:
     """The scenario files that ship with dctsim (``table3/`` holds the paper's 36 cases; ``sweeps/`` holds
-    sweep files, not scenarios)."""
+    sweep files and ``drive/`` the whole gearbox's drive sequences, not scenarios)."""
     root = SCENARIO_DIR / subdir if subdir else SCENARIO_DIR
-    return sorted(
-        p
-        for p in root.rglob("*.toml")
-        if subdir == "sweeps" or "sweeps" not in p.relative_to(SCENARIO_DIR).parts
-    )
+    others = {"sweeps", "drive"} - {subdir}
+    return sorted(p for p in root.rglob("*.toml") if not others & set(p.relative_to(SCENARIO_DIR).parts))
