@@ -282,7 +282,7 @@ class NodeRunner:
         stats = self.stats = ClockStats("lockstep", rejected=self.rejected)
         wake_on = getattr(self.bus, "set_wake_ids", None)
         if wake_on is not None:  # the lockstep hub: woken by what this node waits on, the rest comes with it
-            wake_on([self.control_id, *(self._chain_ids if self.chain_after else [self.tick_id])])
+            wake_on([self.control_id, self.tick_id, *self._chain_ids])
         first = []
 
         def is_tick(msg):

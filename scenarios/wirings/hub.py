@@ -14,7 +14,7 @@ A message on the socket: its length (2 bytes, little-endian), then a frame batch
 batches are (:func:`~scenarios.wirings.wsframe.batch`), or (type 3) a client's acceptance filters as JSON,
 or (type 4) the frame IDs it waits on, as JSON.
 
-A client that names the frames it waits on (a lockstep node: its tick, or the acks it is chained after, and
+A client that names the frames it waits on (a lockstep node: its tick, the acks it is chained after, and
 SIM_Control) is woken only by them: what else comes for it is held and goes out, in order, in one write with
 the next of them — a node then wakes once a tick instead of once for the other node's frames and again for
 its tick (each wake-up costs a process switch and a read on a 2-core machine). Held frames also go out once
