@@ -217,10 +217,10 @@ class Plant:
                 grown = np.zeros((max(need, 2 * self._trace.shape[0]), st.N_TRACE))
                 grown[: self._rows] = self._trace[: self._rows]
                 self._trace = grown
-        args = self._step_args(n)
         quiet = self._may_rest and not (self._active or self._idle or self._excite)
         if quiet and self.resting and self._hold_for(n):
             return
+        args = self._step_args(n)
         self.resting = False
         if quiet:
             np.copyto(self._before[0], self.S)

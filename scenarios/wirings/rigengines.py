@@ -186,6 +186,16 @@ class OverTheBus:
         write_atomic(path, dump_scenario(scenario.with_(clock=node_clock)))
         return path
 
+    def _node_args(self, scenario_file: Path, name: str, node_clock: str) -> list[str]:
+        """A node process's arguments: the scenario, the rig's bus, its clock, its summary, control pipes."""
+        args = ["--scenario", str(scenario_file), "--bus", self.url, "--clock", node_clock]
+        args += ["--summary", str(self.out / f"{name}.json"), "--control"]
+        return args + (["--wait-start"] if node_clock == "realtime" else [])
+
+    def _tcu_args(self, scenario_file: Path, node_clock: str, nvm: Path | None) -> list[str]:
+        """Our TCU's: a node's, and the file its fault memory is kept in (if any)."""
+        return self._node_args(scenario_file, "TCU", node_clock) + (["--nvm", str(nvm)] if nvm else [])
+
     def _start(
         self, scenario: Scenario, ecu: Any, clock: str | None, node_timeout_s: float, nvm: Path | None
     ) -> tuple[str, int]:
@@ -194,12 +204,6 @@ class OverTheBus:
         chosen = clock or ("auto" if self.external else "lockstep")
         node_clock = "realtime" if chosen == "realtime" else "lockstep"
         scenario_file = self._scenario_file(scenario, node_clock)
-
-        def node_args(name: str, node_clock: str) -> list[str]:
-            args = ["--scenario", str(scenario_file), "--bus", url, "--clock", node_clock]
-            args += ["--summary", str(self.out / f"{name}.json"), "--control"]
-            return args + (["--wait-start"] if node_clock == "realtime" else [])
-
         if self.external:
             argv = _external_argv(ecu, url, DEFAULT_DBC)
             self.supervisor.start_command("TCU", argv, env={"DCTSIM_BUS": url})
@@ -215,20 +219,10 @@ class OverTheBus:
             else:  # it keeps its own time: the rig runs in real time, the ECU outside the tick protocol
                 chosen = "realtime"
                 self.supervisor.live = ("GBX",)
-        elif ecu == "tcu":
-            if nvm is not None:
-                node_args_extra = ["--nvm", str(nvm)]
-            else:
-                node_args_extra = []
-            chained = node_clock == "lockstep" and getattr(self.bus, "batches", False)
-            chain = ["--chain-after", "GBX"] if chained else []
-            self.supervisor.start_node(
-                "TCU", node_args("TCU", node_clock) + chain + node_args_extra, control=True
-            )
-            self.master.chained = chained
-        self.supervisor.start_node(
-            "GBX", node_args("GBX", "realtime" if chosen == "realtime" else "lockstep"), control=True
-        )
+        elif ecu == "tcu":  # in real time (in lockstep our TCU runs under GearboxHere)
+            self.supervisor.start_node("TCU", self._tcu_args(scenario_file, node_clock, nvm), control=True)
+        gbx_clock = "realtime" if chosen == "realtime" else "lockstep"  # an ECU that is silent: real time
+        self.supervisor.start_node("GBX", self._node_args(scenario_file, "GBX", gbx_clock), control=True)
         gbx = self.supervisor.procs["GBX"]
         assert gbx.stdout is not None
         snap_fd = gbx.stdout.fileno()

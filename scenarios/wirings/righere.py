@@ -46,11 +46,8 @@ class GearboxHere(OverTheBus):
         super().__init__(scenario, codec, ecu=ecu, clock=clock, **options)
 
     def _start(self, scenario: Scenario, ecu: Any, clock: str | None, node_timeout_s: float, nvm: Any):
-        scenario_file = self._scenario_file(scenario, "lockstep")
-        args = ["--scenario", str(scenario_file), "--bus", self.url, "--clock", "lockstep"]
-        args += ["--summary", str(self.out / "TCU.json"), "--control", "--chain-after", "GBX"]
-        args += ["--nvm", str(nvm)] if nvm is not None else []
-        self.supervisor.start_node("TCU", args, control=True)
+        args = self._tcu_args(self._scenario_file(scenario, "lockstep"), "lockstep", nvm)
+        self.supervisor.start_node("TCU", [*args, "--chain-after", "GBX"], control=True)
         try:
             self.master.wait_ready(node_timeout_s + 30)
         except RunError as exc:
