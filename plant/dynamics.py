@@ -220,7 +220,7 @@ def _path_events(S, M, E, p, x, x_new, s_new, t, dt):
         E[st.EV_ENGAGED] = _crossing(x, x_new, p.full_travel, t, dt)
 
 
-@jit
+@block
 def step(S, M, E, p, active, idle, excite, dt, decay_on, decay_off):
     """Advance the plant by one step ``dt`` (s) with the actuator command held.
 
