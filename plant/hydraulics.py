@@ -5,10 +5,10 @@ Pressures in Pa (gauge), flows in m³/s, volumes in m³, areas in m², times in 
 
 import math
 
-from dctsim.plant.jit import jit
+from dctsim.plant.jit import block
 
 
-@jit
+@block
 def signed_sqrt(dp, regularisation):
     """sgn(Δp)·√|Δp|, smoothed for |Δp| ≲ ``regularisation`` (Pa), in Pa^½.
 
@@ -18,14 +18,14 @@ def signed_sqrt(dp, regularisation):
     return dp / math.sqrt(math.sqrt(dp * dp + regularisation * regularisation))
 
 
-@jit
+@block
 def signed_sqrt_slope(dp, regularisation):
     """d/dΔp of :func:`signed_sqrt`, Pa^−½ (for the implicit pressure update)."""
     q = dp * dp + regularisation * regularisation
     return (0.5 * dp * dp + regularisation * regularisation) / (q * math.sqrt(math.sqrt(q)))
 
 
-@jit
+@block
 def solenoid_pressure(pressure, energised, supply, exhaust, decay_on, decay_off):
     """Solenoid output pressure after one step, Pa — eq. (9), switching on *and* off.
 
@@ -39,7 +39,7 @@ def solenoid_pressure(pressure, energised, supply, exhaust, decay_on, decay_off)
     return exhaust + (pressure - exhaust) * decay_off
 
 
-@jit
+@block
 def orifice_flow(dp, discharge_coefficient, area, density, regularisation):
     """Sharp-edged orifice flow into a cylinder, m³/s — eqs. (10)–(11), inflow term.
 
@@ -49,7 +49,7 @@ def orifice_flow(dp, discharge_coefficient, area, density, regularisation):
     return discharge_coefficient * area * math.sqrt(2.0 / density) * signed_sqrt(dp, regularisation)
 
 
-@jit
+@block
 def seal_leak_flow(dp, discharge_coefficient, bore, clearance, density, regularisation):
     """Piston seal leakage to exhaust, m³/s — eqs. (10)–(11), leak term: Q_L =
     C_D·π·D_S·C_RS·√(2/ρ)·ssqrt(Δp)."""
@@ -70,7 +70,7 @@ ATMOSPHERE = 1.01325e5
 VAPOUR_PRESSURE = -0.95e5
 
 
-@jit
+@block
 def effective_bulk_modulus(pressure, bulk_modulus, air_fraction):
     """β_eff of oil with entrained air at ``pressure`` (Pa gauge), Pa; and dβ_eff/dP (dimensionless).
 
@@ -92,7 +92,7 @@ def effective_bulk_modulus(pressure, bulk_modulus, air_fraction):
     return beta, slope
 
 
-@jit
+@block
 def _net_inflow(pressure, solenoid, displacement_flow, k_orifice, k_leak, exhaust, regularisation):
     """Q_o(P_S − P) − q_disp − Q_L(P − P_EX), m³/s: the bracket of eqs. (10)/(11)."""
     return (
@@ -102,7 +102,7 @@ def _net_inflow(pressure, solenoid, displacement_flow, k_orifice, k_leak, exhaus
     )
 
 
-@jit
+@block
 def cylinder_pressure_step(pressure, solenoid, displacement_flow, volume, orifice_area, dt, p):
     """Cylinder pressure after one step, Pa — eqs. (10)/(11) integrated by the trapezoidal rule.
 
@@ -144,7 +144,7 @@ def cylinder_pressure_step(pressure, solenoid, displacement_flow, volume, orific
     return new
 
 
-@jit
+@block
 def cylinder_step(pressure, void, solenoid, displacement_flow, volume, orifice_area, dt, p):
     """One step of a cylinder that may cavitate: (pressure in Pa gauge, vapour cavity in m³) after it.
 
@@ -173,7 +173,7 @@ def cylinder_step(pressure, void, solenoid, displacement_flow, volume, orifice_a
     return VAPOUR_PRESSURE, (void if void > 0.0 else 0.0)
 
 
-@jit
+@block
 def steady_pressure(supply, exhaust, orifice_area, bore, clearance):
     """Steady cylinder pressure with the piston still, Pa: orifice inflow = seal leakage (eqs. 10–11, Ṗ = 0).
 
