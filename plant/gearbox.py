@@ -28,7 +28,8 @@ Physics, and what is taken as given:
   shaft.
 - A rail at rest (in neutral, or engaged and locked) with both solenoids off is not integrated: its plant
   is frozen until a solenoid is energised, so idle rails cost next to nothing. It is put to rest when the
-  sleeve has stopped, its pressures are below 1 % of supply and (in neutral) its gear's slip has settled.
+  sleeve has stopped, its pressures are below 1 % of supply and (in neutral, carrying its shaft) its gear's
+  slip has settled; a rail in neutral beside the shaft's carrier takes the shaft's speed when next commanded.
 
 Speeds rad/s, positions m (the sensors mm), times s.
 """
@@ -247,6 +248,8 @@ class Gearbox:
             wanted = rail.plus if rail.toward_plus else rail.minus
             if rail.side != wanted and rail.in_neutral:
                 self._hand_over(rail, wanted)
+            elif self.carrier[rail.shaft] not in (rail.name, None) and rail.engaged is None:
+                self._take_shaft(rail)  # its gear turns with the shaft another plant carried
             self.carrier[rail.shaft] = rail.name if self.driving != rail.shaft else None
         assert rail.side is not None
         plant = rail.plants[rail.side]
@@ -258,7 +261,7 @@ class Gearbox:
         slip_before = float(plant.S[st.SLIP])
         plant.advance_to(t_end)
         rail.steps += n
-        rail.moving = commanded or not self._at_rest(plant, slip_before)
+        rail.moving = commanded or not self._at_rest(plant, slip_before if carrying else None)
 
     def _gate_open(self, rail: Rail) -> bool:
         """The rail's shaft is not behind the closed clutch (whose torque holds an engaged sleeve fast, and
@@ -318,8 +321,20 @@ class Gearbox:
         plant.set_drive(mirror * self.output_speed, None)
         plant.S[st.ENGINE_SPEED] = mirror * self.engine_speed
 
-    def _at_rest(self, plant: Plant, slip_before: float) -> bool:
-        """The sleeve stopped in neutral or at full travel, the pressures down, a free gear's slip settled."""
+    def _take_shaft(self, rail: Rail) -> None:
+        """``rail``'s plant, frozen while another carried the shaft, takes the shaft's speed now (its free gear
+        turns with the shaft), the sleeve's and the cylinders' state kept."""
+        assert rail.side is not None
+        plant = rail.plants[rail.side]
+        mirror = -1.0 if rail.side == "R" else 1.0
+        gear_speed = mirror * self.shaft_speed(rail.shaft) / plant.params.target_ratio
+        self._drive(plant, rail.side)
+        plant.S[st.SLIP] = plant.S[st.TOOL_SPEED] = gear_speed - plant.S[st.HUB_SPEED]
+
+    def _at_rest(self, plant: Plant, slip_before: float | None) -> bool:
+        """The sleeve stopped in neutral or at full travel, the pressures down, and — if it carries its
+        shaft (``slip_before`` given) — a free gear's slip settled: a plant that does not carry its shaft
+        does not integrate it, the shaft's carrier does."""
         S, p = plant.S, plant.params
         limit = REST_PRESSURE_FRACTION * p.supply_pressure
         pressures = (S[st.P_ACTIVE], S[st.P_IDLE], S[st.PS_ACTIVE], S[st.PS_IDLE])
@@ -327,7 +342,7 @@ class Gearbox:
             return False
         if plant.M[st.LOCKED] == 1:
             return bool(S[st.POSITION] >= p.full_travel - 1e-4)
-        settled = abs(float(S[st.SLIP]) - slip_before) < REST_SLIP_CHANGE
+        settled = slip_before is None or abs(float(S[st.SLIP]) - slip_before) < REST_SLIP_CHANGE
         return bool(abs(S[st.POSITION]) < NEUTRAL_WINDOW and settled)
 
     # -- outputs ---------------------------------------------------------------------------------------

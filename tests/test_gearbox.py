@@ -10,6 +10,7 @@ import math
 import pytest
 
 from dctsim.plant import Plant, load_params
+from dctsim.plant import state as st
 from dctsim.plant.gearbox import RAILS, SHAFT_OF_GEAR, Gearbox, gear_params, ratio
 from dctsim.plant.params import CLUTCH_FILES
 
@@ -113,3 +114,40 @@ def test_a_gearbox_can_start_in_gear_and_disengage_it():
     assert box.engaged_gears()["odd"] == "3"
     with pytest.raises(ValueError, match="at most one"):
         Gearbox("dry", engaged=("1", "3"))
+
+
+def test_a_rail_in_neutral_rests_while_another_carries_its_shaft_and_takes_the_shafts_speed_back():
+    box = Gearbox("wet", "up", engaged=("6",))  # 6th pre-selected on the floating even shaft
+    k = 0
+
+    def until(condition) -> None:
+        nonlocal k
+        while not condition():
+            k += 1
+            box.advance_to(k * 1e-3)
+            assert k < 2000
+
+    box.command("6/R", False, True)  # out of 6th, released on the way so the detent takes it to neutral
+    until(lambda: box.position_mm("6/R") > -5.0)
+    box.command("6/R")
+    run(box, k + 60, k)
+    k = round(box.time * 1e3)
+    assert box.rails["6/R"].in_neutral and box.carrier["even"] == "6/R"
+    run(box, k + 300, k, **{"2_4": (False, True)})  # 4th now carries the shaft
+    k = round(box.time * 1e3)
+    assert box.engaged_gears()["even"] == "4" and box.carrier["even"] == "2/4"
+    assert not box.rails["6/R"].moving  # in neutral, not carrying: frozen, its slip no longer integrated
+    frozen = box.rails["6/R"].steps
+    box.command("2/4", True, False)  # back out of 4th to neutral
+    until(lambda: box.position_mm("2/4") < 5.0)
+    box.command("2/4")
+    run(box, k + 100, k)
+    k = round(box.time * 1e3)
+    assert box.rails["2/4"].in_neutral and box.rails["6/R"].steps == frozen
+    shaft = box.shaft_speed("even")
+    run(box, k + 1, k, **{"6_R": (True, False)})  # 6th again: its gear turns with the shaft 2/4 carried
+    sixth = box.rails["6/R"].plants["6"]
+    assert box.carrier["even"] == "6/R"
+    assert (sixth.hub_speed + sixth.S[st.SLIP]) * sixth.params.target_ratio == pytest.approx(shaft, rel=5e-3)
+    run(box, k + 300, k + 1, **{"6_R": (True, False)})
+    assert box.engaged_gears()["even"] == "6"
