@@ -322,8 +322,8 @@ class Gearbox:
         plant.S[st.ENGINE_SPEED] = mirror * self.engine_speed
 
     def _take_shaft(self, rail: Rail) -> None:
-        """``rail``'s plant, frozen while another carried the shaft, takes the shaft's speed now (its free gear
-        turns with the shaft), the sleeve's and the cylinders' state kept."""
+        """``rail``'s plant, frozen while another carried the shaft, takes the shaft's speed now (its free
+        gear turns with the shaft), the sleeve's and the cylinders' state kept."""
         assert rail.side is not None
         plant = rail.plants[rail.side]
         mirror = -1.0 if rail.side == "R" else 1.0
