@@ -50,7 +50,11 @@ class GearboxTcuNode:
         self.counter = 0
         self._fast_tick = 0
         self._ticks_per_slow = cal.slow_period_ms // cal.fast_period_ms
-        self._sent: tuple | None = None
+        self._sent: tuple | None = None  # the last TCU_GearboxStatus's values
+        self._status_from: tuple | None = None  # what the status below was made of
+        self._status: dict[str, int] = {}
+        self._status_values: tuple = ()
+        self._command_signals: dict[tuple, dict[str, int]] = {}  # TCU_RailCmd's signals by command
         self.commands: dict[str, tuple[bool, bool]] = dict.fromkeys(RAILS, (False, False))
         self._drive_held = Drive(0.0, engaged[0] if engaged else None)  # until the vehicle is heard
         self._drive_from: Any = None  # the VEH_GearboxDrive signals _drive_held was made from
@@ -105,18 +109,27 @@ class GearboxTcuNode:
     def step(self, t: float) -> list[tuple[str, bytes]]:
         positions, faults = self._positions(t)
         self.commands = self.manager.step(t, positions, self._drive(t), faults)
-        signals = {}
-        for rail, (minus, plus) in self.commands.items():
-            low, high = COMMAND_SIGNALS[rail]
-            signals[low] = int(minus)
-            signals[high] = int(plus)
+        held = tuple(self.commands.values())
+        signals = self._command_signals.get(held)
+        if signals is None:  # a command not sent before (the rails' solenoids take few combinations)
+            signals = {}
+            for rail, (minus, plus) in self.commands.items():
+                low, high = COMMAND_SIGNALS[rail]
+                signals[low] = int(minus)
+                signals[high] = int(plus)
+            self._command_signals[held] = signals
         out = [("TCU_RailCmd", self.codec.encode("TCU_RailCmd", signals, self.counter))]
         self.counter += 1
-        status = self.status_signals(positions)
-        now = tuple(status.values())
-        if self._fast_tick % self._ticks_per_slow == 0 or now != self._sent:
-            out.append(("TCU_GearboxStatus", self.codec.encode("TCU_GearboxStatus", status)))
-            self._sent = now
+        m = self.manager
+        made_of = (m.target, len(m.faults), *(rc.controller.state for rc in m.rails.values()))
+        made_of += tuple(rc.side for rc in m.rails.values())
+        if made_of != self._status_from:  # the status is made of these alone: built again when they change
+            self._status_from = made_of
+            self._status = self.status_signals(positions)
+            self._status_values = tuple(self._status.values())
+        if self._fast_tick % self._ticks_per_slow == 0 or self._status_values != self._sent:
+            out.append(("TCU_GearboxStatus", self.codec.encode("TCU_GearboxStatus", self._status)))
+            self._sent = self._status_values
         self._fast_tick += 1
         if self.diag is not None:
             out += self.diag.step(t, positions, faults)

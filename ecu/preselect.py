@@ -37,6 +37,10 @@ from dctsim.ecu.strategies import make_strategy
 RAILS = {"1/3": ("1", "3"), "5/7": ("5", "7"), "2/4": ("2", "4"), "6/R": ("6", "R")}
 SHAFT_OF_RAIL = {"1/3": "odd", "5/7": "odd", "2/4": "even", "6/R": "even"}
 RAILS_OF_SHAFT = {shaft: tuple(r for r in RAILS if SHAFT_OF_RAIL[r] == shaft) for shaft in ("odd", "even")}
+PLUS_GEAR = {rail: pair[1] for rail, pair in RAILS.items()}  # each rail's gear at +travel
+OFF = (False, False)
+#: a controller in these states has finished with its rail (the next engagement on the shaft may start)
+DONE = frozenset({SyncState.IDLE, SyncState.FAILED})
 RAIL_OF_GEAR = {g: rail for rail, pair in RAILS.items() for g in pair}
 SHAFT_OF_GEAR = {g: SHAFT_OF_RAIL[rail] for g, rail in RAIL_OF_GEAR.items()}
 FORWARD = ("1", "2", "3", "4", "5", "6", "7")
@@ -99,18 +103,13 @@ class Drive:
 
 @dataclass
 class RailControl:
-    """One rail: its controller, which of its gears the controller's frame points to, its request."""
+    """One rail: its controller, which of its gears the controller's frame points to (its travel + towards
+    ``side``), its request."""
 
     name: str
     controller: SyncController
     side: str | None = None
     request: SyncRequest = SyncRequest.NONE
-
-    def frame(self, position_mm: float | None) -> float | None:
-        """The rail's travel in its controller's frame (+ towards ``side``)."""
-        if position_mm is None or self.side is None:
-            return position_mm
-        return position_mm if self.side == RAILS[self.name][1] else -position_mm
 
 
 @dataclass
@@ -163,57 +162,64 @@ class PreselectionManager:
         input_faults: Mapping[str, FaultCode | None] | None = None,
     ) -> dict[str, tuple[bool, bool]]:
         """One fast-task tick at ``t`` (s): each rail's solenoids (towards its −gear, towards its +gear)."""
+        rpm = drive.output_rpm
         if self._last_output_rpm is not None:
-            self._trend = 0.9 * self._trend + 0.1 * (drive.output_rpm - self._last_output_rpm)
-        self._last_output_rpm = drive.output_rpm
+            self._trend = 0.9 * self._trend + 0.1 * (rpm - self._last_output_rpm)
+        self._last_output_rpm = rpm
         self.target = self._choose(t, drive)
         driven = SHAFT_OF_GEAR[drive.driving_gear] if drive.driving_gear is not None else None
         faults = input_faults or {}
         self._watch(t, positions)
-        for shaft in ("odd", "even"):
+        for shaft in RAILS_OF_SHAFT:
             if shaft != driven:
                 self._plan(shaft, positions)
         out = {}
         for name, rail in self.rails.items():
             ctl = rail.controller
-            cmd = ctl.fast_task(t, rail.frame(positions.get(name)), rail.request, faults.get(name))
-            if ctl.state == SyncState.FAILED and ctl.fault == FaultCode.DISENGAGEMENT_TIMEOUT:
+            side = rail.side
+            x = positions.get(name)
+            if x is not None and side is not None and side != PLUS_GEAR[name]:
+                x = -x  # the controller's frame: + towards the rail's side
+            cmd = ctl.fast_task(t, x, rail.request, faults.get(name))
+            state = ctl.state
+            if state == SyncState.FAILED and ctl.fault == FaultCode.DISENGAGEMENT_TIMEOUT:
                 self._blocked.add(SHAFT_OF_RAIL[name])
                 self._fault(t, PreselectFault.RAIL_NOT_IN_NEUTRAL, name)
-            if ctl.state == SyncState.SAFE_STATE:
+            elif state == SyncState.SAFE_STATE:
                 self._blocked.add(SHAFT_OF_RAIL[name])
-            if SHAFT_OF_RAIL[name] == driven or rail.side is None:
-                out[name] = (False, False)  # the shaft behind the closed clutch: never commanded
-                continue
-            toward_side, away = cmd.active, cmd.idle
-            plus = rail.side == RAILS[name][1]
-            out[name] = (away, toward_side) if plus else (toward_side, away)
+            if side is None or SHAFT_OF_RAIL[name] == driven:
+                out[name] = OFF  # the shaft behind the closed clutch: never commanded
+            elif side == PLUS_GEAR[name]:
+                out[name] = (cmd.idle, cmd.active)
+            else:
+                out[name] = (cmd.active, cmd.idle)
         return out
 
     def _watch(self, t: float, positions: Mapping[str, float | None]) -> None:
         """Never two gears on one shaft: both rails seen out of neutral release the shaft."""
         window = self.cal.neutral_window_mm
-        for shaft in ("odd", "even"):
-            names = RAILS_OF_SHAFT[shaft]
-            out = [n for n in names if (x := positions.get(n)) is not None and abs(x) >= window]
-            if len(out) == 2:
+        for shaft, (a, b) in RAILS_OF_SHAFT.items():
+            xa, xb = positions.get(a), positions.get(b)
+            if xa is not None and xb is not None and abs(xa) >= window and abs(xb) >= window:
                 self._fault(t, PreselectFault.TWO_GEARS_ON_SHAFT, shaft)
                 self._blocked.add(shaft)
-                for n in names:
-                    self.rails[n].request = SyncRequest.DISENGAGE
+                self.rails[a].request = self.rails[b].request = SyncRequest.DISENGAGE
 
     def _plan(self, shaft: str, positions: Mapping[str, float | None]) -> None:
         """The idle shaft: disengage what is not the target, then engage the target."""
         names = RAILS_OF_SHAFT[shaft]
         target = self.target if self.target is not None and SHAFT_OF_GEAR.get(self.target) == shaft else None
+        target_rail = RAIL_OF_GEAR[target] if target is not None else None
         window = self.cal.neutral_window_mm
+        at_rest = True  # both rails of the shaft in neutral, their controllers done
         for n in names:
             rail = self.rails[n]
             x = positions.get(n)
-            keeps = target is not None and RAIL_OF_GEAR[target] == n and rail.side == target
-            if keeps:
-                continue
             out_of_neutral = x is not None and abs(x) >= window
+            if at_rest and (x is None or out_of_neutral or rail.controller.state not in DONE):
+                at_rest = False
+            if n == target_rail and rail.side == target:
+                continue  # it keeps its request
             if (
                 out_of_neutral
                 and rail.request == SyncRequest.DISENGAGE
@@ -222,20 +228,12 @@ class PreselectionManager:
                 # out of neutral again after its disengagement ended (carried on past it: a late frame in real
                 # time made the sleeve look still): no request this tick, so the next is an edge, a fresh one
                 rail.request = SyncRequest.NONE
-            elif rail.request == SyncRequest.ENGAGE or out_of_neutral:
+            elif out_of_neutral or rail.request == SyncRequest.ENGAGE:
                 rail.request = SyncRequest.DISENGAGE  # not the target: back to neutral
-        if target is None or shaft in self._blocked:
+        if target_rail is None or shaft in self._blocked:
             return
-        rail = self.rails[RAIL_OF_GEAR[target]]
-        if rail.side == target and rail.request == SyncRequest.ENGAGE:
-            return
-        at_rest = all(
-            (x := positions.get(n)) is not None
-            and abs(x) < window
-            and self.rails[n].controller.state in (SyncState.IDLE, SyncState.FAILED)
-            for n in names
-        )
-        if not at_rest:
+        rail = self.rails[target_rail]
+        if (rail.side == target and rail.request == SyncRequest.ENGAGE) or not at_rest:
             return
         if rail.side != target:
             rail.side = target

@@ -49,32 +49,40 @@ def run_direct(
     ``sink(t, frame_id, data)``, if given, sees every frame (e.g. to write a log); ``per_request`` counts
     them per served request."""
     nodes = tuple(nodes)
-    ids: dict[str, int] = {}
     frames = 0
-    phases = sorted({n.phase for n in nodes})
+    in_order = [node for phase in sorted({n.phase for n in nodes}) for node in nodes if node.phase == phase]
+    # who hears each message a node sends, and its frame ID: looked up once, not per frame
+    routes: dict[str, tuple[int, tuple[Node, ...]]] = {}
+
+    def route(name: str, sender: Node) -> tuple[int, tuple[Node, ...]]:
+        hit = routes.get(name)
+        if hit is None:
+            receivers = tuple(other for other in nodes if other is not sender and name in other.receives)
+            hit = routes[name] = (codec.frame_id(name), receivers)
+        return hit
+
     for k in range(math.ceil(max_s / period_s) + 2):
         t = round(k * period_s * 1e6) * 1e-6  # as the lockstep nodes read it from SIM_Tick.SimTime (µs)
-        for phase in phases:
-            for node in nodes:
-                if node.phase != phase:
+        for node in in_order:
+            for name, data in node.step(t):
+                frames += 1
+                frame_id, receivers = route(name, node)
+                if sink is not None:
+                    sink(t, frame_id, data)
+                if per_request is not None:
+                    per_request.add(frame_id, data, t)
+                try:
+                    decoded = codec.accept(frame_id, data)
+                except FrameRejected:
+                    continue  # a faulted frame the receivers refuse, as over a bus
+                if decoded is None:
                     continue
-                for name, data in node.step(t):
-                    frames += 1
-                    frame_id = ids.setdefault(name, codec.frame_id(name))
-                    if sink is not None:
-                        sink(t, frame_id, data)
-                    if per_request is not None:
-                        per_request.add(frame_id, data, t)
-                    try:
-                        decoded = codec.accept(frame_id, data)
-                    except FrameRejected:
-                        continue  # a faulted frame the receivers refuse, as over a bus
-                    if decoded is None:
-                        continue
-                    for other in nodes:
-                        if other is not node and name in other.receives:
-                            other.on_frame(decoded, t)
-        if any(n.done for n in nodes):
+                for other in receivers:
+                    other.on_frame(decoded, t)
+        done = False
+        for node in nodes:
+            done = done or node.done
+        if done:
             break
     return frames
 
