@@ -348,6 +348,15 @@ def step(S, M, E, p, active, idle, excite, dt, decay_on, decay_off):
 
 
 @jit
+def all_finite(S):
+    """Every element of ``S`` is finite (no inf, no nan)."""
+    for x in S:  # noqa: SIM110 (a loop numba compiles, not a generator)
+        if not math.isfinite(x):
+            return False
+    return True
+
+
+@jit
 def record(S, M, trace, row):
     """Write the trace row ``row`` (the columns of :data:`plant.state.TRACE_COLUMNS`) from the state."""
     trace[row, 0] = S[st.TIME]

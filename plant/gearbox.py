@@ -241,9 +241,10 @@ class Gearbox:
         if commanded and not self._gate_open(rail):
             rail.refused += 1
             commanded = False
-        carrying = self.carrier[rail.shaft] == rail.name and rail.engaged is None
-        if not (commanded or carrying or rail.moving):
-            return  # at rest: nothing to integrate
+        carrier = self.carrier[rail.shaft] == rail.name
+        if not (commanded or rail.moving) and (not carrier or rail.engaged is not None):
+            return  # at rest, not carrying a floating shaft in neutral: nothing to integrate
+        carrying = carrier and rail.engaged is None
         if commanded:
             wanted = rail.plus if rail.toward_plus else rail.minus
             if rail.side != wanted and rail.in_neutral:

@@ -127,6 +127,7 @@ class Plant:
         self.tool_switch_ins_refused = 0
         self._advance: Callable[..., int] | None = None  # the compiled step loop, resolved on first use
         self._hold: Callable[..., int] | None = None  # plant.rest's, resolved on first use
+        self._finite: Callable[..., bool] | None = None  # the range check's, resolved on first use
         self._settled: Callable[..., bool] | None = None
         self._before = (self.S.copy(), self.M.copy())  # the state a tick began from (commands off)
         self._held = (self.S.copy(), self.M.copy())  # the state held at rest
@@ -272,6 +273,7 @@ class Plant:
         self._advance = direct(dynamics.advance, *self._step_args(1))
         self._hold = direct(rest.hold, self.S, self.M, *self._held, 1, self.dt, self._trace, 0, 1)
         self._settled = direct(rest.settled, self.S, self.M, self.params, *self._before)
+        self._finite = direct(dynamics.all_finite, self.S)
 
     def _hold_for(self, n: int) -> bool:
         """Pass ``n`` steps at rest (the clock and the trace only); False if the state has been changed from
@@ -304,8 +306,10 @@ class Plant:
         S = self.S
         slip, tool = float(S[st.SLIP]), float(S[st.TOOL_SPEED])
         bound = 10.0 * (abs(S[st.HUB_SPEED]) + abs(S[st.ENGINE_SPEED] / self.params.target_ratio) + 100.0)
-        # the sum is finite only if every element is (an inf or a nan carries through): one numpy call
-        if math.isfinite(float(S.sum())) and abs(slip) < bound and abs(tool) < bound:
+        if self._finite is None:
+            self.load_kernels()
+        assert self._finite is not None
+        if abs(slip) < bound and abs(tool) < bound and self._finite(S):
             return
         raise PlantDiverged(
             f"plant diverged at t = {self.time * 1e3:.1f} ms: slip {slip:.4g} rad/s, tool {tool:.4g} rad/s "
