@@ -221,18 +221,18 @@ def _path_events(S, M, E, p, x, x_new, s_new, t, dt):
 
 
 @block
-def step(S, M, E, p, active, idle, excite, dt, decay_on, decay_off):
+def step(S, M, E, p, active, idle, excite, dt, decay_on, decay_off, cot_beta):
     """Advance the plant by one step ``dt`` (s) with the actuator command held.
 
     ``active``/``idle``: the solenoids energised (bool); ``excite``: the excitation tool's inertia switched in
-    (bool); ``decay_on``/``decay_off`` = e^(−dt/τ), e^(−dt/τ_off) for the solenoids. The blocks are pure
+    (bool); ``decay_on``/``decay_off`` = e^(−dt/τ), e^(−dt/τ_off) for the solenoids; ``cot_beta`` = cot β of
+    the chamfer angle β. The blocks are pure
     functions of what they are given; this is where the state is read and written, block after block.
     """
     t = S[st.TIME]
     x = S[st.POSITION]
     v = S[st.VELOCITY]
     s = S[st.SLIP]
-    cot_beta = 1.0 / math.tan(p.chamfer_angle)
     t_drag = _drag(p, S[st.HUB_SPEED], S[st.ENGINE_SPEED], s)
     f_hyd, f_detent, f_stop = _sleeve_forces(p, S[st.P_ACTIVE], S[st.P_IDLE], active, idle, x, v)
     fitted = p.tool_fitted == TOOL_FITTED
@@ -384,8 +384,9 @@ def advance(S, M, E, p, active, idle, excite, n_steps, dt, trace, row, trace_eve
     into ``trace`` from ``row`` on (if ``trace_every`` > 0). Returns the next free trace row."""
     decay_on = math.exp(-dt / p.solenoid_tau)
     decay_off = math.exp(-dt / p.solenoid_release_tau) if p.solenoid_release_tau > 0.0 else 0.0
+    cot_beta = 1.0 / math.tan(p.chamfer_angle)  # β, the chamfer angle: once, not a libm call a step
     for _ in range(n_steps):
-        step(S, M, E, p, active, idle, excite, dt, decay_on, decay_off)
+        step(S, M, E, p, active, idle, excite, dt, decay_on, decay_off, cot_beta)
         M[st.STEP_COUNT] += 1
         if trace_every > 0 and M[st.STEP_COUNT] % trace_every == 0 and row < trace.shape[0]:
             record(S, M, trace, row)

@@ -10,7 +10,6 @@ come again.
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 from dctsim.dbc import Codec, Decoded
@@ -83,10 +82,14 @@ class WholeGearboxNode:
                 return
             self._last_command_s = t
             s = frame.signals
+            changed = False
             for rail, (minus, plus) in COMMAND_SIGNALS.items():
-                self._commands[rail] = (bool(s[minus]), bool(s[plus]))
-            if self.command_status in ("OK", "INIT"):
-                self._apply()
+                held = (bool(s[minus]), bool(s[plus]))
+                if held != self._commands[rail]:
+                    self._commands[rail] = held
+                    changed = True
+            if changed and self.command_status in ("OK", "INIT"):
+                self._apply()  # (unchanged, the gearbox holds them: applied while OK, re-applied on recovery)
         elif frame.name == "VEH_GearboxDrive":
             s = frame.signals
             clutch = CLUTCHES.get(int(s["ClosedClutch"]))
@@ -123,12 +126,10 @@ class WholeGearboxNode:
             }
             out.append(("GBX_Status", self.codec.encode("GBX_Status", status)))
         if k % self.every["GBX_RailPositions"] == 0:
-            positions = {
-                POSITION_SIGNAL[r]: INVALID_MM
-                if t >= self.failed_sensors.get(r, math.inf) - 1e-9
-                else self.box.position_mm(r)
-                for r in RAILS
-            }
+            positions = {signal: self.box.position_mm(r) for r, signal in POSITION_SIGNAL.items()}
+            for r, at_s in self.failed_sensors.items():
+                if t >= at_s - 1e-9:
+                    positions[POSITION_SIGNAL[r]] = INVALID_MM
             data = self.codec.encode("GBX_RailPositions", positions, self.counter, saturate=True)
             out.append(("GBX_RailPositions", data))
             self.counter += 1
