@@ -17,12 +17,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, cast
 
-import cantools
 from cantools.database.can import Database, Message
 from e2e import p01
 
 from dctsim.dbc.busload import DEFAULT_BITRATE, bus_load
 from dctsim.dbc.packing import Layout, layout_of, pack, unpack
+from dctsim.dbc.parsed import load_database
 from dctsim.errors import UserError
 from dctsim.inputs import check_input_file
 
@@ -100,7 +100,7 @@ class Codec:
         level = quiet.level
         quiet.setLevel(logging.ERROR)  # its warnings are errors here, said in one line
         try:
-            db = cantools.database.load_file(str(self.path), strict=True)
+            db = load_database(self.path)
         except FileNotFoundError:
             raise DbcError(f"{self.path}: DBC file not found") from None
         except Exception as exc:  # cantools raises several parser error types

@@ -120,16 +120,19 @@ class Rail:
     @property
     def position(self) -> float:
         """Sleeve travel, m, + towards the +travel gear."""
-        if self.side is None:
+        side = self.side
+        if side is None:
             return 0.0
-        return self.sign(self.side) * float(self.plants[self.side].S[st.POSITION])
+        x = float(self.plants[side].S[st.POSITION])
+        return -x if side == self.minus else x
 
     @property
     def engaged(self) -> str | None:
         """The gear this rail has engaged (splines interlocked), or None."""
-        if self.side is None:
+        side = self.side
+        if side is None:
             return None
-        return self.side if self.plants[self.side].M[st.LOCKED] == 1 else None
+        return side if self.plants[side].M[st.LOCKED] == 1 else None
 
     @property
     def in_neutral(self) -> bool:

@@ -201,9 +201,11 @@ def test_a_parser_message_of_several_lines_is_cut_to_its_first(tmp_path, monkeyp
     def fails(*_args, **_kwargs):
         raise ValueError("Invalid syntax at line 3\n  BO_ >>!<< here\n(context)")
 
+    copy = tmp_path / "copy.dbc"  # a file not parsed before (parsed files are kept by their contents)
+    copy.write_bytes(codec.path.read_bytes())
     monkeypatch.setattr(cantools.database, "load_file", fails)
     with pytest.raises(DbcError) as info:
-        Codec(codec.path)
+        Codec(copy)
     assert str(info.value).endswith("not a usable DBC: Invalid syntax at line 3")
 
 
@@ -342,3 +344,21 @@ def test_messages_packed_without_cantools_are_bit_for_bit_cantools():
             assert all(
                 type(decoded[n]) is type(v) for n, v in message.decode(data, decode_choices=False).items()
             )
+
+
+def test_a_dbc_file_is_parsed_once_for_its_contents_and_again_when_they_change(tmp_path, monkeypatch, codec):
+    parsed = []
+    real = cantools.database.load_file
+
+    def counting(*args, **kwargs):
+        parsed.append(args[0])
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(cantools.database, "load_file", counting)
+    path = tmp_path / "mine.dbc"
+    text = codec.path.read_text()
+    path.write_text(text)
+    first, second = Codec(path), Codec(path)
+    assert len(parsed) == 1 and first.db is second.db
+    path.write_text(text.replace('"Baudrate" 500000', '"Baudrate" 250000'))  # same size, new contents
+    assert Codec(path).bitrate() == 250000 and len(parsed) == 2

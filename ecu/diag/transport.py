@@ -26,6 +26,9 @@ ISOTP_PARAMS = {
     "rx_consecutive_frame_timeout": 1000,
     "max_frame_size": 4095,
     "blocking_send": False,
+    # the layer is stepped here (process() once a tick), never waits: can-isotp's default, time.sleep, is
+    # only called by its parameter check, 1 ms each time (4 ms a TCU made)
+    "wait_func": lambda seconds: None,
 }
 
 

@@ -141,7 +141,8 @@ def run_drive(
         codec = Codec()
         nodes = {role: build(role, sequence, clutch, codec, strategies=strategies) for role in ROLES}
         frames: list[tuple[float, int, bytes]] = []
-        run_direct(tuple(nodes.values()), codec, 1e-3, sequence.duration_s, sink=lambda *f: frames.append(f))
+        sink = (lambda *f: frames.append(f)) if log_path is not None else None
+        run_direct(tuple(nodes.values()), codec, 1e-3, sequence.duration_s, sink=sink)
         summaries = {role: node.summary() for role, node in nodes.items()}
         if log_path is not None:
             writer = open_writer(log_path)
