@@ -123,6 +123,8 @@ class PreselectionManager:
     _blocked: set[str] = field(default_factory=set, init=False)  # shafts no engagement may start on
     _last_output_rpm: float | None = field(default=None, init=False)
     _trend: float = field(default=0.0, init=False)
+    _chosen_for: tuple | None = field(default=None, init=False)  # what the schedule's last choice was made of
+    _chosen: str | None = field(default=None, init=False)
 
     def __post_init__(self) -> None:
         self.rails = {}
@@ -166,7 +168,13 @@ class PreselectionManager:
         if self._last_output_rpm is not None:
             self._trend = 0.9 * self._trend + 0.1 * (rpm - self._last_output_rpm)
         self._last_output_rpm = rpm
-        self.target = self._choose(t, drive)
+        if drive.request is None:  # the schedule's choice: a pure function of these, the same for 10 ms
+            key = (drive.output_rpm, drive.driving_gear, drive.pedal, self._trend >= 0, self.target)
+            if key != self._chosen_for:
+                self._chosen_for, self._chosen = key, self._choose(t, drive)
+            self.target = self._chosen
+        else:  # a driver's request: checked every tick (a refusal is a fault)
+            self.target = self._choose(t, drive)
         driven = SHAFT_OF_GEAR[drive.driving_gear] if drive.driving_gear is not None else None
         faults = input_faults or {}
         self._watch(t, positions)
