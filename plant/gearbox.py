@@ -252,8 +252,8 @@ class Gearbox:
             wanted = rail.plus if rail.toward_plus else rail.minus
             if rail.side != wanted and rail.in_neutral:
                 self._hand_over(rail, wanted)
-            elif self.carrier[rail.shaft] not in (rail.name, None) and rail.engaged is None:
-                self._take_shaft(rail)  # its gear turns with the shaft another plant carried
+            elif rail.in_neutral and self.carrier[rail.shaft] not in (rail.name, None):
+                self._take_shaft(rail)  # its free gear turns with the shaft another plant carried
             self.carrier[rail.shaft] = rail.name if self.driving != rail.shaft else None
         assert rail.side is not None
         plant = rail.plants[rail.side]
