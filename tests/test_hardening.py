@@ -728,3 +728,21 @@ def test_dctsim_dbc_answers_the_bus_contract_plainly(tmp_path):
     )
     assert doc["total_load"] == 0.471 and len(doc["messages"]) == 21  # the diagnostic three are events
     assert doc["total_load_gearbox"] < 0.6
+
+
+def test_a_real_time_node_collects_garbage_after_its_tick_not_while_it_waits():
+    import gc
+
+    from dctsim.scenarios.wirings.collector import collect_due, collector_off
+
+    young_limit = gc.get_threshold()[0]
+    enabled = gc.isenabled()
+    with collector_off():
+        assert not gc.isenabled()
+        gc.collect()
+        assert collect_due() is None  # nothing allocated: nothing due
+        kept = [[k] for k in range(3 * young_limit)]  # containers: the automatic collector would have run
+        assert gc.get_count()[0] > young_limit
+        assert collect_due() == 0 and gc.get_count()[0] <= 1  # the young generation, now
+        assert len(kept) == 3 * young_limit
+    assert gc.isenabled() == enabled

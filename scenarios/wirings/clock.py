@@ -24,6 +24,7 @@ from dctsim.dbc.codec import Codec, Decoded, FrameRejected
 from dctsim.dbc.lockstep import CONTROL_START, CONTROL_STOP, PHASE_INPUTS, TICK_COUNTER_MODULO, Node
 from dctsim.errors import RunFailure
 from dctsim.scenarios.wirings.clockstats import ClockStats
+from dctsim.scenarios.wirings.collector import collect_due, collector_off
 
 #: real time: the last part of each period is waited by polling the bus instead of sleeping in it, s
 SPIN_S = 150e-6
@@ -333,6 +334,11 @@ class NodeRunner:
             self._ack(0, ready=True)
         t0 = time.perf_counter() + self.node.phase * phase_offset_s
         stats.start_wall_s = time.time() + (t0 - time.perf_counter())
+        with collector_off():  # collected after each tick's work instead, not in the wait for a deadline
+            self._ticks_realtime(stats, t0)
+        return stats
+
+    def _ticks_realtime(self, stats: ClockStats, t0: float) -> None:
         k = 0
         done_sent_at = -math.inf
         while not self.stop.is_set():
@@ -368,8 +374,8 @@ class NodeRunner:
                 done_sent_at = self.now
             self._flush()
             self._after_tick(stats.ticks, realtime=True)
+            collect_due()
             k += 1
-        return stats
 
     def run(self, clock: str, wait_start: bool = False, phase_offset_s: float = 0.5e-3) -> ClockStats:
         if clock == "lockstep":
