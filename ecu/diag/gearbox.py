@@ -47,6 +47,7 @@ class GearboxDiag:
         self._positions: Mapping[str, float | None] = {}
         self._last: dict[str, bool] = {}
         self._seen_faults = 0
+        self._faults_before: Mapping[str, FaultCode | None] | None = None  # the last tick's input faults
 
     def _dids(self) -> dict[int, Callable[[], bytes]]:
         def travel(rail: str) -> Callable[[], bytes]:
@@ -78,8 +79,10 @@ class GearboxDiag:
     ) -> list[tuple[str, bytes]]:
         """The tick's test results, then the requests complete at ``t``; the frames to send."""
         self._positions = positions
-        for rail, name in POSITION_SIGNAL.items():  # each rail's DTC is named as its position signal
-            self._report(name, faults.get(rail) is not None, t)
+        if faults != self._faults_before:  # (the same input faults as last tick: nothing to report)
+            self._faults_before = faults
+            for rail, name in POSITION_SIGNAL.items():  # each rail's DTC is named as its position signal
+                self._report(name, faults.get(rail) is not None, t)
         if len(self.node.manager.faults) == self._seen_faults:
             return self.transport.step(t)
         new = self.node.manager.faults[self._seen_faults :]
