@@ -28,6 +28,10 @@ from dctsim.scenarios.wirings.collector import collect_due, collector_off
 
 #: real time: the last part of each period is waited by polling the bus instead of sleeping in it, s
 SPIN_S = 150e-6
+#: real time: the vehicle, an input node like the plant, runs this fraction of the control task's offset after
+#: the tick — its frames still reach the control task first, but no longer reach the bus at the instant the
+#: plant's tick starts (on two cores that burst made the plant's ticks late, docs/benchmarks.md)
+VEHICLE_OFFSET_FRACTION = 0.5
 #: real time: a message the node receives that has not come for this long (s) is reported as a silent peer
 PEER_SILENCE_S = 5.0
 
@@ -321,7 +325,7 @@ class NodeRunner:
         """Tick every period against absolute deadlines. Nodes of phase 1 (control) run ``phase_offset_s``
         after the tick, as production schedulers offset a task from the sampling task: the inputs of the
         same tick have arrived by then, so real time follows the lockstep order whenever the bus is faster
-        than the offset."""
+        than the offset. The vehicle runs half way between (:data:`VEHICLE_OFFSET_FRACTION`)."""
         low_timer_slack()
         stats = self.stats = ClockStats("realtime", rejected=self.rejected)
         if wait_start:
@@ -333,6 +337,8 @@ class NodeRunner:
         else:
             self._ack(0, ready=True)
         t0 = time.perf_counter() + self.node.phase * phase_offset_s
+        if self.node.name == "VEH" and self.node.phase == PHASE_INPUTS:
+            t0 += VEHICLE_OFFSET_FRACTION * phase_offset_s
         stats.start_wall_s = time.time() + (t0 - time.perf_counter())
         with collector_off():  # collected after each tick's work instead, not in the wait for a deadline
             self._ticks_realtime(stats, t0)
