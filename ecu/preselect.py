@@ -169,7 +169,7 @@ class PreselectionManager:
             self._trend = 0.9 * self._trend + 0.1 * (rpm - self._last_output_rpm)
         self._last_output_rpm = rpm
         if drive.request is None:  # the schedule's choice: a pure function of these, the same for 10 ms
-            key = (drive.output_rpm, drive.driving_gear, drive.pedal, self._trend >= 0, self.target)
+            key = (rpm, drive.driving_gear, drive.pedal, self._trend >= 0, self.target)
             if key != self._chosen_for:
                 self._chosen_for, self._chosen = key, self._choose(t, drive)
             self.target = self._chosen

@@ -68,6 +68,11 @@ REST_SLIP_CHANGE = 0.01  # rad/s over a tick: the gear's slip has settled on its
 NEUTRAL_WINDOW = 0.5e-3  # m
 
 
+def mirror(gear: str) -> float:
+    """−1 for reverse, whose plant runs with every speed negated (eqs. 1–13 are odd in them), else +1."""
+    return -1.0 if gear == "R" else 1.0
+
+
 def ratio(p: PlantParams, gear: str) -> float:
     """γ of ``gear`` (input shaft speed / gear speed): 3rd, 4th and 5th from the parameter set."""
     given = {"3": p.upshift_ratio, "4": p.target_ratio, "5": p.downshift_ratio}
@@ -113,9 +118,6 @@ class Rail:
     refused: int = 0  # ticks a command was refused by the shift gate (the shaft's other rail not in neutral)
     seized: bool = False  # a fault injected: the fork no longer moves, whatever is commanded
     steps: int = 0  # plant steps integrated (a rail at rest adds none)
-
-    def sign(self, gear: str) -> float:
-        return -1.0 if gear == self.minus else 1.0
 
     @property
     def position(self) -> float:
@@ -252,7 +254,7 @@ class Gearbox:
             wanted = rail.plus if rail.toward_plus else rail.minus
             if rail.side != wanted and rail.in_neutral:
                 self._hand_over(rail, wanted)
-            elif rail.in_neutral and self.carrier[rail.shaft] not in (rail.name, None):
+            elif rail.in_neutral and not carrier and self.carrier[rail.shaft] is not None:
                 self._take_shaft(rail)  # its free gear turns with the shaft another plant carried
             self.carrier[rail.shaft] = rail.name if self.driving != rail.shaft else None
         assert rail.side is not None
@@ -310,28 +312,28 @@ class Gearbox:
         S, p = plant.S, plant.params
         S[st.POSITION] = S[st.VELOCITY] = 0.0
         S[st.P_ACTIVE] = S[st.P_IDLE] = S[st.PS_ACTIVE] = S[st.PS_IDLE] = p.exhaust_pressure
-        mirror = -1.0 if gear == "R" else 1.0
-        hub = mirror * self.output_speed
+        sign = mirror(gear)
+        hub = sign * self.output_speed
         shaft = self.engine_speed if shaft_speed is None else shaft_speed
-        gear_speed = mirror * shaft / p.target_ratio
+        gear_speed = sign * shaft / p.target_ratio
         S[st.HUB_SPEED] = hub
-        S[st.ENGINE_SPEED] = mirror * self.engine_speed
+        S[st.ENGINE_SPEED] = sign * self.engine_speed
         S[st.SLIP] = gear_speed - hub
         S[st.TOOL_SPEED] = gear_speed - hub
         return plant
 
     def _drive(self, plant: Plant, gear: str) -> None:
-        mirror = -1.0 if gear == "R" else 1.0
-        plant.set_drive(mirror * self.output_speed, None)
-        plant.S[st.ENGINE_SPEED] = mirror * self.engine_speed
+        sign = mirror(gear)
+        plant.set_drive(sign * self.output_speed, None)
+        plant.S[st.ENGINE_SPEED] = sign * self.engine_speed
 
     def _take_shaft(self, rail: Rail) -> None:
         """``rail``'s plant, frozen while another carried the shaft, takes the shaft's speed now (its free
         gear turns with the shaft), the sleeve's and the cylinders' state kept."""
         assert rail.side is not None
         plant = rail.plants[rail.side]
-        mirror = -1.0 if rail.side == "R" else 1.0
-        gear_speed = mirror * self.shaft_speed(rail.shaft) / plant.params.target_ratio
+        sign = mirror(rail.side)
+        gear_speed = sign * self.shaft_speed(rail.shaft) / plant.params.target_ratio
         self._drive(plant, rail.side)
         plant.S[st.SLIP] = plant.S[st.TOOL_SPEED] = gear_speed - plant.S[st.HUB_SPEED]
 
@@ -355,8 +357,8 @@ class Gearbox:
         else its carrier's gear's."""
         gear = self.engaged_gears()[shaft]
         if gear is not None:
-            mirror = -1.0 if gear == "R" else 1.0
-            return mirror * self.output_speed * self.params[gear].target_ratio
+            sign = mirror(gear)
+            return sign * self.output_speed * self.params[gear].target_ratio
         if self.driving == shaft:
             return self.engine_speed
         carrier = self.carrier[shaft]
@@ -364,8 +366,8 @@ class Gearbox:
         if rail is None or rail.side is None:
             return self.engine_speed  # never worked on: dragged to the drum's speed
         plant = rail.plants[rail.side]
-        mirror = -1.0 if rail.side == "R" else 1.0
-        return mirror * float(plant.S[st.HUB_SPEED] + plant.S[st.SLIP]) * plant.params.target_ratio
+        sign = mirror(rail.side)
+        return sign * float(plant.S[st.HUB_SPEED] + plant.S[st.SLIP]) * plant.params.target_ratio
 
     def engaged_gears(self) -> dict[str, str | None]:
         """Each shaft's engaged gear (None: none)."""

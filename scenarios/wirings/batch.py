@@ -79,10 +79,7 @@ def run_direct(
                     continue
                 for other in receivers:
                     other.on_frame(decoded, t)
-        done = False
-        for node in nodes:
-            done = done or node.done
-        if done:
+        if any(node.done for node in nodes):
             break
     return frames
 
