@@ -2,6 +2,7 @@
 the lockstep protocol's constants and node contract."""
 
 from dctsim.dbc.busload import bus_load, frame_bits
-from dctsim.dbc.codec import DEFAULT_DBC, Codec, DbcError, Decoded, FrameRejected
+from dctsim.dbc.codec import DEFAULT_DBC, Codec, Decoded
+from dctsim.ground.errors import DbcError, FrameRejected
 
 __all__ = ["DEFAULT_DBC", "Codec", "DbcError", "Decoded", "FrameRejected", "bus_load", "frame_bits"]

@@ -23,8 +23,8 @@ from e2e import p01
 from dctsim.dbc.busload import DEFAULT_BITRATE, bus_load
 from dctsim.dbc.packing import Layout, layout_of, pack, unpack
 from dctsim.dbc.parsed import load_database
-from dctsim.errors import UserError
-from dctsim.inputs import check_input_file
+from dctsim.ground.errors import DbcError, FrameRejected
+from dctsim.ground.inputs import check_input_file
 
 DEFAULT_DBC = Path(__file__).with_name("dctsim.dbc")
 #: the messages dctsim's nodes exchange: a DBC given instead of the embedded one must define them all
@@ -47,24 +47,6 @@ CONTRACT = (
 #: AUTOSAR E2E profile 1 counters run 0…14; 15 is reserved (invalid).
 E2E_COUNTER_MODULO = 15
 #: bit/s of a DBC that names no ``Baudrate``: the classic powertrain CAN
-
-
-class DbcError(UserError, ValueError):
-    """A DBC file that cannot be used, or a frame/signal that does not fit it."""
-
-
-#: why a receiver refuses a frame (:meth:`Codec.accept`); each is counted, none is acted on
-REJECT_REASONS = ("error", "remote", "fd", "extended", "short", "value")
-
-
-class FrameRejected(ValueError):
-    """A received frame that a node must not act on; ``reason`` is one of :data:`REJECT_REASONS`.
-
-    Not a :class:`UserError`: what another node sends never ends a command, it is counted."""
-
-    def __init__(self, reason: str, detail: str):
-        super().__init__(detail)
-        self.reason = reason
 
 
 @dataclass(frozen=True)

@@ -28,7 +28,7 @@ import importlib
 from importlib.metadata import PackageNotFoundError, version
 from typing import TYPE_CHECKING, Any
 
-from dctsim.errors import DctsimError, RunFailure, UserError
+from dctsim.ground.errors import DctsimError, RunFailure, UserError
 
 try:
     __version__ = version("dctsim")
@@ -71,10 +71,11 @@ __all__ = [
 if TYPE_CHECKING:
     from dctsim.api import run, run_batch, simulate
     from dctsim.dbc import Codec
+    from dctsim.ground.errors import WaitTimeout
     from dctsim.scenarios.format import Scenario, Step, load_scenario
     from dctsim.scenarios.results import EngagementResult
     from dctsim.scenarios.wirings import RunResult
-    from dctsim.scenarios.wirings.rig import Rig, WaitTimeout
+    from dctsim.scenarios.wirings.rig import Rig
 
 
 def __getattr__(name: str) -> Any:

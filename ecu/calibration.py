@@ -5,21 +5,16 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from pathlib import Path
 
-from dctsim.errors import UserError
-from dctsim.inputs import read_text_bounded
+from dctsim.ground.errors import CalibrationError
+from dctsim.ground.inputs import read_toml
 
 DEFAULT_CALIBRATION = Path(__file__).with_name("calibration.toml")
 #: the SIL timing profile: the production calibration with input timeouts a desktop OS meets in real time
 SIL_CALIBRATION = Path(__file__).with_name("calibration_sil.toml")
-
-
-class CalibrationError(UserError, ValueError):
-    """A calibration file or value that cannot be used; the message names the file and key."""
 
 
 #: every calibration key ("section.name") → (Calibration attribute, low, high, whole number); the table of
@@ -112,13 +107,7 @@ def _check(key: str, value, where: str):
 @functools.lru_cache(maxsize=32)
 def _file_values(path: str, mtime_ns: int, size: int) -> dict:
     """A calibration file's keys and values, cached while the file is unchanged (callers copy)."""
-    text = read_text_bounded(path, CalibrationError, "calibration")
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise CalibrationError(f"{path}: TOML syntax error: {exc}") from None
-    except RecursionError:
-        raise CalibrationError(f"{path}: TOML nested too deeply") from None
+    doc = read_toml(path, CalibrationError, "calibration")
     flat = {}
     for section, body in doc.items():
         if not isinstance(body, dict):

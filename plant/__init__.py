@@ -5,8 +5,9 @@ clutch transmissions" (the seed paper), with the corrections of ``shared/referen
 Pure and stepped with explicit time: no wall-clock reads, no I/O.
 """
 
-from dctsim.plant.model import SHIFTS, Plant, PlantDiverged, Sensors, initial_speeds
-from dctsim.plant.params import CLUTCH_FILES, ParamError, PlantParams, load_params
+from dctsim.ground.errors import ParamError, PlantDiverged
+from dctsim.plant.model import SHIFTS, Plant, Sensors, initial_speeds
+from dctsim.plant.params import CLUTCH_FILES, PlantParams, load_params
 
 __all__ = [
     "CLUTCH_FILES",

@@ -5,11 +5,11 @@ bit-for-bit repeatable). ``NUMBA_DISABLE_JIT=1`` runs the very same code as Pyth
 """
 
 import hashlib
-import os
-import tempfile
 from pathlib import Path
 
 import numba
+
+from dctsim.ground.files import write_atomic
 
 
 def drop_stale_cache(here: Path = Path(__file__).parent) -> None:
@@ -33,10 +33,7 @@ def drop_stale_cache(here: Path = Path(__file__).parent) -> None:
         cache.mkdir(exist_ok=True)
         for path in list(cache.glob("*.nbi")) + list(cache.glob("*.nbc")):
             path.unlink(missing_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=cache, suffix=".tmp")
-        with os.fdopen(fd, "w") as out:
-            out.write(digest)
-        os.replace(tmp, stamp)
+        write_atomic(stamp, digest)
     except OSError:
         pass
 

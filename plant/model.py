@@ -17,7 +17,7 @@ from typing import TypedDict
 
 import numpy as np
 
-from dctsim.errors import RunFailure
+from dctsim.ground.errors import PlantDiverged
 from dctsim.plant import dynamics, rest
 from dctsim.plant import state as st
 from dctsim.plant.jit import direct
@@ -65,10 +65,6 @@ class Episode(TypedDict):
     interlocked: float | None
     engaged: float | None
     slip_at_hub_contact_rad_s: float | None
-
-
-class PlantDiverged(RunFailure, RuntimeError):
-    """The state left its physical range: the run cannot go on (the message says when and what)."""
 
 
 class Plant:

@@ -14,12 +14,11 @@ from __future__ import annotations
 
 import functools
 import math
-import tomllib
 from collections.abc import Mapping
 from pathlib import Path
 
-from dctsim.errors import UserError
-from dctsim.inputs import read_text_bounded
+from dctsim.ground.errors import ParamError
+from dctsim.ground.inputs import read_toml
 from dctsim.plant.excitation import natural_frequency
 from dctsim.plant.schema import (
     CLUTCH_TYPES,
@@ -54,10 +53,6 @@ __all__ = [
     "fit_tool_for",
     "load_params",
 ]
-
-
-class ParamError(UserError, ValueError):
-    """A parameter file or override that cannot be used; the message names the file and key."""
 
 
 PARAM_DIR = Path(__file__).with_name("params")
@@ -139,13 +134,7 @@ def load_params(
 def _file_values(path: str, mtime_ns: int, size: int) -> dict:
     """A parameter file read and validated (TOML units), cached while the file is unchanged: a sweep loads
     the same file for every engagement. Callers copy before changing it."""
-    text = read_text_bounded(path, ParamError, "parameter")
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ParamError(f"{path}: TOML syntax error: {exc}") from None
-    except RecursionError:
-        raise ParamError(f"{path}: TOML nested too deeply") from None
+    doc = read_toml(path, ParamError, "parameter")
     flat = _flatten(doc, path)
     missing = [f.key for f in SCHEMA if f.key not in flat]
     if missing:

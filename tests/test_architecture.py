@@ -18,12 +18,11 @@ FOLDERS = {
     "scenarios": "dctsim.scenarios",
 }
 SCENARIO_ROOMS = ("format", "nodes", "results", "wirings", "replay", "studies", "reports", "cli")
-LOWER = {"dctsim.errors", "dctsim.inputs", "dctsim.dbc"}
+LOWER = {"dctsim.ground", "dctsim.dbc"}
 #: room → the rooms it may import (besides itself); everything else is a layering error
 ALLOWED = {
-    "dctsim.errors": set(),
-    "dctsim.inputs": set(),
-    "dctsim.dbc": {"dctsim.errors", "dctsim.inputs"},
+    "dctsim.ground": set(),
+    "dctsim.dbc": {"dctsim.ground"},
     "dctsim.plant": LOWER,
     "dctsim.ecu": LOWER,
     "dctsim.scenarios.format": LOWER | {"dctsim.ecu"},
@@ -84,7 +83,7 @@ def _room(module: str) -> str:
         return ".".join(parts[:3])
     if parts[:2] == ["dctsim", "scenarios"]:
         return "dctsim.scenarios"
-    if len(parts) > 1 and parts[1] in ("dbc", "plant", "ecu", "errors", "inputs"):
+    if len(parts) > 1 and parts[1] in ("dbc", "plant", "ecu", "ground"):
         return ".".join(parts[:2])
     return "dctsim"  # the public API (dctsim/__init__, api, __main__)
 

@@ -103,7 +103,7 @@ def test_bad_input_is_one_line_exit_2(args, needle, tmp_path):
 
 
 def test_a_diverged_plant_is_one_line_exit_1(monkeypatch, capsys):
-    from dctsim.plant import PlantDiverged
+    from dctsim.ground.errors import PlantDiverged
 
     def diverge(*args, **kwargs):
         raise PlantDiverged("plant diverged at t = 79.0 ms: slip 0 rad/s, tool -1.792e+04 rad/s")

@@ -2,7 +2,8 @@ import cantools
 import pytest
 from e2e import p01
 
-from dctsim.dbc import Codec, DbcError, frame_bits
+from dctsim.dbc import Codec, frame_bits
+from dctsim.ground.errors import DbcError
 
 REQUIRED = {
     "TCU_SyncCmd": ("TCU", {"ActiveSolenoid", "IdleSolenoid", "ExcitationEngage", "AliveCounter", "CRC"}),
@@ -289,7 +290,7 @@ def test_a_frame_failing_its_crc_does_not_resynchronise_the_counter():
     ],
 )
 def test_the_receive_check_refuses_each_class_of_bad_frame_with_its_reason(codec, frame, reason):
-    from dctsim.dbc import FrameRejected
+    from dctsim.ground.errors import FrameRejected
 
     with pytest.raises(FrameRejected) as refused:
         codec.accept(**frame)

@@ -19,9 +19,10 @@ from dctsim.dbc.e2e import (
     WRONG_SEQUENCE,
     E2EReceiver,
 )
+from dctsim.ground.errors import ScenarioError
 from dctsim.plant import load_params
 from dctsim.plant.node import GearboxNode
-from dctsim.scenarios.format import ScenarioError, load_scenario, shipped_scenarios
+from dctsim.scenarios.format import load_scenario, shipped_scenarios
 from dctsim.scenarios.wirings import run
 from dctsim.scenarios.wirings.batch import run_sequence, scenario_checks
 
@@ -176,7 +177,7 @@ def test_no_fault_is_detected_in_any_fault_free_shipped_scenario():
 
 
 def test_a_gearbox_process_whose_plant_diverges_exits_1_with_the_line_and_its_summary(tmp_path, capsys):
-    from dctsim.plant import PlantDiverged
+    from dctsim.ground.errors import PlantDiverged
     from dctsim.scenarios.wirings.process import serve
 
     gbx = GearboxNode(load_params(clutch="wet"), "up", 0.25, CODEC)

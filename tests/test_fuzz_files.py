@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 
 from dctsim.dbc import Codec
 from dctsim.ecu import load_calibration
-from dctsim.errors import UserError
+from dctsim.ground.errors import UserError
 from dctsim.plant.params import load_params
 from dctsim.scenarios.format import load_scenario
 from dctsim.scenarios.format.drive import load_drive

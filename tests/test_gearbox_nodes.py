@@ -171,7 +171,7 @@ def test_each_rail_runs_the_strategy_it_is_given():
         "2/4": "sleeve-override",
         "6/R": "open-loop",
     }
-    from dctsim.errors import UserError
+    from dctsim.ground.errors import UserError
 
     with pytest.raises(UserError, match="no rail '9/9'"):
         strategies_of(["9/9=open-loop"])

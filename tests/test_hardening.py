@@ -12,9 +12,10 @@ from pathlib import Path
 
 import pytest
 
-from dctsim.plant.params import ParamError, load_params
-from dctsim.scenarios.format import ScenarioError, load_scenario
-from dctsim.scenarios.format.files import OutputInUse, OutputLock, write_atomic
+from dctsim.ground.errors import OutputInUse, ParamError, ScenarioError
+from dctsim.ground.files import OutputLock, write_atomic
+from dctsim.plant.params import load_params
+from dctsim.scenarios.format import load_scenario
 
 DCTSIM = [sys.executable, "-m", "dctsim"]
 SCENARIO = '[plant]\nclutch = "wet"\nalignment = 0.25\n[ecu]\nstrategy = "open-loop"\n[run]\nmax_ms = 300\n'
@@ -201,7 +202,8 @@ def test_a_client_killed_while_attached_leaves_nothing_behind_in_the_bus_server(
     ],
 )
 def test_a_bus_that_is_no_local_bus_or_not_a_bus_is_refused(spec, needle, monkeypatch):
-    from dctsim.scenarios.wirings.bus import ALLOW_REMOTE_ENV, BusError, parse_bus
+    from dctsim.ground.errors import BusError
+    from dctsim.scenarios.wirings.bus import ALLOW_REMOTE_ENV, parse_bus
 
     monkeypatch.delenv(ALLOW_REMOTE_ENV, raising=False)
     with pytest.raises(BusError, match=needle):
@@ -231,7 +233,7 @@ def test_an_infinite_whole_number_is_out_of_range_not_a_crash(tmp_path, option):
 
 def test_an_infinite_whole_calibration_value_is_out_of_range(tmp_path):
     from dctsim.ecu import load_calibration
-    from dctsim.ecu.calibration import CalibrationError
+    from dctsim.ground.errors import CalibrationError
 
     with pytest.raises(CalibrationError, match="outside"):
         load_calibration(overrides={"task.fast_period_ms": float("inf")})
@@ -339,7 +341,8 @@ def test_a_run_notes_the_tool_switch_ins_its_gearbox_refused():
 def test_an_mf4_log_without_asammdf_is_one_line_naming_the_extra(tmp_path, monkeypatch):
     import importlib.util
 
-    from dctsim.scenarios.wirings.buslog import LogFormatError, check_log_format
+    from dctsim.ground.errors import LogFormatError
+    from dctsim.scenarios.wirings.buslog import check_log_format
 
     real = importlib.util.find_spec
     monkeypatch.setattr(
@@ -615,7 +618,8 @@ def test_an_mf4_bus_log_is_written_and_read_back(tmp_path):
 def test_a_trace_format_that_needs_a_missing_package_is_one_line_naming_the_extra(tmp_path, monkeypatch):
     import importlib.util
 
-    from dctsim.scenarios.results.trace import TraceFormatError, check_trace_path
+    from dctsim.ground.errors import TraceFormatError
+    from dctsim.scenarios.results.trace import check_trace_path
 
     real = importlib.util.find_spec
     monkeypatch.setattr(

@@ -229,7 +229,8 @@ def test_the_comparison_chart_names_each_case_in_words_and_the_plot_marks_the_in
 
 
 def test_socketcan_that_cannot_open_says_how_to_make_a_vcan_interface():
-    from dctsim.scenarios.wirings.bus import BusError, open_bus
+    from dctsim.ground.errors import BusError
+    from dctsim.scenarios.wirings.bus import open_bus
 
     try:
         bus = open_bus("socketcan:dctsimtest0")

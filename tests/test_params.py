@@ -2,7 +2,8 @@ import re
 
 import pytest
 
-from dctsim.plant import ParamError, load_params
+from dctsim.ground.errors import ParamError
+from dctsim.plant import load_params
 from dctsim.plant.params import CLUTCH_FILES, SCHEMA
 
 
@@ -75,7 +76,7 @@ def test_set_is_parsed_once_on_the_command_line_into_typed_values(text, value):
 
 
 def test_a_set_without_a_value_is_a_usage_error():
-    from dctsim.errors import UserError
+    from dctsim.ground.errors import UserError
     from dctsim.scenarios.cli.common import assignments
 
     with pytest.raises(UserError, match=r"--set hydraulics\.supply_bar: expected KEY=VALUE"):

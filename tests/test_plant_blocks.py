@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dctsim.plant import Plant, PlantDiverged, load_params
+from dctsim.ground.errors import ParamError, PlantDiverged
+from dctsim.plant import Plant, load_params
 from dctsim.plant import state as st
 from dctsim.plant.chamfer import blocking_torque, chamfer_factor, hub_chamfer_surface, indexing_torque
 from dctsim.plant.cone import film_thickness, viscous_cone_torque
@@ -18,7 +19,7 @@ from dctsim.plant.drag import drag_torque
 from dctsim.plant.dynamics import _phase
 from dctsim.plant.excitation import tool_inertia, tool_spring_torque
 from dctsim.plant.hydraulics import orifice_flow, seal_leak_flow, signed_sqrt, signed_sqrt_slope
-from dctsim.plant.params import FIELDS, ParamError, _coerce
+from dctsim.plant.params import FIELDS, _coerce
 from dctsim.plant.sleeve import contact_force, detent_force, end_stop_force
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -11,8 +11,9 @@ import can
 import pytest
 
 from dctsim.dbc import Codec
+from dctsim.ground.errors import ReplayError
 from dctsim.scenarios.format import load_scenario, shipped_scenarios
-from dctsim.scenarios.replay import ReplayError, Selection, read_recording, replay
+from dctsim.scenarios.replay import Selection, read_recording, replay
 from dctsim.scenarios.wirings import run
 from dctsim.scenarios.wirings.batch import run_sequence
 

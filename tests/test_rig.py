@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 import dctsim
-from dctsim.scenarios.wirings.rig import RigError
+from dctsim.ground.errors import RigError
 
 
 def engage(rig, gear=4):

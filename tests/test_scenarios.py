@@ -7,7 +7,8 @@ import sys
 
 import pytest
 
-from dctsim.scenarios.format import ScenarioError, Step, dump_scenario, load_scenario, shipped_scenarios
+from dctsim.ground.errors import ScenarioError
+from dctsim.scenarios.format import Step, dump_scenario, load_scenario, shipped_scenarios
 from dctsim.scenarios.wirings.batch import run_scenario
 
 GOOD = """

@@ -5,9 +5,10 @@ import pytest
 from dctsim.ecu import FaultCode, SyncRequest, SyncState, load_calibration
 from dctsim.ecu.controller import SyncController
 from dctsim.ecu.strategies import make_strategy
+from dctsim.ground.errors import ScenarioError
 from dctsim.plant import Plant, load_params
 from dctsim.plant import state as dyn
-from dctsim.scenarios.format import ScenarioError, Step, load_scenario, shipped_scenarios
+from dctsim.scenarios.format import Step, load_scenario, shipped_scenarios
 from dctsim.scenarios.wirings.batch import run_sequence
 
 SEQUENCES = shipped_scenarios("sequences")

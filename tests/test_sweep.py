@@ -11,10 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from dctsim.ground.errors import SweepError
 from dctsim.scenarios.reports.sweep_plots import plot_sweep
 from dctsim.scenarios.studies.sweep import (
     PARTIAL,
-    SweepError,
     check_base,
     load_spec,
     read_rows,
@@ -293,7 +293,7 @@ def test_every_shipped_sweep_spec_is_valid(path):
 
 
 def test_a_row_whose_plant_diverges_is_an_error_row_not_a_crash(tmp_path, monkeypatch):
-    from dctsim.plant import PlantDiverged
+    from dctsim.ground.errors import PlantDiverged
 
     def diverge(*args, **kwargs):
         raise PlantDiverged("plant diverged at t = 75.0 ms: slip -137 rad/s, tool -1.072e+04 rad/s")

@@ -10,11 +10,12 @@ import pytest
 
 from dctsim.dbc import Codec
 from dctsim.ecu import FaultCode, SyncRequest, SyncState, load_calibration
-from dctsim.ecu.calibration import KEYS, CalibrationError
+from dctsim.ecu.calibration import KEYS
 from dctsim.ecu.controller import SyncController
 from dctsim.ecu.node import TcuNode
 from dctsim.ecu.strategies import make_strategy
 from dctsim.ecu.tcu import Tcu
+from dctsim.ground.errors import CalibrationError
 
 ROOT = Path(__file__).resolve().parents[1]
 CODEC = Codec()

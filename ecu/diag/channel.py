@@ -16,7 +16,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from dctsim.dbc import Codec, Decoded
-from dctsim.ecu.calibration import Calibration, CalibrationError, recalibrated
+from dctsim.ecu.calibration import Calibration, recalibrated
 from dctsim.ecu.diag.caldids import CALIBRATION_DIDS, PENDING_DID, CalibrationDid
 from dctsim.ecu.diag.dtc import BY_FAULT, DtcMemory
 from dctsim.ecu.diag.transport import IsoTpServer
@@ -34,6 +34,7 @@ from dctsim.ecu.diag.uds import (
 )
 from dctsim.ecu.learn import PositionLearn
 from dctsim.ecu.states import FaultCode, SyncRequest, SyncState
+from dctsim.ground.errors import CalibrationError
 
 #: the part number and software identification a tester reads (ISO 14229-1 Annex C: 0xF187, 0xF189)
 PART_NUMBER = b"DCTSIM-TCU-0001"

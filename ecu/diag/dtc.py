@@ -25,11 +25,11 @@ goes on — never a crash.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
+
+from dctsim.ground.files import write_atomic
 
 TEST_FAILED = 0x01
 TEST_FAILED_THIS_CYCLE = 0x02
@@ -230,21 +230,11 @@ class DtcMemory:
                 "calibration": self.calibration,
             }
         )
-        tmp = None
         try:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(dir=self.path.parent, prefix=f".{self.path.name}.")
-            with os.fdopen(fd, "w", encoding="utf-8") as f:
-                f.write(text)
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, self.path)
+            write_atomic(self.path, text, fsync=True)
         except OSError as exc:
             self.problem = f"{self.path}: cannot write the NVM file ({exc.strerror or exc})"
             return False
-        finally:
-            if tmp is not None and os.path.exists(tmp):
-                os.unlink(tmp)
         return True
 
     def _load(self) -> None:

@@ -12,7 +12,7 @@ import os
 import sys
 from pathlib import Path
 
-from dctsim.errors import RunFailure, UserError
+from dctsim.ground.errors import RunFailure, UserError
 from dctsim.scenarios.cli import dbc, diag, drive, nodes, replay, run, simulate, sweep, table3
 from dctsim.scenarios.cli.common import Parser
 from dctsim.scenarios.wirings.bus import ALLOW_REMOTE_ENV

@@ -10,12 +10,8 @@ import tomllib
 from collections.abc import Iterable
 from typing import NoReturn
 
-from dctsim.errors import UserError
+from dctsim.ground.errors import UsageError
 from dctsim.scenarios.format.spec import Value
-
-
-class UsageError(UserError):
-    """A mistake in what the user asked for on the command line: reported in one line, exit status 2."""
 
 
 class Parser(argparse.ArgumentParser):

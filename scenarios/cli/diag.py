@@ -19,12 +19,8 @@ import logging
 import sys
 from typing import Any
 
-from dctsim.errors import RunFailure, UserError
+from dctsim.ground.errors import DiagError, UserError
 from dctsim.scenarios.cli.common import bus_default
-
-
-class DiagError(RunFailure, RuntimeError):
-    """The TCU did not answer, or answered negatively; one line."""
 
 
 def _number(text: str) -> int:

@@ -57,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
     from dctsim.scenarios.wirings.drive import run_drive, strategies_of
 
     if args.plot and not args.plot.lower().endswith(".png"):
-        from dctsim.errors import UserError
+        from dctsim.ground.errors import UserError
 
         raise UserError(f"--plot {args.plot}: a .png file")
     with tempfile.TemporaryDirectory(prefix="dctsim-drive-") as tmp:

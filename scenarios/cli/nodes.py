@@ -10,7 +10,8 @@ from typing import Any
 
 from dctsim.dbc import Codec
 from dctsim.ecu import STRATEGIES
-from dctsim.scenarios.cli.common import UsageError, alignment, assignments, bus_default
+from dctsim.ground.errors import UsageError
+from dctsim.scenarios.cli.common import alignment, assignments, bus_default
 from dctsim.scenarios.format.scenario import Scenario, load_scenario
 from dctsim.scenarios.results.trace import TRACE_LIMIT_BYTES
 
@@ -162,7 +163,7 @@ def node_scenario(args: argparse.Namespace) -> Scenario:
 
 
 def run_node(args: argparse.Namespace) -> int:
-    from dctsim.scenarios.wirings.lifetime import die_with_parent
+    from dctsim.ground.lifetime import die_with_parent
 
     die_with_parent()  # a node a run started ends with the run, even if the run is killed
     if getattr(args, "trace", None):

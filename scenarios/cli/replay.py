@@ -9,7 +9,8 @@ from pathlib import Path
 from typing import Any
 
 from dctsim.dbc import Codec
-from dctsim.scenarios.cli.common import UsageError, assignments
+from dctsim.ground.errors import UsageError
+from dctsim.scenarios.cli.common import assignments
 from dctsim.scenarios.format.scenario import load_scenario
 
 
@@ -182,11 +183,9 @@ def origin_line(recording: Any, requests: list) -> str:
 def export(args: argparse.Namespace, codec: Codec) -> int:
     """``--export FILE``: the selected frames of the recording as a log of their own, times as the replay
     would play them (s from the recording's origin); written to a temporary file, then renamed."""
-    import os
-    import tempfile
-
     import can
 
+    from dctsim.ground.files import atomic_file
     from dctsim.scenarios.cli.run import check_log_suffix
     from dctsim.scenarios.replay import Selection, read_recording
     from dctsim.scenarios.replay.selection import select
@@ -206,20 +205,13 @@ def export(args: argparse.Namespace, codec: Codec) -> int:
     for warning in recording.warnings:
         print(f"dctsim: warning: {warning}", file=sys.stderr)
     played, _, _ = select(recording, sel, codec)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix="".join(target.suffixes))
-    os.close(fd)
-    try:
-        writer = open_writer(Path(tmp))
+    with atomic_file(target) as tmp:
+        writer = open_writer(tmp)
         for f in played:
             writer.on_message_received(
                 can.Message(arbitration_id=f.arbitration_id, data=f.data, is_extended_id=False, timestamp=f.t)
             )
         writer.stop()
-        os.replace(tmp, target)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
     names = sorted({f.name for f in played})
     print(f"exported {len(played)} frames ({', '.join(names)}) of {', '.join(sel.drive)} to {target}")
     return 0

@@ -11,7 +11,7 @@ from types import FrameType
 from typing import Any
 
 from dctsim.dbc import Codec
-from dctsim.scenarios.cli.common import UsageError
+from dctsim.ground.errors import UsageError
 from dctsim.scenarios.format.scenario import load_scenario
 from dctsim.scenarios.wirings.buslog import check_log_format
 

@@ -8,9 +8,10 @@ from pathlib import Path
 from typing import Any
 
 from dctsim.ecu import STRATEGIES, load_calibration
+from dctsim.ground.errors import UsageError
 from dctsim.plant import load_params
 from dctsim.plant.params import OVERRIDE_INPUTS
-from dctsim.scenarios.cli.common import UsageError, alignment, assignments, check_suffix, plant_options
+from dctsim.scenarios.cli.common import alignment, assignments, check_suffix, plant_options
 from dctsim.scenarios.results.trace import check_trace_path, write_trace
 from dctsim.scenarios.wirings import batch
 

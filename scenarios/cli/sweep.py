@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from dctsim.scenarios.cli.common import UsageError
+from dctsim.ground.errors import UsageError
 
 
 def add(sub: Any) -> None:

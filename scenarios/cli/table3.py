@@ -10,9 +10,9 @@ from pathlib import Path
 from typing import Any
 
 from dctsim.ecu import load_calibration
+from dctsim.ground.files import write_atomic
 from dctsim.plant.params import OVERRIDE_INPUTS
 from dctsim.scenarios.cli.common import assignments, plant_options
-from dctsim.scenarios.format.files import write_atomic
 from dctsim.scenarios.studies.table3 import PAPER_OVERRIDE_INPUTS, Row, rows_json, run_table3
 
 

@@ -4,9 +4,9 @@ The lowest room of :mod:`dctsim.scenarios`: it imports the DBC and the TCU's str
 of the project.
 """
 
+from dctsim.ground.errors import ScenarioError
 from dctsim.scenarios.format.dump import dump_scenario
 from dctsim.scenarios.format.scenario import CLOCKS, SCENARIO_DIR, Scenario, load_scenario, shipped_scenarios
-from dctsim.scenarios.format.sections import ScenarioError
 from dctsim.scenarios.format.spec import FAULT_KINDS, Expect, Fault, Step, Value
 
 __all__ = [

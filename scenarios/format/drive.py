@@ -26,8 +26,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from dctsim.ecu.preselect import CODE_OF_GEAR, FORWARD, SHAFT_OF_GEAR
-from dctsim.scenarios.format.files import read_toml
-from dctsim.scenarios.format.sections import ScenarioError, fail, known, name_of_file, section, take
+from dctsim.ground.errors import ScenarioError
+from dctsim.ground.inputs import read_toml
+from dctsim.scenarios.format.sections import fail, known, name_of_file, section, take
 
 #: the shipped drive sequences' files
 DRIVE_FILES = Path(__file__).resolve().parents[1] / "files" / "drive"

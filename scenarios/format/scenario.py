@@ -57,9 +57,9 @@ from pathlib import Path
 from typing import Any
 
 from dctsim.ecu.strategies import STRATEGIES
-from dctsim.scenarios.format.files import read_toml
+from dctsim.ground.errors import ScenarioError
+from dctsim.ground.inputs import read_toml
 from dctsim.scenarios.format.sections import (
-    ScenarioError,
     fail,
     known,
     name_of_file,

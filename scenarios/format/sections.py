@@ -9,15 +9,11 @@ from pathlib import Path
 from typing import Any, NoReturn
 
 from dctsim.dbc import Codec
-from dctsim.errors import UserError
+from dctsim.ground.errors import ScenarioError
 from dctsim.scenarios.format.spec import FAULT_KINDS, Expect, Fault, Step
 
 STEP_REQUESTS = ("engage", "disengage", "none")
 STEP_FIELDS = {"request", "gear", "at_ms", "after_ms", "alignment", "output_rpm", "ramp_ms", "engaged_gear"}
-
-
-class ScenarioError(UserError, ValueError):
-    """A scenario file that cannot be used; the message names the file and field."""
 
 
 _NAME = re.compile(r"[A-Za-z0-9_.-]+")

@@ -28,9 +28,10 @@ import can
 
 from dctsim.dbc import Codec
 from dctsim.dbc.lockstep import CLOCK_MESSAGES
+from dctsim.ground.errors import ReplayError
 from dctsim.scenarios.format.scenario import Scenario
 from dctsim.scenarios.replay.compare import Comparison, compare, default_tolerances, parse_tolerances
-from dctsim.scenarios.replay.recording import Recorded, Recording, ReplayError, read_recording
+from dctsim.scenarios.replay.recording import Recorded, Recording, read_recording
 from dctsim.scenarios.replay.selection import NODES, Selection, parse_filter, requests_from_frames, select
 from dctsim.scenarios.replay.source import RecordedSource
 from dctsim.scenarios.wirings.runner import Runner, RunResult

@@ -12,7 +12,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from dctsim.dbc import Codec
-from dctsim.scenarios.replay.recording import Recorded, ReplayError
+from dctsim.ground.errors import ReplayError
+from dctsim.scenarios.replay.recording import Recorded
 
 
 def default_tolerances(codec: Codec, names) -> dict[str, float]:

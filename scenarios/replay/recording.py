@@ -12,13 +12,9 @@ from pathlib import Path
 
 import can
 
-from dctsim.dbc import Codec, DbcError
+from dctsim.dbc import Codec
 from dctsim.dbc.lockstep import CLOCK_MESSAGES
-from dctsim.errors import UserError
-
-
-class ReplayError(UserError, ValueError):
-    """A log, option or recording that cannot be replayed; one line naming the file, frame or option."""
+from dctsim.ground.errors import DbcError, ReplayError
 
 
 @dataclass(frozen=True)

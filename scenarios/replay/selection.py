@@ -7,10 +7,11 @@ import math
 from dataclasses import dataclass
 from typing import cast
 
-from dctsim.dbc import Codec, DbcError
+from dctsim.dbc import Codec
 from dctsim.dbc.lockstep import NODE_ORDER
+from dctsim.ground.errors import DbcError, ReplayError
 from dctsim.scenarios.nodes.requester import RequestStep
-from dctsim.scenarios.replay.recording import Recorded, Recording, ReplayError
+from dctsim.scenarios.replay.recording import Recorded, Recording
 
 NODES = NODE_ORDER
 

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import matplotlib
@@ -12,6 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 from matplotlib.figure import Figure
 
+from dctsim.ground.files import atomic_file
 from dctsim.scenarios.results.engagement import EngagementResult
 from dctsim.scenarios.studies.table3 import (
     ALIGNMENT_LABELS,
@@ -45,18 +44,13 @@ def save(fig: Figure, path: Path, rect: tuple[float, float, float, float] = (0, 
     """Lay out (axes inside ``rect``, figure fractions) and write the figure atomically (a reader never sees a
     half-written file); returns the path."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=path.suffix)
-    os.close(fd)
     try:
-        fig.tight_layout(rect=rect)
-        fig.savefig(tmp, dpi=110)
-        os.replace(tmp, path)
+        with atomic_file(path) as tmp:
+            fig.tight_layout(rect=rect)
+            fig.savefig(tmp, dpi=110)
         return path
     finally:
         plt.close(fig)
-        if os.path.exists(tmp):
-            os.unlink(tmp)
 
 
 def plot_engagement(result: EngagementResult, path: Path) -> None:

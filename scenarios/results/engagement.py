@@ -8,9 +8,9 @@ from dataclasses import dataclass, field
 from typing import Any, cast
 
 from dctsim.dbc import Codec
-from dctsim.dbc.codec import FrameRejected
 from dctsim.ecu.controller import RequestRecord
 from dctsim.ecu.node import TcuSummary
+from dctsim.ground.errors import FrameRejected
 from dctsim.plant.model import Episode
 from dctsim.plant.node import GearboxSummary
 from dctsim.scenarios.nodes.requester import RequesterSummary, RequestStep

@@ -9,14 +9,13 @@ import contextlib
 import csv
 import importlib.util
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
-from dctsim.errors import UserError
+from dctsim.ground.errors import TraceFormatError
+from dctsim.ground.files import atomic_file, file_mode, write_atomic
 from dctsim.plant.state import PHASE_NAMES, TRACE_COLUMNS
-from dctsim.scenarios.format.files import file_mode, write_atomic
 
 #: trace formats by suffix → the package each needs beyond dctsim's own (and the extra that brings it)
 TRACE_FORMATS = {".csv": None, ".parquet": ("pyarrow", "parquet"), ".mf4": ("asammdf", "mf4")}
@@ -31,10 +30,6 @@ UNITS = (
     ("_m", "m"),
     ("_s", "s"),
 )
-
-
-class TraceFormatError(UserError, ValueError):
-    """A trace file this installation cannot write."""
 
 
 def unit_of(column: str) -> str:
@@ -61,16 +56,8 @@ def write_trace(trace: dict, path: Path) -> None:
     if suffix == ".csv":
         write_trace_csv(trace, path)
         return
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=suffix)
-    os.close(fd)
-    try:
-        (_write_parquet if suffix == ".parquet" else _write_mf4)(trace, Path(tmp))
-        os.chmod(tmp, file_mode())
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    with atomic_file(path) as tmp:
+        (_write_parquet if suffix == ".parquet" else _write_mf4)(trace, tmp)
 
 
 def _phase_names(trace: dict) -> list[str]:

@@ -14,9 +14,10 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Iterable
 
-from dctsim.dbc import Codec, FrameRejected
+from dctsim.dbc import Codec
 from dctsim.dbc.lockstep import Node
 from dctsim.ecu import Calibration
+from dctsim.ground.errors import FrameRejected
 from dctsim.plant import PlantParams
 from dctsim.plant.params import clutch_name
 from dctsim.scenarios.format.scenario import Scenario

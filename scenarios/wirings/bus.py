@@ -22,7 +22,7 @@ from urllib.parse import urlparse
 
 import can
 
-from dctsim.errors import UserError
+from dctsim.ground.errors import BusError
 
 LOOPBACK_NAMES = {"localhost", "127.0.0.1", "::1"}
 ALLOW_REMOTE_ENV = "DCTSIM_ALLOW_REMOTE"
@@ -30,10 +30,6 @@ ALLOW_REMOTE_ENV = "DCTSIM_ALLOW_REMOTE"
 NETWORK_INTERFACES = {"udp_multicast": None, "socketcand": "host", "remote": "channel"}
 #: options python-can takes as whole numbers (bit/s)
 INTEGER_OPTIONS = {"bitrate", "data_bitrate", "receive_own_messages_timeout"}
-
-
-class BusError(UserError, ValueError):
-    """A --bus value that cannot be parsed or opened (message names the value)."""
 
 
 def is_local_bus(spec: str) -> bool:

@@ -17,7 +17,7 @@ import can
 
 from dctsim.dbc import Codec
 from dctsim.dbc.lockstep import CLOCK_MESSAGES, NODE_ORDER
-from dctsim.errors import UserError
+from dctsim.ground.errors import LogFormatError
 from dctsim.scenarios.results.engagement import RequestFrames
 
 FLUSH_S = 0.25  # the bus log reaches the file at least this often (SIGKILL-safe to within it)
@@ -25,10 +25,6 @@ FLUSH_S = 0.25  # the bus log reaches the file at least this often (SIGKILL-safe
 #: which at the rig's traffic is ≈ 1 s); 16 kB is ≈ 0.1 s, and a container boundary that does not depend
 #: on the wall clock
 BLF_CONTAINER_BYTES = 16 * 1024
-
-
-class LogFormatError(UserError, ValueError):
-    """A bus log this installation cannot write."""
 
 
 def check_log_format(path: Path | str, option: str = "--log") -> None:

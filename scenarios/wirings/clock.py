@@ -20,9 +20,9 @@ from typing import Any
 
 import can
 
-from dctsim.dbc.codec import Codec, Decoded, FrameRejected
+from dctsim.dbc.codec import Codec, Decoded
 from dctsim.dbc.lockstep import CONTROL_START, CONTROL_STOP, PHASE_INPUTS, TICK_COUNTER_MODULO, Node
-from dctsim.errors import RunFailure
+from dctsim.ground.errors import FrameRejected, NodeError
 from dctsim.scenarios.wirings.clockstats import ClockStats
 from dctsim.scenarios.wirings.collector import collect_due, collector_off
 
@@ -34,10 +34,6 @@ SPIN_S = 150e-6
 VEHICLE_OFFSET_FRACTION = 0.5
 #: real time: a message the node receives that has not come for this long (s) is reported as a silent peer
 PEER_SILENCE_S = 5.0
-
-
-class NodeError(RunFailure, RuntimeError):
-    """A node cannot go on (bus closed, clock master gone); the message says why in one line."""
 
 
 def frame(codec: Codec, name: str, data: bytes, timestamp: float = 0.0) -> can.Message:

@@ -23,17 +23,17 @@ from dctsim.ecu.calibration import SIL_CALIBRATION, load_calibration
 from dctsim.ecu.gearbox_tcu import GearboxTcuNode
 from dctsim.ecu.preselect import RAILS, RATIOS, SHAFT_OF_GEAR
 from dctsim.ecu.strategies import STRATEGIES
-from dctsim.errors import UserError
+from dctsim.ground.errors import RunError, UserError
+from dctsim.ground.files import write_atomic
 from dctsim.plant.gearbox_node import WholeGearboxNode
 from dctsim.plant.model import RPM
 from dctsim.plant.node import COMMAND_TIMEOUT_CYCLES, SIL_COMMAND_TIMEOUT_CYCLES
 from dctsim.scenarios.format.drive import load_drive
-from dctsim.scenarios.format.files import write_atomic
 from dctsim.scenarios.nodes.drive import SEQUENCES, DriveSequence, DriveVehicle
 from dctsim.scenarios.wirings.batch import run_direct
 from dctsim.scenarios.wirings.bus import open_bus
 from dctsim.scenarios.wirings.buslog import BusLog, open_writer
-from dctsim.scenarios.wirings.supervisor import RunError, Supervisor
+from dctsim.scenarios.wirings.supervisor import Supervisor
 from dctsim.scenarios.wirings.timemaster import TimeMaster
 
 ROLES = ("GBX", "VEH", "TCU")

@@ -28,9 +28,9 @@ import threading
 import time
 from typing import Any
 
+from dctsim.ground.lifetime import die_with_parent
 from dctsim.scenarios.wirings import wsframe as ws
 from dctsim.scenarios.wirings.bus import is_loopback
-from dctsim.scenarios.wirings.lifetime import die_with_parent
 
 #: what the server answers a bus request with; the ``dctsim`` client sends its filters when it sees this
 CHANNEL_INFO = "dctsim local bus (server-side filters)"

@@ -14,14 +14,14 @@ from pathlib import Path
 
 from dctsim.dbc import Codec
 from dctsim.dbc.lockstep import Node
-from dctsim.plant.model import PlantDiverged
-from dctsim.scenarios.format.files import write_atomic
+from dctsim.ground.errors import NodeError, PlantDiverged
+from dctsim.ground.files import write_atomic
+from dctsim.ground.lifetime import orphaned
 from dctsim.scenarios.results.summaries import ClockFigures
 from dctsim.scenarios.results.trace import TRACE_LIMIT_BYTES, TraceStream
 from dctsim.scenarios.wirings.bus import open_bus
-from dctsim.scenarios.wirings.clock import ClockStats, NodeError, NodeRunner, stop_on_signals
+from dctsim.scenarios.wirings.clock import ClockStats, NodeRunner, stop_on_signals
 from dctsim.scenarios.wirings.control import NodeControl
-from dctsim.scenarios.wirings.lifetime import orphaned
 
 
 def serve(

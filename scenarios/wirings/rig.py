@@ -30,16 +30,17 @@ from typing import Any
 
 from dctsim.dbc import Codec
 from dctsim.ecu import load_calibration
+from dctsim.ground.errors import RigError, RigSetupError, WaitTimeout
 from dctsim.plant import load_params
 from dctsim.plant.model import RPM
 from dctsim.scenarios.format.scenario import Scenario, load_scenario
 from dctsim.scenarios.format.spec import Fault
 from dctsim.scenarios.nodes.assembly import calibration_file
 from dctsim.scenarios.nodes.faults import FaultyNode
-from dctsim.scenarios.wirings.rigengines import InProcess, OverTheBus, RigSetupError
+from dctsim.scenarios.wirings.rigengines import InProcess, OverTheBus
 from dctsim.scenarios.wirings.righere import GearboxHere
 from dctsim.scenarios.wirings.righistory import BusHistory
-from dctsim.scenarios.wirings.rigrecords import Frame, PlantState, RigError, WaitTimeout
+from dctsim.scenarios.wirings.rigrecords import Frame, PlantState
 
 #: the nodes' own notion of the run's length (s): a rig runs as long as its test steps it
 RIG_MAX_S = 3600.0

@@ -29,9 +29,9 @@ import can
 from dctsim.dbc import Codec
 from dctsim.dbc.codec import DEFAULT_DBC
 from dctsim.dbc.lockstep import CLOCK_MESSAGES, CONTROL_STOP, NODE_ORDER, Node
-from dctsim.errors import UserError
+from dctsim.ground.errors import RigSetupError, RunError
+from dctsim.ground.files import write_atomic
 from dctsim.scenarios.format.dump import dump_scenario
-from dctsim.scenarios.format.files import write_atomic
 from dctsim.scenarios.format.scenario import Scenario
 from dctsim.scenarios.format.spec import Fault
 from dctsim.scenarios.nodes.assembly import build_nodes
@@ -40,17 +40,13 @@ from dctsim.scenarios.wirings.bus import open_bus
 from dctsim.scenarios.wirings.buslog import BusLog
 from dctsim.scenarios.wirings.control import SNAPSHOT, fault_line, read_snapshot, snapshot_values
 from dctsim.scenarios.wirings.hub import Hub
-from dctsim.scenarios.wirings.supervisor import RunError, Supervisor
+from dctsim.scenarios.wirings.supervisor import Supervisor
 from dctsim.scenarios.wirings.timemaster import TimeMaster
 
 #: how long an external ECU has to announce itself (TCU_TickAck Ready) before it is taken as a real-time one
 ANNOUNCE_S = 5.0
 
 TickFrames = list[tuple[float, str, bytes]]
-
-
-class RigSetupError(UserError, ValueError):
-    """The rig cannot be set up as asked (an ECU that does not start or does not answer, a bad option)."""
 
 
 class InProcess:

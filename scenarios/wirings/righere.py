@@ -20,14 +20,14 @@ import can
 
 from dctsim.dbc import Codec
 from dctsim.dbc.lockstep import NODE_ORDER, TICK_COUNTER_MODULO
+from dctsim.ground.errors import RigSetupError, RunError
 from dctsim.scenarios.format.scenario import Scenario
 from dctsim.scenarios.format.spec import Fault
 from dctsim.scenarios.nodes.assembly import build_nodes
 from dctsim.scenarios.nodes.faults import FaultyNode
 from dctsim.scenarios.wirings.clock import accept_frame, frame
 from dctsim.scenarios.wirings.control import snapshot_values
-from dctsim.scenarios.wirings.rigengines import OverTheBus, RigSetupError, TickFrames
-from dctsim.scenarios.wirings.supervisor import RunError
+from dctsim.scenarios.wirings.rigengines import OverTheBus, TickFrames
 
 
 class GearboxHere(OverTheBus):

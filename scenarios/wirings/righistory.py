@@ -9,8 +9,8 @@ from pathlib import Path
 from typing import Any
 
 from dctsim.dbc import Codec
-from dctsim.dbc.codec import FrameRejected
-from dctsim.scenarios.wirings.rigrecords import Frame, RigError
+from dctsim.ground.errors import FrameRejected, RigError
+from dctsim.scenarios.wirings.rigrecords import Frame
 
 #: the frames of each message the rig keeps for :meth:`BusHistory.frames` (a minute of a 1 ms message)
 HISTORY = 60_000

@@ -6,16 +6,6 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from dctsim.errors import UserError
-
-
-class RigError(UserError, ValueError):
-    """A message, signal or choice the DBC does not have, or an option the rig does not take."""
-
-
-class WaitTimeout(AssertionError):
-    """:meth:`Rig.wait_for` did not see what it waited for; the message shows the signal's last values."""
-
 
 @dataclass(frozen=True)
 class Frame:

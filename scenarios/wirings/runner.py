@@ -26,18 +26,19 @@ import can
 from dctsim.dbc import Codec
 from dctsim.dbc.lockstep import CONTROL_STOP, NODE_ORDER
 from dctsim.ecu import load_calibration
+from dctsim.ground.errors import BusError, OutputError, RunError
+from dctsim.ground.files import OutputLock, write_atomic
 from dctsim.scenarios.format.dump import dump_scenario
-from dctsim.scenarios.format.files import OutputError, OutputLock, write_atomic
 from dctsim.scenarios.format.scenario import Scenario
 from dctsim.scenarios.nodes.assembly import calibration_file, command_timeout_cycles
 from dctsim.scenarios.results.run import RunResult
 from dctsim.scenarios.results.summaries import ClockFigures, NodeSummaries
-from dctsim.scenarios.wirings.bus import BusError, open_bus, parse_bus
+from dctsim.scenarios.wirings.bus import open_bus, parse_bus
 from dctsim.scenarios.wirings.buslog import BusLog, check_log_format
 from dctsim.scenarios.wirings.collect import collect_summaries, run_results
 from dctsim.scenarios.wirings.gaps import GapMonitor
 from dctsim.scenarios.wirings.source import FrameSource
-from dctsim.scenarios.wirings.supervisor import RunError, Supervisor
+from dctsim.scenarios.wirings.supervisor import Supervisor
 from dctsim.scenarios.wirings.timemaster import TimeMaster
 
 __all__ = ["PREROLL_S", "FrameSource", "RunError", "RunResult", "Runner", "run"]

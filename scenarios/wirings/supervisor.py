@@ -14,16 +14,11 @@ import sys
 import time
 from pathlib import Path
 
-from dctsim.errors import RunFailure
-from dctsim.scenarios.wirings.lifetime import child_env, death_signal_in_child
+from dctsim.ground.errors import RunError
+from dctsim.ground.lifetime import child_env, death_signal_in_child
 
 #: the node → its ``dctsim`` command
 NODE_COMMAND = {"GBX": "plant", "TCU": "ecu", "VEH": "veh"}
-
-
-class RunError(RunFailure, RuntimeError):
-    """The run could not complete (a node died, a node or the bus did not answer); one line, names the
-    node."""
 
 
 class LocalBusServer:

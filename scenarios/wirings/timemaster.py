@@ -16,10 +16,11 @@ import can
 
 from dctsim.dbc import Codec
 from dctsim.dbc.lockstep import CONTROL_START, NODE_ORDER
+from dctsim.ground.errors import RunError
 from dctsim.scenarios.wirings.buslog import BusLog
 from dctsim.scenarios.wirings.clock import accept_frame, frame
 from dctsim.scenarios.wirings.gaps import GapMonitor
-from dctsim.scenarios.wirings.supervisor import RunError, Supervisor
+from dctsim.scenarios.wirings.supervisor import Supervisor
 
 
 class TimeMaster:

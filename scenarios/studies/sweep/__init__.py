@@ -5,6 +5,7 @@ CSV table), :mod:`.stats` (summary and sensitivity), :mod:`.execute` (executors,
 format of a sweep file is documented in :mod:`.spec`.
 """
 
+from dctsim.ground.errors import SweepError
 from dctsim.scenarios.studies.sweep.execute import (
     PARTIAL,
     SweepResult,
@@ -20,14 +21,7 @@ from dctsim.scenarios.studies.sweep.rows import (
     run_chunk,
     run_row,
 )
-from dctsim.scenarios.studies.sweep.spec import (
-    CATEGORICAL,
-    DRAG_SCALE,
-    Spec,
-    SweepError,
-    check_base,
-    load_spec,
-)
+from dctsim.scenarios.studies.sweep.spec import CATEGORICAL, DRAG_SCALE, Spec, check_base, load_spec
 from dctsim.scenarios.studies.sweep.stats import group_axes, sensitivity, summarise
 
 __all__ = [

@@ -14,9 +14,10 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import urlparse
 
-from dctsim.scenarios.format.files import write_atomic
+from dctsim.ground.errors import SweepError
+from dctsim.ground.files import atomic_file, write_atomic
 from dctsim.scenarios.studies.sweep.rows import columns, normalise, read_rows, rows_csv, run_chunk
-from dctsim.scenarios.studies.sweep.spec import Spec, SweepError
+from dctsim.scenarios.studies.sweep.spec import Spec
 from dctsim.scenarios.studies.sweep.stats import sensitivity, summarise
 from dctsim.scenarios.wirings.bus import is_loopback
 
@@ -210,7 +211,6 @@ def _write_parquet(result: SweepResult, path: Path) -> Path:
 
     cols = columns(result.spec)
     table = pa.table({c: [r.get(c) for r in result.rows] for c in cols})
-    tmp = path.with_suffix(".parquet.tmp")
-    pq.write_table(table, tmp)
-    os.replace(tmp, path)
+    with atomic_file(path) as tmp:
+        pq.write_table(table, tmp)
     return path

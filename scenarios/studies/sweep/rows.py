@@ -12,8 +12,9 @@ from typing import Any
 import numpy as np
 
 from dctsim.dbc import Codec
-from dctsim.ecu import CalibrationError, load_calibration
-from dctsim.plant import ParamError, PlantDiverged, load_params
+from dctsim.ecu import load_calibration
+from dctsim.ground.errors import CalibrationError, ParamError, PlantDiverged
+from dctsim.plant import load_params
 from dctsim.scenarios.studies.sweep.spec import DRAG_SCALE, Spec
 from dctsim.scenarios.wirings import batch
 

@@ -42,22 +42,18 @@ from pathlib import Path
 
 import numpy as np
 
-from dctsim.ecu import CalibrationError, load_calibration
+from dctsim.ecu import load_calibration
 from dctsim.ecu.calibration import KEYS as CALIBRATION_KEYS
 from dctsim.ecu.strategies import STRATEGIES
-from dctsim.errors import UserError
-from dctsim.plant import ParamError, load_params
+from dctsim.ground.errors import CalibrationError, ParamError, SweepError
+from dctsim.ground.inputs import read_toml
+from dctsim.plant import load_params
 from dctsim.plant.params import FIELDS as PLANT_FIELDS
-from dctsim.scenarios.format.files import read_toml
 from dctsim.scenarios.format.sections import name_of_file, plain_name
 
 CATEGORICAL = {"clutch": ("wet", "dry"), "shift": ("up", "down"), "strategy": STRATEGIES}
 DISTRIBUTIONS = ("uniform", "normal", "lognormal", "choice")
 DRAG_SCALE = "plant.drag.scale"
-
-
-class SweepError(UserError, ValueError):
-    """A sweep file or option that cannot be used; one line naming the file and field."""
 
 
 @dataclass(frozen=True)

@@ -1,12 +1,14 @@
-"""Reading an input file a user names (scenario, parameters, calibration, sweep spec, DBC): a regular file
-of bounded size, or a one-line error — never a hang on a device, a FIFO or a file of gigabytes. Imports only
-the standard library: every package may use it."""
+"""Reading an input file a user names (scenario, parameters, calibration, sweep spec, DBC, recording): a
+regular file of bounded size, or a one-line error — never a hang on a device, a FIFO or a file of gigabytes;
+TOML read with one-line errors too. Imports only the standard library: every package may use it."""
 
 from __future__ import annotations
 
 import os
 import stat
+import tomllib
 from pathlib import Path
+from typing import Any
 
 #: an input file is a few kB (a DBC a few hundred); anything this big is not one
 MAX_INPUT_BYTES = 4 * 1024 * 1024
@@ -38,3 +40,19 @@ def read_text_bounded(path: Path | str, error: type[Exception], what: str) -> st
     if len(text) > MAX_INPUT_BYTES:
         raise error(f"{path}: more than a {what} file can be ({MAX_INPUT_BYTES} bytes)")
     return text
+
+
+def parse_toml(text: str, where: Path | str, error: type[Exception]) -> dict[str, Any]:
+    """``text`` as a TOML document; malformed or too deeply nested raises ``error`` naming ``where``."""
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise error(f"{where}: TOML syntax error: {exc}") from None
+    except RecursionError:
+        raise error(f"{where}: TOML nested too deeply") from None
+
+
+def read_toml(path: Path | str, error: type[Exception], what: str) -> dict[str, Any]:
+    """The TOML document at ``path``; a missing, unreadable, oversized or malformed file raises ``error``
+    naming it."""
+    return parse_toml(read_text_bounded(path, error, what), path, error)

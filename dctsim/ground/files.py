@@ -1,16 +1,16 @@
-"""Files: reading TOML with one-line errors, writing so that a crash never leaves half a file behind, and
-the lock that gives an output folder to one run."""
+"""Writing files so that a crash never leaves half a file behind, and the lock that gives an output folder
+to one run. Imports only the standard library: every package may use it."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import tempfile
-import tomllib
+from collections.abc import Iterator
 from pathlib import Path
 from typing import IO
 
-from dctsim.errors import UserError
-from dctsim.inputs import read_text_bounded
+from dctsim.ground.errors import OutputError, OutputInUse
 
 
 def file_mode() -> int:
@@ -27,39 +27,36 @@ def file_mode() -> int:
     return 0o666 & ~umask
 
 
-def read_toml(path: Path, error: type[Exception], what: str) -> dict:
-    """The TOML document at ``path``; a missing, unreadable, oversized or malformed file raises ``error``
-    naming it."""
-    text = read_text_bounded(Path(path), error, what)
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise error(f"{path}: TOML syntax error: {exc}") from None
-    except RecursionError:
-        raise error(f"{path}: TOML nested too deeply") from None
-
-
-def write_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file in the same directory and an atomic rename."""
+@contextlib.contextmanager
+def atomic_file(path: Path | str, *, fsync: bool = False) -> Iterator[Path]:
+    """A temporary file beside ``path`` to write whole (by any writer: a plot, a log, a table); it becomes
+    ``path`` by an atomic rename when the block ends without an error, with the permissions a new file
+    gets, and is removed otherwise. A reader sees the old file or the new one, never half of it."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    fd, name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix="".join(path.suffixes))
+    os.close(fd)
+    tmp = Path(name)
     try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
-            fh.write(text)
+        yield tmp
+        if fsync:
+            with open(tmp, "rb") as fh:
+                os.fsync(fh.fileno())
         os.chmod(tmp, file_mode())  # mkstemp makes it 0600; a result file is as readable as any other
         os.replace(tmp, path)
     finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
 
 
-class OutputError(UserError, RuntimeError):
-    """An output folder a run cannot use: not writable, or held by another run."""
-
-
-class OutputInUse(OutputError):
-    """An output folder another run holds."""
+def write_atomic(path: Path | str, content: str | bytes, *, fsync: bool = False) -> None:
+    """Write ``content`` (text as UTF-8) to ``path`` through a temporary file and an atomic rename."""
+    with atomic_file(path, fsync=fsync) as tmp:
+        if isinstance(content, bytes):
+            tmp.write_bytes(content)
+        else:
+            with open(tmp, "w", encoding="utf-8", newline="") as fh:
+                fh.write(content)
 
 
 class OutputLock:
@@ -97,3 +94,6 @@ class OutputLock:
             self._fh.truncate(0)
             self._fh.close()  # closing the file releases the lock
             self._fh = None
+
+
+__all__ = ["OutputError", "OutputInUse", "OutputLock", "atomic_file", "file_mode", "write_atomic"]
