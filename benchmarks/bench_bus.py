@@ -25,8 +25,8 @@ import can
 import numpy as np
 
 from dctsim.scenarios.format import Step, load_scenario, shipped_scenarios
-from dctsim.scenarios.wirings import LocalBusServer, run
-from dctsim.scenarios.wirings.bus import open_bus
+from dctsim.scenarios.run import LocalBusServer, run
+from dctsim.scenarios.transport.bus import open_bus
 
 
 def round_trip(url: str, n: int = 2000) -> tuple[float, float]:

@@ -22,8 +22,8 @@ import time
 from pathlib import Path
 
 from dctsim.scenarios.format import load_scenario
-from dctsim.scenarios.nodes.drive import SEQUENCES
-from dctsim.scenarios.wirings.batch import run_sequence
+from dctsim.scenarios.nodes.vehicle import SEQUENCES
+from dctsim.scenarios.run.batch import run_sequence
 from dctsim.scenarios.wirings.drive import run_drive
 
 FILES = Path(__file__).resolve().parents[1] / "scenarios" / "files"
@@ -53,7 +53,7 @@ def main() -> None:
         for clutch in ("wet", "dry"):
             x = rate(lambda n=name, c=clutch: run_drive(n, c, "batch"), sequence.duration_s, args.repeat)
             print(f"whole gearbox, {name:15s} {clutch}: {x:5.2f}× real time ({sequence.duration_s:g} s)")
-    from dctsim.scenarios.wirings.runner import run
+    from dctsim.scenarios.run.runner import run
 
     # real-time lateness is mostly the host's scheduling: the two configurations run in turn, several times,
     # and the gearbox nodes' p99 is compared by its median

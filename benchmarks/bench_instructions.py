@@ -25,7 +25,7 @@ import sys
 from dctsim.dbc import Codec
 from dctsim.ecu import load_calibration
 from dctsim.plant import Plant, load_params
-from dctsim.scenarios.wirings.batch import run_engagement
+from dctsim.scenarios.run.batch import run_engagement
 
 p, cal, codec = load_params(clutch="wet"), load_calibration(), Codec()
 

@@ -29,10 +29,10 @@ import can
 
 import dctsim
 from dctsim.scenarios.format import load_scenario
-from dctsim.scenarios.wirings import runner as runner_module
-from dctsim.scenarios.wirings.bus import open_bus
-from dctsim.scenarios.wirings.runner import run
-from dctsim.scenarios.wirings.supervisor import LocalBusServer
+from dctsim.scenarios.run import runner as runner_module
+from dctsim.scenarios.run.runner import run
+from dctsim.scenarios.run.supervisor import LocalBusServer
+from dctsim.scenarios.transport.bus import open_bus
 
 CASE = Path(__file__).resolve().parents[1] / "scenarios" / "files" / "table3" / "wet_up_open_loop_a25.toml"
 
@@ -68,7 +68,7 @@ def over_the_bus(lengths_ms: tuple[int, int], trace: bool) -> float:
 
 ECHO = r"""
 import sys, can
-from dctsim.scenarios.wirings.bus import open_bus
+from dctsim.scenarios.transport.bus import open_bus
 bus = open_bus(sys.argv[1]); take, give = int(sys.argv[2]), int(sys.argv[3])
 bus.set_filters([{"can_id": take, "can_mask": 0x7FF, "extended": False}])
 print("up", flush=True)
@@ -84,7 +84,7 @@ def transport_floor(hub: bool, ticks: int = 3000) -> float:
     tmp = tempfile.TemporaryDirectory()
     server = None
     if hub:
-        from dctsim.scenarios.wirings.hub import Hub
+        from dctsim.scenarios.transport.hub import Hub
 
         master: can.BusABC = Hub(Path(tmp.name) / "bus.sock")
         spec = master.spec  # type: ignore[attr-defined]

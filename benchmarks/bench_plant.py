@@ -10,8 +10,8 @@ import statistics
 import time
 
 from dctsim.plant import Plant, load_params
+from dctsim.scenarios.run.batch import run_engagement
 from dctsim.scenarios.studies.table3 import run_table3
-from dctsim.scenarios.wirings.batch import run_engagement
 
 
 def plant_alone(params, shift, alignment, sim_time=0.1):

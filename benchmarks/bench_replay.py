@@ -24,7 +24,7 @@ from dctsim.dbc import Codec
 from dctsim.scenarios.format import Scenario, Step, dump_scenario
 from dctsim.scenarios.nodes import build_nodes
 from dctsim.scenarios.replay import Selection, read_recording, replay
-from dctsim.scenarios.wirings.batch import run_direct
+from dctsim.scenarios.run.batch import run_direct
 
 
 def long_sequence(seconds: float) -> Scenario:

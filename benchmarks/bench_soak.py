@@ -23,7 +23,7 @@ from collections import Counter
 from pathlib import Path
 
 from dctsim.scenarios.format import Fault, Scenario, Step
-from dctsim.scenarios.wirings import Runner
+from dctsim.scenarios.run import Runner
 
 TARGETS = {  # message → fault kinds that make sense for it (unprotected frames are not corrupted)
     "GBX_SleevePosition": (

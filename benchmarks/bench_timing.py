@@ -16,7 +16,7 @@ from collections import Counter
 from pathlib import Path
 
 from dctsim.scenarios.format import load_scenario
-from dctsim.scenarios.wirings import run
+from dctsim.scenarios.run import run
 
 ROOT = Path(__file__).resolve().parents[1]
 RIG = ROOT / "scenarios" / "files" / "realistic" / "rig_wet_up_realtime.toml"

@@ -13,7 +13,7 @@ import argparse
 import sys
 
 from dctsim.plant import load_params
-from dctsim.scenarios.wirings.batch import run_engagement
+from dctsim.scenarios.run.batch import run_engagement
 
 
 def main() -> int:

@@ -45,9 +45,9 @@ _LAZY = {
     "Step": "dctsim.scenarios.format",
     "Codec": "dctsim.dbc",
     "EngagementResult": "dctsim.scenarios.results",
-    "RunResult": "dctsim.scenarios.wirings",
-    "Rig": "dctsim.scenarios.wirings.rig",
-    "WaitTimeout": "dctsim.scenarios.wirings.rig",
+    "RunResult": "dctsim.scenarios.results",
+    "Rig": "dctsim.scenarios.rig.rig",
+    "WaitTimeout": "dctsim.scenarios.rig.rig",
 }
 
 __all__ = [
@@ -73,9 +73,8 @@ if TYPE_CHECKING:
     from dctsim.dbc import Codec
     from dctsim.ground.errors import WaitTimeout
     from dctsim.scenarios.format import Scenario, Step, load_scenario
-    from dctsim.scenarios.results import EngagementResult
-    from dctsim.scenarios.wirings import RunResult
-    from dctsim.scenarios.wirings.rig import Rig
+    from dctsim.scenarios.results import EngagementResult, RunResult
+    from dctsim.scenarios.rig.rig import Rig
 
 
 def __getattr__(name: str) -> Any:

@@ -8,9 +8,9 @@ from pathlib import Path
 from dctsim.ecu import load_calibration
 from dctsim.plant import load_params
 from dctsim.scenarios.format import Scenario, Value, load_scenario
-from dctsim.scenarios.results import EngagementResult
-from dctsim.scenarios.wirings import RunResult, batch
-from dctsim.scenarios.wirings.runner import Runner
+from dctsim.scenarios.results import EngagementResult, RunResult
+from dctsim.scenarios.run import batch
+from dctsim.scenarios.run.runner import Runner
 
 
 def simulate(

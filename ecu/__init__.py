@@ -3,15 +3,15 @@
 Knows the gearbox only through bus signals (``dbc``); never imports ``plant``.
 """
 
-from dctsim.ecu.calibration import DEFAULT_CALIBRATION, SIL_CALIBRATION, Calibration, load_calibration
+from dctsim.ecu.calibration import DEFAULT_CALIBRATION, SIL_TIMING, Calibration, load_calibration
+from dctsim.ecu.single.tcu import Tcu
 from dctsim.ecu.states import FaultCode, SyncRequest, SyncState
 from dctsim.ecu.strategies import STRATEGIES
-from dctsim.ecu.tcu import Tcu
 from dctsim.ground.errors import CalibrationError
 
 __all__ = [
     "DEFAULT_CALIBRATION",
-    "SIL_CALIBRATION",
+    "SIL_TIMING",
     "STRATEGIES",
     "Calibration",
     "CalibrationError",

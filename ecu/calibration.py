@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import itertools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, fields
@@ -13,8 +14,9 @@ from dctsim.ground.errors import CalibrationError
 from dctsim.ground.inputs import read_toml
 
 DEFAULT_CALIBRATION = Path(__file__).with_name("calibration.toml")
-#: the SIL timing profile: the production calibration with input timeouts a desktop OS meets in real time
-SIL_CALIBRATION = Path(__file__).with_name("calibration_sil.toml")
+#: the SIL timing profile, an overlay on any calibration: input timeouts a desktop OS meets in real time
+#: (production: 5 cycles). ``[run] timing = "sil"`` (``--timing sil``) applies it
+SIL_TIMING: dict[str, int] = {"monitoring.input_timeout_cycles": 50}
 
 
 #: every calibration key ("section.name") → (Calibration attribute, low, high, whole number); the table of
@@ -53,6 +55,13 @@ KEYS: dict[str, tuple[str, float, float, bool]] = {
     "learn.band_mm": ("learn_band_mm", 0.001, 1, False),
     "learn.following_error_mm": ("learn_following_error_mm", 0.01, 5, False),
     "learn.timeout_ms": ("learn_timeout_ms", 100, 100000, True),
+    # the whole gearbox: the ratios the TCU knows (input shaft / gear speed) and its shift schedule
+    **{f"gearbox.ratio_{g}": (f"ratio_{g}", 0.3, 6.0, False) for g in "1234567"},
+    "schedule.up_idle_rpm": ("up_idle_rpm", 500, 9000, False),
+    "schedule.up_full_rpm": ("up_full_rpm", 500, 9000, False),
+    "schedule.down_idle_rpm": ("down_idle_rpm", 300, 8000, False),
+    "schedule.down_full_rpm": ("down_full_rpm", 300, 8000, False),
+    "schedule.kick_down_pedal": ("kick_down_pedal", 0.5, 1.0, False),
 }
 
 
@@ -91,6 +100,22 @@ class Calibration:
     learn_band_mm: float
     learn_following_error_mm: float
     learn_timeout_ms: int
+    ratio_1: float
+    ratio_2: float
+    ratio_3: float
+    ratio_4: float
+    ratio_5: float
+    ratio_6: float
+    ratio_7: float
+    up_idle_rpm: float
+    up_full_rpm: float
+    down_idle_rpm: float
+    down_full_rpm: float
+    kick_down_pedal: float
+
+    def ratio(self, gear: str) -> float:
+        """The ratio of forward gear ``gear`` ("1" … "7") the TCU works with."""
+        return float(getattr(self, f"ratio_{gear}"))
 
 
 def _check(key: str, value, where: str):
@@ -155,6 +180,14 @@ def _related(cal: Calibration, where: str) -> Calibration:
             raise CalibrationError(f"{where}: {key} must be a whole multiple of task.fast_period_ms")
     if not cal.neutral_window_mm < cal.disengage_release_mm:
         raise CalibrationError(f"{where}: disengage.release_mm must be above position.neutral_window_mm")
+    ratios = [cal.ratio(g) for g in "1234567"]
+    if any(low <= high for low, high in itertools.pairwise(ratios)):
+        raise CalibrationError(f"{where}: gearbox.ratio_1 … ratio_7 must fall from 1st to 7th")
+    for pedal in ("idle", "full"):
+        if not getattr(cal, f"down_{pedal}_rpm") < getattr(cal, f"up_{pedal}_rpm"):
+            raise CalibrationError(
+                f"{where}: schedule.down_{pedal}_rpm must be below schedule.up_{pedal}_rpm (the hysteresis)"
+            )
     return cal
 
 

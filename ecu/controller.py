@@ -39,6 +39,7 @@ class RequestRecord(TypedDict, total=False):
     overrides: int | None
     retries: int | None
     engagement_time_s: float | None
+    gear: str  # the whole gearbox: the gear the rail's request was for
 
 
 class SyncController:

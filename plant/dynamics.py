@@ -18,11 +18,12 @@ the sleeve's path. The state layout is :mod:`plant.state`; units are SI througho
 import math
 
 from dctsim.plant import state as st
-from dctsim.plant.contacts import VELOCITY_WIDTH, hub_chamfer, ring_and_cone, sign
-from dctsim.plant.drag import drag_torque
-from dctsim.plant.excitation import tool_spring_torque, tool_step
-from dctsim.plant.hydraulics import cylinder_step, solenoid_pressure
 from dctsim.plant.jit import block, jit
+from dctsim.plant.physics.contacts import VELOCITY_WIDTH, hub_chamfer, ring_and_cone, sign
+from dctsim.plant.physics.drag import drag_torque
+from dctsim.plant.physics.excitation import tool_spring_torque, tool_step
+from dctsim.plant.physics.hydraulics import cylinder_step, solenoid_pressure
+from dctsim.plant.physics.sleeve import detent_force, end_stop_force
 from dctsim.plant.schema import (
     OVERRIDE_IDEAL_CYLINDER,
     OVERRIDE_IDEAL_PUSH_BACK,
@@ -31,7 +32,6 @@ from dctsim.plant.schema import (
     UNBLOCK_RING_ALONE,
     WET,
 )
-from dctsim.plant.sleeve import detent_force, end_stop_force
 
 WITHDRAW_MARGIN = 0.2e-3  # m: the sleeve must retreat this far behind X₀ before the ring can block again
 

@@ -19,8 +19,9 @@ def drop_stale_cache(here: Path = Path(__file__).parent) -> None:
     that inlines another module's function (the plant step calls the hydraulics, the chamfers …) was seen
     to keep the old code after that module changed. One hash over every plant source decides instead.
     Best effort: a read-only install simply keeps whatever cache it has."""
+    sources = sorted(p for p in here.rglob("*.py") if "__pycache__" not in p.parts)
     digest = hashlib.sha256(
-        b"".join(p.name.encode() + p.read_bytes() for p in sorted(here.glob("*.py")))
+        b"".join(str(p.relative_to(here)).encode() + p.read_bytes() for p in sources)
     ).hexdigest()
     cache = here / "__pycache__"
     stamp = cache / "numba-sources.sha256"
@@ -31,8 +32,9 @@ def drop_stale_cache(here: Path = Path(__file__).parent) -> None:
         pass
     try:
         cache.mkdir(exist_ok=True)
-        for path in list(cache.glob("*.nbi")) + list(cache.glob("*.nbc")):
-            path.unlink(missing_ok=True)
+        for folder in [cache, *here.rglob("__pycache__")]:  # every subfolder's kernels too
+            for path in list(folder.glob("*.nbi")) + list(folder.glob("*.nbc")):
+                path.unlink(missing_ok=True)
         write_atomic(stamp, digest)
     except OSError:
         pass

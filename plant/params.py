@@ -19,7 +19,7 @@ from pathlib import Path
 
 from dctsim.ground.errors import ParamError
 from dctsim.ground.inputs import read_toml
-from dctsim.plant.excitation import natural_frequency
+from dctsim.plant.physics.excitation import natural_frequency
 from dctsim.plant.schema import (
     CLUTCH_TYPES,
     DERIVED,

@@ -106,8 +106,8 @@ def test_every_module_is_found_and_every_scenarios_module_is_in_a_room():
     assert {
         "dctsim.dbc.codec",
         "dctsim.plant.dynamics",
-        "dctsim.ecu.tcu",
-        "dctsim.scenarios.wirings.runner",
+        "dctsim.ecu.single.tcu",
+        "dctsim.scenarios.run.runner",
         "dctsim.scenarios.cli",
     } <= names
     loose = [m for m in names if _room(m) == "dctsim.scenarios" and m != "dctsim.scenarios"]
@@ -173,12 +173,12 @@ def _loaded_after(code: str) -> set[str]:
 
 
 def test_importing_the_ecu_loads_no_plant_module_at_run_time():
-    loaded = _loaded_after("import dctsim.ecu, dctsim.ecu.tcu, dctsim.ecu.node")
+    loaded = _loaded_after("import dctsim.ecu, dctsim.ecu.single.tcu, dctsim.ecu.single.node")
     assert not any(m.startswith("dctsim.plant") for m in loaded)
 
 
 def test_importing_the_plant_loads_no_ecu_module_at_run_time():
-    loaded = _loaded_after("import dctsim.plant, dctsim.plant.node, dctsim.plant.io")
+    loaded = _loaded_after("import dctsim.plant, dctsim.plant.single.node, dctsim.plant.single.io")
     assert not any(m.startswith("dctsim.ecu") for m in loaded)
 
 

@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 
 from dctsim.scenarios.cli import main
+from dctsim.scenarios.run.batch import run_engagement
 from dctsim.scenarios.studies.table3 import difference_with_open_loop, run_table3
-from dctsim.scenarios.wirings.batch import run_engagement
 
 DCTSIM = [sys.executable, "-m", "dctsim"]
 
@@ -108,7 +108,7 @@ def test_a_diverged_plant_is_one_line_exit_1(monkeypatch, capsys):
     def diverge(*args, **kwargs):
         raise PlantDiverged("plant diverged at t = 79.0 ms: slip 0 rad/s, tool -1.792e+04 rad/s")
 
-    monkeypatch.setattr("dctsim.scenarios.wirings.batch.run_engagement", diverge)
+    monkeypatch.setattr("dctsim.scenarios.run.batch.run_engagement", diverge)
     assert main(["simulate", "--strategy", "excitation-trigger"]) == 1
     err = capsys.readouterr().err
     assert err.startswith("dctsim: error: plant diverged at t = 79.0 ms") and err.count("\n") == 1

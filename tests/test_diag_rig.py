@@ -169,7 +169,7 @@ def test_dctsim_diag_reads_the_tcu_on_a_real_time_bus_and_says_what_it_cannot():
             and "not a writable calibration" in wrong.stderr
             and wrong.stderr.count("\n") == 1
         )
-    from dctsim.scenarios.wirings.supervisor import LocalBusServer
+    from dctsim.scenarios.run.supervisor import LocalBusServer
 
     server = LocalBusServer()  # a bus with no TCU on it
     try:

@@ -38,7 +38,7 @@ def test_the_readme_lists_every_fault_scenario():
 def test_the_readmes_fault_table_gives_the_times_the_scenario_shows(name, detected_ms, vented_ms):
     from dctsim.dbc import Codec
     from dctsim.scenarios.format import load_scenario
-    from dctsim.scenarios.wirings.batch import run_sequence, scenario_checks
+    from dctsim.scenarios.run.batch import run_sequence, scenario_checks
 
     sc = load_scenario(ROOT / "scenarios" / "files" / "faults" / f"{name}.toml")
     _, nodes = run_sequence(sc)

@@ -10,7 +10,7 @@ import pytest
 
 from dctsim.ground.errors import ScenarioError
 from dctsim.scenarios.format.drive import DRIVE_FILES, load_drive
-from dctsim.scenarios.nodes.drive import SEQUENCES
+from dctsim.scenarios.nodes.vehicle import SEQUENCES
 from dctsim.scenarios.wirings.drive import run_drive, sequence_named
 
 OWN = """

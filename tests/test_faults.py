@@ -21,10 +21,10 @@ from dctsim.dbc.e2e import (
 )
 from dctsim.ground.errors import ScenarioError
 from dctsim.plant import load_params
-from dctsim.plant.node import GearboxNode
+from dctsim.plant.single.node import SynchroniserPlantNode
 from dctsim.scenarios.format import load_scenario, shipped_scenarios
-from dctsim.scenarios.wirings import run
-from dctsim.scenarios.wirings.batch import run_sequence, scenario_checks
+from dctsim.scenarios.run import run
+from dctsim.scenarios.run.batch import run_sequence, scenario_checks
 
 CODEC = Codec()
 FAULTS = shipped_scenarios("faults")
@@ -59,7 +59,7 @@ def test_e2e_check_status_of_each_frame_and_debounced_state():
 
 
 def test_the_gearbox_vents_when_the_command_stops_and_takes_it_again_when_it_returns():
-    gbx = GearboxNode(load_params(clutch="wet"), "up", 0.25, CODEC)
+    gbx = SynchroniserPlantNode(load_params(clutch="wet"), "up", 0.25, CODEC)
     cmd = CODEC.frame_id("TCU_SyncCmd")
 
     def send(k, t):
@@ -178,9 +178,9 @@ def test_no_fault_is_detected_in_any_fault_free_shipped_scenario():
 
 def test_a_gearbox_process_whose_plant_diverges_exits_1_with_the_line_and_its_summary(tmp_path, capsys):
     from dctsim.ground.errors import PlantDiverged
-    from dctsim.scenarios.wirings.process import serve
+    from dctsim.scenarios.process.serve import serve
 
-    gbx = GearboxNode(load_params(clutch="wet"), "up", 0.25, CODEC)
+    gbx = SynchroniserPlantNode(load_params(clutch="wet"), "up", 0.25, CODEC)
 
     def diverge(t):
         raise PlantDiverged(f"plant diverged at t = {t * 1e3:.1f} ms: slip nan rad/s, tool nan rad/s")
@@ -252,7 +252,7 @@ def test_the_gearbox_accepts_one_lost_command_frame_and_rejects_two():
     jump of 2 is accepted, of 3 is a wrong sequence; three bad frames in a row and it vents."""
     from dctsim.dbc.e2e import OK_SOME_LOST
 
-    gbx = GearboxNode(load_params(clutch="wet"), "up", 0.25, CODEC)
+    gbx = SynchroniserPlantNode(load_params(clutch="wet"), "up", 0.25, CODEC)
     cmd = CODEC.frame_id("TCU_SyncCmd")
 
     def send(counter, t):

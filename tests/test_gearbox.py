@@ -11,7 +11,7 @@ import pytest
 
 from dctsim.plant import Plant, load_params
 from dctsim.plant import state as st
-from dctsim.plant.gearbox import RAILS, SHAFT_OF_GEAR, Gearbox, gear_params, ratio
+from dctsim.plant.gearbox.model import RAILS, SHAFT_OF_GEAR, Gearbox, gear_params, ratio
 from dctsim.plant.params import CLUTCH_FILES
 
 RPM = 2 * math.pi / 60

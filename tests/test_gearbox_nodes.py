@@ -9,8 +9,8 @@ from pathlib import Path
 import pytest
 
 from dctsim.dbc import Codec
-from dctsim.scenarios.nodes.drive import SEQUENCES
-from dctsim.scenarios.wirings.batch import run_direct
+from dctsim.scenarios.nodes.vehicle import SEQUENCES
+from dctsim.scenarios.run.batch import run_direct
 from dctsim.scenarios.wirings.drive import build
 
 
@@ -79,8 +79,8 @@ def test_the_paper_s_4th_gear_pre_selected_in_the_whole_gearbox_is_the_table3_en
     the engagement (phases and duration from the TCU's command) is Table 3's open-loop θ_H = δ/4 case of the
     single synchroniser within 0.1 ms — over the whole gearbox's own messages and TCU layer."""
     from dctsim.scenarios.format import load_scenario
-    from dctsim.scenarios.nodes.drive import DriveSequence, DriveStep
-    from dctsim.scenarios.wirings.batch import run_sequence
+    from dctsim.scenarios.nodes.vehicle import DriveSequence, DriveStep
+    from dctsim.scenarios.run.batch import run_sequence
 
     here = Path(__file__).resolve().parents[1] / "scenarios" / "files" / "table3"
     (single,), _ = run_sequence(load_scenario(here / f"{clutch}_up_open_loop_a25.toml"))
@@ -129,7 +129,7 @@ def _run_with(seq, prepare=None, clutch="dry"):
 
 def test_each_interlock_leaves_its_fault_and_its_confirmed_dtc():
     from dctsim.ecu.diag.dtc import BY_FAULT, CONFIRMED
-    from dctsim.scenarios.nodes.drive import DriveSequence, DriveStep
+    from dctsim.scenarios.nodes.vehicle import DriveSequence, DriveStep
 
     driven = DriveSequence("driven", "3", 1200.0, (DriveStep(0.0, 0.0, 0.3, "5"),), 0.3)
     _, tcu = _run_with(driven)

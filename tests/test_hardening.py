@@ -136,8 +136,8 @@ def test_a_client_killed_while_attached_leaves_nothing_behind_in_the_bus_server(
 
     import can
 
-    from dctsim.scenarios.wirings.bus import open_bus
-    from dctsim.scenarios.wirings.localbus import BusServer
+    from dctsim.scenarios.transport.bus import open_bus
+    from dctsim.scenarios.transport.localbus import BusServer
 
     server = BusServer()
     thread = threading.Thread(target=server.serve_forever, daemon=True)
@@ -147,7 +147,7 @@ def test_a_client_killed_while_attached_leaves_nothing_behind_in_the_bus_server(
         [
             sys.executable,
             "-c",
-            f"from dctsim.scenarios.wirings.bus import open_bus\nb = open_bus({url!r})\n"
+            f"from dctsim.scenarios.transport.bus import open_bus\nb = open_bus({url!r})\n"
             "print('up', flush=True)\nimport time\ntime.sleep(60)",
         ],
         stdout=subprocess.PIPE,
@@ -203,7 +203,7 @@ def test_a_client_killed_while_attached_leaves_nothing_behind_in_the_bus_server(
 )
 def test_a_bus_that_is_no_local_bus_or_not_a_bus_is_refused(spec, needle, monkeypatch):
     from dctsim.ground.errors import BusError
-    from dctsim.scenarios.wirings.bus import ALLOW_REMOTE_ENV, parse_bus
+    from dctsim.scenarios.transport.bus import ALLOW_REMOTE_ENV, parse_bus
 
     monkeypatch.delenv(ALLOW_REMOTE_ENV, raising=False)
     with pytest.raises(BusError, match=needle):
@@ -211,7 +211,7 @@ def test_a_bus_that_is_no_local_bus_or_not_a_bus_is_refused(spec, needle, monkey
 
 
 def test_a_network_interface_on_loopback_or_allowed_is_taken(monkeypatch):
-    from dctsim.scenarios.wirings.bus import ALLOW_REMOTE_ENV, parse_bus
+    from dctsim.scenarios.transport.bus import ALLOW_REMOTE_ENV, parse_bus
 
     monkeypatch.delenv(ALLOW_REMOTE_ENV, raising=False)
     assert parse_bus("socketcand:vcan0,host=127.0.0.1")["host"] == "127.0.0.1"  # parsed, not opened
@@ -276,8 +276,8 @@ def test_a_long_run_keeps_its_clock_figures_and_commands_in_fixed_memory():
     import numpy as np
 
     from dctsim.dbc import Codec
-    from dctsim.plant.node import GearboxNode
-    from dctsim.scenarios.wirings.clockstats import LatenessHistogram
+    from dctsim.plant.single.node import SynchroniserPlantNode
+    from dctsim.scenarios.process.clockstats import LatenessHistogram
 
     rng = np.random.default_rng(1)
     samples = np.concatenate([rng.exponential(20e-6, 200_000), rng.uniform(5e-3, 0.4, 2_000)])
@@ -291,7 +291,7 @@ def test_a_long_run_keeps_its_clock_figures_and_commands_in_fixed_memory():
     assert hist.max_s == samples.max()
 
     codec = Codec()
-    node = GearboxNode(load_params(clutch="wet"), "up", 0.25, codec)
+    node = SynchroniserPlantNode(load_params(clutch="wet"), "up", 0.25, codec)
     for k in range(20_000):  # 20 s of 1 kHz commands, the command changing twice
         command = {"ActiveSolenoid": int(5_000 <= k < 15_000), "IdleSolenoid": 0, "ExcitationEngage": 0}
         data = codec.encode("TCU_SyncCmd", command, counter=k % 15)
@@ -309,12 +309,12 @@ def test_spoofed_well_formed_commands_never_diverge_the_plant_and_refused_tool_s
     import random
 
     from dctsim.dbc import Codec
-    from dctsim.plant.node import GearboxNode
+    from dctsim.plant.single.node import SynchroniserPlantNode
 
     codec = Codec()
     for seed in range(3):
         rng = random.Random(seed)
-        node = GearboxNode(load_params(clutch=clutch), shift, rng.random(), codec)
+        node = SynchroniserPlantNode(load_params(clutch=clutch), shift, rng.random(), codec)
         command = {"ActiveSolenoid": 0, "IdleSolenoid": 0, "ExcitationEngage": 0}
         for k in range(3000):
             if k % rng.choice([1, 2, 5, 10, 20]) == 0:
@@ -342,7 +342,7 @@ def test_an_mf4_log_without_asammdf_is_one_line_naming_the_extra(tmp_path, monke
     import importlib.util
 
     from dctsim.ground.errors import LogFormatError
-    from dctsim.scenarios.wirings.buslog import check_log_format
+    from dctsim.scenarios.run.buslog import check_log_format
 
     real = importlib.util.find_spec
     monkeypatch.setattr(
@@ -362,7 +362,7 @@ def test_a_lockstep_log_with_a_dated_header_carries_the_runs_date_and_simulated_
     import can
 
     from dctsim.dbc import Codec
-    from dctsim.scenarios.wirings.buslog import BusLog
+    from dctsim.scenarios.run.buslog import BusLog
 
     codec = Codec()
     log = BusLog(tmp_path / f"run{suffix}", codec)
@@ -420,7 +420,7 @@ def test_a_summary_where_the_plant_engaged_but_the_tcu_failed_says_so_and_why_it
 
 def test_a_gap_longer_than_its_receivers_timeout_is_warned_at_once_and_blamed_for_the_timeout():
     from dctsim.dbc import Codec
-    from dctsim.scenarios.wirings.gaps import GapMonitor
+    from dctsim.scenarios.run.gaps import GapMonitor
 
     codec = Codec()
     said = []
@@ -500,7 +500,7 @@ def test_the_sil_timing_profile_rides_out_a_20_ms_sensor_gap_that_production_fau
     from dctsim.dbc import Codec
     from dctsim.ecu import DEFAULT_CALIBRATION, SIL_CALIBRATION
     from dctsim.scenarios.nodes.assembly import build_nodes
-    from dctsim.scenarios.wirings.batch import run_scenario
+    from dctsim.scenarios.run.batch import run_scenario
 
     def flat(path):
         return {(s, k): v for s, body in tomllib.loads(path.read_text()).items() for k, v in body.items()}
@@ -527,7 +527,7 @@ def test_the_sil_timing_profile_rides_out_a_20_ms_sensor_gap_that_production_fau
 
 
 def test_with_sil_timing_the_gearbox_waits_50_command_cycles_before_it_vents(tmp_path):
-    from dctsim.scenarios.wirings.batch import run_scenario
+    from dctsim.scenarios.run.batch import run_scenario
 
     vents = {}
     for timing in ("production", "sil"):
@@ -598,7 +598,7 @@ def test_an_mf4_bus_log_is_written_and_read_back(tmp_path):
     import can
 
     from dctsim.dbc import Codec
-    from dctsim.scenarios.wirings.buslog import BusLog
+    from dctsim.scenarios.run.buslog import BusLog
 
     codec = Codec()
     log = BusLog(tmp_path / "run.mf4", codec)
@@ -737,7 +737,7 @@ def test_dctsim_dbc_answers_the_bus_contract_plainly(tmp_path):
 def test_a_real_time_node_collects_garbage_after_its_tick_not_while_it_waits():
     import gc
 
-    from dctsim.scenarios.wirings.collector import collect_due, collector_off
+    from dctsim.scenarios.process.garbage import collect_due, collector_off
 
     young_limit = gc.get_threshold()[0]
     enabled = gc.isenabled()

@@ -18,9 +18,9 @@ import pytest
 
 from dctsim.dbc import Codec
 from dctsim.scenarios.format import load_scenario
-from dctsim.scenarios.wirings.batch import run_sequence
-from dctsim.scenarios.wirings.bus import open_bus
-from dctsim.scenarios.wirings.runner import Runner
+from dctsim.scenarios.run.batch import run_sequence
+from dctsim.scenarios.run.runner import Runner
+from dctsim.scenarios.transport.bus import open_bus
 
 pytestmark = pytest.mark.slow
 

@@ -10,9 +10,9 @@ import time
 import can
 import pytest
 
-from dctsim.scenarios.wirings import wsframe
-from dctsim.scenarios.wirings.bus import open_bus
-from dctsim.scenarios.wirings.localbus import BusServer
+from dctsim.scenarios.transport import wsframe
+from dctsim.scenarios.transport.bus import open_bus
+from dctsim.scenarios.transport.localbus import BusServer
 
 
 @pytest.fixture
@@ -155,7 +155,7 @@ def test_a_batch_reaches_a_client_that_takes_batches_as_one_and_others_frame_by_
 
 
 def test_the_lockstep_hub_forwards_each_nodes_frames_to_the_others_and_to_its_time_master(tmp_path):
-    from dctsim.scenarios.wirings.hub import Hub
+    from dctsim.scenarios.transport.hub import Hub
 
     hub = Hub(tmp_path / "bus.sock")
     a, b = open_bus(hub.spec), open_bus(hub.spec)

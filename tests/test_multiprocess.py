@@ -24,9 +24,9 @@ from dctsim.dbc import DEFAULT_DBC, Codec
 from dctsim.dbc.lockstep import CLOCK_MESSAGES
 from dctsim.ecu import load_calibration
 from dctsim.scenarios.format import Step, load_scenario, shipped_scenarios
-from dctsim.scenarios.wirings import LocalBusServer, Runner, run
-from dctsim.scenarios.wirings.batch import run_scenario, run_sequence
-from dctsim.scenarios.wirings.bus import open_bus
+from dctsim.scenarios.run import LocalBusServer, Runner, run
+from dctsim.scenarios.run.batch import run_scenario, run_sequence
+from dctsim.scenarios.transport.bus import open_bus
 
 sys.path.insert(0, str(Path(__file__).parent / "clients"))
 import dbc_only_ecu
@@ -469,7 +469,7 @@ def test_sigkill_of_the_runner_leaves_a_readable_log_missing_at_most_one_second_
 def test_frames_a_node_sent_that_the_log_lacks_are_counted_per_node(tmp_path, monkeypatch):
     """The log's completeness check: every frame the nodes say they sent is in the log, or it is reported.
     Here the runner's log is made to lose every other GBX_Pressures frame."""
-    from dctsim.scenarios.wirings import buslog
+    from dctsim.scenarios.run import buslog
 
     pressures = CODEC.frame_id("GBX_Pressures")
     seen = []

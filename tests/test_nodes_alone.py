@@ -130,13 +130,13 @@ def test_a_streamed_trace_stops_at_its_limit_and_says_so_once(tmp_path):
 def test_a_peer_that_falls_silent_is_said_once_and_its_return_too():
     import can
 
-    from dctsim.plant.node import GearboxNode
-    from dctsim.scenarios.wirings.clock import PEER_SILENCE_S, NodeRunner
+    from dctsim.plant.single.node import SynchroniserPlantNode
+    from dctsim.scenarios.process.clock import PEER_SILENCE_S, NodeRunner
 
     codec = Codec()
     said = []
     with can.Bus(interface="virtual", channel="silence") as bus:
-        node = GearboxNode(load_params(clutch="wet"), "up", 0.25, codec)
+        node = SynchroniserPlantNode(load_params(clutch="wet"), "up", 0.25, codec)
         runner = NodeRunner(node, bus, codec, warn=said.append)
         runner._check_silence()  # first look: every input is new, nothing said
         for name in node.receives:
@@ -154,7 +154,7 @@ def test_each_engagement_of_a_sequence_counts_its_own_frames_and_they_add_up_to_
     from dctsim.scenarios.format import load_scenario
     from dctsim.scenarios.nodes.assembly import build_nodes
     from dctsim.scenarios.results.engagement import RequestFrames
-    from dctsim.scenarios.wirings.batch import run_direct, run_sequence
+    from dctsim.scenarios.run.batch import run_direct, run_sequence
 
     sc = load_scenario("scenarios/files/sequences/preselect_cancel_then_downshift_wet.toml")
     results, _ = run_sequence(sc)
@@ -230,7 +230,7 @@ def test_the_comparison_chart_names_each_case_in_words_and_the_plot_marks_the_in
 
 def test_socketcan_that_cannot_open_says_how_to_make_a_vcan_interface():
     from dctsim.ground.errors import BusError
-    from dctsim.scenarios.wirings.bus import open_bus
+    from dctsim.scenarios.transport.bus import open_bus
 
     try:
         bus = open_bus("socketcan:dctsimtest0")

@@ -154,7 +154,7 @@ def test_the_shipped_sets_fit_the_tool_for_the_excitation_trigger_strategy_only(
 def test_open_loop_and_override_runs_are_the_same_with_or_without_the_tools_parameters(strategy):
     """The mechanism without the tool (paper §2): removing the tool, or giving it any other parameters,
     changes nothing of an open-loop or override engagement; fitting it on purpose does."""
-    from dctsim.scenarios.wirings.batch import run_engagement
+    from dctsim.scenarios.run.batch import run_engagement
 
     def run(**overrides):
         p = load_params(clutch="wet", overrides={"hydraulics.override_inputs": "ideal-valve", **overrides})

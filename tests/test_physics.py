@@ -8,10 +8,10 @@ import pytest
 
 from dctsim.plant import Plant, load_params
 from dctsim.plant import state as dyn
-from dctsim.plant.chamfer import blocking_torque
-from dctsim.plant.cone import cone_friction_torque, viscous_cone_torque
-from dctsim.plant.excitation import natural_frequency, tool_spring_torque, tool_step
-from dctsim.plant.hydraulics import steady_pressure
+from dctsim.plant.physics.chamfer import blocking_torque
+from dctsim.plant.physics.cone import cone_friction_torque, viscous_cone_torque
+from dctsim.plant.physics.excitation import natural_frequency, tool_spring_torque, tool_step
+from dctsim.plant.physics.hydraulics import steady_pressure
 
 
 def _run(p, shift="up", alignment=0.25, t_max=0.3, active=True):

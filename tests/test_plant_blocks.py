@@ -12,15 +12,15 @@ import pytest
 from dctsim.ground.errors import ParamError, PlantDiverged
 from dctsim.plant import Plant, load_params
 from dctsim.plant import state as st
-from dctsim.plant.chamfer import blocking_torque, chamfer_factor, hub_chamfer_surface, indexing_torque
-from dctsim.plant.cone import film_thickness, viscous_cone_torque
-from dctsim.plant.contacts import hub_chamfer, ring_and_cone
-from dctsim.plant.drag import drag_torque
 from dctsim.plant.dynamics import _phase
-from dctsim.plant.excitation import tool_inertia, tool_spring_torque
-from dctsim.plant.hydraulics import orifice_flow, seal_leak_flow, signed_sqrt, signed_sqrt_slope
 from dctsim.plant.params import FIELDS, _coerce
-from dctsim.plant.sleeve import contact_force, detent_force, end_stop_force
+from dctsim.plant.physics.chamfer import blocking_torque, chamfer_factor, hub_chamfer_surface, indexing_torque
+from dctsim.plant.physics.cone import film_thickness, viscous_cone_torque
+from dctsim.plant.physics.contacts import hub_chamfer, ring_and_cone
+from dctsim.plant.physics.drag import drag_torque
+from dctsim.plant.physics.excitation import tool_inertia, tool_spring_torque
+from dctsim.plant.physics.hydraulics import orifice_flow, seal_leak_flow, signed_sqrt, signed_sqrt_slope
+from dctsim.plant.physics.sleeve import contact_force, detent_force, end_stop_force
 
 ROOT = Path(__file__).resolve().parents[1]
 WET = load_params(clutch="wet")
@@ -348,7 +348,7 @@ def test_each_parameter_accepts_its_documented_range_and_nothing_beyond(key):
 
 # -- more of the step's blocks ----------------------------------------------------------------------------
 def test_sign_is_minus_one_zero_or_one():
-    from dctsim.plant.contacts import sign
+    from dctsim.plant.physics.contacts import sign
 
     assert [sign(v) for v in (-3.0, -1e-300, 0.0, 1e-300, 0.5, 7.0)] == [-1.0, -1.0, 0.0, 1.0, 1.0, 1.0]
 
@@ -470,7 +470,7 @@ def test_the_mechanics_are_newtons_second_law_by_symplectic_euler():
 
 def test_the_tools_natural_frequency_through_its_gear_pair():
     """ω² = K_C·(1/I_C + γ²/(γ²·I_FW + I_P)) (eq. 12 in gear coordinates), here with γ = 2 and a pinion."""
-    from dctsim.plant.excitation import natural_frequency
+    from dctsim.plant.physics.excitation import natural_frequency
 
     k, i_c, i_fw, gamma, i_p = 825.0, 0.02, 0.0091, 2.0, 0.004
     omega = math.sqrt(k * (1 / i_c + gamma**2 / (gamma**2 * i_fw + i_p)))
@@ -481,7 +481,7 @@ def test_the_cylinder_step_solves_the_trapezoidal_rule_even_at_the_stiff_end():
     """One step of eqs. (10)/(11): P₁ − P₀ = ½·(Δt/V)·(β(P₀)·f(P₀) + β(P₁)·f(P₁)), f the net inflow, β the
     oil's with its entrained air — the returned P₁ satisfies it to 1 Pa, also a hair below the supply where
     the orifice is stiffest and near vacuum where the air is softest."""
-    from dctsim.plant.hydraulics import cylinder_pressure_step
+    from dctsim.plant.physics.hydraulics import cylinder_pressure_step
 
     p = WET
     r = p.sqrt_regularisation
@@ -511,7 +511,7 @@ def test_the_cylinder_step_solves_the_trapezoidal_rule_even_at_the_stiff_end():
 
 def test_air_in_the_oil_softens_it_at_low_pressure():
     """β_eff = β·(1 + a)/(1 + a·β/p), a = α₀/(1 − α₀)·p₀/p: 0.9·β at 20 bar, 2 % of β at 1 atm."""
-    from dctsim.plant.hydraulics import effective_bulk_modulus
+    from dctsim.plant.physics.hydraulics import effective_bulk_modulus
 
     assert effective_bulk_modulus(20e5, 1e9, 0.005)[0] == pytest.approx(0.8968e9, rel=1e-3)
     assert effective_bulk_modulus(0.0, 1e9, 0.005)[0] == pytest.approx(0.0199e9, rel=1e-2)
@@ -523,7 +523,7 @@ def test_a_cylinder_drawn_faster_than_it_fills_cavitates_and_refills_its_cavity_
     (3 cm³) gets ≈ 0.41 cm³ through its orifice (0.95 bar across it) and ≈ 0.30 cm³ from its 0.5 % of air
     expanding isothermally to the vapour pressure; the rest is a vapour cavity. With the valve to the
     supply the cavity is refilled at the vapour pressure, and only then does the pressure rise."""
-    from dctsim.plant.hydraulics import VAPOUR_PRESSURE, cylinder_step
+    from dctsim.plant.physics.hydraulics import VAPOUR_PRESSURE, cylinder_step
 
     p, volume, dt = WET, 4e-6, WET.step
     pressure, void = 0.0, 0.0
@@ -619,10 +619,10 @@ def test_the_gearbox_takes_a_drive_state_only_when_it_changes_beyond_the_signals
     """VEH_DriveState repeats every 10 ms; the same speed again (or within half its 0.25 rpm resolution) is no
     change of the vehicle side: only real changes are applied and listed."""
     from dctsim.dbc import Codec
-    from dctsim.plant.node import GearboxNode
+    from dctsim.plant.single.node import SynchroniserPlantNode
 
     codec = Codec()
-    node = GearboxNode(load_params(clutch="wet"), "up", 0.25, codec)  # hub at 3000 rpm, 3rd engaged
+    node = SynchroniserPlantNode(load_params(clutch="wet"), "up", 0.25, codec)  # hub at 3000 rpm, 3rd engaged
 
     def drive(rpm, t):
         data = codec.encode("VEH_DriveState", {"OutputShaftSpeed": rpm, "EngagedGear": 3})

@@ -8,9 +8,9 @@ from __future__ import annotations
 import math
 
 from dctsim.ecu.calibration import load_calibration
-from dctsim.ecu.preselect import RATIOS, SHAFT_OF_GEAR, Drive, PreselectionManager
+from dctsim.ecu.gearbox.preselect import RATIOS, SHAFT_OF_GEAR, Drive, PreselectionManager
 from dctsim.ecu.states import SyncState
-from dctsim.plant.gearbox import RAILS, Gearbox
+from dctsim.plant.gearbox.model import RAILS, Gearbox
 
 RPM = 2 * math.pi / 60
 

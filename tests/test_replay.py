@@ -14,8 +14,8 @@ from dctsim.dbc import Codec
 from dctsim.ground.errors import ReplayError
 from dctsim.scenarios.format import load_scenario, shipped_scenarios
 from dctsim.scenarios.replay import Selection, read_recording, replay
-from dctsim.scenarios.wirings import run
-from dctsim.scenarios.wirings.batch import run_sequence
+from dctsim.scenarios.run import run
+from dctsim.scenarios.run.batch import run_sequence
 
 CODEC = Codec()
 SENSORS = ("GBX_SleevePosition", "GBX_Pressures", "GBX_Speeds")

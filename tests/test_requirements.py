@@ -9,8 +9,8 @@ from dctsim.dbc import Codec
 from dctsim.dbc.e2e import OK_SOME_LOST, WRONG_SEQUENCE
 from dctsim.ecu import FaultCode, SyncRequest, SyncState, load_calibration
 from dctsim.ecu.controller import SyncController
+from dctsim.ecu.single.tcu import Tcu
 from dctsim.ecu.strategies import make_strategy
-from dctsim.ecu.tcu import Tcu
 
 CODEC = Codec()
 

@@ -98,7 +98,7 @@ def test_the_readmes_testing_example_runs_as_written(pytester):
 def test_results_and_summaries_name_states_faults_and_statuses_as_the_dbc_does():
     from dctsim.dbc import Codec
     from dctsim.scenarios.format import load_scenario
-    from dctsim.scenarios.wirings.batch import run_sequence
+    from dctsim.scenarios.run.batch import run_sequence
 
     codec = Codec()
     (result,), nodes = run_sequence(load_scenario("scenarios/files/faults/sleeve_frames_dropped.toml"))
@@ -117,7 +117,7 @@ def test_results_and_summaries_name_states_faults_and_statuses_as_the_dbc_does()
 
 
 def test_wait_for_sees_new_frames_after_the_kept_history_is_full(monkeypatch):
-    import dctsim.scenarios.wirings.righistory as history
+    import dctsim.scenarios.rig.history as history
 
     monkeypatch.setattr(history, "HISTORY", 20)  # each message keeps its last 20 frames
     with dctsim.Rig(clutch="wet") as rig:

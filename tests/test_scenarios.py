@@ -9,7 +9,7 @@ import pytest
 
 from dctsim.ground.errors import ScenarioError
 from dctsim.scenarios.format import Step, dump_scenario, load_scenario, shipped_scenarios
-from dctsim.scenarios.wirings.batch import run_scenario
+from dctsim.scenarios.run.batch import run_scenario
 
 GOOD = """
 name = "t"

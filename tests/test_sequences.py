@@ -9,7 +9,7 @@ from dctsim.ground.errors import ScenarioError
 from dctsim.plant import Plant, load_params
 from dctsim.plant import state as dyn
 from dctsim.scenarios.format import Step, load_scenario, shipped_scenarios
-from dctsim.scenarios.wirings.batch import run_sequence
+from dctsim.scenarios.run.batch import run_sequence
 
 SEQUENCES = shipped_scenarios("sequences")
 

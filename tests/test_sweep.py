@@ -298,7 +298,7 @@ def test_a_row_whose_plant_diverges_is_an_error_row_not_a_crash(tmp_path, monkey
     def diverge(*args, **kwargs):
         raise PlantDiverged("plant diverged at t = 75.0 ms: slip -137 rad/s, tool -1.072e+04 rad/s")
 
-    monkeypatch.setattr("dctsim.scenarios.wirings.batch.run_engagement", diverge)
+    monkeypatch.setattr("dctsim.scenarios.run.batch.run_engagement", diverge)
     row = run_row(_spec(tmp_path), 0)
     assert row["engaged"] is False and row["error"].startswith("plant diverged at t = 75.0 ms")
     assert row["duration_ms"] is None

@@ -12,9 +12,9 @@ from dctsim.dbc import Codec
 from dctsim.ecu import FaultCode, SyncRequest, SyncState, load_calibration
 from dctsim.ecu.calibration import KEYS
 from dctsim.ecu.controller import SyncController
-from dctsim.ecu.node import TcuNode
+from dctsim.ecu.single.node import SynchroniserTcuNode
+from dctsim.ecu.single.tcu import Tcu
 from dctsim.ecu.strategies import make_strategy
-from dctsim.ecu.tcu import Tcu
 from dctsim.ground.errors import CalibrationError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -59,7 +59,7 @@ def test_each_strategy_reports_the_dbc_code_of_its_name():
 
 # -- what the TCU sends -------------------------------------------------------------------------------
 def test_the_command_frames_count_0_to_14_and_wrap_as_e2e_profile_1():
-    node = TcuNode("open-loop", load_calibration(), CODEC)
+    node = SynchroniserTcuNode("open-loop", load_calibration(), CODEC)
     counters = []
     for k in range(32):
         for name, data in node.step(k * 1e-3):

@@ -15,11 +15,10 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 
 from dctsim.dbc import Decoded
-from dctsim.dbc.rails import POSITION_SIGNAL
+from dctsim.dbc.layout import CODE_OF_GEAR, POSITION_SIGNAL
 from dctsim.ecu.diag.dtc import GEARBOX_DTCS, DtcMemory
 from dctsim.ecu.diag.transport import IsoTpServer
 from dctsim.ecu.diag.uds import UdsServer, encode_value
-from dctsim.ecu.preselect import CODE_OF_GEAR
 from dctsim.ecu.states import FaultCode
 
 PART_NUMBER = b"DCTSIM-TCU-7DCT"

@@ -15,7 +15,7 @@ from pathlib import Path
 from dctsim.ground.errors import RunFailure, UserError
 from dctsim.scenarios.cli import dbc, diag, drive, nodes, replay, run, simulate, sweep, table3
 from dctsim.scenarios.cli.common import Parser
-from dctsim.scenarios.wirings.bus import ALLOW_REMOTE_ENV
+from dctsim.scenarios.transport.bus import ALLOW_REMOTE_ENV
 
 COMMANDS = (simulate, table3, nodes, run, replay, sweep, dbc, diag, drive)
 

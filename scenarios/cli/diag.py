@@ -102,7 +102,7 @@ def run_diag(args: argparse.Namespace) -> int:
 
     from dctsim.ecu.diag import security_key
     from dctsim.ecu.diag.channel import DID_FORMATS
-    from dctsim.scenarios.wirings.bus import open_bus
+    from dctsim.scenarios.transport.bus import open_bus
 
     for name in ("UdsClient", "Connection", "isotp"):  # their log lines would repeat ours: one line only
         logging.getLogger(name).disabled = True

@@ -1,4 +1,6 @@
-"""``dctsim plant``, ``dctsim ecu``, ``dctsim veh``: one node on a bus, and ``dctsim bus``: the local bus."""
+"""``dctsim plant``, ``dctsim ecu``, ``dctsim veh``: one node on a bus — of the scenario's configuration (the
+single synchroniser, or the whole gearbox with a ``[gearbox]`` scenario) — and ``dctsim bus``: the local
+bus."""
 
 from __future__ import annotations
 
@@ -65,7 +67,9 @@ def add(sub: Any) -> None:
             "instead of waiting for the tick of this node's phase (what dctsim run does)",
         )
 
-    pl = sub.add_parser("plant", help="the gearbox (GBX) as a node on a bus")
+    pl = sub.add_parser(
+        "plant", help="the gearbox (GBX) as a node on a bus: the single synchroniser, or the whole gearbox's"
+    )
     node_options(pl)
     pl.add_argument("--clutch", choices=("wet", "dry"), default=None)
     pl.add_argument("--shift", choices=("up", "down"), default=None)
@@ -87,7 +91,9 @@ def add(sub: Any) -> None:
     )
     pl.set_defaults(func=run_node)
 
-    ec = sub.add_parser("ecu", help="the TCU as a node on a bus")
+    ec = sub.add_parser(
+        "ecu", help="the TCU as a node on a bus (the whole gearbox's with a [gearbox] --scenario)"
+    )
     node_options(ec)
     ec.add_argument("--strategy", choices=STRATEGIES, default=None)
     ec.add_argument("--calibration", metavar="FILE")
@@ -100,7 +106,7 @@ def add(sub: Any) -> None:
 
     vh = sub.add_parser(
         "veh",
-        help="the shift requester (VEH) as a node, driven by a scenario's sequence; ends when it is done",
+        help="the vehicle (VEH) as a node, driven by a scenario's sequence or drive; ends when it is done",
     )
     node_options(vh)
     vh.add_argument(
@@ -146,8 +152,15 @@ def positive_seconds(text: str) -> float:
 
 
 def node_scenario(args: argparse.Namespace) -> Scenario:
-    """The scenario a node runs: a scenario file, with any command-line options on top."""
+    """The scenario a node runs: a scenario file (of either configuration), with any command-line options on
+    top."""
     sc = load_scenario(args.scenario) if args.scenario else Scenario(name="cli")
+    if sc.gearbox and getattr(args, "shift", None) is not None:
+        raise UsageError("--shift: the whole gearbox starts from its scenario's [gearbox] start_gear")
+    if sc.gearbox and getattr(args, "trace", None):
+        raise UsageError(
+            "--trace: the whole gearbox keeps no plant trace (its rails' phases are in --summary)"
+        )
     changes: dict[str, Any] = {}
     for key in ("clutch", "shift", "alignment", "strategy"):
         value = getattr(args, key, None)
@@ -172,7 +185,7 @@ def run_node(args: argparse.Namespace) -> int:
         check_trace_path(args.trace)
     from dctsim.scenarios.nodes.assembly import build_nodes
     from dctsim.scenarios.nodes.faults import FaultyNode
-    from dctsim.scenarios.wirings.process import serve
+    from dctsim.scenarios.process.serve import serve
 
     bus = bus_default(args)
     sc = node_scenario(args)
@@ -202,8 +215,8 @@ def run_node(args: argparse.Namespace) -> int:
 
 
 def run_bus(args: argparse.Namespace) -> int:
-    from dctsim.scenarios.wirings.bus import is_loopback
-    from dctsim.scenarios.wirings.localbus import main as localbus_main
+    from dctsim.scenarios.transport.bus import is_loopback
+    from dctsim.scenarios.transport.localbus import main as localbus_main
 
     if args.port and (
         is_loopback(args.host) or args.allow_remote

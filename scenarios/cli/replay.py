@@ -189,7 +189,7 @@ def export(args: argparse.Namespace, codec: Codec) -> int:
     from dctsim.scenarios.cli.run import check_log_suffix
     from dctsim.scenarios.replay import Selection, read_recording
     from dctsim.scenarios.replay.selection import select
-    from dctsim.scenarios.wirings.buslog import open_writer
+    from dctsim.scenarios.run.buslog import open_writer
 
     target = Path(args.export)
     check_log_suffix(str(target), "--export")

@@ -13,7 +13,7 @@ from dctsim.plant import load_params
 from dctsim.plant.params import OVERRIDE_INPUTS
 from dctsim.scenarios.cli.common import alignment, assignments, check_suffix, plant_options
 from dctsim.scenarios.results.trace import check_trace_path, write_trace
-from dctsim.scenarios.wirings import batch
+from dctsim.scenarios.run import batch
 
 
 def add(sub: Any) -> None:

@@ -1,13 +1,13 @@
 """A scenario written back as a TOML file that :func:`scenarios.format.scenario.load_scenario` reads to an
-equal
-scenario (what a run hands its node processes, and keeps beside its log)."""
+equal scenario (what a run hands its node processes, and keeps beside its log), of either configuration."""
 
 from __future__ import annotations
 
+from dataclasses import fields
 from pathlib import Path
 
 from dctsim.scenarios.format.scenario import Scenario
-from dctsim.scenarios.format.sections import EXPECT_FIELDS
+from dctsim.scenarios.format.spec import Drive, Expect
 
 
 def _toml_value(value: object) -> str:
@@ -29,7 +29,7 @@ def dump_scenario(sc: Scenario) -> str:
         "",
         "[plant]",
         f"clutch = {_toml_value(sc.clutch)}",
-        f"shift = {_toml_value(sc.shift)}",
+        *([] if sc.gearbox else [f"shift = {_toml_value(sc.shift)}"]),
         f"alignment = {_toml_value(sc.alignment)}",
     ]
     if sc.params:
@@ -48,8 +48,10 @@ def dump_scenario(sc: Scenario) -> str:
         f"timing = {_toml_value(sc.timing)}",
         f"bus = {_toml_value(sc.bus)}",
         f"max_ms = {_toml_value(sc.max_s * 1e3)}",
-        f"settle_ms = {_toml_value(sc.settle_s * 1e3)}",
+        *([] if sc.gearbox else [f"settle_ms = {_toml_value(sc.settle_s * 1e3)}"]),
     ]
+    if sc.drive is not None:
+        lines += _drive(sc.drive)
     for step in sc.steps:
         lines += [
             "",
@@ -70,13 +72,13 @@ def dump_scenario(sc: Scenario) -> str:
             lines.append(f"ramp_ms = {_toml_value(step.ramp_s * 1e3)}")
     for f in sc.faults:
         lines += ["", "[[fault]]", f"kind = {_toml_value(f.kind)}"]
-        fields: tuple[tuple[str, object], ...] = (
+        given_fields: tuple[tuple[str, object], ...] = (
             ("message", f.message),
             ("node", f.node),
             ("signal", f.signal),
             ("value", f.value),
         )
-        for key, given in fields:
+        for key, given in (*given_fields, ("rail", f.rail)):
             if given is not None:
                 lines.append(f"{key} = {_toml_value(given)}")
         lines.append(f"from_ms = {_toml_value(f.from_s * 1e3)}")
@@ -84,17 +86,56 @@ def dump_scenario(sc: Scenario) -> str:
             lines.append(f"to_ms = {_toml_value(f.to_s * 1e3)}")
         lines += [f"delay_ms = {_toml_value(f.delay_s * 1e3)}", f"byte = {f.byte}", f"skip = {f.skip}"]
     if sc.expect is not None:
-        lines += ["", "[expect]"]
-        for key in sorted(EXPECT_FIELDS):
-            value = getattr(sc.expect, key)
-            low = getattr(sc.expect, key.replace("_within_", "_after_"), None) if "_within_" in key else None
-            if key == "dtc" and value is not None:
-                entries = ", ".join(
-                    f"{code} = [{', '.join(_toml_value(b) for b in bits)}]" for code, bits in value.items()
-                )
-                lines.append(f"dtc = {{ {entries} }}")
-            elif value is not None and low is not None:
-                lines.append(f"{key} = [{_toml_value(low)}, {_toml_value(value)}]")
-            elif value is not None:
-                lines.append(f"{key} = {_toml_value(value)}")
+        lines += ["", "[expect]", *_expect(sc.expect)]
     return "\n".join(lines) + "\n"
+
+
+def _drive(drive: Drive) -> list[str]:
+    lines = [
+        "",
+        "[gearbox]",
+        f"start_gear = {_toml_value(drive.start_gear)}",
+        f"start_rpm = {_toml_value(drive.start_rpm)}",
+        f"preselected = [{', '.join(_toml_value(g) for g in drive.preselected)}]",
+    ]
+    if drive.strategies:
+        lines.append(f"strategies = {_toml_value(dict(drive.strategies))}")
+    for step in drive.steps:
+        lines += [
+            "",
+            "[[gearbox.step]]",
+            f"at_ms = {_toml_value(step.at_s * 1e3)}",
+            f"rate_rpm_s = {_toml_value(step.rate_rpm_s)}",
+            f"pedal = {_toml_value(step.pedal)}",
+        ]
+        if step.request is not None:
+            lines.append(f"request = {_toml_value(step.request)}")
+    return lines
+
+
+def _expect(expect: Expect) -> list[str]:
+    """The [expect] table's lines: every field set, a window as [low, high]."""
+    lines = []
+    for f in fields(Expect):
+        key, value = f.name, getattr(expect, f.name)
+        if value is None or key.endswith("_after_ms"):
+            continue
+        low = getattr(expect, key.replace("_within_", "_after_"), None) if "_within_" in key else None
+        if key == "dtc":
+            entries = ", ".join(
+                f"{code} = [{', '.join(_toml_value(b) for b in bits)}]" for code, bits in value.items()
+            )
+            lines.append(f"dtc = {{ {entries} }}")
+        elif key == "engagement_ms":
+            entries = ", ".join(
+                f"{_toml_value(rail)} = [{_toml_value(a)}, {_toml_value(b)}]"
+                for rail, (a, b) in value.items()
+            )
+            lines.append(f"engagement_ms = {{ {entries} }}")
+        elif isinstance(value, tuple):
+            lines.append(f"{key} = [{', '.join(_toml_value(v) for v in value)}]")
+        elif low is not None:
+            lines.append(f"{key} = [{_toml_value(low)}, {_toml_value(value)}]")
+        else:
+            lines.append(f"{key} = {_toml_value(value)}")
+    return lines

@@ -46,6 +46,25 @@
     final_state = "SafeState"            # TCU state at the end (DBC choice of SyncState)
     vented_within_ms = 40                # the plant vents (both cylinders < 10 % supply): at most / window
     engaged = false                      # whether the first engagement completed
+    dtc = { P1712 = ["confirmedDTC"] }   # each DTC and the status bits it must have set at the end
+    dtc_absent = ["P1714"]               # DTCs that must not have failed
+
+A scenario of the **whole gearbox** has a ``[gearbox]`` section instead of ``[[sequence]]`` (its format is
+in :mod:`scenarios.format.gearbox`): the drive — start gear, output speed, the idle shaft's pre-selected
+gear, each rail's strategy, the pedal and output speed's steps and the driver's requests. ``[plant]`` takes
+``clutch``, ``alignment``, ``params`` and ``set`` (for every gear's synchroniser), ``[ecu]`` the strategy of
+every rail not named in ``[gearbox] strategies`` and the calibration, ``[run]`` everything but
+``settle_ms`` (the drive lasts ``max_ms``). Its faults act on the gearbox's messages (``TCU_RailCmd``,
+``GBX_RailPositions`` …) and on a rail (``kind = "seize"``, ``rail = "6/R"``: its fork seizes where it is);
+its ``[expect]`` takes ``fault_code`` (a ``TCU_GearboxStatus.Fault`` name: the layer's faults and each
+rail's) with ``detected_within_ms``, ``vented_within_ms``, ``dtc``, ``dtc_absent``, and::
+
+    shifts = ["2", "3"]                  # the clutch swaps, in order
+    engaged_by_ms = { "2" = 120 }        # each gear engaged (its sleeve interlocked) by then
+    final_gears = { odd = "3", even = "2" }   # engaged at the end ("none": neutral)
+    faults = ["RailNotInNeutral"]        # the faults logged, exactly ([]: none)
+    rail_state = { "2/4" = "SafeState" } # a rail's controller state at the end
+    engagement_ms = { "2/4" = [40, 150] }   # every engagement of the rail takes this long (the TCU's time)
 
 Every field is checked on load; a mistake raises :class:`ScenarioError` naming the file and the field.
 """
@@ -59,19 +78,10 @@ from typing import Any
 from dctsim.ecu.strategies import STRATEGIES
 from dctsim.ground.errors import ScenarioError
 from dctsim.ground.inputs import read_toml
-from dctsim.scenarios.format.sections import (
-    fail,
-    known,
-    name_of_file,
-    one_of,
-    parse_expect,
-    parse_faults,
-    parse_steps,
-    plain_name,
-    section,
-    take,
-)
-from dctsim.scenarios.format.spec import Expect, Fault, Step, Value
+from dctsim.scenarios.format.checks import fail, known, name_of_file, one_of, plain_name, section, take
+from dctsim.scenarios.format.gearbox import parse_drive
+from dctsim.scenarios.format.sections import parse_expect, parse_faults, parse_steps
+from dctsim.scenarios.format.spec import Drive, Expect, Fault, Step, Value
 
 SCENARIO_DIR = Path(__file__).parents[1] / "files"
 CLOCKS = ("lockstep", "realtime")
@@ -83,7 +93,9 @@ __all__ = ["CLOCKS", "SCENARIO_DIR", "Scenario", "ScenarioError", "load_scenario
 @dataclass(frozen=True)
 class Scenario:
     """What to run. ``param_set`` / ``calibration_set``: overrides of the plant parameters and the TCU
-    calibration, key → value in the file's units (``{"hydraulics.supply_bar": 16.0}``)."""
+    calibration, key → value in the file's units (``{"hydraulics.supply_bar": 16.0}``). ``configuration``:
+    ``single`` (the paper's synchroniser; ``steps`` its requests) or ``gearbox`` (the whole gearbox; ``drive``
+    what its vehicle does)."""
 
     name: str
     description: str = ""
@@ -105,6 +117,13 @@ class Scenario:
     faults: tuple[Fault, ...] = ()
     expect: Expect | None = None
     path: Path | None = None
+    configuration: str = "single"
+    drive: Drive | None = None
+
+    @property
+    def gearbox(self) -> bool:
+        """The whole gearbox's scenario (else the single synchroniser's)."""
+        return self.configuration == "gearbox"
 
     def with_(self, **changes: Any) -> Scenario:
         return replace(self, **changes)
@@ -120,11 +139,15 @@ def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario file. Relative ``params``/``calibration`` paths are relative to it."""
     path = Path(path)
     doc = read_toml(path, ScenarioError, "scenario")
-    known(doc, {"name", "description", "plant", "ecu", "run", "sequence", "fault", "expect"}, path, "")
+    gearbox = "gearbox" in doc
+    top = {"name", "description", "plant", "ecu", "run", "fault", "expect"}
+    known(doc, top | ({"gearbox"} if gearbox else {"sequence"}), path, "")
     plant, ecu, run = (section(doc, k, path) for k in ("plant", "ecu", "run"))
-    known(plant, {"clutch", "shift", "alignment", "params", "set"}, path, "plant")
+    plant_keys = {"clutch", "alignment", "params", "set"}
+    run_keys = {"clock", "timing", "bus", "max_ms"}
+    known(plant, plant_keys if gearbox else plant_keys | {"shift"}, path, "plant")
     known(ecu, {"strategy", "calibration", "set"}, path, "ecu")
-    known(run, {"clock", "timing", "bus", "max_ms", "settle_ms"}, path, "run")
+    known(run, run_keys if gearbox else run_keys | {"settle_ms"}, path, "run")
 
     def rel(value):
         p = Path(value)
@@ -136,6 +159,8 @@ def load_scenario(path: str | Path) -> Scenario:
         if isinstance(value, bool) or not isinstance(value, (int, float, str)):
             fail(path, f"plant.set.{key}", f"expected a number or a name, got {value!r}")
     cal_set = take(ecu, "set", dict, path, "ecu", {})
+    configuration = "gearbox" if gearbox else "single"
+    max_s = take(run, "max_ms", float, path, "run", 400.0, lambda v: None if v > 0 else "must be > 0") * 1e-3
     return Scenario(
         name=take(doc, "name", str, path, "", path.stem, plain_name) if "name" in doc else name_of_file(path),
         description=take(doc, "description", str, path, "", ""),
@@ -158,20 +183,21 @@ def load_scenario(path: str | Path) -> Scenario:
         clock=take(run, "clock", str, path, "run", "lockstep", one_of(CLOCKS)),
         timing=take(run, "timing", str, path, "run", "production", one_of(TIMINGS)),
         bus=take(run, "bus", str, path, "run", "local", lambda v: None if v.strip() else "empty"),
-        max_s=take(run, "max_ms", float, path, "run", 400.0, lambda v: None if v > 0 else "must be > 0")
-        * 1e-3,
+        max_s=max_s,
         settle_s=take(run, "settle_ms", float, path, "run", 10.0, lambda v: None if v >= 0 else "must be ≥ 0")
         * 1e-3,
-        steps=parse_steps(doc, path),
-        faults=parse_faults(doc, path),
-        expect=parse_expect(doc, path),
+        steps=() if gearbox else parse_steps(doc, path),
+        faults=parse_faults(doc, path, configuration),
+        expect=parse_expect(doc, path, configuration),
         path=path,
+        configuration=configuration,
+        drive=parse_drive(doc, path, max_s * 1e3) if gearbox else None,
     )
 
 
 def shipped_scenarios(subdir: str | None = None) -> list[Path]:
-    """The scenario files that ship with dctsim (``table3/`` holds the paper's 36 cases; ``sweeps/`` holds
-    sweep files and ``drive/`` the whole gearbox's drive sequences, not scenarios)."""
+    """The scenario files that ship with dctsim (``table3/`` holds the paper's 36 cases, ``drive/`` the whole
+    gearbox's drives, ``gearbox/`` its fault scenarios; ``sweeps/`` holds sweep files, not scenarios)."""
     root = SCENARIO_DIR / subdir if subdir else SCENARIO_DIR
-    others = {"sweeps", "drive"} - {subdir}
+    others = {"sweeps"} - {subdir}
     return sorted(p for p in root.rglob("*.toml") if not others & set(p.relative_to(SCENARIO_DIR).parts))

@@ -1,79 +1,21 @@
-"""The sections of a scenario file and the checks every field goes through (one-line errors naming the file
-and the field). :mod:`scenarios.format.scenario` reads the file; the format is documented there."""
+"""The sections of a single synchroniser's scenario file — its sequence — and the faults and expectations
+of either configuration's. :mod:`scenarios.format.scenario` reads the file; the format is documented there."""
 
 from __future__ import annotations
 
 import functools
-import re
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import Any
 
 from dctsim.dbc import Codec
-from dctsim.ground.errors import ScenarioError
+from dctsim.dbc.busload import configuration as bus_configuration
+from dctsim.dbc.layout import RAILS
+from dctsim.scenarios.format.checks import fail, known, nonneg, one_of, take
+from dctsim.scenarios.format.gearbox import GEARBOX_EXPECT_FIELDS, parse_gearbox_expect
 from dctsim.scenarios.format.spec import FAULT_KINDS, Expect, Fault, Step
 
 STEP_REQUESTS = ("engage", "disengage", "none")
 STEP_FIELDS = {"request", "gear", "at_ms", "after_ms", "alignment", "output_rpm", "ramp_ms", "engaged_gear"}
-
-
-_NAME = re.compile(r"[A-Za-z0-9_.-]+")
-
-
-def fail(path: Path, where: str, message: str) -> NoReturn:
-    raise ScenarioError(f"{path}: {where}: {message}")
-
-
-def take(table: dict, key: str, kind, path, where, default=None, check=None):
-    if key not in table:
-        return default
-    value = table[key]
-    kinds = kind if isinstance(kind, tuple) else (kind,)
-    if float in kinds and isinstance(value, int) and not isinstance(value, bool):
-        value = float(value)
-    if not isinstance(value, kinds) or (isinstance(value, bool) and bool not in kinds):
-        names = " or ".join(k.__name__ for k in kinds)
-        fail(path, f"{where}.{key}", f"expected {names}, got {type(value).__name__} {value!r}")
-    if check is not None:
-        problem = check(value)
-        if problem:
-            fail(path, f"{where}.{key}", problem)
-    return value
-
-
-def known(table: dict, keys: set, path, where):
-    for key in table:
-        if key not in keys:
-            fail(
-                path, f"{where}.{key}" if where else key, f"unknown field (known: {', '.join(sorted(keys))})"
-            )
-
-
-def plain_name(value: str) -> str | None:
-    """A run's name names its output folder (``dctsim-out/NAME``): letters, digits, ``.``, ``_``, ``-``; not
-    a path (no ``/``, ``..`` or leading dot), at most 100 characters."""
-    if not value or len(value) > 100 or value.startswith(".") or not _NAME.fullmatch(value):
-        return f"{value!r} is not a plain name (letters, digits, '.', '_', '-'; not a path)"
-    return None
-
-
-def name_of_file(path: Path) -> str:
-    """The name a file without ``name = …`` runs under: its stem, made plain (other characters → ``_``)."""
-    return re.sub(r"[^A-Za-z0-9_.-]", "_", Path(path).stem).lstrip(".")[:100] or "unnamed"
-
-
-def nonneg(value):
-    return None if value >= 0 else "must be ≥ 0"
-
-
-def one_of(options):
-    return lambda v: None if v in options else f"{v!r} is not one of {', '.join(options)}"
-
-
-def section(doc, key, path):
-    body = doc.get(key, {})
-    if not isinstance(body, dict):
-        fail(path, key, "expected a [table]")
-    return body
 
 
 def parse_steps(doc, path) -> tuple[Step, ...]:
@@ -145,11 +87,28 @@ def _codec() -> Codec:
     return Codec()
 
 
-FAULT_FIELDS = {"kind", "message", "node", "from_ms", "to_ms", "delay_ms", "byte", "signal", "value", "skip"}
-EXPECT_FIELDS = {"fault_code", "detected_within_ms", "final_state", "vented_within_ms", "engaged", "dtc"}
+FAULT_FIELDS = {
+    "kind",
+    "message",
+    "node",
+    "from_ms",
+    "to_ms",
+    "delay_ms",
+    "byte",
+    "signal",
+    "value",
+    "skip",
+    "rail",
+}
+#: the [expect] fields of both configurations, and those of the single synchroniser only
+EXPECT_FIELDS = {"fault_code", "detected_within_ms", "vented_within_ms", "dtc", "dtc_absent"}
+SINGLE_EXPECT_FIELDS = {"final_state", "engaged"}
+#: where each configuration's TCU names its faults (the [expect] fault_code's choices)
+FAULT_SIGNAL = {"single": ("TCU_SyncStatus", "FaultCode"), "gearbox": ("TCU_GearboxStatus", "Fault")}
+CONFIGURATION_NAMES = {"single": "the single synchroniser", "gearbox": "the whole gearbox"}
 
 
-def parse_faults(doc, path) -> tuple[Fault, ...]:
+def parse_faults(doc, path, configuration: str = "single") -> tuple[Fault, ...]:
     raw = doc.get("fault", [])
     if not isinstance(raw, list) or not all(isinstance(f, dict) for f in raw):
         fail(path, "fault", "expected [[fault]] tables")
@@ -169,10 +128,19 @@ def parse_faults(doc, path) -> tuple[Fault, ...]:
         message: str | None = None
         signal: str | None = None
         value: float | None = None
+        rail: str | None = None
         if kind == "kill":
             node = take(item, "node", str, path, where, None, one_of(("GBX", "TCU", "VEH")))
             if node is None:
                 fail(path, f"{where}.node", "a kill needs the node (GBX, TCU or VEH)")
+        elif kind == "seize":
+            if configuration != "gearbox":
+                fail(
+                    path, f"{where}.kind", "a seized rail is the whole gearbox's fault (a [gearbox] scenario)"
+                )
+            rail = take(item, "rail", str, path, where, None, one_of(tuple(RAILS)))
+            if rail is None:
+                fail(path, f"{where}.rail", f"a seize needs the rail ({', '.join(RAILS)})")
         else:
             message = take(item, "message", str, path, where)
             if message is None:
@@ -183,6 +151,12 @@ def parse_faults(doc, path) -> tuple[Fault, ...]:
                 fail(path, f"{where}.message", f"no message {message!r} in the DBC")
             if message.startswith("SIM_") or message.endswith("_TickAck"):
                 fail(path, f"{where}.message", "the simulation clock frames cannot be faulted")
+            if bus_configuration(msg) not in (configuration, "both"):
+                fail(
+                    path,
+                    f"{where}.message",
+                    f"{message} is not on {CONFIGURATION_NAMES[configuration]}'s bus",
+                )
             if kind in ("freeze_counter", "skip_counter") and not codec.is_protected(message):
                 fail(path, f"{where}.kind", f"{message} has no alive counter")
             if kind in ("stuck", "out_of_range"):
@@ -224,18 +198,20 @@ def parse_faults(doc, path) -> tuple[Fault, ...]:
                 signal,
                 value,
                 take(item, "skip", int, path, where, 3, lambda v: None if 1 <= v <= 13 else "must be 1…13"),
+                rail,
             )
         )
     return tuple(out)
 
 
-def parse_expect(doc, path) -> Expect | None:
+def parse_expect(doc, path, configuration: str = "single") -> Expect | None:
     raw = doc.get("expect")
     if raw is None:
         return None
     if not isinstance(raw, dict):
         fail(path, "expect", "expected an [expect] table")
-    known(raw, EXPECT_FIELDS, path, "expect")
+    gearbox = configuration == "gearbox"
+    known(raw, EXPECT_FIELDS | (GEARBOX_EXPECT_FIELDS if gearbox else SINGLE_EXPECT_FIELDS), path, "expect")
     codec = _codec()
     fault_code = take(
         raw,
@@ -244,7 +220,7 @@ def parse_expect(doc, path) -> Expect | None:
         path,
         "expect",
         None,
-        one_of(tuple(codec.choices("TCU_SyncStatus", "FaultCode").values())),
+        one_of(tuple(codec.choices(*FAULT_SIGNAL[configuration]).values())),
     )
     final_state = take(
         raw,
@@ -255,7 +231,13 @@ def parse_expect(doc, path) -> Expect | None:
         None,
         one_of(tuple(codec.choices("TCU_SyncStatus", "SyncState").values())),
     )
-    dtc = _expected_dtcs(raw.get("dtc"), path)
+    dtc = _expected_dtcs(raw.get("dtc"), path, configuration)
+    absent = raw.get("dtc_absent")
+    if absent is not None:
+        if not isinstance(absent, list):
+            fail(path, "expect.dtc_absent", f"expected a list of DTCs, got {absent!r}")
+        _expected_dtcs({code: [] for code in absent}, path, configuration, "expect.dtc_absent")
+        absent = tuple(absent)
     detected_after, detected_within = _window(raw, "detected_within_ms", path)
     vented_after, vented_within = _window(raw, "vented_within_ms", path)
     return Expect(
@@ -267,21 +249,30 @@ def parse_expect(doc, path) -> Expect | None:
         detected_after,
         vented_after,
         dtc,
+        absent,
+        **(parse_gearbox_expect(raw, path, codec) if gearbox else {}),
     )
 
 
-def _expected_dtcs(value: Any, path: Path) -> dict[str, tuple[str, ...]] | None:
+def _expected_dtcs(
+    value: Any, path: Path, configuration: str, where: str = "expect.dtc"
+) -> dict[str, tuple[str, ...]] | None:
     """``dtc = { P1712 = ["confirmedDTC", …], … }``: each DTC and the status bits it must have set."""
-    from dctsim.ecu.diag.dtc import BY_CODE, STATUS_BIT_NAMES
+    from dctsim.ecu.diag.dtc import DTCS, GEARBOX_DTCS, STATUS_BIT_NAMES
 
     if value is None:
         return None
     if not isinstance(value, dict):
-        fail(path, "expect.dtc", f"expected a table of DTC = [status bits], got {value!r}")
+        fail(path, where, f"expected a table of DTC = [status bits], got {value!r}")
+    codes = [d.code for d in (GEARBOX_DTCS if configuration == "gearbox" else DTCS)]
     out = {}
     for code, bits in value.items():
-        if code not in BY_CODE:
-            fail(path, f"expect.dtc.{code}", f"not a DTC of the TCU ({', '.join(BY_CODE)})")
+        if code not in codes:
+            fail(
+                path,
+                f"{where}.{code}",
+                f"not a DTC of {CONFIGURATION_NAMES[configuration]}'s TCU ({', '.join(codes)})",
+            )
         if not isinstance(bits, list) or not all(isinstance(b, str) for b in bits):
             fail(path, f"expect.dtc.{code}", f"expected a list of status bit names, got {bits!r}")
         unknown = [b for b in bits if b not in STATUS_BIT_NAMES]

@@ -9,12 +9,26 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from dctsim.dbc import Codec
+from dctsim.dbc.busload import CONFIGURATIONS
 
-#: the kinds of injected fault
-FAULT_KINDS = ("drop", "delay", "corrupt", "freeze_counter", "skip_counter", "stuck", "out_of_range", "kill")
+#: the kinds of injected fault (``seize``: a rail's fork of the whole gearbox seizes where it is)
+FAULT_KINDS = (
+    "drop",
+    "delay",
+    "corrupt",
+    "freeze_counter",
+    "skip_counter",
+    "stuck",
+    "out_of_range",
+    "kill",
+    "seize",
+)
+
+__all__ = ["CONFIGURATIONS", "FAULT_KINDS", "Drive", "DriveStep", "Expect", "Fault", "Step", "Value"]
+
 #: a plant or calibration override value, as TOML (or ``--set``) gives it
 Value = int | float | str | bool
 
@@ -40,10 +54,39 @@ class Step:
 
 
 @dataclass(frozen=True)
+class DriveStep:
+    """The whole gearbox's drive from ``at_s`` on: the output speed's rate of change (rpm/s), the pedal
+    (0 … 1), a driver's request (a gear to pre-select; None: the shift schedule decides)."""
+
+    at_s: float
+    rate_rpm_s: float
+    pedal: float
+    request: str | None = None
+
+
+@dataclass(frozen=True)
+class Drive:
+    """What the vehicle of the whole gearbox does: the gear driving at the start (its clutch closed), the
+    output shaft's speed then (rpm), the steps, the gear already engaged on the idle shaft (if any), and each
+    rail's synchroniser strategy (rail → name; a rail not named runs the scenario's strategy)."""
+
+    start_gear: str
+    start_rpm: float
+    steps: tuple[DriveStep, ...]
+    preselected: tuple[str, ...] = ()
+    strategies: Mapping[str, str] = field(default_factory=dict)
+
+    @property
+    def engaged(self) -> tuple[str, ...]:
+        """Every gear engaged at the start."""
+        return (self.start_gear, *self.preselected)
+
+
+@dataclass(frozen=True)
 class Fault:
     """A fault on the frames of ``message`` as its sender puts them on the bus (``kill``: the ``node``
-    itself),
-    active in [``from_s``, ``to_s``) of the sender's clock; the other fields are the kind's parameters."""
+    itself; ``seize``: the whole gearbox's ``rail``), active in [``from_s``, ``to_s``) of the sender's clock;
+    the other fields are the kind's parameters."""
 
     kind: str
     message: str | None = None
@@ -55,6 +98,7 @@ class Fault:
     signal: str | None = None
     value: float | None = None
     skip: int = 3
+    rail: str | None = None
 
     def active(self, t: float) -> bool:
         return self.from_s - 1e-9 <= t < self.to_s - 1e-9
@@ -64,6 +108,8 @@ class Fault:
         if self.kind == "kill":
             assert self.node is not None
             return self.node
+        if self.kind == "seize":
+            return "GBX"
         assert self.message is not None
         return codec.sender(self.message)
 
@@ -85,3 +131,17 @@ class Expect:
     vented_after_ms: float | None = None
     #: DTC code (P1712 …) → the ISO 14229 status bits it must have set when the run ends
     dtc: Mapping[str, tuple[str, ...]] | None = None
+    #: DTC codes that must not have failed (no testFailed, pending or confirmed bit at the end)
+    dtc_absent: tuple[str, ...] | None = None
+    #: the whole gearbox: the clutch swaps (the gears shifted into, in order)
+    shifts: tuple[str, ...] | None = None
+    #: … gear → the time (ms) by which it is engaged (its sleeve interlocked), at the latest
+    engaged_by_ms: Mapping[str, float] | None = None
+    #: … shaft (odd, even) → the gear engaged on it at the end ("none": neutral)
+    final_gears: Mapping[str, str] | None = None
+    #: … the faults logged (DBC names of TCU_GearboxStatus.Fault), exactly: [] = none at all
+    faults: tuple[str, ...] | None = None
+    #: … rail → its controller's state at the end (a DBC choice of TCU_GearboxStatus.Rail…State)
+    rail_state: Mapping[str, str] | None = None
+    #: … rail → [low, high] ms: every engagement of the rail takes this long (the TCU's engagement time)
+    engagement_ms: Mapping[str, tuple[float, float]] | None = None

@@ -3,15 +3,15 @@ around any node, and the assembly of a scenario's three nodes. Pure and time-ste
 
 from dctsim.scenarios.nodes.assembly import RigNodes, build_nodes
 from dctsim.scenarios.nodes.faults import FaultyNode, wrap
-from dctsim.scenarios.nodes.requester import REQUESTS, RequesterNode, RequesterSummary, RequestStep
+from dctsim.scenarios.nodes.requester import REQUESTS, RequestStep, ShiftRequesterNode, ShiftRequesterSummary
 
 __all__ = [
     "REQUESTS",
     "FaultyNode",
     "RequestStep",
-    "RequesterNode",
-    "RequesterSummary",
     "RigNodes",
+    "ShiftRequesterNode",
+    "ShiftRequesterSummary",
     "build_nodes",
     "wrap",
 ]

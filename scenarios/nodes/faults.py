@@ -1,5 +1,6 @@
 """Fault injection on the sending side of a node: a node wrapped so that its frames are dropped, delayed,
-corrupted, re-encoded with a frozen or skipping counter, a stuck or out-of-range signal — or the node killed.
+corrupted, re-encoded with a frozen or skipping counter, a stuck or out-of-range signal — or the node killed,
+or (the whole gearbox) a rail seized.
 
 Faults act where a real one would: on the sender's frames before they reach the bus (a node's own
 stack sending bad data, a harness dropping or delaying frames). Re-encoded frames (stuck, out_of_range,
@@ -34,6 +35,7 @@ class FaultyNode:
         self._held: dict[tuple[int, str], float] = {}  # stuck: (fault index, signal) → value
         self._frozen: dict[int, int] = {}  # freeze_counter: fault index → counter
         self._offset: dict[int, int] = {}  # skip_counter: fault index → counter offset so far
+        self._seized: dict[int, bool] = {}  # seize: fault index → whether it holds the rail now
 
     @property
     def name(self) -> str:
@@ -100,11 +102,12 @@ class FaultyNode:
                 os.kill(os.getpid(), _signal.SIGKILL)
         if self.killed_s is not None:
             return []
+        self._seize(t)
         out = []
         for name, data in self.node.step(t):
             keep = True
             for i, f in enumerate(self.faults):
-                if f.kind == "kill" or f.message != name or not f.active(t):
+                if f.kind in ("kill", "seize") or f.message != name or not f.active(t):
                     continue
                 if f.kind == "drop":
                     keep = False
@@ -138,6 +141,18 @@ class FaultyNode:
             self._delayed = [d for d in self._delayed if d[0] > t + 1e-9]
             out += [(name, data) for _, name, data in due]
         return out
+
+    def _seize(self, t: float) -> None:
+        """A seized rail (the whole gearbox): its fork held while the fault is active, freed after."""
+        for i, f in enumerate(self.faults):
+            if f.kind != "seize":
+                continue
+            active = f.active(t)
+            if active != self._seized.get(i, False):
+                self._seized[i] = active
+                self.node.seize(f.rail, active)  # type: ignore[attr-defined]
+                if active:
+                    self._count("seize")
 
     def summary(self) -> dict[str, Any]:
         out = dict(self.node.summary())

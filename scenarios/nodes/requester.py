@@ -31,7 +31,7 @@ class RequestStep(TypedDict, total=False):
     completed_s: float
 
 
-class RequesterSummary(TypedDict, total=False):
+class ShiftRequesterSummary(TypedDict, total=False):
     """What the requester node reports when it stops (``VEH.json`` of a run)."""
 
     node: str
@@ -42,7 +42,7 @@ class RequesterSummary(TypedDict, total=False):
     killed_s: float | None
 
 
-class RequesterNode:
+class ShiftRequesterNode:
     name = "VEH"
     phase = 0
     receives = ("TCU_SyncStatus",)
@@ -80,7 +80,7 @@ class RequesterNode:
         self.timed_out = False
 
     def warm_up(self) -> None:
-        scratch = RequesterNode(
+        scratch = ShiftRequesterNode(
             self.steps,
             self.codec,
             max_s=self.max_s,
@@ -201,5 +201,5 @@ class RequesterNode:
             )
         return out
 
-    def summary(self) -> RequesterSummary:
+    def summary(self) -> ShiftRequesterSummary:
         return {"node": self.name, "steps": self.records, "timed_out": self.timed_out}

@@ -34,7 +34,7 @@ from dctsim.scenarios.replay.compare import Comparison, compare, default_toleran
 from dctsim.scenarios.replay.recording import Recorded, Recording, read_recording
 from dctsim.scenarios.replay.selection import NODES, Selection, parse_filter, requests_from_frames, select
 from dctsim.scenarios.replay.source import RecordedSource
-from dctsim.scenarios.wirings.runner import Runner, RunResult
+from dctsim.scenarios.run.runner import Runner, RunResult
 
 __all__ = [
     "Comparison",

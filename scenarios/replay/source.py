@@ -22,10 +22,10 @@ from dctsim.dbc import Codec
 from dctsim.dbc.lockstep import NODE_PHASE
 from dctsim.scenarios.format.scenario import Scenario
 from dctsim.scenarios.nodes.requester import RequestStep
+from dctsim.scenarios.process.clock import low_timer_slack
 from dctsim.scenarios.replay.recording import Recorded
 from dctsim.scenarios.replay.selection import requests_from_frames, with_outcomes
-from dctsim.scenarios.wirings.bus import open_bus
-from dctsim.scenarios.wirings.clock import low_timer_slack
+from dctsim.scenarios.transport.bus import open_bus
 
 #: while the real-time sender runs, the GIL is handed over every 0.2 ms (Python's default is 5 ms): the
 #: sender shares it with the runner's logging loop

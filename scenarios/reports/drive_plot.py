@@ -9,7 +9,7 @@ from typing import Any
 import can
 
 from dctsim.dbc import Codec
-from dctsim.dbc.rails import COMMAND_SIGNALS, POSITION_SIGNAL, RAIL_SIGNALS
+from dctsim.dbc.layout import COMMAND_SIGNALS, POSITION_SIGNAL, RAIL_SIGNALS
 from dctsim.scenarios.reports.plots import plt, save
 
 
@@ -27,7 +27,7 @@ def _series(log: Path, codec: Codec) -> dict[str, list[tuple[float, dict[str, An
     return out
 
 
-def plot_drive(log: Path, path: Path, result: Any = None) -> Path:
+def plot_drive(log: Path, path: Path, title: str | None = None) -> Path:
     codec = Codec()
     s = _series(log, codec)
     fig, axes = plt.subplots(4, 1, figsize=(10, 9), sharex=True)
@@ -69,6 +69,6 @@ def plot_drive(log: Path, path: Path, result: Any = None) -> Path:
     valves.set_yticks([0, 2, 4, 6], ticks)
     valves.set_ylabel("solenoids")
     valves.set_xlabel("time, s")
-    if result is not None:
-        fig.suptitle(f"drive sequence {result.sequence} ({result.clutch} clutch, {result.clock})")
+    if title is not None:
+        fig.suptitle(title)
     return save(fig, path, rect=(0, 0, 1, 0.97))

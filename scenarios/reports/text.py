@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from dctsim.scenarios.results.run import RunResult
 from dctsim.scenarios.studies.sweep.stats import STAT_KEYS
 from dctsim.scenarios.studies.table3 import (
     ALIGNMENT_LABELS,
@@ -14,7 +15,6 @@ from dctsim.scenarios.studies.table3 import (
     difference_with_open_loop,
     match_counts,
 )
-from dctsim.scenarios.wirings.runner import RunResult
 
 
 def format_table(rows: list[Row]) -> str:
@@ -82,10 +82,29 @@ def format_summary(summary: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def _gearbox_lines(result: RunResult) -> list[str]:
+    """A whole-gearbox run: the clutch swaps, each rail's engagements with their phases, the faults."""
+    shifts = ", ".join(f"{s['gear']} at {s['t'] * 1e3:.0f} ms" for s in result.shifts)
+    lines = [f"{result.scenario} [{result.clock}] whole gearbox: shifts {shifts or 'none'}"]
+    for rail, rows in result.rails.items():
+        for e in rows:
+            took = f" in {e.engagement_time_ms:.1f} ms" if e.engagement_time_ms else ""
+            lines.append(f"  rail {rail}: {e.gear or '?'} at {e.requested_ms:.0f} ms → {e.state}{took}")
+            if e.phases.get("cone_contact") is not None:
+                phases = ", ".join(
+                    f"{p.replace('_', ' ')} {v:.1f}" for p, v in e.phases.items() if v is not None
+                )
+                lines.append(f"    {phases} ms after the request")
+    faults = ", ".join(f"{f['fault']} ({f.get('where')}) at {f['t'] * 1e3:.0f} ms" for f in result.faults)
+    lines.append(f"  faults: {faults or 'none'}")
+    return lines
+
+
 def format_run(result: RunResult) -> str:
-    """A run's summary: each request with its outcome, each engagement with its phases, each node's clock,
-    the checks of a fault scenario, where the log is."""
-    lines = []
+    """A run's summary: each request with its outcome, each engagement with its phases (the whole gearbox:
+    the shifts, each rail's engagements, the faults), each node's clock, the checks of its [expect], where
+    the log is."""
+    lines = _gearbox_lines(result) if result.configuration == "gearbox" else []
     if len(result.requests) > 1:
         for req in result.requests:
             done = req.get("completed_s")
@@ -132,10 +151,13 @@ def format_run(result: RunResult) -> str:
         lines.append(f"  node {name}: killed by the scenario's fault")
     for c in result.checks:
         lines.append(f"  {'PASS' if c.ok else 'FAIL'}  {c.what}: {c.detail}")
-    lines.append(
-        f"log {result.log} ({result.frames_logged} frames), trace and summaries in {result.out}, "
-        f"{result.wall_s:.1f} s"
-    )
+    if result.out:
+        lines.append(
+            f"log {result.log} ({result.frames_logged} frames), trace and summaries in {result.out}, "
+            f"{result.wall_s:.1f} s"
+        )
+    elif result.log:
+        lines.append(f"log {result.log} ({result.frames_logged} frames), {result.wall_s:.1f} s")
     lines += [f"  note: {note}" for note in result.notes]
     lines.append(f"{result.verdict} (exit {0 if result.ok else 1})")
     return "\n".join(lines)

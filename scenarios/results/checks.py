@@ -22,11 +22,11 @@ class Check:
         return {"check": self.what, "ok": self.ok, "detail": self.detail}
 
 
-def _window(low: float | None, high: float) -> str:
+def window(low: float | None, high: float) -> str:
     return f"within {high:g} ms" if low is None else f"within {low:g}–{high:g} ms"
 
 
-def _inside(took_ms: float, low: float | None, high: float) -> bool:
+def inside(took_ms: float, low: float | None, high: float) -> bool:
     """``took_ms`` at most ``high`` (and at least ``low``, if given), with 1 ns to spare for float times."""
     return took_ms <= high + 1e-6 and (low is None or took_ms >= low - 1e-6)
 
@@ -72,8 +72,8 @@ def check(
             if expect.detected_within_ms is not None:
                 checks.append(
                     Check(
-                        f"detected {_window(expect.detected_after_ms, expect.detected_within_ms)}",
-                        _inside(took, expect.detected_after_ms, expect.detected_within_ms),
+                        f"detected {window(expect.detected_after_ms, expect.detected_within_ms)}",
+                        inside(took, expect.detected_after_ms, expect.detected_within_ms),
                         f"{took:.1f} ms",
                     )
                 )
@@ -82,32 +82,7 @@ def check(
         got = (tcu or {}).get("sync_state")
         checks.append(Check(f"TCU ends in {expect.final_state}", got == want, f"ends in {got}"))
     if expect.vented_within_ms is not None:
-        vents = [
-            v
-            for v in (gbx or {}).get("vents", [])
-            if v.get("vented_s") is not None and v["t"] + offsets.get("GBX", 0.0) >= start - 1e-9
-        ]  # a vent before the fault is not its answer
-        if not vents:
-            checks.append(
-                Check(
-                    f"plant vents {_window(expect.vented_after_ms, expect.vented_within_ms)}",
-                    False,
-                    "did not vent",
-                )
-            )
-        else:
-            vented_s = vents[0]["vented_s"]
-            assert vented_s is not None  # only vents that vented were kept
-            took = (vented_s + offsets.get("GBX", 0.0) - start) * 1e3
-            loss = (vents[0]["t"] + offsets.get("GBX", 0.0) - start) * 1e3
-            checks.append(
-                Check(
-                    f"plant vents {_window(expect.vented_after_ms, expect.vented_within_ms)}",
-                    _inside(took, expect.vented_after_ms, expect.vented_within_ms),
-                    f"command lost ({vents[0]['reason']}) after {loss:.1f} ms, both cylinders < 10 % "
-                    f"supply after {took:.1f} ms",
-                )
-            )
+        checks.append(vent_check(expect, gbx, start, offsets.get("GBX", 0.0)))
     if expect.engaged is not None:
         steps = (veh or {}).get("steps", [])
         outcome = next((s.get("outcome") for s in steps if s["request"] == "engage"), None)
@@ -121,17 +96,54 @@ def check(
                 f"first engagement: {outcome or ('engaged' if engaged else 'not engaged')}",
             )
         )
-    if expect.dtc:
-        from dctsim.ecu.diag.dtc import STATUS_BIT_NAMES
+    checks += dtc_checks(expect, tcu)
+    return checks
 
-        statuses = (tcu or {}).get("dtcs", {})
-        for code, bits in expect.dtc.items():
-            status = statuses.get(code)
-            if status is None:
-                checks.append(Check(f"DTC {code}", False, "the TCU reported no fault memory"))
-                continue
-            missing = [b for b in bits if not status >> STATUS_BIT_NAMES.index(b) & 1]
-            have = ", ".join(n for k, n in enumerate(STATUS_BIT_NAMES) if status >> k & 1) or "none"
-            detail = f"status 0x{status:02X} ({have})" + (f"; lacks {', '.join(missing)}" if missing else "")
-            checks.append(Check(f"DTC {code} {' '.join(bits)}", not missing, detail))
+
+def vent_check(expect: Expect, gbx: Mapping | None, start: float, gbx_offset: float) -> Check:
+    """``vented_within_ms``: the first loss of the command after the fault, and when the plant had vented
+    (every cylinder < 10 % of supply), ``gbx_offset`` mapping the plant's clock onto the reference's."""
+    assert expect.vented_within_ms is not None
+    what = f"plant vents {window(expect.vented_after_ms, expect.vented_within_ms)}"
+    vents = [
+        v
+        for v in (gbx or {}).get("vents", [])
+        if v.get("vented_s") is not None and v["t"] + gbx_offset >= start - 1e-9
+    ]  # a vent before the fault is not its answer
+    if not vents:
+        return Check(what, False, "did not vent")
+    vented_s = vents[0]["vented_s"]
+    took = (vented_s + gbx_offset - start) * 1e3
+    loss = (vents[0]["t"] + gbx_offset - start) * 1e3
+    return Check(
+        what,
+        inside(took, expect.vented_after_ms, expect.vented_within_ms),
+        f"command lost ({vents[0]['reason']}) after {loss:.1f} ms, every cylinder < 10 % supply after "
+        f"{took:.1f} ms",
+    )
+
+
+def dtc_checks(expect: Expect, tcu: Mapping | None) -> list[Check]:
+    """``dtc`` (each DTC with its status bits set) and ``dtc_absent`` (none of them failed) against the
+    fault memory the TCU reported."""
+    from dctsim.ecu.diag.dtc import CONFIRMED, PENDING, STATUS_BIT_NAMES, TEST_FAILED, TEST_FAILED_THIS_CYCLE
+
+    checks = []
+    statuses = (tcu or {}).get("dtcs", {})
+    for code, bits in (expect.dtc or {}).items():
+        status = statuses.get(code)
+        if status is None:
+            checks.append(Check(f"DTC {code}", False, "the TCU reported no fault memory"))
+            continue
+        missing = [b for b in bits if not status >> STATUS_BIT_NAMES.index(b) & 1]
+        have = ", ".join(n for k, n in enumerate(STATUS_BIT_NAMES) if status >> k & 1) or "none"
+        detail = f"status 0x{status:02X} ({have})" + (f"; lacks {', '.join(missing)}" if missing else "")
+        checks.append(Check(f"DTC {code} {' '.join(bits)}", not missing, detail))
+    failed_bits = TEST_FAILED | TEST_FAILED_THIS_CYCLE | PENDING | CONFIRMED
+    for code in expect.dtc_absent or ():
+        if tcu is None or "dtcs" not in tcu:
+            checks.append(Check(f"DTC {code} absent", False, "the TCU reported no fault memory"))
+            continue
+        status = statuses.get(code, 0)
+        checks.append(Check(f"DTC {code} absent", not status & failed_bits, f"status 0x{status:02X}"))
     return checks

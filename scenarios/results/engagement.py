@@ -9,11 +9,11 @@ from typing import Any, cast
 
 from dctsim.dbc import Codec
 from dctsim.ecu.controller import RequestRecord
-from dctsim.ecu.node import TcuSummary
+from dctsim.ecu.single.node import SynchroniserTcuSummary
 from dctsim.ground.errors import FrameRejected
 from dctsim.plant.model import Episode
-from dctsim.plant.node import GearboxSummary
-from dctsim.scenarios.nodes.requester import RequesterSummary, RequestStep
+from dctsim.plant.single.node import SynchroniserPlantSummary
+from dctsim.scenarios.nodes.requester import RequestStep, ShiftRequesterSummary
 
 PHASE_KEYS = ("cone_contact", "synchronised", "unblocked", "hub_contact", "engaged")
 
@@ -112,9 +112,9 @@ def _since(value: float | None, start: float) -> float | None:
 
 
 def engagement_results(
-    gbx: GearboxSummary,
-    tcu: TcuSummary,
-    veh: RequesterSummary,
+    gbx: SynchroniserPlantSummary,
+    tcu: SynchroniserTcuSummary,
+    veh: ShiftRequesterSummary,
     frames: list[int],
     veh_to_plant_s: float = 0.0,
 ) -> list[EngagementResult]:

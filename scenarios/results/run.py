@@ -1,13 +1,17 @@
-"""The result of a run over a bus: what it did, per engagement and per node, and what went wrong."""
+"""The result of a run of either configuration, in batch or over a bus: what it did — per engagement, or per
+rail of the whole gearbox — and per node, and what went wrong."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 from typing import Any
 
+from dctsim.ecu.monitors import FaultLogEntry
 from dctsim.scenarios.nodes.requester import RequestStep
+from dctsim.scenarios.nodes.vehicle import Shift
 from dctsim.scenarios.results.checks import Check
 from dctsim.scenarios.results.engagement import EngagementResult
+from dctsim.scenarios.results.gearbox import RailEngagement
 from dctsim.scenarios.results.summaries import ClockFigures
 
 #: the outcomes that count as served: as asked, or (a replay that plays the TCU) as the recording has it
@@ -35,15 +39,23 @@ class RunResult:
     rejected: dict[str, dict[str, int]] = field(default_factory=dict)
     #: what the run noticed of itself: a TCU timeout that the rig's own lateness caused (real time)
     notes: list[str] = field(default_factory=list)
+    configuration: str = "single"
+    #: the whole gearbox: each rail's engage requests, the clutch swaps, every fault the TCU logged
+    rails: dict[str, list[RailEngagement]] = field(default_factory=dict)
+    shifts: list[Shift] = field(default_factory=list)
+    faults: list[FaultLogEntry] = field(default_factory=list)
 
     @property
     def ok(self) -> bool:
-        """No error, and: a fault scenario's expectations all held; otherwise every request of the sequence
-        served as asked (engaged, back in neutral, done)."""
+        """No error, and: a scenario's expectations all held; otherwise every request of the sequence served
+        as asked (engaged, back in neutral, done) — the whole gearbox: no fault logged and no rail's
+        engagement failed."""
         if self.errors:
             return False
         if self.checks:
             return all(c.ok for c in self.checks)
+        if self.configuration == "gearbox":
+            return self._gearbox_failure() is None
         return (
             bool(self.engagements or self.requests)
             and all(e.engaged for e in self.engagements)
@@ -59,7 +71,13 @@ class RunResult:
             failed = [c for c in self.checks if not c.ok]
             if failed:
                 return f"FAIL: expected {failed[0].what}, got {failed[0].detail}"
-            return f"PASS: the {len(self.checks)} expectations of the fault scenario held"
+            return f"PASS: the {len(self.checks)} expectations of the scenario held"
+        if self.configuration == "gearbox":
+            failure = self._gearbox_failure()
+            if failure is not None:
+                return f"FAIL: {failure}"
+            engaged = sum(e.engaged for rows in self.rails.values() for e in rows)
+            return f"PASS: {len(self.shifts)} shifts, {engaged} engagements, no fault"
         if not self.engagements and not self.requests:
             return "FAIL: no engagement was requested or reported"
         for k, req in enumerate(self.requests, 1):
@@ -76,14 +94,36 @@ class RunResult:
                 return f"FAIL: engagement {k} not engaged (TCU {eng.sync_state}, fault {eng.fault_code})"
         return f"PASS: {'every request' if len(self.requests) > 1 else 'the request'} served as asked"
 
+    def _gearbox_failure(self) -> str | None:
+        """The first thing that went wrong in a gearbox run without expectations: a fault, a failed rail."""
+        if self.faults:
+            f = self.faults[0]
+            return f"the TCU logged {f['fault']} ({f.get('where')}) at {f['t'] * 1e3:.1f} ms"
+        for rail, rows in self.rails.items():
+            for e in rows:
+                if e.state in ("Failed", "SafeState"):
+                    return (
+                        f"rail {rail}: the engagement of {e.gear} at {e.requested_ms:.1f} ms ended {e.state}"
+                    )
+        return None
+
     def to_json(self) -> dict[str, Any]:
+        gearbox = (
+            {
+                "rails": {rail: [e.to_json() for e in rows] for rail, rows in self.rails.items()},
+                "shifts": self.shifts,
+                "faults": self.faults,
+            }
+            if self.configuration == "gearbox"
+            else {"engagements": [e.to_json() for e in self.engagements], "requests": self.requests}
+        )
         return {
             "scenario": self.scenario,
+            "configuration": self.configuration,
             "clock": self.clock,
             "ok": self.ok,
             "verdict": self.verdict,
-            "engagements": [e.to_json() for e in self.engagements],
-            "requests": self.requests,
+            **gearbox,
             "checks": [c.to_json() for c in self.checks],
             "killed": self.killed,
             "nodes": self.nodes,

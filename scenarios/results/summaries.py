@@ -12,9 +12,17 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TypedDict, cast
 
-from dctsim.ecu.node import TcuSummary
-from dctsim.plant.node import GearboxSummary
-from dctsim.scenarios.nodes.requester import RequesterSummary
+from dctsim.ecu.gearbox.node import GearboxTcuSummary
+from dctsim.ecu.single.node import SynchroniserTcuSummary
+from dctsim.plant.gearbox.node import GearboxPlantSummary
+from dctsim.plant.single.node import SynchroniserPlantSummary
+from dctsim.scenarios.nodes.requester import ShiftRequesterSummary
+from dctsim.scenarios.nodes.vehicle import DriveVehicleSummary
+
+#: each node's summary record, in either configuration
+PlantSummary = SynchroniserPlantSummary | GearboxPlantSummary
+TcuSummary = SynchroniserTcuSummary | GearboxTcuSummary
+VehicleSummary = ShiftRequesterSummary | DriveVehicleSummary
 
 
 class ClockFigures(TypedDict, total=False):
@@ -40,9 +48,9 @@ class ClockFigures(TypedDict, total=False):
 class NodeSummaries:
     """The summaries of one run's nodes; a node that was killed, or is played from a recording, has none."""
 
-    gbx: GearboxSummary | None = None
+    gbx: PlantSummary | None = None
     tcu: TcuSummary | None = None
-    veh: RequesterSummary | None = None
+    veh: VehicleSummary | None = None
 
     def present(self) -> dict[str, dict]:
         """The summaries there are, by node name."""
@@ -54,7 +62,7 @@ class NodeSummaries:
 
     def notes(self) -> list[str]:
         """What the nodes saw that a user should know beside the verdict: commands the gearbox refused."""
-        refused = self.gbx.get("tool_switch_ins_refused", 0) if self.gbx is not None else 0
+        refused = cast(dict, self.gbx).get("tool_switch_ins_refused", 0) if self.gbx is not None else 0
         if not refused:
             return []
         return [
@@ -77,7 +85,7 @@ class NodeSummaries:
             if path.exists():
                 found[name] = json.loads(path.read_text(encoding="utf-8"))
         return cls(
-            gbx=cast(GearboxSummary, found["GBX"]) if "GBX" in found else None,
+            gbx=cast(PlantSummary, found["GBX"]) if "GBX" in found else None,
             tcu=cast(TcuSummary, found["TCU"]) if "TCU" in found else None,
-            veh=cast(RequesterSummary, found["VEH"]) if "VEH" in found else None,
+            veh=cast(VehicleSummary, found["VEH"]) if "VEH" in found else None,
         )

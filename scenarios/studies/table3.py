@@ -12,7 +12,7 @@ from dctsim.ecu import Calibration, load_calibration
 from dctsim.plant import load_params
 from dctsim.plant.params import Value
 from dctsim.scenarios.results.engagement import EngagementResult
-from dctsim.scenarios.wirings.batch import run_engagement
+from dctsim.scenarios.run.batch import run_engagement
 
 #: the paper's three alignment cases θ_H < δ/2, = δ/2, > δ/2, read as δ/4, δ/2, 3δ/4 (model-notes §1.9.6)
 ALIGNMENTS = (0.25, 0.5, 0.75)

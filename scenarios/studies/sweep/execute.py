@@ -19,7 +19,7 @@ from dctsim.ground.files import atomic_file, write_atomic
 from dctsim.scenarios.studies.sweep.rows import columns, normalise, read_rows, rows_csv, run_chunk
 from dctsim.scenarios.studies.sweep.spec import Spec
 from dctsim.scenarios.studies.sweep.stats import sensitivity, summarise
-from dctsim.scenarios.wirings.bus import is_loopback
+from dctsim.scenarios.transport.bus import is_loopback
 
 PARTIAL = "rows.partial.csv"
 

@@ -15,8 +15,8 @@ from dctsim.dbc import Codec
 from dctsim.ecu import load_calibration
 from dctsim.ground.errors import CalibrationError, ParamError, PlantDiverged
 from dctsim.plant import load_params
+from dctsim.scenarios.run import batch
 from dctsim.scenarios.studies.sweep.spec import DRAG_SCALE, Spec
-from dctsim.scenarios.wirings import batch
 
 OUTPUT_COLUMNS = (
     "engaged",

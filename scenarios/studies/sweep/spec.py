@@ -49,7 +49,7 @@ from dctsim.ground.errors import CalibrationError, ParamError, SweepError
 from dctsim.ground.inputs import read_toml
 from dctsim.plant import load_params
 from dctsim.plant.params import FIELDS as PLANT_FIELDS
-from dctsim.scenarios.format.sections import name_of_file, plain_name
+from dctsim.scenarios.format.checks import name_of_file, plain_name
 
 CATEGORICAL = {"clutch": ("wet", "dry"), "shift": ("up", "down"), "strategy": STRATEGIES}
 DISTRIBUTIONS = ("uniform", "normal", "lognormal", "choice")

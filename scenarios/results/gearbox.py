@@ -1,0 +1,217 @@
+"""The results of a whole-gearbox run, from its node summaries: each rail's engagements (the TCU's request
+and verdict, the plant's phases of that gear), the clutch swaps, the faults — and the checks of its
+``[expect]``. The same records in batch, lockstep and real time."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any, cast
+
+from dctsim.dbc.layout import RAIL_OF_GEAR
+from dctsim.ecu.controller import RequestRecord
+from dctsim.ecu.gearbox.node import GearboxTcuSummary
+from dctsim.ecu.monitors import FaultLogEntry
+from dctsim.plant.gearbox.node import GearboxPlantSummary
+from dctsim.scenarios.format.spec import Drive, Expect, Fault
+from dctsim.scenarios.nodes.vehicle import DriveVehicleSummary, Shift
+from dctsim.scenarios.results.checks import Check, dtc_checks, inside, vent_check, window
+
+PHASES = ("cone_contact", "synchronised", "unblocked", "hub_contact", "interlocked", "engaged")
+
+
+@dataclass
+class RailEngagement:
+    """One engage request of a rail: its gear, when it was asked (ms of the TCU's clock), how the TCU ended
+    it (state and fault by their DBC names; ``Superseded`` when another request came first), the TCU's own
+    engagement time (ms), and the plant's phase event times of that gear, ms after the request (``None``:
+    not reached; all ``None`` for a gear engaged at the start)."""
+
+    rail: str
+    gear: str | None
+    requested_ms: float
+    state: str
+    fault: str
+    engagement_time_ms: float | None
+    phases: dict[str, float | None] = field(default_factory=dict)
+
+    @property
+    def engaged(self) -> bool:
+        return self.state == "Engaged"
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "rail": self.rail,
+            "gear": self.gear,
+            "requested_ms": self.requested_ms,
+            "state": self.state,
+            "fault": self.fault,
+            "engaged": self.engaged,
+            "engagement_time_ms": self.engagement_time_ms,
+            "phases": self.phases,
+        }
+
+
+def _ms(value: float | None) -> float | None:
+    return None if value is None else round(value * 1e3, 4)
+
+
+def rail_engagements(
+    gbx: GearboxPlantSummary | None, tcu: GearboxTcuSummary | None, tcu_to_plant_s: float = 0.0
+) -> dict[str, list[RailEngagement]]:
+    """Each rail's engage requests, matched with the first plant episode of the request's gear that starts
+    (cone contact) after it and before the rail's next request; ``tcu_to_plant_s`` maps the TCU's clock onto
+    the plant's (0 in batch and lockstep)."""
+    out: dict[str, list[RailEngagement]] = {}
+    if tcu is None:
+        return out
+    for rail, body in tcu.get("rails", {}).items():
+        records: list[RequestRecord] = body["requests"]
+        episodes = (gbx or {}).get("rails", {}).get(rail, {}).get("episodes", {}) if gbx else {}
+        rows = []
+        for k, rec in enumerate(records):
+            if rec["request"] != "engage":
+                continue
+            start = rec["requested_s"] + tcu_to_plant_s
+            later = [r["requested_s"] + tcu_to_plant_s for r in records[k + 1 :]]
+            end = min(later, default=math.inf)
+            gear = rec.get("gear")
+            found = [
+                e
+                for e in cast(dict, episodes).get(gear, [])
+                if e["cone_contact"] is not None and start - 1e-9 <= e["cone_contact"] < end
+            ]
+            phases = {
+                p: _ms(found[0][p] - start) if found and found[0][p] is not None else None for p in PHASES
+            }
+            completed = "completed_s" in rec  # else still running when the run ended: the rail's state then
+            time = rec.get("engagement_time_s")
+            rows.append(
+                RailEngagement(
+                    rail,
+                    gear,
+                    round(rec["requested_s"] * 1e3, 4),
+                    rec.get("state", "") if completed else body["state"],
+                    rec.get("fault", "None") if completed else body["fault"],
+                    _ms(time) if time else None,
+                    phases,
+                )
+            )
+        out[rail] = rows
+    return out
+
+
+def faults_logged(tcu: GearboxTcuSummary | None) -> list[FaultLogEntry]:
+    return list((tcu or {}).get("fault_log", []))
+
+
+def shifts_made(veh: DriveVehicleSummary | None) -> list[Shift]:
+    return list((veh or {}).get("shifts", []))
+
+
+def gearbox_checks(
+    expect: Expect | None,
+    faults: tuple[Fault, ...],
+    drive: Drive | None,
+    gbx: GearboxPlantSummary | None,
+    tcu: GearboxTcuSummary | None,
+    veh: DriveVehicleSummary | None,
+    start_s: float,
+    offsets: Mapping[str, float],
+) -> list[Check]:
+    """The ``[expect]`` of a gearbox scenario against its node summaries; ``start_s``: when the first fault
+    started (the reference of the detection and venting times), on the TCU's clock; ``offsets``: node →
+    its clock start minus the TCU's (real time)."""
+    if expect is None:
+        return []
+    checks: list[Check] = []
+    log = faults_logged(tcu)
+    if expect.fault_code is not None:
+        name = expect.fault_code
+        hits = [e["t"] for e in log if e["fault"] == name and e["t"] >= start_s - 1e-9]
+        if not hits:
+            seen = sorted({e["fault"] for e in log})
+            checks.append(
+                Check(
+                    f"TCU reports {name}",
+                    False,
+                    f"not logged after {start_s * 1e3:.1f} ms (logged: {', '.join(seen) or 'none'})",
+                )
+            )
+        else:
+            took = (hits[0] - start_s) * 1e3
+            where = next(e.get("where") for e in log if e["t"] == hits[0] and e["fault"] == name)
+            checks.append(
+                Check(
+                    f"TCU reports {name}",
+                    True,
+                    f"at {hits[0] * 1e3:.1f} ms ({where}), {took:.1f} ms after the fault",
+                )
+            )
+            if expect.detected_within_ms is not None:
+                checks.append(
+                    Check(
+                        f"detected {window(expect.detected_after_ms, expect.detected_within_ms)}",
+                        inside(took, expect.detected_after_ms, expect.detected_within_ms),
+                        f"{took:.1f} ms",
+                    )
+                )
+    if expect.vented_within_ms is not None:
+        checks.append(vent_check(expect, gbx, start_s, offsets.get("GBX", 0.0)))
+    if expect.shifts is not None:
+        got = [s["gear"] for s in shifts_made(veh)]
+        checks.append(
+            Check(
+                f"shifts {' → '.join(expect.shifts) or 'none'}",
+                got == list(expect.shifts),
+                f"shifted {' → '.join(got) or 'never'}",
+            )
+        )
+    for gear, by_ms in (expect.engaged_by_ms or {}).items():
+        at = _engaged_at(gear, gbx, drive)
+        at_ms = None if at is None else (at + offsets.get("GBX", 0.0)) * 1e3
+        checks.append(
+            Check(
+                f"gear {gear} engaged by {by_ms:g} ms",
+                at_ms is not None and at_ms <= by_ms + 1e-6,
+                "never engaged" if at_ms is None else f"engaged at {at_ms:.1f} ms",
+            )
+        )
+    for shaft, gear in (expect.final_gears or {}).items():
+        got = (gbx or {}).get("engaged", {}).get(shaft) or "none"
+        checks.append(Check(f"{gear} engaged on the {shaft} shaft at the end", got == gear, f"{got} engaged"))
+    if expect.faults is not None:
+        seen = list(dict.fromkeys(e["fault"] for e in log))
+        logged = ", ".join(f"{e['fault']} ({e.get('where')}) at {e['t'] * 1e3:.0f} ms" for e in log)
+        checks.append(
+            Check(
+                f"faults logged: {', '.join(expect.faults) or 'none'}",
+                sorted(seen) == sorted(expect.faults),
+                f"logged {logged or 'none'}",
+            )
+        )
+    rails = (tcu or {}).get("rails", {})
+    for rail, state in (expect.rail_state or {}).items():
+        got = rails.get(rail, {}).get("state")
+        checks.append(Check(f"rail {rail} ends in {state}", got == state, f"ends in {got}"))
+    for rail, (low, high) in (expect.engagement_ms or {}).items():
+        times = [
+            r["engagement_time_s"] * 1e3
+            for r in rails.get(rail, {}).get("requests", [])
+            if r["request"] == "engage" and r.get("state") == "Engaged" and r.get("engagement_time_s")
+        ]
+        ok = bool(times) and all(low - 1e-6 <= t <= high + 1e-6 for t in times)
+        detail = ", ".join(f"{t:.1f} ms" for t in times) or "no engagement"
+        checks.append(Check(f"rail {rail} engages within {low:g}–{high:g} ms", ok, detail))
+    checks += dtc_checks(expect, tcu)
+    return checks
+
+
+def _engaged_at(gear: str, gbx: GearboxPlantSummary | None, drive: Drive | None) -> float | None:
+    """When ``gear`` was first engaged (its plant's interlock event, s), 0 if it was at the start."""
+    if drive is not None and gear in drive.engaged:
+        return 0.0
+    episodes = (gbx or {}).get("rails", {}).get(RAIL_OF_GEAR[gear], {}).get("episodes", {}).get(gear, [])
+    times = [e["engaged"] for e in episodes if e.get("engaged") is not None]
+    return min(times) if times else None

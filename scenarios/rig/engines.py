@@ -1,0 +1,307 @@
+"""What runs under a :class:`~scenarios.rig.rig.Rig`: the nodes in process, or as processes on a bus.
+
+Both take the frames the test plays for a tick and return every frame of that tick on the rig's bus, as
+(time s, message name, payload), in the order a lockstep bus log lists them (GBX, VEH — the test's own —,
+TCU; in real time as they came):
+
+- :class:`InProcess`: the gearbox and the ECU objects stepped here in the lockstep order (the batch wiring);
+- :class:`OverTheBus`: the gearbox (``dctsim plant``) and the ECU (``dctsim ecu``, or a user's command) as
+  processes, this process the time master — and, for our own nodes in lockstep, the bus itself (the
+  lockstep hub, :mod:`scenarios.transport.hub`); a user's ECU and real time use the local bus server.
+  Lockstep: a tick is SIM_Tick as ``dctsim run`` sends it (chained with our TCU). Real time: the nodes keep
+  their own clocks and the test's steps are paced by the wall clock. Faults reach our node processes at run
+  time through their control pipes (:mod:`scenarios.process.control`); so does the plant's state.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import shlex
+import shutil
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import can
+
+from dctsim.dbc import Codec
+from dctsim.dbc.codec import DEFAULT_DBC
+from dctsim.dbc.lockstep import CLOCK_MESSAGES, NODE_ORDER, Node
+from dctsim.ground.errors import RigSetupError, RunError
+from dctsim.ground.files import write_atomic
+from dctsim.scenarios.format.dump import dump_scenario
+from dctsim.scenarios.format.scenario import Scenario
+from dctsim.scenarios.format.spec import Fault
+from dctsim.scenarios.nodes.assembly import build_nodes
+from dctsim.scenarios.nodes.faults import FaultyNode
+from dctsim.scenarios.nodes.snapshots import RECORDS, read_snapshot, snapshot_values
+from dctsim.scenarios.process.control import fault_line
+from dctsim.scenarios.run.session import BusSession
+from dctsim.scenarios.run.stepper import Stepper
+
+#: how long an external ECU has to announce itself (TCU_TickAck Ready) before it is taken as a real-time one
+ANNOUNCE_S = 5.0
+
+TickFrames = list[tuple[float, str, bytes]]
+
+
+class InProcess:
+    """The gearbox and the ECU stepped in this process on the in-process lockstep loop (the batch
+    wiring's), frames exchanged through the codec."""
+
+    clock = "inprocess"
+
+    def __init__(self, scenario: Scenario, codec: Codec, ecu: Any, trace: bool, nvm: Path | None = None):
+        self.codec = codec
+        # the nodes see a one-second run: the plant's trace starts that small and is taken once a second
+        rig = build_nodes(scenario.with_(max_s=1.0), codec, trace=trace, nvm=nvm)
+        self.gearbox = rig.gearbox
+        gbx = rig.gbx if isinstance(rig.gbx, FaultyNode) else FaultyNode(rig.gbx, [], codec)
+        nodes: list[Node] = [gbx]
+        self.ecu: Node | None = None
+        if ecu == "tcu":
+            tcu = rig.tcu if isinstance(rig.tcu, FaultyNode) else FaultyNode(rig.tcu, [], codec)
+            self.ecu = tcu
+            nodes.append(tcu)
+        elif ecu is not None:
+            self.ecu = ecu
+            nodes.append(ecu)
+        self.nodes = nodes
+        self.stepper = Stepper(nodes, codec)
+
+    @property
+    def rejected(self) -> int:
+        """Frames put on the rig's bus that the DBC refuses (they reached no node)."""
+        return sum(self.stepper.rejected.values())
+
+    def tick(self, k: int, t: float, played: list[tuple[str, bytes]]) -> TickFrames:
+        return [(t, name, data) for _, name, _, data in self.stepper.tick(t, played)]
+
+    def inject(self, fault: Fault, sender: str) -> None:
+        node = next((n for n in self.nodes if n.name == sender and isinstance(n, FaultyNode)), None)
+        if node is None:
+            raise RigSetupError(
+                f"inject({fault.kind!r}, {fault.message!r}): its sender {sender} is not one of "
+                f"the rig's nodes"
+            )
+        node.faults.append(fault)
+
+    def plant_state(self) -> dict[str, Any]:
+        return snapshot_values(self.gearbox)
+
+    def close(self) -> list[str]:
+        return []
+
+
+def _external_argv(ecu: str | list[str] | tuple[str, ...], url: str, dbc: Path) -> list[str]:
+    argv = shlex.split(ecu) if isinstance(ecu, str) else [str(a) for a in ecu]
+    return [a.replace("{bus}", url).replace("{dbc}", str(dbc)) for a in argv]
+
+
+class OverTheBus:
+    """The bus, the gearbox and the ECU as processes on a :class:`~scenarios.run.session.BusSession`; this
+    process the time master (see the module)."""
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        codec: Codec,
+        *,
+        ecu: Any,
+        clock: str | None,
+        node_timeout_s: float = 30.0,
+        nvm: Path | None = None,
+    ):
+        self.codec = codec
+        self.out = Path(tempfile.mkdtemp(prefix="dctsim-rig-"))
+        external = ecu not in ("tcu", None)
+        if external and not isinstance(ecu, str | list | tuple):
+            raise RigSetupError("Rig(ecu=…): over the bus the ECU is 'tcu', None, or a command (str or list)")
+        self.external = external
+        self.configuration = scenario.configuration
+        self.session = BusSession(self.out, self._processes(ecu), codec)
+        self.supervisor = self.session.supervisor
+        self._pending: TickFrames = []
+        self._snapshot: bytes | None = None
+        self._snap_buf = b""
+        self.ecu = ecu
+        self._t0 = 0.0  # real time: perf_counter() of the rig's t = 0
+        self.clock = clock or "lockstep"  # until the nodes are up (an ECU command may make it "realtime")
+        self._snap_fd = -1
+        try:
+            # our own nodes in lockstep: the rig is the bus (a hub); a user's ECU, or real time: the local
+            # bus, which any program attaches to
+            own = ecu in ("tcu", None) and clock in (None, "lockstep")
+            self.url = self.session.open("hub" if own else "local")
+            assert self.session.bus is not None
+            self.bus: can.BusABC = self.session.bus
+            self.master = self.session.begin(None, clock="lockstep", node_timeout_s=node_timeout_s)
+            assert self.session.log is not None
+            self.log = self.session.log  # the rig keeps the frames itself (write_log)
+            self.log.observers.append(self._seen)
+            self.clock, self._snap_fd = self._start(scenario, ecu, clock, node_timeout_s, nvm)
+        except RunError as exc:  # a server or a node that does not start: one line
+            self.close()
+            raise RigSetupError(f"the rig over the bus: {exc}") from None
+        except BaseException:
+            self.close()
+            raise
+
+    def _processes(self, ecu: Any) -> tuple[str, ...]:
+        """The nodes that run as processes."""
+        return ("GBX", "TCU") if ecu is not None else ("GBX",)
+
+    def _scenario_file(self, scenario: Scenario, node_clock: str) -> Path:
+        """The scenario as the node processes read it (``--scenario``)."""
+        path = self.out / "scenario.toml"
+        write_atomic(path, dump_scenario(scenario.with_(clock=node_clock)))
+        return path
+
+    def _node_args(self, scenario_file: Path, name: str, node_clock: str) -> list[str]:
+        """A node process's arguments: the scenario, the rig's bus, its clock, its summary, control pipes."""
+        args = ["--scenario", str(scenario_file), "--bus", self.url, "--clock", node_clock]
+        args += ["--summary", str(self.out / f"{name}.json"), "--control"]
+        return args + (["--wait-start"] if node_clock == "realtime" else [])
+
+    def _tcu_args(self, scenario_file: Path, node_clock: str, nvm: Path | None) -> list[str]:
+        """Our TCU's: a node's, and the file its fault memory is kept in (if any)."""
+        return self._node_args(scenario_file, "TCU", node_clock) + (["--nvm", str(nvm)] if nvm else [])
+
+    def _start(
+        self, scenario: Scenario, ecu: Any, clock: str | None, node_timeout_s: float, nvm: Path | None
+    ) -> tuple[str, int]:
+        """Start the nodes and wait until they are up: the clock the rig runs, the gearbox's snapshot pipe."""
+        url = self.url
+        chosen = clock or ("auto" if self.external else "lockstep")
+        node_clock = "realtime" if chosen == "realtime" else "lockstep"
+        scenario_file = self._scenario_file(scenario, node_clock)
+        if self.external:
+            argv = _external_argv(ecu, url, DEFAULT_DBC)
+            self.supervisor.start_command("TCU", argv, env={"DCTSIM_BUS": url})
+            if chosen != "realtime" and self._announces(
+                "TCU", ANNOUNCE_S if chosen == "auto" else node_timeout_s
+            ):
+                chosen = "lockstep"
+            elif chosen == "lockstep":
+                raise RigSetupError(
+                    f"Rig(ecu={ecu!r}, clock='lockstep'): the ECU did not answer (no TCU_TickAck Ready "
+                    f"within {node_timeout_s:g} s); without clock= it runs in real time"
+                )
+            else:  # it keeps its own time: the rig runs in real time, the ECU outside the tick protocol
+                chosen = "realtime"
+                self.supervisor.live = ("GBX",)
+        elif ecu == "tcu":  # in real time (in lockstep our TCU runs under GearboxHere)
+            self.supervisor.start_node("TCU", self._tcu_args(scenario_file, node_clock, nvm), control=True)
+        gbx_clock = "realtime" if chosen == "realtime" else "lockstep"  # an ECU that is silent: real time
+        self.supervisor.start_node("GBX", self._node_args(scenario_file, "GBX", gbx_clock), control=True)
+        gbx = self.supervisor.procs["GBX"]
+        assert gbx.stdout is not None
+        snap_fd = gbx.stdout.fileno()
+        os.set_blocking(snap_fd, False)
+        try:
+            self.session.ready(node_timeout_s + 30)
+        except RunError as exc:
+            raise RigSetupError(f"the rig's nodes did not come up: {exc}") from None
+        self.master.clock = chosen
+        if chosen == "realtime":
+            self.master.start_realtime()
+            self._t0 = time.perf_counter()
+        return chosen, snap_fd
+
+    def _announces(self, node: str, within_s: float) -> bool:
+        """Wait up to ``within_s`` for ``node``'s Ready; False if it does not come (the node may live on)."""
+        deadline = time.monotonic() + within_s
+        try:
+            self.master.pump(
+                lambda: self.master.is_ready(node) or time.monotonic() > deadline,
+                f"{node} to announce itself",
+                0.0,
+                within_s + 5,
+            )
+        except RunError as exc:
+            raise RigSetupError(f"the ECU: {exc}") from None
+        return self.master.is_ready(node)
+
+    def _seen(self, msg: can.Message, sim_time: float | None) -> None:
+        if self.master.is_ack(msg.arbitration_id) or msg.is_extended_id:
+            return
+        name = self.codec.name_of(msg.arbitration_id)
+        if name is None or name in CLOCK_MESSAGES:
+            return
+        t = sim_time if sim_time is not None else time.perf_counter() - self._t0
+        self._pending.append((t, name, bytes(msg.data)))
+
+    def tick(self, k: int, t: float, played: list[tuple[str, bytes]]) -> TickFrames:
+        msgs = [
+            can.Message(arbitration_id=self.codec.frame_id(n), data=d, is_extended_id=False)
+            for n, d in played
+        ]
+        try:
+            if self.clock == "lockstep":
+                self.master.run_tick(k, t, lambda _k, phase, _t: msgs if phase == 0 else [])
+            else:
+                self._realtime_tick(t, msgs)
+        except RunError as exc:
+            raise RigSetupError(f"the rig stopped at t = {t * 1e3:.1f} ms: {exc}") from None
+        self._read_snapshots()
+        frames = self._pending
+        self._pending = []
+        if self.clock == "lockstep":  # the log's order: by sender, stable within one
+            rank = {n: i for i, n in enumerate(NODE_ORDER)}
+            frames.sort(key=lambda f: rank.get(self.codec.sender(f[1]), len(NODE_ORDER)))
+        return frames
+
+    def _realtime_tick(self, t: float, msgs: list[can.Message]) -> None:
+        self.master.inject(msgs, None)  # type: ignore[arg-type]
+        deadline = self._t0 + t + self.master.period
+        while True:
+            remaining = deadline - time.perf_counter()
+            if remaining <= 0:
+                break
+            msg = self.bus.recv(remaining)
+            if msg is not None:
+                self.log.record(msg, None)
+        self.supervisor.check_alive()
+
+    def _read_snapshots(self) -> None:
+        while True:
+            try:
+                chunk = os.read(self._snap_fd, 1 << 16)
+            except BlockingIOError:
+                break
+            if not chunk:
+                break
+            self._snap_buf += chunk
+        n = RECORDS[self.configuration].size
+        whole = len(self._snap_buf) // n * n
+        if whole:
+            self._snapshot = self._snap_buf[whole - n : whole]
+            self._snap_buf = self._snap_buf[whole:]
+
+    def inject(self, fault: Fault, sender: str) -> None:
+        proc = self.supervisor.procs.get(sender)
+        if proc is None or proc.stdin is None:
+            what = (
+                "a user's ECU (its frames are its own)" if sender == "TCU" else "not one of the rig's nodes"
+            )
+            raise RigSetupError(f"inject({fault.kind!r}, {fault.message!r}): its sender {sender} is {what}")
+        proc.stdin.write(fault_line(fault))
+        proc.stdin.flush()
+
+    def plant_state(self) -> dict[str, Any]:
+        if self._snapshot is None:
+            raise RigSetupError("rig.plant: no tick has run yet")
+        return read_snapshot(self._snapshot, self.configuration)
+
+    def close(self) -> list[str]:
+        """Stop the rig's processes and the bus (see :meth:`BusSession.stop`); what went wrong."""
+        for proc in self.supervisor.procs.values():  # no more faults in, no more records out
+            for stream in (proc.stdin, proc.stdout):
+                if stream is not None:
+                    with contextlib.suppress(OSError):
+                        stream.close()
+        errors = self.session.stop(drain=False)
+        shutil.rmtree(self.out, ignore_errors=True)
+        return errors
