@@ -55,12 +55,19 @@ KEYS: dict[str, tuple[str, float, float, bool]] = {
     "learn.band_mm": ("learn_band_mm", 0.001, 1, False),
     "learn.following_error_mm": ("learn_following_error_mm", 0.01, 5, False),
     "learn.timeout_ms": ("learn_timeout_ms", 100, 100000, True),
-    # the whole gearbox: the ratios the TCU knows (input shaft / gear speed) and its shift schedule
-    **{f"gearbox.ratio_{g}": (f"ratio_{g}", 0.3, 6.0, False) for g in "1234567"},
-    "schedule.up_idle_rpm": ("up_idle_rpm", 500, 9000, False),
-    "schedule.up_full_rpm": ("up_full_rpm", 500, 9000, False),
-    "schedule.down_idle_rpm": ("down_idle_rpm", 300, 8000, False),
-    "schedule.down_full_rpm": ("down_full_rpm", 300, 8000, False),
+    # the whole gearbox: the ratios the TCU knows (input shaft / gear speed), each range between its
+    # neighbours' shipped values, and its shift schedule
+    "gearbox.ratio_1": ("ratio_1", 2.5, 6.0, False),
+    "gearbox.ratio_2": ("ratio_2", 1.6, 3.5, False),
+    "gearbox.ratio_3": ("ratio_3", 1.1, 2.3, False),
+    "gearbox.ratio_4": ("ratio_4", 0.9, 1.5, False),
+    "gearbox.ratio_5": ("ratio_5", 0.74, 1.07, False),
+    "gearbox.ratio_6": ("ratio_6", 0.62, 0.88, False),
+    "gearbox.ratio_7": ("ratio_7", 0.3, 0.72, False),
+    "schedule.up_idle_rpm": ("up_idle_rpm", 1300, 4000, False),
+    "schedule.up_full_rpm": ("up_full_rpm", 3100, 9000, False),
+    "schedule.down_idle_rpm": ("down_idle_rpm", 600, 1900, False),
+    "schedule.down_full_rpm": ("down_full_rpm", 1200, 5400, False),
     "schedule.kick_down_pedal": ("kick_down_pedal", 0.5, 1.0, False),
 }
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 from dctsim.ecu.calibration import Calibration
 from dctsim.ecu.clock import elapsed_us
 from dctsim.ecu.states import SyncState
+from dctsim.ground.errors import StrategyError
 
 STRATEGIES = ("open-loop", "sleeve-override", "excitation-trigger")
 
@@ -104,4 +105,4 @@ def make_strategy(name: str, cal: Calibration):
             strategy = cls(cal)
             strategy.reset()
             return strategy
-    raise ValueError(f"unknown strategy {name!r}: choose one of {', '.join(STRATEGIES)}")
+    raise StrategyError(f"unknown strategy {name!r}: choose one of {', '.join(STRATEGIES)}")

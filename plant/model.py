@@ -17,7 +17,7 @@ from typing import TypedDict
 
 import numpy as np
 
-from dctsim.ground.errors import PlantDiverged
+from dctsim.ground.errors import ParamError, PlantDiverged
 from dctsim.plant import dynamics, rest
 from dctsim.plant import state as st
 from dctsim.plant.jit import direct
@@ -47,7 +47,7 @@ def initial_speeds(p: PlantParams, shift: str) -> tuple[float, float, float]:
     so Δω_CL(0) = 0 and ω_G(0) = ω_e/γ₄.
     """
     if shift not in SHIFTS:
-        raise ValueError(f"shift must be one of {SHIFTS}, not {shift!r}")
+        raise ParamError(f"shift must be one of {SHIFTS}, not {shift!r}")
     hub = p.output_speed
     engaged = p.upshift_ratio if shift == "up" else p.downshift_ratio
     engine = engaged * hub
@@ -93,7 +93,7 @@ class Plant:
     ):
         for value in (alignment, *later_alignments):
             if value is not None and not (0.0 <= value < 1.0):
-                raise ValueError(f"alignment must be in [0, 1), not {value}")
+                raise ParamError(f"alignment must be in [0, 1), not {value}")
         self.params = params
         self.shift = shift
         self.alignment = alignment

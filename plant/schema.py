@@ -9,6 +9,8 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
+from dctsim.ground.errors import LayoutError
+
 DEG = math.pi / 180.0
 BAR = 1e5
 
@@ -293,4 +295,4 @@ class PlantParams(NamedTuple):
 #: the derived fields (computed by :func:`build`, not in the files)
 DERIVED = PlantParams._fields[len(SCHEMA) :]
 if PlantParams._fields[: len(SCHEMA)] != tuple(f.attr for f in SCHEMA):  # one list of fields, in one order
-    raise ImportError("plant.params: PlantParams' fields do not follow SCHEMA")
+    raise LayoutError("plant.params: PlantParams' fields do not follow SCHEMA")

@@ -5,6 +5,7 @@ import pytest
 from dctsim.ecu import FaultCode, SyncRequest, SyncState, load_calibration
 from dctsim.ecu.controller import SyncController
 from dctsim.ecu.strategies import make_strategy
+from dctsim.ground.errors import StrategyError
 
 
 def _drive(strategy, positions_mm, cal=None):
@@ -184,7 +185,7 @@ def test_engage_request_waits_for_a_valid_sleeve_position():
 
 
 def test_unknown_strategy():
-    with pytest.raises(ValueError, match="unknown strategy"):
+    with pytest.raises(StrategyError, match="unknown strategy"):
         make_strategy("magic", load_calibration())
 
 

@@ -18,7 +18,6 @@ from dctsim.ecu import load_calibration
 from dctsim.ground.errors import UserError
 from dctsim.plant.params import load_params
 from dctsim.scenarios.format import load_scenario
-from dctsim.scenarios.format.drive import load_drive
 from dctsim.scenarios.nodes.assembly import build_nodes
 from dctsim.scenarios.studies.sweep.spec import load_spec
 
@@ -91,15 +90,13 @@ def mangled(draw, text: str) -> str:
 
 
 def _load(kind: str, path: Path) -> None:
-    if kind in ("scenario", "sequence"):
+    if kind in ("scenario", "sequence", "drive"):
         scenario = load_scenario(path)
         build_nodes(scenario, CODEC)  # the parameter and calibration choices it makes are checked too
     elif kind == "params":
         load_params(path)
     elif kind == "calibration":
         load_calibration(path)
-    elif kind == "drive":
-        load_drive(path)
     else:
         load_spec(path)
 

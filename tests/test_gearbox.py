@@ -9,9 +9,11 @@ import math
 
 import pytest
 
+from dctsim.dbc.layout import RAILS, SHAFT_OF_GEAR
 from dctsim.plant import Plant, load_params
 from dctsim.plant import state as st
-from dctsim.plant.gearbox.model import RAILS, SHAFT_OF_GEAR, Gearbox, gear_params, ratio
+from dctsim.plant.gearbox.gears import gear_params, ratio
+from dctsim.plant.gearbox.model import Gearbox
 from dctsim.plant.params import CLUTCH_FILES
 
 RPM = 2 * math.pi / 60

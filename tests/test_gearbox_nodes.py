@@ -1,26 +1,35 @@
-"""The whole gearbox's three nodes — gearbox, TCU with the pre-selection layer, the drive-sequence vehicle —
-exchanging encoded frames in the lockstep order (batch): the shipped drive sequences, and a log that is the
-same byte for byte run to run."""
+"""The whole gearbox's three nodes — gearbox, TCU with the pre-selection layer, the drive's vehicle —
+exchanging encoded frames in the lockstep order (batch): the shipped drives, and a log that is the same byte
+for byte run to run, and a run over the bus that is batch's."""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pytest
 
 from dctsim.dbc import Codec
-from dctsim.scenarios.nodes.vehicle import SEQUENCES
+from dctsim.scenarios.format import Drive, DriveStep, Scenario, load_scenario
+from dctsim.scenarios.nodes.assembly import build_nodes
+from dctsim.scenarios.run import Runner, batch
 from dctsim.scenarios.run.batch import run_direct
-from dctsim.scenarios.wirings.drive import build
+
+ROOT = Path(__file__).resolve().parents[1]
+DRIVES = ROOT / "scenarios" / "files" / "drive"
+
+
+def shipped(name: str, clutch: str = "dry") -> Scenario:
+    return load_scenario(DRIVES / f"{name}.toml").with_(clutch=clutch)
 
 
 def drive(name: str, clutch: str = "dry"):
     codec = Codec()
-    seq = SEQUENCES[name]
-    gbx, veh, tcu = (build(role, seq, clutch, codec) for role in ("GBX", "VEH", "TCU"))
+    sc = shipped(name, clutch)
+    nodes = build_nodes(sc, codec)
     log: list[tuple[float, int, bytes]] = []
-    run_direct((gbx, veh, tcu), codec, 1e-3, seq.duration_s, sink=lambda t, i, d: log.append((t, i, d)))
-    return gbx, tcu, veh, log
+    run_direct(nodes, codec, nodes.period_s, sc.max_s, sink=lambda t, i, d: log.append((t, i, d)))
+    return nodes.gearbox, nodes.ecu, nodes.requester, log
 
 
 @pytest.mark.parametrize("clutch", ["dry", "wet"])
@@ -30,7 +39,7 @@ def test_a_launch_over_frames_pre_selects_every_gear_up_to_7th(clutch):
     assert tcu.manager.faults == [] and gbx.box.engaged_gears()["odd"] == "7"
     for rail, summary in tcu.summary()["rails"].items():
         engagements = [r for r in summary["requests"] if r["request"] == "engage"]
-        assert all(r["state"] == "ENGAGED" for r in engagements), rail
+        assert all(r["state"] == "Engaged" for r in engagements), rail
 
 
 def test_the_drive_sequences_end_as_they_should():
@@ -46,25 +55,27 @@ def test_the_log_is_the_same_byte_for_byte_run_to_run():
     assert drive("launch")[3] == drive("launch")[3]
 
 
+def _node_lines(log: Path) -> list[str]:
+    clock = {f" {i:03X}#" for i in range(1, 6)}  # SIM_Tick, SIM_Control, the acks: lockstep's own
+    return [line for line in log.read_text().splitlines() if not any(c in line for c in clock)]
+
+
 def test_a_launch_in_lockstep_over_the_bus_is_byte_identical_run_to_run_and_to_batch(tmp_path):
     """The three nodes as processes on the local bus, the time master ticking: every pre-selection engaged
     with its phases reported per rail, the log the same byte for byte in a second run, and its node frames
     those of the batch run."""
-    from dctsim.scenarios.wirings.drive import run_drive
-
-    first = run_drive("launch", "dry", "lockstep", tmp_path / "a")
-    second = run_drive("launch", "dry", "lockstep", tmp_path / "b")
-    batch = run_drive("launch", "dry", "batch", tmp_path / "c")
-    assert [s["gear"] for s in first.shifts] == ["2", "3", "4", "5", "6", "7"]
-    assert first.log_path.read_bytes() == second.log_path.read_bytes()
-    clock = {f" {i:03X}#" for i in range(1, 6)}  # SIM_Tick, SIM_Control, the acks: lockstep's own
-    node_frames = [
-        line for line in first.log_path.read_text().splitlines() if not any(c in line for c in clock)
-    ]
-    assert node_frames == batch.log_path.read_text().splitlines()
+    sc = shipped("launch")
+    first = Runner(sc, clock="lockstep", out=tmp_path / "a").run()
+    second = Runner(sc, clock="lockstep", out=tmp_path / "b").run()
+    in_batch = batch.run(sc, out=tmp_path / "c")
+    assert first.ok and [s["gear"] for s in first.shifts] == ["2", "3", "4", "5", "6", "7"]
+    assert Path(first.log).read_bytes() == Path(second.log).read_bytes()
+    assert _node_lines(Path(first.log)) == Path(in_batch.log).read_text().splitlines()
+    assert first.shifts == in_batch.shifts and first.to_json()["rails"] == in_batch.to_json()["rails"]
+    gbx = json.loads((tmp_path / "a" / "GBX.json").read_text())
     engaged = [
         episode
-        for body in first.summaries["GBX"]["rails"].values()
+        for body in gbx["rails"].values()
         for episodes in body["episodes"].values()
         for episode in episodes
         if episode["engaged"] is not None
@@ -78,33 +89,36 @@ def test_the_paper_s_4th_gear_pre_selected_in_the_whole_gearbox_is_the_table3_en
     """3rd carrying the engine at the parameter set's 3000 rpm output, the schedule pre-selects 4th at once:
     the engagement (phases and duration from the TCU's command) is Table 3's open-loop θ_H = δ/4 case of the
     single synchroniser within 0.1 ms — over the whole gearbox's own messages and TCU layer."""
-    from dctsim.scenarios.format import load_scenario
-    from dctsim.scenarios.nodes.vehicle import DriveSequence, DriveStep
     from dctsim.scenarios.run.batch import run_sequence
 
-    here = Path(__file__).resolve().parents[1] / "scenarios" / "files" / "table3"
-    (single,), _ = run_sequence(load_scenario(here / f"{clutch}_up_open_loop_a25.toml"))
-    codec = Codec()
-    seq = DriveSequence("paper-4th", "3", 3000.0, (DriveStep(0.0, 0.0, 0.3),), 0.4)
-    gbx, veh, tcu = (build(role, seq, clutch, codec) for role in ("GBX", "VEH", "TCU"))
-    run_direct((gbx, veh, tcu), codec, 1e-3, seq.duration_s)
-    (request,) = [r for r in tcu.manager.rails["2/4"].controller.records if r["request"] == "engage"]
-    (episode,) = gbx.box.rails["2/4"].plants["4"].episodes()
+    (single,), _ = run_sequence(
+        load_scenario(ROOT / "scenarios" / "files" / "table3" / f"{clutch}_up_open_loop_a25.toml")
+    )
+    sc = Scenario(
+        name="paper-4th",
+        clutch=clutch,
+        max_s=0.4,
+        configuration="gearbox",
+        drive=Drive("3", 3000.0, (DriveStep(0.0, 0.0, 0.3),)),
+    )
+    result = batch.run(sc)
+    (engagement,) = [e for e in result.rails["2/4"] if e.gear == "4"]
     for phase, at_ms in single.phases.items():
-        assert (episode[phase] - request["requested_s"]) * 1e3 == pytest.approx(at_ms, abs=0.1), phase
-    assert request["engagement_time_s"] * 1e3 == single.ecu_engagement_time_ms
+        assert engagement.phases[phase] == pytest.approx(at_ms, abs=0.1), phase
+    assert engagement.engagement_time_ms == single.ecu_engagement_time_ms
 
 
+@pytest.mark.slow
 def test_a_change_of_mind_in_real_time_ends_in_2nd(tmp_path):
-    """The one real-time test of the whole gearbox (bounded: 0.8 s of sequence, the SIL timing profile's
+    """The one real-time test of the whole gearbox (bounded: 0.8 s of drive, the SIL timing profile's
     input timeouts): three processes on their own clocks, the change of mind done as in lockstep."""
-    from dctsim.scenarios.wirings.drive import run_drive
-
-    result = run_drive("change-of-mind", "wet", "realtime", tmp_path)
-    rails = result.summaries["TCU"]["rails"]
-    assert rails["2/4"]["side"] == "2" and rails["2/4"]["state"] == "ENGAGED", rails["2/4"]
-    assert result.summaries["GBX"]["engaged"]["even"] == "2"
-    assert all(result.summaries[r]["clock"]["ticks"] >= 800 for r in ("GBX", "TCU", "VEH"))
+    result = Runner(
+        shipped("change-of-mind", "wet").with_(timing="sil"), clock="realtime", out=tmp_path
+    ).run()
+    rails = json.loads((tmp_path / "TCU.json").read_text())["rails"]
+    assert rails["2/4"]["side"] == "2" and rails["2/4"]["state"] == "Engaged", rails["2/4"]
+    assert json.loads((tmp_path / "GBX.json").read_text())["engaged"]["even"] == "2"
+    assert all(result.nodes[r]["ticks"] >= 800 for r in ("GBX", "TCU", "VEH"))
 
 
 def _dtcs(tcu) -> dict[int, int]:
@@ -118,31 +132,38 @@ def _dtcs(tcu) -> dict[int, int]:
     return {dtc.id: dtc.status.get_byte_as_int() for dtc in response.service_data.dtcs}
 
 
-def _run_with(seq, prepare=None, clutch="dry"):
+def _run_with(sc: Scenario, prepare=None):
     codec = Codec()
-    gbx, veh, tcu = (build(role, seq, clutch, codec) for role in ("GBX", "VEH", "TCU"))
+    nodes = build_nodes(sc, codec)
     if prepare is not None:
-        prepare(gbx)
-    run_direct((gbx, veh, tcu), codec, 1e-3, seq.duration_s)
-    return gbx, tcu
+        prepare(nodes.gearbox)
+    run_direct(nodes, codec, nodes.period_s, sc.max_s)
+    return nodes.gearbox, nodes.ecu
+
+
+def _drive(gear: str, rpm: float, request: str | None = None, max_ms: float = 300.0) -> Scenario:
+    return Scenario(
+        name="drive",
+        clutch="dry",
+        max_s=max_ms * 1e-3,
+        configuration="gearbox",
+        drive=Drive(gear, rpm, (DriveStep(0.0, 0.0, 0.3, request),)),
+    )
 
 
 def test_each_interlock_leaves_its_fault_and_its_confirmed_dtc():
     from dctsim.ecu.diag.dtc import BY_FAULT, CONFIRMED
-    from dctsim.scenarios.nodes.vehicle import DriveSequence, DriveStep
 
-    driven = DriveSequence("driven", "3", 1200.0, (DriveStep(0.0, 0.0, 0.3, "5"),), 0.3)
-    _, tcu = _run_with(driven)
+    _, tcu = _run_with(_drive("3", 1200.0, "5"))
     assert tcu.manager.faults[0][1:] == ("PRESELECT_ON_DRIVEN_SHAFT", "5")
     assert _dtcs(tcu)[BY_FAULT["PreselectOnDrivenShaft"].number] & CONFIRMED
 
-    stuck = SEQUENCES["kick-down"]
-    gbx, tcu = _run_with(stuck, lambda g: g.box.seize("6/R"))
+    gbx, tcu = _run_with(shipped("kick-down"), lambda g: g.box.seize("6/R"))
     assert ("RAIL_NOT_IN_NEUTRAL", "6/R") in [f[1:] for f in tcu.manager.faults]
     assert _dtcs(tcu)[BY_FAULT["RailNotInNeutral"].number] & CONFIRMED
     assert gbx.box.engaged_gears() == {"odd": "7", "even": "6"}  # made safe: nothing else moved
 
-    blind = DriveSequence("blind", "3", 1200.0, (DriveStep(0.0, 0.0, 0.3),), 0.3)
+    blind = _drive("3", 1200.0)
     gbx, tcu = _run_with(blind, lambda g: g.fail_sensor("1/3"))  # a rail of the driving shaft
     assert tcu.manager.rails["2/4"].controller.state.name == "ENGAGED"  # 4th pre-selected all the same
     dtcs = _dtcs(tcu)
@@ -158,20 +179,20 @@ def test_each_interlock_leaves_its_fault_and_its_confirmed_dtc():
 
 
 def test_each_rail_runs_the_strategy_it_is_given():
-    from dctsim.scenarios.wirings.drive import run_drive, strategies_of
+    from dataclasses import replace
 
-    result = run_drive("kick-down", "wet", strategies=strategies_of(["2/4=sleeve-override"]))
+    sc = shipped("kick-down", "wet")
+    assert sc.drive is not None
+    result = batch.run(sc.with_(drive=replace(sc.drive, strategies={"2/4": "sleeve-override"})))
     assert [s["gear"] for s in result.shifts] == ["4"]
-    (engagement,) = result.engagements["2/4"]
-    assert engagement["state"] == "ENGAGED"
-    rails = result.summaries["TCU"]["rails"]
+    (engagement,) = result.rails["2/4"]
+    assert engagement.state == "Engaged" and engagement.gear == "4"
+    codec = Codec()
+    nodes = build_nodes(sc.with_(drive=replace(sc.drive, strategies={"2/4": "sleeve-override"})), codec)
+    rails = nodes.ecu.summary()["rails"]
     assert {r: body["strategy"] for r, body in rails.items()} == {
         "1/3": "open-loop",
         "5/7": "open-loop",
         "2/4": "sleeve-override",
         "6/R": "open-loop",
     }
-    from dctsim.ground.errors import UserError
-
-    with pytest.raises(UserError, match="no rail '9/9'"):
-        strategies_of(["9/9=open-loop"])

@@ -493,24 +493,21 @@ SIL_CASE = SCENARIO.replace("max_ms = 300\n", 'max_ms = 300\ntiming = "{timing}"
 
 
 def test_the_sil_timing_profile_rides_out_a_20_ms_sensor_gap_that_production_faults_on(tmp_path):
-    """docs/calibration.md: sil = the production calibration with input_timeout_cycles 50 (not 5), and the
+    """docs/calibration.md: sil = the calibration with input_timeout_cycles 50 (not 5) on top, and the
     gearbox waits 50 command cycles (not 5) — so a 20 ms stall of a desktop OS is no fault."""
-    import tomllib
+    import dataclasses
 
     from dctsim.dbc import Codec
-    from dctsim.ecu import DEFAULT_CALIBRATION, SIL_CALIBRATION
+    from dctsim.ecu import SIL_TIMING, load_calibration
     from dctsim.scenarios.nodes.assembly import build_nodes
     from dctsim.scenarios.run.batch import run_scenario
 
-    def flat(path):
-        return {(s, k): v for s, body in tomllib.loads(path.read_text()).items() for k, v in body.items()}
-
-    production, sil = flat(DEFAULT_CALIBRATION), flat(SIL_CALIBRATION)
-    assert {k for k in production if production[k] != sil[k]} == {("monitoring", "input_timeout_cycles")}
-    assert (
-        production[("monitoring", "input_timeout_cycles")],
-        sil[("monitoring", "input_timeout_cycles")],
-    ) == (5, 50)
+    production, sil = load_calibration(), load_calibration(overrides=SIL_TIMING)
+    changed = {
+        f.name for f in dataclasses.fields(production) if getattr(production, f.name) != getattr(sil, f.name)
+    }
+    assert SIL_TIMING == {"monitoring.input_timeout_cycles": 50} and changed == {"input_timeout_cycles"}
+    assert (production.input_timeout_cycles, sil.input_timeout_cycles) == (5, 50)
     outcomes = {}
     for timing in ("production", "sil"):
         path = tmp_path / f"{timing}.toml"

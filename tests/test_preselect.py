@@ -7,10 +7,14 @@ from __future__ import annotations
 
 import math
 
+from dctsim.dbc.layout import RAILS, SHAFT_OF_GEAR
 from dctsim.ecu.calibration import load_calibration
-from dctsim.ecu.gearbox.preselect import RATIOS, SHAFT_OF_GEAR, Drive, PreselectionManager
+from dctsim.ecu.gearbox.preselect import Drive, PreselectionManager
 from dctsim.ecu.states import SyncState
-from dctsim.plant.gearbox.model import RAILS, Gearbox
+from dctsim.plant.gearbox.model import Gearbox
+
+CAL = load_calibration()
+RATIOS = {g: CAL.ratio(g) for g in "1234567"}
 
 RPM = 2 * math.pi / 60
 

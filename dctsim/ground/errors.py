@@ -70,6 +70,10 @@ class TraceFormatError(UserError, ValueError):
     """A trace file this installation cannot write."""
 
 
+class StrategyError(UserError, ValueError):
+    """A synchroniser strategy the TCU does not have."""
+
+
 class UsageError(UserError):
     """A mistake in what the user asked for on the command line: reported in one line, exit status 2."""
 
@@ -92,8 +96,21 @@ class NodeError(RunFailure, RuntimeError):
     """A node cannot go on (bus closed, clock master gone); the message says why in one line."""
 
 
+class LayoutError(RuntimeError):
+    """A definition of the package that contradicts another (found at import, never by a user's input):
+    the installation itself is broken."""
+
+
 class PlantDiverged(RunFailure, RuntimeError):
     """The state left its physical range: the run cannot go on (the message says when and what)."""
+
+
+class NvmError(RunFailure, ValueError):
+    """An NVM file the TCU cannot read or keep: reported in its summary; the TCU goes on from memory."""
+
+
+class DiagDataError(UserError, ValueError):
+    """A diagnostic value that does not fit its data identifier (its length, its range)."""
 
 
 class DiagError(RunFailure, RuntimeError):

@@ -13,6 +13,7 @@ import struct
 from dataclasses import dataclass
 
 from dctsim.ecu.calibration import KEYS, Calibration
+from dctsim.ground.errors import DiagDataError
 
 
 @dataclass(frozen=True)
@@ -30,9 +31,10 @@ class CalibrationDid:
         return struct.pack(self.fmt, round(value * self.scale))
 
     def decode(self, data: bytes) -> float | int:
-        """The key's value in its own unit (an int for whole-number keys); ValueError for a wrong length."""
+        """The key's value in its own unit (an int for whole-number keys); :class:`DiagDataError` for a wrong
+        length."""
         if len(data) != struct.calcsize(self.fmt):
-            raise ValueError(f"{len(data)} bytes, not {struct.calcsize(self.fmt)}")
+            raise DiagDataError(f"{len(data)} bytes, not {struct.calcsize(self.fmt)}")
         (raw,) = struct.unpack(self.fmt, data)
         value = raw / self.scale
         return int(value) if KEYS[self.key][3] and value == int(value) else value

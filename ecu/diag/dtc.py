@@ -29,6 +29,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from dctsim.ground.errors import NvmError
 from dctsim.ground.files import write_atomic
 
 TEST_FAILED = 0x01
@@ -244,22 +245,22 @@ class DtcMemory:
         try:
             raw: Any = json.loads(self.path.read_text(encoding="utf-8"))
             if not isinstance(raw, dict) or raw.get("version") not in NVM_READABLE:
-                raise ValueError(f"not a version-{NVM_VERSION} DTC memory")
+                raise NvmError(f"not a version-{NVM_VERSION} DTC memory")
             loaded = {}
             for key, fields in raw["dtcs"].items():
                 number = int(key, 16)
                 if number not in self.records:
-                    raise ValueError(f"unknown DTC {key}")
+                    raise NvmError(f"unknown DTC {key}")
                 record = DtcRecord(**fields)
                 if not isinstance(record.status, int) or not 0 <= record.status <= 0xFF:
-                    raise ValueError(f"DTC {key}: status {record.status!r}")
+                    raise NvmError(f"DTC {key}: status {record.status!r}")
                 loaded[number] = record
             calibration = raw.get("calibration", {})
             if not isinstance(calibration, dict) or not all(
                 isinstance(k, str) and isinstance(v, (int, float)) and not isinstance(v, bool)
                 for k, v in calibration.items()
             ):
-                raise ValueError("calibration values are not key → number")
+                raise NvmError("calibration values are not key → number")
         except (OSError, ValueError, TypeError, KeyError, AttributeError) as exc:
             self.problem = f"{self.path}: unreadable DTC memory ({exc}); reset to empty"
             self.save()

@@ -186,8 +186,8 @@ class GearboxTcuNode:
         it changes to one."""
         m = self.manager
         if len(m.faults) != self._layer_faults_seen:
-            for at, fault, where in m.faults[self._layer_faults_seen :]:
-                self.record.occurred(at, self._fault_names[int(PreselectFault[fault])], where=where)
+            for at, layer_fault, where in m.faults[self._layer_faults_seen :]:
+                self.record.occurred(at, self._fault_names[int(PreselectFault[layer_fault])], where=where)
             self._layer_faults_seen = len(m.faults)
         for rail, rc in m.rails.items():
             records = rc.controller.records

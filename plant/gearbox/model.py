@@ -38,6 +38,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from dctsim.dbc.layout import GEARS, RAIL_OF_GEAR, RAILS, SHAFT_OF_GEAR, SHAFT_OF_RAIL, SHAFTS
+from dctsim.ground.errors import ParamError
 from dctsim.plant import state as st
 from dctsim.plant.gearbox.gears import gear_params, mirror
 from dctsim.plant.model import SHIFTS, Plant
@@ -117,9 +118,9 @@ class Gearbox:
         ``overrides``: the 4th-gear parameter file (default ``clutch``'s) and changes to it, as ``--set``
         gives them, for every gear (:func:`~.gears.gear_params`)."""
         if shift not in SHIFTS:
-            raise ValueError(f"shift must be one of {SHIFTS}, not {shift!r}")
+            raise ParamError(f"shift must be one of {SHIFTS}, not {shift!r}")
         if clutch not in CLUTCH_FILES:
-            raise ValueError(f"clutch must be one of {sorted(CLUTCH_FILES)}, not {clutch!r}")
+            raise ParamError(f"clutch must be one of {sorted(CLUTCH_FILES)}, not {clutch!r}")
         self.clutch = clutch
         self.alignment = alignment
         self.params = {gear: gear_params(clutch, gear, path, overrides) for gear in GEARS}
@@ -136,7 +137,7 @@ class Gearbox:
             self.output_speed, self.engine_speed, self.driving = drive
         shafts = [SHAFT_OF_GEAR[g] for g in engaged]
         if len(set(shafts)) != len(shafts) or not set(engaged) <= set(GEARS):
-            raise ValueError(f"engaged: at most one of {GEARS} a shaft, not {engaged!r}")
+            raise ParamError(f"engaged: at most one of {GEARS} a shaft, not {engaged!r}")
         #: each floating shaft's carrier rail (its plant integrates the shaft), None behind a closed clutch
         self.carrier: dict[str, str | None] = {"odd": None, "even": None}
         for gear in engaged:
@@ -160,7 +161,7 @@ class Gearbox:
         clutch is closed (``"odd"``, ``"even"``, None for both open). A shaft whose clutch opens floats from
         its speed now, carried by the rail that has a gear engaged on it (or last worked on it)."""
         if driving not in (None, *SHAFTS):
-            raise ValueError(f"driving must be odd, even or None, not {driving!r}")
+            raise ParamError(f"driving must be odd, even or None, not {driving!r}")
         self.output_speed, self.engine_speed = output_speed, engine_speed
         for shaft, rails in SHAFTS.items():
             if shaft == driving:

@@ -5,6 +5,7 @@ No framing here: the ``dbc`` codec packs and unpacks. Message and signal names a
 
 from __future__ import annotations
 
+from dctsim.ground.errors import DbcError
 from dctsim.plant.model import Sensors
 
 #: messages the gearbox sends, with the sensor fields behind each signal
@@ -22,7 +23,7 @@ def sensor_signals(sensors: Sensors, message: str) -> dict:
             "OutputShaftSpeed": sensors.output_shaft_rpm,
             "InputShaftSpeed": sensors.input_shaft_rpm,
         }
-    raise KeyError(message)
+    raise DbcError(f"GBX sends no {message} (it sends {', '.join(SENSOR_MESSAGES)})")
 
 
 def command_from_signals(signals: dict) -> tuple[bool, bool, bool]:

@@ -85,6 +85,9 @@ def build_nodes(
     parameter set) and ``cal`` replace what the scenario names."""
     cal = cal or scenario_calibration(scenario)
     period = cal.fast_period_ms * 1e-3
+    gbx: PlantNode
+    veh: VehicleNode
+    tcu: TcuNode
     if scenario.gearbox:
         gbx, veh, tcu = _gearbox_nodes(scenario, codec, cal, period, nvm)
     else:

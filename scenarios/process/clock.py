@@ -22,7 +22,7 @@ import can
 
 from dctsim.dbc.codec import Codec, Decoded
 from dctsim.dbc.lockstep import CONTROL_START, CONTROL_STOP, PHASE_INPUTS, TICK_COUNTER_MODULO, Node
-from dctsim.ground.errors import FrameRejected, NodeError
+from dctsim.ground.errors import FrameRejected, NodeError, UsageError
 from dctsim.scenarios.process.clockstats import ClockStats
 from dctsim.scenarios.process.garbage import collect_due, collector_off
 
@@ -384,7 +384,7 @@ class NodeRunner:
             return self.run_lockstep()
         if clock == "realtime":
             return self.run_realtime(wait_start, phase_offset_s)
-        raise ValueError(f"unknown clock {clock!r} (lockstep, realtime)")
+        raise UsageError(f"--clock {clock!r}: a node runs lockstep or realtime")
 
 
 def stop_on_signals(stop: threading.Event) -> None:

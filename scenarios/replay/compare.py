@@ -36,10 +36,10 @@ def parse_tolerances(items, defaults: dict[str, float]) -> dict[str, float]:
         key, sep, value = item.partition("=")
         try:
             val = float(value)
-            if not sep or val < 0 or not math.isfinite(val):
-                raise ValueError
         except ValueError:
-            raise ReplayError(f"--tolerance {item}: expected SIGNAL=VALUE with VALUE ≥ 0") from None
+            val = math.nan
+        if not sep or not val >= 0 or not math.isfinite(val):
+            raise ReplayError(f"--tolerance {item}: expected SIGNAL=VALUE with VALUE ≥ 0")
         hits = [k for k in tol if k == key or k.split(".", 1)[1] == key]
         if not hits:
             raise ReplayError(f"--tolerance {item}: no signal {key!r} among the compared messages")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import cast
 
 from dctsim.dbc import Codec
 from dctsim.scenarios.format.spec import Expect, Fault
@@ -44,7 +45,9 @@ def check(
         return []
     offsets = clock_offsets or {}
     start = min((f.from_s + offsets.get(f.target(codec), 0.0) for f in faults), default=0.0)
-    tcu, gbx, veh = summaries.tcu, summaries.gbx, summaries.veh
+    tcu, gbx, veh = (
+        cast(dict, s) if s is not None else None for s in (summaries.tcu, summaries.gbx, summaries.veh)
+    )
     checks = []
     if expect.fault_code is not None:
         name = expect.fault_code  # the summaries name faults and states as the DBC does
@@ -100,7 +103,9 @@ def check(
     return checks
 
 
-def vent_check(expect: Expect, gbx: Mapping | None, start: float, gbx_offset: float) -> Check:
+def vent_check(
+    expect: Expect, gbx: Mapping | None, start: float, gbx_offset: float, cylinders: str = "both cylinders"
+) -> Check:
     """``vented_within_ms``: the first loss of the command after the fault, and when the plant had vented
     (every cylinder < 10 % of supply), ``gbx_offset`` mapping the plant's clock onto the reference's."""
     assert expect.vented_within_ms is not None
@@ -118,7 +123,7 @@ def vent_check(expect: Expect, gbx: Mapping | None, start: float, gbx_offset: fl
     return Check(
         what,
         inside(took, expect.vented_after_ms, expect.vented_within_ms),
-        f"command lost ({vents[0]['reason']}) after {loss:.1f} ms, every cylinder < 10 % supply after "
+        f"command lost ({vents[0]['reason']}) after {loss:.1f} ms, {cylinders} < 10 % supply after "
         f"{took:.1f} ms",
     )
 

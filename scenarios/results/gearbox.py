@@ -7,7 +7,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, cast
+from typing import Any
 
 from dctsim.dbc.layout import RAIL_OF_GEAR
 from dctsim.ecu.controller import RequestRecord
@@ -66,9 +66,10 @@ def rail_engagements(
     out: dict[str, list[RailEngagement]] = {}
     if tcu is None:
         return out
+    plant: dict[str, Any] = dict(gbx or {})
     for rail, body in tcu.get("rails", {}).items():
         records: list[RequestRecord] = body["requests"]
-        episodes = (gbx or {}).get("rails", {}).get(rail, {}).get("episodes", {}) if gbx else {}
+        episodes: dict[str, list] = plant.get("rails", {}).get(rail, {}).get("episodes", {})
         rows = []
         for k, rec in enumerate(records):
             if rec["request"] != "engage":
@@ -79,7 +80,7 @@ def rail_engagements(
             gear = rec.get("gear")
             found = [
                 e
-                for e in cast(dict, episodes).get(gear, [])
+                for e in episodes.get(gear or "", [])
                 if e["cone_contact"] is not None and start - 1e-9 <= e["cone_contact"] < end
             ]
             phases = {
@@ -127,6 +128,8 @@ def gearbox_checks(
         return []
     checks: list[Check] = []
     log = faults_logged(tcu)
+    plant: dict[str, Any] = dict(gbx or {})
+    ecu: dict[str, Any] = dict(tcu or {})
     if expect.fault_code is not None:
         name = expect.fault_code
         hits = [e["t"] for e in log if e["fault"] == name and e["t"] >= start_s - 1e-9]
@@ -158,7 +161,7 @@ def gearbox_checks(
                     )
                 )
     if expect.vented_within_ms is not None:
-        checks.append(vent_check(expect, gbx, start_s, offsets.get("GBX", 0.0)))
+        checks.append(vent_check(expect, gbx, start_s, offsets.get("GBX", 0.0), "every rail's cylinders"))
     if expect.shifts is not None:
         got = [s["gear"] for s in shifts_made(veh)]
         checks.append(
@@ -179,8 +182,10 @@ def gearbox_checks(
             )
         )
     for shaft, gear in (expect.final_gears or {}).items():
-        got = (gbx or {}).get("engaged", {}).get(shaft) or "none"
-        checks.append(Check(f"{gear} engaged on the {shaft} shaft at the end", got == gear, f"{got} engaged"))
+        engaged = plant.get("engaged", {}).get(shaft) or "none"
+        checks.append(
+            Check(f"{gear} engaged on the {shaft} shaft at the end", engaged == gear, f"{engaged} engaged")
+        )
     if expect.faults is not None:
         seen = list(dict.fromkeys(e["fault"] for e in log))
         logged = ", ".join(f"{e['fault']} ({e.get('where')}) at {e['t'] * 1e3:.0f} ms" for e in log)
@@ -191,10 +196,10 @@ def gearbox_checks(
                 f"logged {logged or 'none'}",
             )
         )
-    rails = (tcu or {}).get("rails", {})
+    rails: dict[str, Any] = ecu.get("rails", {})
     for rail, state in (expect.rail_state or {}).items():
-        got = rails.get(rail, {}).get("state")
-        checks.append(Check(f"rail {rail} ends in {state}", got == state, f"ends in {got}"))
+        ended = rails.get(rail, {}).get("state")
+        checks.append(Check(f"rail {rail} ends in {state}", ended == state, f"ends in {ended}"))
     for rail, (low, high) in (expect.engagement_ms or {}).items():
         times = [
             r["engagement_time_s"] * 1e3
@@ -212,6 +217,7 @@ def _engaged_at(gear: str, gbx: GearboxPlantSummary | None, drive: Drive | None)
     """When ``gear`` was first engaged (its plant's interlock event, s), 0 if it was at the start."""
     if drive is not None and gear in drive.engaged:
         return 0.0
-    episodes = (gbx or {}).get("rails", {}).get(RAIL_OF_GEAR[gear], {}).get("episodes", {}).get(gear, [])
+    plant: dict[str, Any] = dict(gbx or {})
+    episodes = plant.get("rails", {}).get(RAIL_OF_GEAR[gear], {}).get("episodes", {}).get(gear, [])
     times = [e["engaged"] for e in episodes if e.get("engaged") is not None]
     return min(times) if times else None

@@ -30,15 +30,15 @@ from typing import Any
 
 from dctsim.dbc import Codec
 from dctsim.dbc.layout import RAILS
-from dctsim.ground.errors import RigError, RigSetupError, ScenarioError, WaitTimeout
-from dctsim.scenarios.format.gearbox import check_drive
+from dctsim.ground.errors import RigError, RigSetupError, WaitTimeout
 from dctsim.scenarios.format.scenario import Scenario, load_scenario
-from dctsim.scenarios.format.spec import CONFIGURATIONS, Drive, DriveStep, Fault
+from dctsim.scenarios.format.spec import Fault
 from dctsim.scenarios.nodes.assembly import played_messages, scenario_calibration
 from dctsim.scenarios.nodes.faults import FaultyNode
 from dctsim.scenarios.rig.engines import InProcess, OverTheBus
 from dctsim.scenarios.rig.here import GearboxHere
 from dctsim.scenarios.rig.history import BusHistory
+from dctsim.scenarios.rig.options import PlayedNode, configured
 from dctsim.scenarios.rig.records import Frame, GearboxState, PlantState
 
 #: the nodes' own notion of the run's length (s): a rig runs as long as its test steps it
@@ -92,7 +92,7 @@ class Rig(BusHistory):
         self.log_path = Path(log) if log is not None else None
         sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario) if scenario else None
         sc = (sc or Scenario(name="rig")).with_(steps=(), max_s=RIG_MAX_S)
-        sc = _configured(sc, configuration, start_gear, start_rpm, preselected, strategies)
+        sc = configured(sc, configuration, start_gear, start_rpm, preselected, strategies)
         changes: dict[str, Any] = {
             k: v
             for k, v in (
@@ -137,7 +137,7 @@ class Rig(BusHistory):
         self._every = {n: max(1, round(self.codec.period_s(n) / self.period)) for n in self._held}
         self._once: list[tuple[str, bytes]] = []  # frames to send once, with the next tick (send_frame)
         #: the test's own frames go out through the faults on them (the scenario's, and inject's)
-        self._player = FaultyNode(_Played(), [f for f in sc.faults if f.message in self._held], self.codec)
+        self._player = FaultyNode(PlayedNode(), [f for f in sc.faults if f.message in self._held], self.codec)
         self._diag: Any = None
         self.tick = -1  # the first step runs t = 0, as a batch run does
         self.now = 0.0
@@ -345,62 +345,3 @@ class Rig(BusHistory):
         except RigSetupError as exc:
             raise RigError(str(exc)) from None
         return GearboxState(**values) if self.configuration == "gearbox" else PlantState(**values)
-
-
-class _Played:
-    """The test as a node for :class:`FaultyNode`: its frames of a tick, given by the rig."""
-
-    name = "TEST"
-    phase = 0
-    receives: tuple[str, ...] = ()
-    done = False
-
-    def __init__(self) -> None:
-        self.frames: list[tuple[str, bytes]] = []
-
-    def step(self, t: float) -> list[tuple[str, bytes]]:
-        return self.frames
-
-    def on_frame(self, frame: Any, t: float) -> None:
-        """The test reads the bus through the rig."""
-
-    def warm_up(self) -> None:
-        """Nothing to warm up."""
-
-    def summary(self) -> dict[str, Any]:
-        return {}
-
-
-def _configured(
-    sc: Scenario,
-    configuration: str | None,
-    start_gear: str | None,
-    start_rpm: float | None,
-    preselected: tuple[str, ...] | list[str] | None,
-    strategies: Mapping[str, str] | None,
-) -> Scenario:
-    """``sc`` in the configuration asked for: the whole gearbox's drive from the options given (a rig's
-    drive is only where it starts: the test plays the vehicle), checked as a scenario file's would be."""
-    gearbox_options = (start_gear, start_rpm, preselected, strategies)
-    if configuration not in (None, *CONFIGURATIONS):
-        raise RigError(f"Rig(configuration={configuration!r}): one of {', '.join(CONFIGURATIONS)}")
-    wanted = configuration or (
-        "gearbox" if sc.gearbox or any(o is not None for o in gearbox_options) else "single"
-    )
-    if wanted == "single":
-        if any(o is not None for o in gearbox_options):
-            raise RigError("Rig(start_gear=…, start_rpm=…, preselected=…, strategies=…): the whole gearbox's")
-        return sc.with_(configuration="single", drive=None)
-    base = sc.drive or Drive("3", 1200.0, (DriveStep(0.0, 0.0, 0.3),))
-    drive = Drive(
-        start_gear if start_gear is not None else base.start_gear,
-        float(start_rpm) if start_rpm is not None else base.start_rpm,
-        base.steps[:1],
-        tuple(preselected) if preselected is not None else base.preselected,
-        dict(strategies) if strategies is not None else dict(base.strategies),
-    )
-    try:
-        check_drive(drive)
-    except ScenarioError as exc:
-        raise RigError(f"Rig: {exc}") from None
-    return sc.with_(configuration="gearbox", drive=drive)

@@ -57,9 +57,8 @@ class Stepper:
                 for name, data in played:
                     on_bus.append((None, name, self._route(name, None)[0], data))
             for node in phase_nodes:
-                sender = node.name
                 for name, data in node.step(t):
-                    on_bus.append((sender, name, self._route(name, sender)[0], data))
+                    on_bus.append((node.name, name, self._route(name, node.name)[0], data))
             for sender, name, frame_id, data in on_bus[start:]:
                 try:
                     decoded = accept(frame_id, data)

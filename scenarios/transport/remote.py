@@ -88,6 +88,7 @@ class LocalBus(RemoteBus):
         try:
             websocket = _BufferedWebSocket(url, ["can.binary+json.v1", "can.json.v1"])
             self.remote_protocol = RemoteClientProtocol(config, websocket)
+            self.websocket = websocket  # the protocol's socket: read and written here directly
         except (OSError, WebsocketClosed, can.CanError, AssertionError) as exc:
             raise can.CanInitializationError(f"cannot connect to local bus {channel}: {exc}") from None
         self.socket = websocket.socket
@@ -132,7 +133,7 @@ class LocalBus(RemoteBus):
     def _receive(self, timeout) -> can.Message | None:
         """One message from the server: a frame, the first of a batch (the rest queued), or None (timeout,
         or an event that is not a frame); python-can-remote's reading, with batches."""
-        ws = self.remote_protocol._ws
+        ws = self.websocket
         if not ws.wait(timeout):
             return None
         data = ws.read()
@@ -166,7 +167,7 @@ class LocalBus(RemoteBus):
                 self.send(msg)
             return
         try:
-            self.remote_protocol._ws.send(bytearray(wsframe.batch([frame_body(m) for m in msgs])))
+            self.websocket.send(bytearray(wsframe.batch([frame_body(m) for m in msgs])))
         except (OSError, WebsocketClosed) as exc:
             raise can.CanOperationError(f"local bus {self.channel}: send failed: {exc}") from None
 

@@ -22,7 +22,7 @@ from run import ROOT, copy_checkout, import_tree
 #: name → (file, text, replacement, tests that state the requirement)
 PLANTED = {
     "cone torque without n_c": (
-        "plant/cone.py",
+        "plant/physics/cone.py",
         "return cone_count * friction * axial_force",
         "return friction * axial_force",
         ["tests/test_physics.py", "tests/test_plant_blocks.py"],
@@ -59,8 +59,8 @@ PLANTED = {
         ["tests/test_sweep.py"],
     ),
     "runner never misses a frame": (
-        "scenarios/wirings/runner.py",
-        'fig["frames_missing"] = sent - mine',
+        "scenarios/run/outputs.py",
+        'fig["frames_missing"] = max(0, sent - mine)',
         'fig["frames_missing"] = 0',
         ["tests/test_multiprocess.py::test_frames_a_node_sent_that_the_log_lacks_are_counted_per_node"],
     ),
