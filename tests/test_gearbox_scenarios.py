@@ -237,3 +237,41 @@ def test_a_file_s_drive_in_lockstep_over_the_bus_is_its_batch_run(tmp_path):
         tmp_path / "batch" / "bus.log"
     ).read_text().splitlines()
     assert json.loads((tmp_path / "bus" / "VEH.json").read_text())["gear"] == "3"  # this file's start
+
+
+GEARBOX_FAULTS = sorted((ROOT / "scenarios" / "files" / "gearbox").glob("*.toml"))
+
+
+def test_every_gearbox_interlock_and_fault_the_readme_lists_has_a_shipped_scenario():
+    readme = (ROOT / "README.md").read_text()
+    shipped = {p.stem for p in GEARBOX_FAULTS}
+    for interlock in ("PreselectOnDrivenShaft", "RailNotInNeutral", "TwoGearsOnShaft"):
+        assert interlock in readme
+    assert {
+        "preselect_on_driven_shaft",
+        "rail_not_in_neutral",
+        "two_gears_on_shaft",
+        "rail_sensor_lost",
+        "rail_positions_dropped",
+        "rail_positions_frozen",
+        "rail_positions_corrupt",
+        "rail_command_lost",
+    } <= shipped
+    for name in shipped:
+        assert f"`{name}`" in readme, f"the README's gearbox fault table lacks {name}"
+
+
+@pytest.mark.parametrize("path", GEARBOX_FAULTS, ids=lambda p: p.stem)
+def test_each_shipped_gearbox_fault_scenario_holds_in_batch(path):
+    result = batch.run(load_scenario(path))
+    assert result.checks and result.ok, [c for c in result.checks if not c.ok]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("path", GEARBOX_FAULTS, ids=lambda p: p.stem)
+def test_each_shipped_gearbox_fault_scenario_holds_in_lockstep_as_in_batch(path, tmp_path):
+    from dctsim.scenarios.run import Runner
+
+    over = Runner(load_scenario(path), clock="lockstep", out=tmp_path).run()
+    assert over.ok, [c for c in over.checks if not c.ok] or over.errors
+    assert [c.to_json() for c in over.checks] == [c.to_json() for c in batch.run(load_scenario(path)).checks]

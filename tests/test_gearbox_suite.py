@@ -18,7 +18,7 @@ def wirings(which: dict) -> pytest.MarkDecorator:
 
 
 def in_third(rig, wiring, **options):
-    """Driving in 3rd at 1200 rpm of output speed, the even shaft free: 4th is what the schedule wants next."""
+    """Driving in 3rd at 1200 rpm of output speed, the even shaft free: the schedule wants 4th next."""
     return rig(configuration="gearbox", clutch="wet", start_gear="3", start_rpm=1200, **options, **wiring)
 
 
@@ -68,7 +68,9 @@ def test_a_pre_selection_on_the_driven_shaft_is_refused(rig, wiring):
 def test_a_rail_that_does_not_reach_neutral_blocks_its_shaft(rig, wiring):
     """Cruising in 7th with 6th pre-selected, the 6/R fork seized: a kick-down wants 4th, which needs 6/R in
     neutral first; it stays in 6th, and nothing else moves on the even shaft."""
-    r = rig(configuration="gearbox", clutch="wet", start_gear="7", start_rpm=4000, preselected=["6"], **wiring)
+    r = rig(
+        configuration="gearbox", clutch="wet", start_gear="7", start_rpm=4000, preselected=["6"], **wiring
+    )
     r.step(20)
     r.inject("seize", rail="6/R")
     r.send("VEH_GearboxDrive", Pedal=100)

@@ -154,7 +154,7 @@ def run(args: argparse.Namespace) -> int:
                 f"send time vs log: median {st['median_ms']:.3f} / p99 {st['p99_ms']:.3f} / max "
                 f"{st['max_ms']:.3f} ms, at the end {st['drift_end_ms']:+.3f} ms"
             )
-        if result.run.engagements:
+        if result.run.engagements or result.run.rails:
             print(format_run(result.run))
         if result.comparison is not None:
             print(result.comparison.table())

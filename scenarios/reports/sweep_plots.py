@@ -21,8 +21,11 @@ def plot_sweep(result: SweepResult, out_dir: Path) -> list[Path]:
     # one panel per clutch and shift; in it one curve per strategy and value of every other grid axis
     extra = [k for k in group_axes(result.spec) if k not in ("clutch", "shift", "strategy")]
     keys = ["strategy", *extra]
-    panels = sorted({(r["clutch"], r["shift"]) for r in rows})
-    if len({r["alignment"] for r in rows}) > 1:
+    gearbox = result.spec.base.get("configuration") == "gearbox"
+    if gearbox:
+        written += _preselection(result, rows, out_dir)
+    panels = sorted({(r["clutch"], r.get("shift", "")) for r in rows})
+    if not gearbox and len({r["alignment"] for r in rows}) > 1:
         clutches = sorted({c for c, _ in panels})
         shifts = sorted({s for _, s in panels}, reverse=True)  # up before down
         # many curves: one legend for the figure, right of the panels, clear of the data
@@ -125,3 +128,39 @@ def plot_sweep(result: SweepResult, out_dir: Path) -> list[Path]:
         ax.legend(fontsize=8)
         written.append(save(fig, out_dir / "sensitivity.png"))
     return written
+
+
+def _preselection(result: SweepResult, rows: list[dict], out_dir: Path) -> list[Path]:
+    """The whole gearbox: each pre-selection's duration against the first numeric grid axis (the output
+    speed, where it varies), one curve per gear and value of every other axis."""
+    numeric = [a for a, values in result.spec.grid if all(isinstance(v, float) for v in values)]
+    if not numeric:
+        return []
+    x = "start_rpm" if "start_rpm" in numeric else numeric[0]
+    keys = [k for k in group_axes(result.spec) if k != x]
+    if "gear" not in keys:
+        keys.insert(0, "gear")
+    fig, ax = plt.subplots(figsize=(9, 5))
+    groups = sorted({tuple(r[k] for k in keys) for r in rows}, key=lambda g: tuple(str(v) for v in g))
+    for i, g in enumerate(groups):
+        mine = sorted((r for r in rows if tuple(r[k] for k in keys) == g), key=lambda r: r[x])
+        label = " · ".join(
+            f"{k.split('.')[-1]} {v:g}" if isinstance(v, float) else f"{k} {v}"
+            for k, v in zip(keys, g, strict=True)
+        )
+        ok = [r for r in mine if r["engaged"]]
+        ax.plot(
+            [r[x] for r in ok],
+            [r["duration_ms"] for r in ok],
+            "o-",
+            lw=1.2,
+            ms=3,
+            color=f"C{i % 10}",
+            label=label,
+        )
+    ax.set_xlabel("output shaft speed at the request, rpm" if x == "start_rpm" else x)
+    ax.set_ylabel("pre-selection: request → engaged (ms)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.suptitle("the whole gearbox: each gear's pre-selection time", fontsize=10)
+    return [save(fig, out_dir / f"preselection_vs_{x.split('.')[-1]}.png")]

@@ -35,6 +35,9 @@ class RailEngagement:
     fault: str
     engagement_time_ms: float | None
     phases: dict[str, float | None] = field(default_factory=dict)
+    overrides: int = 0
+    #: the cone's slip when the sleeve reached the hub chamfers, rad/s (the plant's, None: not reached)
+    slip_at_hub_contact_rad_s: float | None = None
 
     @property
     def engaged(self) -> bool:
@@ -50,6 +53,8 @@ class RailEngagement:
             "engaged": self.engaged,
             "engagement_time_ms": self.engagement_time_ms,
             "phases": self.phases,
+            "overrides": self.overrides,
+            "slip_at_hub_contact_rad_s": self.slip_at_hub_contact_rad_s,
         }
 
 
@@ -97,6 +102,8 @@ def rail_engagements(
                     rec.get("fault", "None") if completed else body["fault"],
                     _ms(time) if time else None,
                     phases,
+                    rec.get("overrides") or 0,
+                    found[0].get("slip_at_hub_contact_rad_s") if found else None,
                 )
             )
         out[rail] = rows

@@ -16,22 +16,8 @@ from dctsim.ecu import load_calibration
 from dctsim.ground.errors import CalibrationError, ParamError, PlantDiverged
 from dctsim.plant import load_params
 from dctsim.scenarios.run import batch
-from dctsim.scenarios.studies.sweep.spec import DRAG_SCALE, Spec
-
-OUTPUT_COLUMNS = (
-    "engaged",
-    "duration_ms",
-    "cone_contact_ms",
-    "synchronised_ms",
-    "unblocked_ms",
-    "hub_contact_ms",
-    "interlocked_ms",
-    "overrides",
-    "sync_state",
-    "fault_code",
-    "slip_at_hub_contact_rad_s",
-    "error",
-)
+from dctsim.scenarios.studies.sweep.gearbox import gearbox_row
+from dctsim.scenarios.studies.sweep.spec import DRAG_SCALE, OUTPUT_COLUMNS, Spec, overrides_of
 
 
 def _draw(rng, dist, args):
@@ -66,18 +52,12 @@ def run_row(spec: Spec, index: int) -> dict[str, Any]:
     """One engagement: the row's inputs and its results (``error`` set if the drawn values are unusable)."""
     codec = _WORKER_CACHE.get("codec") or _WORKER_CACHE.setdefault("codec", Codec())
     inputs = row_inputs(spec, index)
+    if spec.base.get("configuration") == "gearbox":
+        return gearbox_row(spec, index, inputs, codec)
     case = {k: inputs.get(k, spec.base[k]) for k in ("clutch", "shift", "strategy", "alignment")}
     row = {"index": index, **case, **{k: v for k, v in inputs.items() if k not in case}}
     b = spec.base
-    sets = {
-        **b["set"],
-        **{
-            axis[6:]: value
-            for axis, value in inputs.items()
-            if axis.startswith("plant.") and axis != DRAG_SCALE
-        },
-    }
-    cal_over = {**b["cal"], **{axis[4:]: value for axis, value in inputs.items() if axis.startswith("ecu.")}}
+    sets, cal_over = overrides_of(spec, inputs)
     try:
         params = load_params(b["params"], sets, clutch=None if b["params"] else case["clutch"])
         if DRAG_SCALE in inputs:
@@ -128,8 +108,9 @@ def run_chunk(spec: Spec, indices: list[int]) -> list[dict]:
 
 
 def columns(spec: Spec) -> list[str]:
-    extra = [a for a in spec.axes() if a not in ("clutch", "shift", "strategy", "alignment")]
-    return ["index", "clutch", "shift", "strategy", "alignment", *extra, *OUTPUT_COLUMNS]
+    case = list(CASE_COLUMNS[spec.base.get("configuration", "single")])
+    extra = [a for a in spec.axes() if a not in case]
+    return ["index", *case, *extra, *OUTPUT_COLUMNS]
 
 
 def _cell(value) -> str:
@@ -142,6 +123,13 @@ def _cell(value) -> str:
     return str(value)
 
 
+#: the columns every row has of its case, per configuration (the axes besides come after them)
+CASE_COLUMNS = {
+    "single": ("clutch", "shift", "strategy", "alignment"),
+    "gearbox": ("clutch", "strategy", "alignment", "start_gear", "start_rpm", "gear", "pedal"),
+}
+
+
 def _parse_cell(col: str, text: str):
     if text == "":
         return None
@@ -149,7 +137,7 @@ def _parse_cell(col: str, text: str):
         return text == "true"
     if col in ("index", "overrides"):
         return int(text)
-    if col in ("clutch", "shift", "strategy", "sync_state", "fault_code", "error"):
+    if col in ("clutch", "shift", "strategy", "sync_state", "fault_code", "error", "gear", "start_gear"):
         return text
     try:
         return float(text)

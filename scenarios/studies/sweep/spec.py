@@ -24,7 +24,22 @@ A sweep file (TOML)::
     "ecu.override.stop_speed_mm_s" = { uniform = [15.0, 35.0] }
 
 Axis names: ``alignment``, ``clutch``, ``shift``, ``strategy``, ``plant.<parameter key>`` (as in the
-parameter files), ``plant.drag.scale``, ``ecu.<calibration key>``. Distributions: ``uniform = [low, high]``,
+parameter files), ``plant.drag.scale``, ``ecu.<calibration key>``.
+
+A sweep of the **whole gearbox** (``[base] configuration = "gearbox"``) pre-selects one gear per row: driving
+in ``start_gear`` (default "3") at ``start_rpm`` of output speed (rpm, default 1200) with ``pedal`` (0 … 1,
+default 0.3), the driver asks for ``gear`` at 0 ms, and the row is that gear's engagement (its phases from
+the request); a gear on the driven shaft is an invalid row. Its axes: ``alignment``, ``clutch``,
+``strategy``, ``start_gear``, ``start_rpm``, ``gear``, ``pedal``, ``plant.<key>`` (every gear's
+synchroniser), ``plant.drag.scale``, ``ecu.<key>``::
+
+    [base]
+    configuration = "gearbox"
+    start_gear = "3"
+    [grid]
+    gear = ["2", "4", "6"]
+    start_rpm = { from = 600, to = 2400, steps = 4 }
+    "plant.hydraulics.supply_bar" = [15.0, 17.8] Distributions: ``uniform = [low, high]``,
 ``normal = [mean, sd]``, ``lognormal = [median, sigma]`` (σ of the log), ``choice = [a, b, …]``.
 
 Every row is one batch engagement, a pure function of (spec, row index): the table is the same whatever the
@@ -42,6 +57,7 @@ from pathlib import Path
 
 import numpy as np
 
+from dctsim.dbc.layout import FORWARD, GEARS
 from dctsim.ecu import load_calibration
 from dctsim.ecu.calibration import KEYS as CALIBRATION_KEYS
 from dctsim.ecu.strategies import STRATEGIES
@@ -51,9 +67,38 @@ from dctsim.plant import load_params
 from dctsim.plant.params import FIELDS as PLANT_FIELDS
 from dctsim.scenarios.format.checks import name_of_file, plain_name
 
-CATEGORICAL = {"clutch": ("wet", "dry"), "shift": ("up", "down"), "strategy": STRATEGIES}
+CATEGORICAL = {
+    "clutch": ("wet", "dry"),
+    "shift": ("up", "down"),
+    "strategy": STRATEGIES,
+    # the whole gearbox: the gear driving at the start, and the gear the driver asks to pre-select
+    "start_gear": FORWARD,
+    "gear": GEARS,
+}
+#: the axes of each configuration besides the plant and calibration keys
+CONFIGURATION_AXES = {
+    "single": ("alignment", "clutch", "shift", "strategy"),
+    "gearbox": ("alignment", "clutch", "strategy", "start_gear", "start_rpm", "gear", "pedal"),
+}
+#: the whole gearbox's numeric axes and their ranges
+GEARBOX_RANGES = {"start_rpm": (0.0, 8000.0), "pedal": (0.0, 1.0)}
 DISTRIBUTIONS = ("uniform", "normal", "lognormal", "choice")
 DRAG_SCALE = "plant.drag.scale"
+#: what each row reports of its engagement (the case and the axes come before them)
+OUTPUT_COLUMNS = (
+    "engaged",
+    "duration_ms",
+    "cone_contact_ms",
+    "synchronised_ms",
+    "unblocked_ms",
+    "hub_contact_ms",
+    "interlocked_ms",
+    "overrides",
+    "sync_state",
+    "fault_code",
+    "slip_at_hub_contact_rad_s",
+    "error",
+)
 
 
 @dataclass(frozen=True)
@@ -61,7 +106,9 @@ class Spec:
     name: str
     seed: int
     samples: int
-    base: dict  # clutch, shift, strategy, alignment, params, set, calibration, cal, max_s, settle_s
+    #: clutch, shift, strategy, alignment, params, set, calibration, cal, max_s, settle_s; the whole gearbox:
+    #: configuration, start_gear, start_rpm, gear, pedal
+    base: dict
     grid: tuple  # ((axis, (values…)), …)
     random: tuple  # ((axis, distribution, args), …)
     path: str = ""
@@ -94,12 +141,26 @@ class Spec:
         return hashlib.sha256(body.encode()).hexdigest()[:16]
 
 
+def overrides_of(spec: Spec, inputs: dict) -> tuple[dict, dict]:
+    """A row's plant parameter and calibration overrides: the base's, with its ``plant.<key>`` and
+    ``ecu.<key>`` axes on top (``plant.drag.scale`` is not a key: the row applies it)."""
+    b = spec.base
+    sets = {
+        **b["set"],
+        **{axis[6:]: v for axis, v in inputs.items() if axis.startswith("plant.") and axis != DRAG_SCALE},
+    }
+    cal = {**b["cal"], **{axis[4:]: v for axis, v in inputs.items() if axis.startswith("ecu.")}}
+    return sets, cal
+
+
 def _fail(path, where, message):
     raise SweepError(f"{path}: {where}: {message}")
 
 
-def _check_axis(path, where, axis):
-    if axis in ("alignment",) or axis in CATEGORICAL:
+def _check_axis(path, where, axis, configuration="single"):
+    if axis in ("alignment",) or axis in CATEGORICAL or axis in GEARBOX_RANGES:
+        if axis not in CONFIGURATION_AXES[configuration]:
+            _fail(path, where, f"{axis} is not an axis of a {configuration} sweep ([base] configuration)")
         return
     if axis == DRAG_SCALE:
         return
@@ -114,7 +175,8 @@ def _check_axis(path, where, axis):
     _fail(
         path,
         where,
-        "unknown axis (alignment, clutch, shift, strategy, plant.<key>, plant.drag.scale, ecu.<key>)",
+        f"unknown axis ({', '.join(CONFIGURATION_AXES[configuration])}, plant.<key>, plant.drag.scale, "
+        "ecu.<key>)",
     )
 
 
@@ -165,6 +227,10 @@ def _check_value(path, where, axis, value):
             _fail(path, where, f"{value!r} is not one of {', '.join(options)}")
         return
     v = _number(path, where, value)
+    if axis in GEARBOX_RANGES and not GEARBOX_RANGES[axis][0] <= v <= GEARBOX_RANGES[axis][1]:
+        _fail(
+            path, where, f"{axis} {v:g} is outside [{GEARBOX_RANGES[axis][0]:g}, {GEARBOX_RANGES[axis][1]:g}]"
+        )
     if axis == "alignment" and not 0.0 <= v < 1.0:
         _fail(path, where, f"alignment {v:g} is outside [0, 1) (θ_H/δ; use endpoint = false for a 0…1 grid)")
     if axis == DRAG_SCALE and v <= 0:
@@ -216,9 +282,12 @@ def load_spec(path: str | Path) -> Spec:
             _fail(path, f"sweep.{key}", f"must be a whole number ≥ {0 if key == 'seed' else 1}")
     if random_raw and "samples" not in head:
         _fail(path, "sweep.samples", "a [random] sweep needs the number of samples")
+    configuration = base_raw.get("configuration", "single")
+    if configuration not in CONFIGURATION_AXES:
+        _fail(path, "base.configuration", f"{configuration!r} is not one of single, gearbox")
     base_keys = {
+        "configuration",
         "clutch",
-        "shift",
         "strategy",
         "alignment",
         "params",
@@ -226,8 +295,10 @@ def load_spec(path: str | Path) -> Spec:
         "calibration",
         "cal",
         "max_ms",
-        "settle_ms",
     }
+    base_keys |= (
+        {"start_gear", "start_rpm", "gear", "pedal"} if configuration == "gearbox" else {"shift", "settle_ms"}
+    )
     for key in base_raw:
         if key not in base_keys:
             _fail(path, f"base.{key}", f"unknown field (known: {', '.join(sorted(base_keys))})")
@@ -253,8 +324,19 @@ def load_spec(path: str | Path) -> Spec:
         # no settle by default: the duration is the plant's event, the run need not outlast the TCU's report
         "settle_s": _number(path, "base.settle_ms", base_raw.get("settle_ms", 0)) * 1e-3,
     }
-    for key in ("clutch", "shift", "strategy", "alignment"):
-        _check_value(path, f"base.{key}", key, base[key])
+    if configuration == "gearbox":
+        base.update(
+            configuration="gearbox",
+            start_gear=base_raw.get("start_gear", "3"),
+            start_rpm=base_raw.get("start_rpm", 1200.0),
+            gear=base_raw.get("gear"),
+            pedal=base_raw.get("pedal", 0.3),
+        )
+        if base["gear"] is None and "gear" not in grid_raw and "gear" not in random_raw:
+            _fail(path, "base.gear", "a gearbox sweep pre-selects a gear: give it here or as an axis")
+    for key in CONFIGURATION_AXES[configuration]:
+        if base.get(key) is not None:
+            _check_value(path, f"base.{key}", key, base[key])
     for key in ("set", "cal"):
         if not isinstance(base[key], dict):
             _fail(path, f"base.{key}", "expected a table of key = value")
@@ -262,11 +344,11 @@ def load_spec(path: str | Path) -> Spec:
         _fail(path, "base.max_ms", "must be > 0")
     grid = []
     for axis, raw in grid_raw.items():
-        _check_axis(path, f"grid.{axis}", axis)
+        _check_axis(path, f"grid.{axis}", axis, configuration)
         grid.append((axis, _grid_values(path, f"grid.{axis}", axis, raw)))
     random = []
     for axis, raw in random_raw.items():
-        _check_axis(path, f"random.{axis}", axis)
+        _check_axis(path, f"random.{axis}", axis, configuration)
         if axis in grid_raw:
             _fail(path, f"random.{axis}", "is also a grid axis")
         random.append(_random_axis(path, f"random.{axis}", axis, raw))
