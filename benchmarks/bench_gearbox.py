@@ -3,8 +3,9 @@ for docs/benchmarks.md.
 
     python benchmarks/bench_gearbox.py [--repeat N] [--realtime-repeat N]   # ≈ 2 min
 
-For each drive sequence and clutch: × real time of ``run_drive(…, "batch")`` (gearbox, TCU with the
-pre-selection layer, vehicle; encoded frames in the lockstep order), median of N runs after one warm-up;
+For each shipped drive and clutch: × real time of its batch run (gearbox, TCU with the pre-selection layer,
+vehicle; encoded frames in the lockstep order; ``dctsim run --clock batch``), median of N runs after one
+warm-up;
 and, for scale, the single synchroniser's batch engagement (Table 3's wet up-shift, open loop) the same way.
 Then in real time (three processes on the local bus): each node's lateness p50 / p99 / max over the
 launch (4 s), against the single synchroniser's nodes over a 2.5 s shift sequence (``dctsim run … --clock
@@ -22,11 +23,11 @@ import time
 from pathlib import Path
 
 from dctsim.scenarios.format import load_scenario
-from dctsim.scenarios.nodes.vehicle import SEQUENCES
+from dctsim.scenarios.run import Runner, batch
 from dctsim.scenarios.run.batch import run_sequence
-from dctsim.scenarios.wirings.drive import run_drive
 
 FILES = Path(__file__).resolve().parents[1] / "scenarios" / "files"
+DRIVES = {p.stem: load_scenario(p) for p in sorted((FILES / "drive").glob("*.toml"))}
 CASE = FILES / "table3" / "wet_up_open_loop_a25.toml"
 SEQUENCE = FILES / "sequences" / "city_traffic_dry_excitation.toml"
 
@@ -49,21 +50,22 @@ def main() -> None:
     scenario = load_scenario(CASE)
     single = rate(lambda: run_sequence(scenario), scenario.max_s, args.repeat)
     print(f"single synchroniser, batch: {single:5.2f}× real time ({scenario.max_s:g} s simulated)")
-    for name, sequence in SEQUENCES.items():
+    for name, drive in DRIVES.items():
         for clutch in ("wet", "dry"):
-            x = rate(lambda n=name, c=clutch: run_drive(n, c, "batch"), sequence.duration_s, args.repeat)
-            print(f"whole gearbox, {name:15s} {clutch}: {x:5.2f}× real time ({sequence.duration_s:g} s)")
-    from dctsim.scenarios.run.runner import run
+            sc = drive.with_(clutch=clutch)
+            x = rate(lambda s=sc: batch.run(s), sc.max_s, args.repeat)
+            print(f"whole gearbox, {name:15s} {clutch}: {x:5.2f}× real time ({sc.max_s:g} s)")
 
     # real-time lateness is mostly the host's scheduling: the two configurations run in turn, several times,
     # and the gearbox nodes' p99 is compared by its median
     p99: dict[str, list[float]] = {"whole": [], "single": []}
     for k in range(args.realtime_repeat):
         with tempfile.TemporaryDirectory() as tmp:
-            run_drive("launch", "wet", "realtime", Path(tmp) / "whole")
+            launch = DRIVES["launch"].with_(clutch="wet", timing="sil")
+            Runner(launch, clock="realtime", out=Path(tmp) / "whole").run()
             title = f"whole gearbox, launch, real time (run {k + 1})"
             p99["whole"].append(lateness(title, Path(tmp) / "whole"))
-            run(load_scenario(SEQUENCE).with_(clock="realtime"), out=Path(tmp) / "single")
+            Runner(load_scenario(SEQUENCE), clock="realtime", out=Path(tmp) / "single").run()
             title = f"single synchroniser, city traffic sequence, real time (run {k + 1})"
             p99["single"].append(lateness(title, Path(tmp) / "single"))
     whole, single = (statistics.median(p99[c]) for c in ("whole", "single"))

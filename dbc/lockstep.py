@@ -15,7 +15,7 @@ so a lockstep run is deterministic. An external node joins by reading the DBC al
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import Any, Protocol
+from typing import Any, Protocol, TypedDict
 
 from dctsim.dbc.codec import Decoded
 
@@ -32,6 +32,15 @@ CLOCK_MESSAGES = ("SIM_Tick", "SIM_Control", "TCU_TickAck", "GBX_TickAck", "VEH_
 #: the nodes of the rig in the fixed order a lockstep log lists their frames within a tick, and their phases
 NODE_ORDER = ("GBX", "VEH", "TCU")
 NODE_PHASE = {"GBX": PHASE_INPUTS, "VEH": PHASE_INPUTS, "TCU": PHASE_CONTROL}
+
+
+class NodeSummary(TypedDict, total=False):
+    """What every node's summary record holds besides its own: the node runner's clock figures (``clock``)
+    and what fault injection did (``faults_injected`` by kind, ``killed_s``: when the node was killed)."""
+
+    clock: dict
+    faults_injected: dict[str, int]
+    killed_s: float | None
 
 
 class Node(Protocol):

@@ -6,6 +6,7 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 
 from dctsim.ecu import load_calibration
+from dctsim.ground.errors import UsageError
 from dctsim.plant import load_params
 from dctsim.scenarios.format import Scenario, Value, load_scenario
 from dctsim.scenarios.results import EngagementResult, RunResult
@@ -43,7 +44,8 @@ def _scenario(scenario: str | Path | Scenario) -> Scenario:
 
 
 def run_batch(scenario: str | Path | Scenario) -> list[EngagementResult]:
-    """A scenario (a file or a :class:`Scenario`) in batch: one result per Engage request of its sequence."""
+    """A single synchroniser's scenario (a file or a :class:`Scenario`) in batch: one result per Engage
+    request of its sequence (a whole gearbox's: :func:`run` with ``clock="batch"``)."""
     results, _ = batch.run_sequence(_scenario(scenario))
     return results
 
@@ -57,7 +59,14 @@ def run(
     out: str | Path | None = None,
     progress: Callable[[str], None] | None = None,
 ) -> RunResult:
-    """A scenario with the bus, GBX, TCU and VEH as separate processes, as ``dctsim run``: ``clock``
-    ``lockstep`` (deterministic) or ``realtime`` (default: the scenario's), ``bus`` ``local`` (start one) or
-    any ``--bus`` value, the log and summaries in ``out`` (default ``dctsim-out/NAME``)."""
-    return Runner(_scenario(scenario), clock=clock, bus=bus, log=log, out=out, progress=progress).run()
+    """A scenario of either configuration (the single synchroniser, or the whole gearbox with ``[gearbox]``)
+    as ``dctsim run``: ``clock`` ``lockstep`` (deterministic) or ``realtime`` (default: the scenario's) with
+    the bus, GBX, TCU and VEH as separate processes — ``bus`` ``local`` (start one) or any ``--bus`` value,
+    the log and summaries in ``out`` (default ``dctsim-out/NAME``) — or ``batch``: the three nodes in this
+    process, the same results, files only in ``out`` or ``log`` if given."""
+    sc = _scenario(scenario)
+    if clock == "batch":
+        if bus is not None:
+            raise UsageError("run(clock='batch', bus=…): a batch run has no bus")
+        return batch.run(sc, log=log, out=out)
+    return Runner(sc, clock=clock, bus=bus, log=log, out=out, progress=progress).run()

@@ -101,3 +101,23 @@ class CommandSupervision:
     def status_signals(self) -> dict[str, int]:
         """``GBX_Status``'s signals now."""
         return {"CommandStatus": STATUS_CHOICES[self.status], "Vented": int(self.lost)}
+
+
+class CommandSupervised:
+    """What a gearbox node shows of its command's receive side (it keeps a :attr:`supervision`)."""
+
+    supervision: CommandSupervision
+
+    @property
+    def e2e(self) -> E2EReceiver:
+        return self.supervision.e2e
+
+    @property
+    def command_status(self) -> str:
+        """OK, INIT, E2E_ERROR or TIMEOUT."""
+        return self.supervision.status
+
+    @property
+    def vents(self) -> list[Vent]:
+        """Each loss of the command."""
+        return self.supervision.vents

@@ -29,20 +29,22 @@ def _fault_rows():
     return rows
 
 
+FOLDERS = (ROOT / "scenarios" / "files" / "faults", ROOT / "scenarios" / "files" / "gearbox")
+
+
 def test_the_readme_lists_every_fault_scenario():
-    shipped = {p.stem for p in (ROOT / "scenarios" / "files" / "faults").glob("*.toml")}
+    shipped = {p.stem for folder in FOLDERS for p in folder.glob("*.toml")}
     assert {name for name, _, _ in _fault_rows()} == shipped
 
 
 @pytest.mark.parametrize("name, detected_ms, vented_ms", _fault_rows())
 def test_the_readmes_fault_table_gives_the_times_the_scenario_shows(name, detected_ms, vented_ms):
-    from dctsim.dbc import Codec
     from dctsim.scenarios.format import load_scenario
-    from dctsim.scenarios.run.batch import run_sequence, scenario_checks
+    from dctsim.scenarios.run import batch
 
-    sc = load_scenario(ROOT / "scenarios" / "files" / "faults" / f"{name}.toml")
-    _, nodes = run_sequence(sc)
-    details = " ".join(c.detail for c in scenario_checks(sc, nodes, Codec()))
+    (path,) = [folder / f"{name}.toml" for folder in FOLDERS if (folder / f"{name}.toml").exists()]
+    sc = load_scenario(path)
+    details = " ".join(c.detail for c in batch.run(sc).checks)
     times = [
         float(t)
         for t in re.findall(r"([\d.]+) ms after the fault|after ([\d.]+) ms", details)
@@ -51,4 +53,5 @@ def test_the_readmes_fault_table_gives_the_times_the_scenario_shows(name, detect
     ]
     assert detected_ms in times, details
     if vented_ms is not None:
-        assert f"both cylinders < 10 % supply after {vented_ms:.1f} ms" in details, details
+        cylinders = "every rail's cylinders" if sc.gearbox else "both cylinders"
+        assert f"{cylinders} < 10 % supply after {vented_ms:.1f} ms" in details, details

@@ -210,6 +210,8 @@ def test_run_in_batch_gives_typed_rail_results_and_an_expect_that_fails_exits_1(
         "engaged",
         "engagement_time_ms",
         "phases",
+        "overrides",
+        "slip_at_hub_contact_rad_s",
     }
     wrong = _write(tmp_path, OWN + '[expect]\nengaged_by_ms = { "2" = 40 }\n', "wrong.toml")
     failed = subprocess.run(

@@ -39,6 +39,7 @@ def test_a_gearbox_sweep_gives_one_table_on_one_and_two_workers(tmp_path):
     spec = _spec(tmp_path)
     one = run_sweep(spec, tmp_path / "one", workers=1)
     two = run_sweep(spec, tmp_path / "two", workers=2)
+    assert one.rows == two.rows and one.summary == two.summary
     assert (tmp_path / "one" / "results.csv").read_bytes() == (tmp_path / "two" / "results.csv").read_bytes()
     rows = {(r["gear"], r["start_rpm"]): r for r in one.rows}
     assert len(rows) == 6

@@ -198,3 +198,24 @@ def test_both_rails_of_a_shaft_seen_out_of_neutral_release_the_shaft():
     run(box, manager, vehicle, 0.25, t0=0.2, each=ghost)
     assert ("TWO_GEARS_ON_SHAFT", "even") in [f[1:] for f in manager.faults]
     assert manager.rails["2/4"].request.name == "DISENGAGE"
+
+
+def test_a_request_refused_at_the_start_keeps_the_gear_pre_selected_from_the_start():
+    """Driving in 3rd with 4th engaged on the idle shaft from the start, the driver at once asks for 5th
+    (the driven shaft's): refused — and 4th, what was pre-selected, stays engaged (it was taken out)."""
+    from dctsim.ecu.gearbox.preselect import Drive as Asked
+
+    box = Gearbox("wet", engaged=("3", "4"))
+    manager = PreselectionManager(load_calibration())
+    manager.start_in("3")
+    manager.start_in("4", preselected=True)
+    out = 1200.0 / RPM
+    box.set_drive(out, RATIOS["3"] * out, "odd")
+    for k in range(300):
+        t = k * 1e-3
+        box.advance_to(t)
+        positions = {r: box.position_mm(r) for r in RAILS}
+        for rail, (minus, plus) in manager.step(t, positions, Asked(1200.0, "3", 0.3, "5")).items():
+            box.command(rail, minus, plus)
+    assert manager.target == "4" and manager.faults[0][1:] == ("PRESELECT_ON_DRIVEN_SHAFT", "5")
+    assert box.engaged_gears() == {"odd": "3", "even": "4"}

@@ -95,6 +95,15 @@ def test_the_readmes_testing_example_runs_as_written(pytester):
     result.assert_outcomes(passed=2)
 
 
+def test_the_readmes_gearbox_testing_example_runs_as_written(pytester):
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
+    block = text.split("<!-- example: testing-your-gearbox -->\n```python\n", 1)[1].split("```", 1)[0]
+    assert len(block.strip().splitlines()) >= 12
+    pytester.makepyfile(test_my_gearbox=block)
+    result = pytester.runpytest_subprocess("-p", "no:cacheprovider")
+    result.assert_outcomes(passed=2)
+
+
 def test_results_and_summaries_name_states_faults_and_statuses_as_the_dbc_does():
     from dctsim.dbc import Codec
     from dctsim.scenarios.format import load_scenario

@@ -25,6 +25,7 @@ from dctsim.dbc.layout import (
     SHAFT_OF_RAIL,
     STATE_SIGNAL,
 )
+from dctsim.dbc.lockstep import NodeSummary
 from dctsim.ecu.calibration import Calibration
 from dctsim.ecu.com import ComLayer
 from dctsim.ecu.controller import RequestRecord
@@ -48,7 +49,7 @@ class RailTcuSummary(TypedDict):
     requests: list[RequestRecord]
 
 
-class GearboxTcuSummary(TypedDict, total=False):
+class GearboxTcuSummary(NodeSummary, total=False):
     """What the whole gearbox's TCU reports when it stops (``TCU.json`` of a run). Times in s of its own
     clock. ``faults`` are the pre-selection layer's, as it logged them; ``fault_log`` has every fault
     occurrence — the layer's and each rail controller's — by its DBC name (``TCU_GearboxStatus.Fault``),
@@ -63,9 +64,6 @@ class GearboxTcuSummary(TypedDict, total=False):
     rails: dict[str, RailTcuSummary]
     e2e: dict[str, dict[str, int]]
     dtcs: dict[str, int]
-    clock: dict  # added by the node runner: the node's clock figures
-    faults_injected: dict[str, int]  # added by fault injection
-    killed_s: float | None
 
 
 class GearboxTcuNode:
@@ -85,7 +83,7 @@ class GearboxTcuNode:
         self.cal = cal
         self.manager = PreselectionManager(cal, strategies or {})
         for gear in engaged:
-            self.manager.start_in(gear)
+            self.manager.start_in(gear, preselected=gear != engaged[0])  # the first drives
         self.com = ComLayer.for_inputs(codec, INPUTS, cal)
         self.counter = 0
         self._fast_tick = 0

@@ -207,9 +207,12 @@ class PreselectionManager:
             rail.controller.reframe()
         rail.request = SyncRequest.ENGAGE
 
-    def start_in(self, gear: str) -> None:
+    def start_in(self, gear: str, preselected: bool = False) -> None:
         """The gearbox starts with ``gear`` engaged: its rail's controller is told so (it confirms it from
-        the position in its first ticks)."""
+        the position in its first ticks); ``preselected``: on the idle shaft, the pre-selection target until
+        the schedule or the driver choose another (a request refused at the start keeps it)."""
         rail = self.rails[RAIL_OF_GEAR[gear]]
         rail.side = gear
         rail.request = SyncRequest.ENGAGE
+        if preselected:
+            self.target = gear

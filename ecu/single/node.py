@@ -7,9 +7,10 @@ and real time.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TypedDict, cast
+from typing import cast
 
 from dctsim.dbc import Codec, Decoded
+from dctsim.dbc.lockstep import NodeSummary
 from dctsim.ecu.calibration import Calibration
 from dctsim.ecu.com import STATUS
 from dctsim.ecu.controller import RequestRecord
@@ -19,7 +20,7 @@ from dctsim.ecu.single.tcu import INPUTS, Tcu
 from dctsim.ecu.states import FaultCode, SyncState
 
 
-class SynchroniserTcuSummary(TypedDict, total=False):
+class SynchroniserTcuSummary(NodeSummary, total=False):
     """What the TCU node reports when it stops (``TCU.json`` of a run). Times in s of its own clock; states,
     faults and input statuses by their DBC choice names (``TCU_SyncStatus``: ``Engaged``, ``SafeState``,
     ``SleeveSignalTimeout``, ``Ok`` …), as a tester reading the bus sees them."""
@@ -40,9 +41,6 @@ class SynchroniserTcuSummary(TypedDict, total=False):
     calibration_written: dict[str, float]  # calibration values a tester wrote (in NVM)
     restarts: int  # ECUResets
     nvm_problem: str  # why the NVM file was reset or not written
-    clock: dict  # added by the node runner: the node's clock figures
-    faults_injected: dict[str, int]  # added by fault injection
-    killed_s: float | None
 
 
 #: the diagnostic requests the TCU serves (its response is TCU_DiagResponse)

@@ -13,12 +13,18 @@ from __future__ import annotations
 from typing import TypedDict
 
 from dctsim.dbc import Codec, Decoded
-from dctsim.dbc.e2e import E2EReceiver
 from dctsim.dbc.layout import COMMAND_SIGNALS, INVALID_POSITION_MM, POSITION_SIGNAL, RAILS, SHAFT_OF_CLUTCH
+from dctsim.dbc.lockstep import NodeSummary
 from dctsim.plant.gearbox.model import Gearbox
 from dctsim.plant.model import RPM, Episode
 from dctsim.plant.params import Value
-from dctsim.plant.supervision import COMMAND_TIMEOUT_CYCLES, VENTED_FRACTION, CommandSupervision, Vent
+from dctsim.plant.supervision import (
+    COMMAND_TIMEOUT_CYCLES,
+    VENTED_FRACTION,
+    CommandSupervised,
+    CommandSupervision,
+    Vent,
+)
 
 
 class RailSummary(TypedDict):
@@ -31,7 +37,7 @@ class RailSummary(TypedDict):
     episodes: dict[str, list[Episode]]
 
 
-class GearboxPlantSummary(TypedDict, total=False):
+class GearboxPlantSummary(NodeSummary, total=False):
     """What the whole gearbox's node reports when it stops (``GBX.json`` of a run). Times in s of its own
     clock; the engaged gears per shaft (``None``: none)."""
 
@@ -44,12 +50,9 @@ class GearboxPlantSummary(TypedDict, total=False):
     command_status: str  # the DBC's GBX_Status.CommandStatus name: Ok, Init, E2eError, Timeout
     vents: list[Vent]
     command_e2e: dict[str, int]
-    clock: dict  # added by the node runner: the node's clock figures
-    faults_injected: dict[str, int]  # added by fault injection
-    killed_s: float | None
 
 
-class GearboxPlantNode:
+class GearboxPlantNode(CommandSupervised):
     name = "GBX"
     phase = 0
     receives = ("TCU_RailCmd", "VEH_GearboxDrive")
@@ -86,18 +89,6 @@ class GearboxPlantNode:
         #: fault injection: rail → when its sensor fails (it reads its invalid value from then on), s
         self.failed_sensors: dict[str, float] = {}
         self.done = False
-
-    @property
-    def e2e(self) -> E2EReceiver:
-        return self.supervision.e2e
-
-    @property
-    def command_status(self) -> str:
-        return self.supervision.status
-
-    @property
-    def vents(self) -> list[Vent]:
-        return self.supervision.vents
 
     def fail_sensor(self, rail: str, at_s: float = 0.0) -> None:
         """Fault injection: ``rail``'s position sensor fails at ``at_s`` (it sends the signal's minimum, its

@@ -7,20 +7,24 @@ and real time. Anything that speaks the DBC can drive it.
 
 from __future__ import annotations
 
-from typing import TypedDict
-
 from dctsim.dbc import Codec, Decoded
-from dctsim.dbc.e2e import E2EReceiver
+from dctsim.dbc.lockstep import NodeSummary
 from dctsim.plant.model import RPM, Episode, Plant
 from dctsim.plant.params import PlantParams, clutch_name
 from dctsim.plant.single.io import SENSOR_MESSAGES, command_from_signals, sensor_signals
-from dctsim.plant.supervision import COMMAND_TIMEOUT_CYCLES, VENTED_FRACTION, CommandSupervision, Vent
+from dctsim.plant.supervision import (
+    COMMAND_TIMEOUT_CYCLES,
+    VENTED_FRACTION,
+    CommandSupervised,
+    CommandSupervision,
+    Vent,
+)
 
 #: command changes kept for the comparison of two runs (a rogue node toggling at 1 kHz fills it in 100 s)
 MAX_COMMAND_CHANGES = 100_000
 
 
-class SynchroniserPlantSummary(TypedDict, total=False):
+class SynchroniserPlantSummary(NodeSummary, total=False):
     """What the gearbox node reports when it stops (``GBX.json`` of a run). Times in s of its own clock."""
 
     node: str
@@ -38,12 +42,9 @@ class SynchroniserPlantSummary(TypedDict, total=False):
     command_e2e: dict[str, int]
     ignored_engaged_gears: list[int]
     tool_switch_ins_refused: int  # excitation switch-ins beyond one per engagement
-    clock: dict  # added by the node runner: the node's clock figures
-    faults_injected: dict[str, int]  # added by fault injection
-    killed_s: float | None
 
 
-class SynchroniserPlantNode:
+class SynchroniserPlantNode(CommandSupervised):
     name = "GBX"
     phase = 0  # inputs: sensors are sampled before the TCU's control task of the same tick
     receives = ("TCU_SyncCmd", "VEH_DriveState")
@@ -128,20 +129,6 @@ class SynchroniserPlantNode:
                 self.engaged_gear = gear
                 self.plant.set_drive(rpm / RPM, self.ratios.get(gear))
                 self.drive_changes.append((t, rpm, gear))
-
-    @property
-    def e2e(self) -> E2EReceiver:
-        return self.supervision.e2e
-
-    @property
-    def command_status(self) -> str:
-        """OK, INIT, E2E_ERROR or TIMEOUT (:class:`~dctsim.plant.supervision.CommandSupervision`)."""
-        return self.supervision.status
-
-    @property
-    def vents(self) -> list[Vent]:
-        """Each loss of the command."""
-        return self.supervision.vents
 
     def _supervise(self, t: float) -> None:
         """Vent (both solenoids off) when TCU_SyncCmd is lost: E2E invalid, or nothing valid for 5 cycles.

@@ -57,8 +57,7 @@ def parse_drive(doc: dict, path: Path, max_ms: float) -> Drive:
         take({"preselected": gear}, "preselected", str, path, "gearbox", check=_gear(idle_gears))
     strategies = take(body, "strategies", dict, path, "gearbox", {})
     for rail in strategies:
-        if rail not in RAILS:
-            fail(path, f"gearbox.strategies.{rail}", f"no rail {rail!r} (the rails are {', '.join(RAILS)})")
+        _rail(path, "gearbox.strategies", rail)
         take(strategies, rail, str, path, "gearbox.strategies", check=one_of(STRATEGIES))
     steps_doc = take(body, "step", list, path, "gearbox")
     if not steps_doc:
@@ -88,15 +87,25 @@ def parse_drive(doc: dict, path: Path, max_ms: float) -> Drive:
     return Drive(start, start_rpm, tuple(steps), tuple(preselected), dict(strategies))
 
 
+def _listed(raw: dict, key: str, check, path: Path) -> tuple[str, ...]:
+    """``expect.KEY``: a list of names, each passing ``check``."""
+    values = take(raw, key, list, path, "expect")
+    for value in values:
+        take({key: value}, key, str, path, "expect", check=check)
+    return tuple(values)
+
+
+def _rail(path: Path, where: str, rail: str) -> None:
+    if rail not in RAILS:
+        fail(path, f"{where}.{rail}", f"no rail {rail!r} (the rails are {', '.join(RAILS)})")
+
+
 def parse_gearbox_expect(raw: dict, path: Path, codec: Codec) -> dict[str, Any]:
     """The gearbox fields of an ``[expect]`` table, checked (the names as :class:`~.spec.Expect` has them)."""
     out: dict[str, Any] = {}
     gears = tuple(CODE_OF_GEAR)
     if "shifts" in raw:
-        shifts = take(raw, "shifts", list, path, "expect")
-        for gear in shifts:
-            take({"shifts": gear}, "shifts", str, path, "expect", check=_gear(FORWARD))
-        out["shifts"] = tuple(shifts)
+        out["shifts"] = _listed(raw, "shifts", _gear(FORWARD), path)
     if "engaged_by_ms" in raw:
         table = take(raw, "engaged_by_ms", dict, path, "expect")
         for gear in table:
@@ -115,17 +124,11 @@ def parse_gearbox_expect(raw: dict, path: Path, codec: Codec) -> dict[str, Any]:
         out["final_gears"] = dict(table)
     if "faults" in raw:
         names = tuple(v for k, v in codec.choices("TCU_GearboxStatus", "Fault").items() if k)
-        faults = take(raw, "faults", list, path, "expect")
-        for name in faults:
-            take({"faults": name}, "faults", str, path, "expect", check=one_of(names))
-        out["faults"] = tuple(faults)
+        out["faults"] = _listed(raw, "faults", one_of(names), path)
     if "rail_state" in raw:
         table = take(raw, "rail_state", dict, path, "expect")
         for rail in table:
-            if rail not in RAILS:
-                fail(
-                    path, f"expect.rail_state.{rail}", f"no rail {rail!r} (the rails are {', '.join(RAILS)})"
-                )
+            _rail(path, "expect.rail_state", rail)
             states = tuple(codec.choices("TCU_GearboxStatus", STATE_SIGNAL[rail]).values())
             take(table, rail, str, path, "expect.rail_state", check=one_of(states))
         out["rail_state"] = dict(table)
@@ -133,12 +136,7 @@ def parse_gearbox_expect(raw: dict, path: Path, codec: Codec) -> dict[str, Any]:
         table = take(raw, "engagement_ms", dict, path, "expect")
         bounds = {}
         for rail, value in table.items():
-            if rail not in RAILS:
-                fail(
-                    path,
-                    f"expect.engagement_ms.{rail}",
-                    f"no rail {rail!r} (the rails are {', '.join(RAILS)})",
-                )
+            _rail(path, "expect.engagement_ms", rail)
             ok = (
                 isinstance(value, list)
                 and len(value) == 2

@@ -10,6 +10,7 @@ from __future__ import annotations
 from typing import TypedDict
 
 from dctsim.dbc import Codec, Decoded
+from dctsim.dbc.lockstep import NodeSummary
 from dctsim.scenarios.format.spec import Step
 
 #: request names in scenario files → VEH_ShiftRequest.SyncRequest values (DBC choices)
@@ -31,15 +32,12 @@ class RequestStep(TypedDict, total=False):
     completed_s: float
 
 
-class ShiftRequesterSummary(TypedDict, total=False):
+class ShiftRequesterSummary(NodeSummary, total=False):
     """What the requester node reports when it stops (``VEH.json`` of a run)."""
 
     node: str
     steps: list[RequestStep]
     timed_out: bool
-    clock: dict  # added by the node runner: the node's clock figures
-    faults_injected: dict[str, int]  # added by fault injection
-    killed_s: float | None
 
 
 class ShiftRequesterNode:

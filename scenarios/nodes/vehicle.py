@@ -16,6 +16,7 @@ from typing import Any, TypedDict
 
 from dctsim.dbc import Codec, Decoded
 from dctsim.dbc.layout import CLUTCH_OF_SHAFT, CODE_OF_GEAR, GEAR_OF_CODE, SHAFT_OF_GEAR
+from dctsim.dbc.lockstep import NodeSummary
 from dctsim.scenarios.format.spec import Drive, DriveStep
 
 #: a shift schedule: (the gear driving, output rpm, pedal 0 … 1) → the gear to drive in
@@ -29,7 +30,7 @@ class Shift(TypedDict):
     gear: str
 
 
-class DriveVehicleSummary(TypedDict, total=False):
+class DriveVehicleSummary(NodeSummary, total=False):
     """What the whole gearbox's vehicle reports when it stops (``VEH.json`` of a run)."""
 
     node: str
@@ -37,9 +38,6 @@ class DriveVehicleSummary(TypedDict, total=False):
     gear: str
     output_rpm: float
     shifts: list[Shift]
-    clock: dict  # added by the node runner: the node's clock figures
-    faults_injected: dict[str, int]  # added by fault injection
-    killed_s: float | None
 
 
 class DriveVehicleNode:

@@ -49,37 +49,7 @@ def check(
         cast(dict, s) if s is not None else None for s in (summaries.tcu, summaries.gbx, summaries.veh)
     )
     checks = []
-    if expect.fault_code is not None:
-        name = expect.fault_code  # the summaries name faults and states as the DBC does
-        hits = [
-            e["t"] for e in (tcu or {}).get("fault_log", []) if e["fault"] == name and e["t"] >= start - 1e-9
-        ]
-        if not hits:
-            seen = sorted({e["fault"] for e in (tcu or {}).get("fault_log", [])})
-            checks.append(
-                Check(
-                    f"TCU reports {expect.fault_code}",
-                    False,
-                    f"not logged after {start * 1e3:.1f} ms (logged: {', '.join(seen) or 'none'})",
-                )
-            )
-        else:
-            took = (hits[0] - start) * 1e3
-            checks.append(
-                Check(
-                    f"TCU reports {expect.fault_code}",
-                    True,
-                    f"at {hits[0] * 1e3:.1f} ms, {took:.1f} ms after the fault",
-                )
-            )
-            if expect.detected_within_ms is not None:
-                checks.append(
-                    Check(
-                        f"detected {window(expect.detected_after_ms, expect.detected_within_ms)}",
-                        inside(took, expect.detected_after_ms, expect.detected_within_ms),
-                        f"{took:.1f} ms",
-                    )
-                )
+    checks += fault_checks(expect, (tcu or {}).get("fault_log", []), start)
     if expect.final_state is not None:
         want = expect.final_state
         got = (tcu or {}).get("sync_state")
@@ -151,4 +121,34 @@ def dtc_checks(expect: Expect, tcu: Mapping | None) -> list[Check]:
             continue
         status = statuses.get(code, 0)
         checks.append(Check(f"DTC {code} absent", not status & failed_bits, f"status 0x{status:02X}"))
+    return checks
+
+
+def fault_checks(expect: Expect, log: list, start: float) -> list[Check]:
+    """``fault_code`` (the TCU logs it after the fault started at ``start``, s) and
+    ``detected_within_ms``, against the TCU's fault log (entries with ``t``, ``fault``, maybe ``where``)."""
+    if expect.fault_code is None:
+        return []
+    name = expect.fault_code  # the summaries name faults as the DBC does
+    hits = [e for e in log if e["fault"] == name and e["t"] >= start - 1e-9]
+    if not hits:
+        seen = sorted({e["fault"] for e in log})
+        detail = f"not logged after {start * 1e3:.1f} ms (logged: {', '.join(seen) or 'none'})"
+        return [Check(f"TCU reports {name}", False, detail)]
+    first = hits[0]
+    took = (first["t"] - start) * 1e3
+    where = f" ({first['where']})" if first.get("where") else ""
+    checks = [
+        Check(
+            f"TCU reports {name}", True, f"at {first['t'] * 1e3:.1f} ms{where}, {took:.1f} ms after the fault"
+        )
+    ]
+    if expect.detected_within_ms is not None:
+        checks.append(
+            Check(
+                f"detected {window(expect.detected_after_ms, expect.detected_within_ms)}",
+                inside(took, expect.detected_after_ms, expect.detected_within_ms),
+                f"{took:.1f} ms",
+            )
+        )
     return checks

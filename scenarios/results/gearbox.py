@@ -16,7 +16,7 @@ from dctsim.ecu.monitors import FaultLogEntry
 from dctsim.plant.gearbox.node import GearboxPlantSummary
 from dctsim.scenarios.format.spec import Drive, Expect, Fault
 from dctsim.scenarios.nodes.vehicle import DriveVehicleSummary, Shift
-from dctsim.scenarios.results.checks import Check, dtc_checks, inside, vent_check, window
+from dctsim.scenarios.results.checks import Check, dtc_checks, fault_checks, vent_check
 
 PHASES = ("cone_contact", "synchronised", "unblocked", "hub_contact", "interlocked", "engaged")
 
@@ -137,36 +137,7 @@ def gearbox_checks(
     log = faults_logged(tcu)
     plant: dict[str, Any] = dict(gbx or {})
     ecu: dict[str, Any] = dict(tcu or {})
-    if expect.fault_code is not None:
-        name = expect.fault_code
-        hits = [e["t"] for e in log if e["fault"] == name and e["t"] >= start_s - 1e-9]
-        if not hits:
-            seen = sorted({e["fault"] for e in log})
-            checks.append(
-                Check(
-                    f"TCU reports {name}",
-                    False,
-                    f"not logged after {start_s * 1e3:.1f} ms (logged: {', '.join(seen) or 'none'})",
-                )
-            )
-        else:
-            took = (hits[0] - start_s) * 1e3
-            where = next(e.get("where") for e in log if e["t"] == hits[0] and e["fault"] == name)
-            checks.append(
-                Check(
-                    f"TCU reports {name}",
-                    True,
-                    f"at {hits[0] * 1e3:.1f} ms ({where}), {took:.1f} ms after the fault",
-                )
-            )
-            if expect.detected_within_ms is not None:
-                checks.append(
-                    Check(
-                        f"detected {window(expect.detected_after_ms, expect.detected_within_ms)}",
-                        inside(took, expect.detected_after_ms, expect.detected_within_ms),
-                        f"{took:.1f} ms",
-                    )
-                )
+    checks += fault_checks(expect, log, start_s)
     if expect.vented_within_ms is not None:
         checks.append(vent_check(expect, gbx, start_s, offsets.get("GBX", 0.0), "every rail's cylinders"))
     if expect.shifts is not None:
