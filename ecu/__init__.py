@@ -1,4 +1,6 @@
-"""The virtual TCU: COM layer, synchroniser state machine, the three strategies, calibration.
+"""The virtual TCU: COM layer, synchroniser state machine, the three strategies, calibration, monitors,
+diagnostics (``diag/``) — the single synchroniser's TCU (``single/``) and the whole gearbox's with its
+pre-selection layer (``gearbox/``).
 
 Knows the gearbox only through bus signals (``dbc``); never imports ``plant``.
 """

@@ -1,4 +1,6 @@
-"""The simulated gearbox: a DCT synchroniser with its on/off solenoids and opposed cylinders.
+"""The simulated gearbox: a DCT synchroniser with its on/off solenoids and opposed cylinders (the shared
+model, ``physics/`` its equations), the paper's single synchroniser as a bus node (``single/``) and the
+whole 7-speed gearbox of four double-sided synchronisers (``gearbox/``).
 
 Physics after Walker, Zhang et al., "Engagement and control of synchroniser mechanisms in dual
 clutch transmissions" (the seed paper), with the corrections of ``shared/reference/model-notes.md``.

@@ -113,3 +113,16 @@ def test_the_gearbox_vents_every_rail_when_the_command_frames_stop(rig, wiring):
     vented = r.wait_for("GBX_Status.Vented", 1, within_ms=20)
     assert vented.t - lost <= 10e-3 + 1e-9  # 5 missed 1 ms frames, seen at the next 10 ms status
     assert r.signal("GBX_Status.CommandStatus") == "Timeout"
+
+
+@wirings(OURS)
+def test_without_an_ecu_the_test_drives_the_rails_itself(rig, wiring):
+    """``ecu=None``: the test plays the TCU too — its own TCU_RailCmd (E2E counters and CRCs filled in) moves
+    the 2/4 rail to 4th; the gearbox's shift gate still refuses 1/3, on the shaft that drives."""
+    r = in_third(rig, wiring, ecu=None)
+    r.step(5)
+    r.send("TCU_RailCmd", Rail24Gear4=1, Rail13Gear1=1)
+    r.wait_for("GBX_RailPositions.Rail24Position", predicate=lambda mm: mm > 8.5, within_ms=300)
+    r.step(5)
+    assert r.plant.engaged == {"odd": "3", "even": "4"} and abs(r.plant.rails_mm["1/3"] - 8.8) < 0.1
+    assert r.signal("GBX_Status.CommandStatus") == "Ok"

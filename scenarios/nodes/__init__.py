@@ -1,5 +1,7 @@
-"""The rig's own nodes besides the gearbox and the TCU: the shift requester (VEH), fault injection wrapped
-around any node, and the assembly of a scenario's three nodes. Pure and time-stepped, like every node."""
+"""A scenario's three nodes assembled, either configuration's (``assembly``); the vehicles (VEH): the single
+synchroniser's shift requester (``requester``) and the whole gearbox's drive (``vehicle``); fault injection
+wrapped around any node (``faults``); the gearbox's state as a record (``snapshots``). Pure and
+time-stepped, like every node."""
 
 from dctsim.scenarios.nodes.assembly import RigNodes, build_nodes
 from dctsim.scenarios.nodes.faults import FaultyNode, wrap

@@ -1,5 +1,7 @@
-"""What runs produce: each engagement's result, the node summaries and clock figures, the checks of a fault
-scenario's expectations, the plant trace file. Imported by every wiring, replay, study and report."""
+"""What runs produce, in either configuration: each engagement's result (``engagement``; the whole
+gearbox's rails: ``gearbox``), the node summaries and clock figures, the checks of a scenario's
+expectations, a run's outcome and its RunResult, the plant trace file. Imported by every run, replay, study
+and report."""
 
 from dctsim.scenarios.results.checks import Check, check
 from dctsim.scenarios.results.engagement import PHASE_KEYS, EngagementResult, engagement_results
