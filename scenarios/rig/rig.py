@@ -5,7 +5,8 @@ The rig runs either configuration: the single synchroniser (the default) or the 
 (``configuration="gearbox"``, ``start_gear=…`` and the like, or a ``[gearbox]`` scenario). The test plays the
 vehicle (``VEH``): the rig keeps sending ``VEH_ShiftRequest`` and ``VEH_DriveState`` (the whole gearbox:
 ``VEH_GearboxDrive``) at their DBC cycle times with the signals the test last gave (counters and CRCs
-filled in by the codec), as a node's COM layer would. The gearbox (``GBX``) and the ECU run with it (:mod:`scenarios.rig.engines`):
+filled in by the codec), as a node's COM layer would. The gearbox (``GBX``) and the ECU run with it
+(:mod:`scenarios.rig.engines`):
 
 - ``clock="inprocess"`` (the default): all in this process, exchanging encoded frames through the codec in
   the lockstep order (the batch wiring): deterministic, an engagement in well under its own duration;
