@@ -100,7 +100,7 @@ class GearboxTcuNode:
         #: every fault occurrence: the layer's and each rail controller's (rising edges), by DBC name
         self.record = FaultRecord()
         self._layer_faults_seen = 0
-        self._rail_faults = dict.fromkeys(RAILS, FaultCode.NONE)
+        self._rail_faults_seen = 0
         self._fault_names = codec.choices("TCU_GearboxStatus", "Fault")
         #: UDS over ISO-TP and the fault memory, if the DBC has the diagnostic messages
         self.diag = GearboxDiag(self, nvm) if codec.diagnostic >= DIAG_REQUESTS else None
@@ -152,7 +152,7 @@ class GearboxTcuNode:
     def step(self, t: float) -> list[tuple[str, bytes]]:
         positions, faults = self._positions(t)
         self.commands = self.manager.step(t, positions, self._drive(t), faults)
-        self._record_faults(t)
+        self._record_faults()
         held = tuple(self.commands.values())
         signals = self._command_signals.get(held)
         if signals is None:  # a command not sent before (the rails' solenoids take few combinations)
@@ -179,26 +179,19 @@ class GearboxTcuNode:
             out += self.diag.step(t, positions, faults)
         return out
 
-    def _record_faults(self, t: float) -> None:
-        """The tick's new fault occurrences: the layer's new entries, and each rail controller's fault as
-        it changes to one."""
+    def _record_faults(self) -> None:
+        """The tick's new fault occurrences, by their DBC names: the layer's, and each rail controller's as it
+        changed to one."""
         m = self.manager
         if len(m.faults) != self._layer_faults_seen:
             for at, layer_fault, where in m.faults[self._layer_faults_seen :]:
                 self.record.occurred(at, self._fault_names[int(PreselectFault[layer_fault])], where=where)
             self._layer_faults_seen = len(m.faults)
-        for rail, rc in m.rails.items():
-            records = rc.controller.records
-            if records and "gear" not in records[-1] and rc.side is not None:
-                records[-1]["gear"] = rc.side  # which of the rail's gears the request was for
-            fault = rc.controller.fault
-            if fault != self._rail_faults[rail]:
-                self._rail_faults[rail] = fault
-                if fault != FaultCode.NONE:
-                    state = self.codec.choices("TCU_GearboxStatus", STATE_SIGNAL[rail])[
-                        int(rc.controller.state)
-                    ]
-                    self.record.occurred(t, self._fault_names[int(fault)], state, rail)
+        if len(m.rail_faults) != self._rail_faults_seen:
+            for at, rail, fault, state in m.rail_faults[self._rail_faults_seen :]:
+                states = self.codec.choices("TCU_GearboxStatus", STATE_SIGNAL[rail])
+                self.record.occurred(at, self._fault_names[int(fault)], states[int(state)], rail)
+            self._rail_faults_seen = len(m.rail_faults)
 
     def status_signals(self, positions: dict[str, float | None]) -> dict[str, int]:
         m = self.manager

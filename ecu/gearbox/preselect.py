@@ -68,6 +68,7 @@ class RailControl:
     controller: SyncController
     side: str | None = None
     request: SyncRequest = SyncRequest.NONE
+    fault: FaultCode = FaultCode.NONE  # the controller's fault as the layer last saw it
 
 
 @dataclass
@@ -78,6 +79,8 @@ class PreselectionManager:
     rails: dict[str, RailControl] = field(init=False)
     target: str | None = field(default=None, init=False)
     faults: list[tuple[float, str, str]] = field(default_factory=list, init=False)
+    #: each rail controller's fault as it changed to one: (time s, rail, fault, the controller's state)
+    rail_faults: list[tuple[float, str, FaultCode, SyncState]] = field(default_factory=list, init=False)
     _blocked: set[str] = field(default_factory=set, init=False)  # shafts no engagement may start on
     _last_output_rpm: float | None = field(default=None, init=False)
     _trend: float = field(default=0.0, init=False)
@@ -147,7 +150,14 @@ class PreselectionManager:
             x = positions.get(name)
             if x is not None and side is not None and side != PLUS_GEAR[name]:
                 x = -x  # the controller's frame: + towards the rail's side
+            requests = len(ctl.records)
             cmd = ctl.fast_task(t, x, rail.request, faults.get(name))
+            if len(ctl.records) != requests and side is not None:
+                ctl.records[-1]["gear"] = side  # which of the rail's gears the request is for
+            if ctl.fault is not rail.fault:
+                rail.fault = ctl.fault
+                if ctl.fault != FaultCode.NONE:
+                    self.rail_faults.append((t, name, ctl.fault, ctl.state))
             state = ctl.state
             if state == SyncState.FAILED and ctl.fault == FaultCode.DISENGAGEMENT_TIMEOUT:
                 self._blocked.add(SHAFT_OF_RAIL[name])

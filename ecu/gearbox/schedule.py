@@ -54,8 +54,3 @@ class ShiftSchedule:
         while k > 0 and ratios[FORWARD[k]] * output_rpm < self.down(pedal):
             k -= 1
         return FORWARD[k]
-
-    def __call__(self, current: str, output_rpm: float, pedal: float) -> str:
-        """:meth:`gear` (a schedule is what the vehicle node's clutch swap is handed: it knows no ECU
-        code)."""
-        return self.gear(current, output_rpm, pedal)

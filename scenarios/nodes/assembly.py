@@ -167,7 +167,8 @@ def _gearbox_nodes(
     )
     strategies = {rail: drive.strategies.get(rail, scenario.strategy) for rail in RAILS}
     tcu = GearboxTcuNode(cal, codec, strategies, engaged=drive.engaged, nvm=nvm)
-    veh = DriveVehicleNode(codec, drive, scenario.max_s, ShiftSchedule.of(cal), ratios, period_s=period)
+    schedule = ShiftSchedule.of(cal).gear  # the TCU's, handed over: the vehicle imports no ECU code
+    veh = DriveVehicleNode(codec, drive, scenario.max_s, schedule, ratios, period_s=period)
     return gbx, veh, tcu
 
 

@@ -77,7 +77,7 @@ class InProcess:
         return sum(self.stepper.rejected.values())
 
     def tick(self, k: int, t: float, played: list[tuple[str, bytes]]) -> TickFrames:
-        return [(t, name, data) for _, name, _, data in self.stepper.tick(t, played)]
+        return [(t, name, data) for _, name, _, data, _ in self.stepper.tick(t, played)]
 
     def inject(self, fault: Fault, sender: str) -> None:
         node = next((n for n in self.nodes if n.name == sender and isinstance(n, FaultyNode)), None)

@@ -76,19 +76,27 @@ def run_ticks(
     """:func:`run_direct` on ``stepper``: (frames exchanged, ticks run)."""
     frames = 0
     k = 0
+    counts: dict[tuple[str | None, str], int] = {}
     for k in range(math.ceil(max_s / period_s) + 2):
         t = round(k * period_s * 1e6) * 1e-6  # as the lockstep nodes read it from SIM_Tick.SimTime (µs)
-        for sender, name, frame_id, data in stepper.tick(t):
-            frames += 1
-            if sink is not None:
-                sink(t, frame_id, data)
-            if per_request is not None:
-                per_request.add(frame_id, data, t)
-            if sent is not None and sender is not None:
-                mine = sent.setdefault(sender, {})
-                mine[name] = mine.get(name, 0) + 1
+        on_bus = stepper.tick(t)
+        frames += len(on_bus)
+        if sink is not None or per_request is not None:
+            for _, _, frame_id, data, _ in on_bus:
+                if sink is not None:
+                    sink(t, frame_id, data)
+                if per_request is not None:
+                    per_request.add(frame_id, data, t)
+        if sent is not None:
+            for sender, name, _, _, _ in on_bus:
+                key = (sender, name)
+                counts[key] = counts.get(key, 0) + 1
         if stepper.done:
             break
+    if sent is not None:
+        for (sender, name), n in counts.items():
+            if sender is not None:
+                sent.setdefault(sender, {})[name] = n
     return frames, k + 1
 
 
@@ -189,14 +197,16 @@ def run(
         traced = folder is not None and not scenario.gearbox and scenario.max_s <= TRACE_MAX_S
         nodes = build_nodes(scenario, codec, trace=traced)
         frames: list[tuple[float, int, bytes]] = []
-        per_request = RequestFrames(codec)
+        per_request = RequestFrames(codec)  # the single synchroniser's frames per served request
         sent: dict[str, dict[str, int]] = {}
         sink = (lambda t, i, d: frames.append((t, i, d))) if log_path is not None else None
-        _, ticks = run_ticks(Stepper(nodes, codec), nodes.period_s, scenario.max_s, sink, per_request, sent)
+        counted = None if scenario.gearbox else per_request
+        tally = sent if folder is not None else None  # what each node sent: for its summary file
+        _, ticks = run_ticks(Stepper(nodes, codec), nodes.period_s, scenario.max_s, sink, counted, tally)
         summaries = summaries_of(nodes)
-        figures: dict[str, ClockFigures] = {
-            n.name: {"clock": "batch", "ticks": ticks, "frames_sent": sent.get(n.name, {})} for n in nodes
-        }
+        figures: dict[str, ClockFigures] = {n.name: {"clock": "batch", "ticks": ticks} for n in nodes}
+        for name, counts in sent.items():
+            figures[name]["frames_sent"] = counts
         if log_path is not None:
             writer = open_writer(log_path)
             for t, frame_id, data in frames:

@@ -22,8 +22,9 @@ from dctsim.dbc import Codec
 from dctsim.dbc.lockstep import PHASE_INPUTS, Node
 from dctsim.ground.errors import FrameRejected
 
-#: one frame of a tick on the bus: its sender's name (None: played from outside), message, frame ID, payload
-OnBus = tuple[str | None, str, int, bytes]
+#: one frame of a tick on the bus: its sender's name (None: played from outside), message, frame ID, payload,
+#: and the nodes that hear it
+OnBus = tuple[str | None, str, int, bytes, tuple[Node, ...]]
 
 
 class Stepper:
@@ -33,17 +34,19 @@ class Stepper:
         self.nodes = tuple(nodes)
         self.codec = codec
         phases = sorted({n.phase for n in self.nodes} | {PHASE_INPUTS})  # played frames go out in phase 0
-        self.phases = tuple(tuple(n for n in self.nodes if n.phase == p) for p in phases)
-        #: (message, its sender) → (frame ID, the nodes that hear it): looked up once, not per frame
-        self._routes: dict[tuple[str, str | None], tuple[int, tuple[Node, ...]]] = {}
+        #: sender (None: played from outside) → message → (frame ID, the nodes that hear it): looked up once
+        self._routes: dict[str | None, dict[str, tuple[int, tuple[Node, ...]]]] = {None: {}}
+        #: per phase, its nodes with their names (a wrapped node's name is a property: read once) and routes
+        self.phases = tuple(
+            tuple((n, n.name, self._routes.setdefault(n.name, {})) for n in self.nodes if n.phase == p)
+            for p in phases
+        )
         #: frames put on the bus that the DBC refuses (they reach no node), by message
         self.rejected: dict[str, int] = {}
 
     def _route(self, name: str, sender: str | None) -> tuple[int, tuple[Node, ...]]:
-        hit = self._routes.get((name, sender))
-        if hit is None:
-            receivers = tuple(n for n in self.nodes if n.name != sender and name in n.receives)
-            hit = self._routes[(name, sender)] = (self.codec.frame_id(name), receivers)
+        receivers = tuple(n for n in self.nodes if n.name != sender and name in n.receives)
+        hit = self._routes[sender][name] = (self.codec.frame_id(name), receivers)
         return hit
 
     def tick(self, t: float, played: Sequence[tuple[str, bytes]] = ()) -> list[OnBus]:
@@ -54,12 +57,15 @@ class Stepper:
         for k, phase_nodes in enumerate(self.phases):
             start = len(on_bus)
             if k == 0:
+                played_routes = self._routes[None]
                 for name, data in played:
-                    on_bus.append((None, name, self._route(name, None)[0], data))
-            for node in phase_nodes:
+                    frame_id, receivers = played_routes.get(name) or self._route(name, None)
+                    on_bus.append((None, name, frame_id, data, receivers))
+            for node, sender, routes in phase_nodes:
                 for name, data in node.step(t):
-                    on_bus.append((node.name, name, self._route(name, node.name)[0], data))
-            for sender, name, frame_id, data in on_bus[start:]:
+                    frame_id, receivers = routes.get(name) or self._route(name, sender)
+                    on_bus.append((sender, name, frame_id, data, receivers))
+            for _, name, frame_id, data, receivers in on_bus[start:] if start else on_bus:
                 try:
                     decoded = accept(frame_id, data)
                 except FrameRejected:
@@ -67,7 +73,7 @@ class Stepper:
                     continue  # a faulted frame the receivers refuse, as over a bus
                 if decoded is None:
                     continue
-                for other in self._route(name, sender)[1]:
+                for other in receivers:
                     other.on_frame(decoded, t)
         return on_bus
 
