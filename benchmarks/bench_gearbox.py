@@ -68,6 +68,8 @@ def main() -> None:
             Runner(load_scenario(SEQUENCE), clock="realtime", out=Path(tmp) / "single").run()
             title = f"single synchroniser, city traffic sequence, real time (run {k + 1})"
             p99["single"].append(lateness(title, Path(tmp) / "single"))
+    if not args.realtime_repeat:
+        return
     whole, single = (statistics.median(p99[c]) for c in ("whole", "single"))
     print(
         f"gearbox node's lateness p99, median of {args.realtime_repeat}: whole gearbox {whole:.3f} ms, "
