@@ -513,3 +513,24 @@ def test_each_loss_of_an_input_is_one_more_occurrence_of_its_fault():
         tcu.tasks(t)
     assert tcu.faults["SLEEVE_SIGNAL_TIMEOUT"]["count"] == 2
     assert [e["fault"] for e in tcu.fault_log].count("SLEEVE_SIGNAL_TIMEOUT") == 2
+
+
+def test_the_tcu_reports_a_change_of_mind_at_its_stop_over_the_bus():
+    """Engage, then disengage before Engaged: the engage record is Superseded, which is no SyncState of the
+    DBC; the TCU's summary keeps it by that name and the node stops cleanly (its report written)."""
+    import dctsim
+
+    with dctsim.Rig(clutch="wet", clock="lockstep") as rig:
+        rig.step(5)
+        rig.send("VEH_ShiftRequest", SyncRequest="Engage", TargetGear=4)
+        rig.step(10)
+        rig.send("VEH_ShiftRequest", SyncRequest="Disengage", TargetGear=4)
+        rig.wait_for("TCU_SyncStatus.SyncState", "Disengaging", within_ms=50)
+        rig.step(20)
+        errors = rig.close()
+    assert errors == []
+    node = SynchroniserTcuNode("open-loop", load_calibration(), CODEC)
+    node.tcu.controller.records[:] = [
+        {"request": "engage", "requested_s": 0.0, "completed_s": 0.01, "state": "Superseded"}
+    ]
+    assert node.summary()["requests"][0]["state"] == "Superseded"

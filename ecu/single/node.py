@@ -118,7 +118,8 @@ class SynchroniserTcuNode:
         return self.codec.choices("TCU_SyncStatus", signal).get(int(value), str(value))
 
     def _state(self, name: str) -> str:
-        return self._label("SyncState", SyncState[name])
+        """A record's state by its DBC name; a record's own state (``Superseded``) as it is."""
+        return self._label("SyncState", SyncState[name]) if name in SyncState.__members__ else name
 
     def _fault(self, name: str) -> str:
         return self._label("FaultCode", FaultCode[name])

@@ -18,6 +18,7 @@ call. Measured against python-can-remote's server in ``docs/benchmarks.md``.
 from __future__ import annotations
 
 import argparse
+import collections
 import contextlib
 import json
 import selectors
@@ -29,13 +30,20 @@ import time
 from typing import Any
 
 from dctsim.ground.lifetime import die_with_parent
+from dctsim.scenarios.transport import events
 from dctsim.scenarios.transport import wsframe as ws
 from dctsim.scenarios.transport.address import is_loopback
 from dctsim.scenarios.transport.wsframe import CHANNEL_INFO
 
 #: a client that falls this far behind (bytes not yet taken) is dropped rather than held in memory
-MAX_BACKLOG = 64 << 20
+MAX_BACKLOG = 4 << 20
 MAX_HANDSHAKE = 16 << 10
+#: a connection that has not asked for the bus this long after it connected is closed
+HANDSHAKE_TIMEOUT_S = 5.0
+#: connections at once; one more is closed at once (a run has five or six)
+MAX_CLIENTS = 64
+#: what a client can send that is not the protocol: it is dropped, the bus goes on
+_NOT_THE_PROTOCOL = (ws.ProtocolError, ValueError, KeyError, TypeError, OverflowError, RecursionError)
 
 
 class _Client:
@@ -43,6 +51,7 @@ class _Client:
 
     def __init__(self, sock: socket.socket):
         self.sock = sock
+        self.since = time.monotonic()  # when it connected: it asks for the bus within HANDSHAKE_TIMEOUT_S
         self.inbuf = bytearray()
         self.outbuf = bytearray()
         self.open = False  # True once the bus request is answered: then it receives the bus's frames
@@ -69,23 +78,6 @@ class _Client:
     def set_filters(self, filters: list[tuple[int, int, bool | None]] | None) -> None:
         self.filters = filters
         self._wanted = {}  # (ID, extended) → passes, as IDs are seen
-
-
-def _can_payload(event: dict) -> bytes:
-    """A JSON ``message`` event's CAN frame as the binary message body."""
-    msg = event["payload"]
-    data = bytes(msg.get("data", ()))
-    flags = (
-        (ws.IS_EXTENDED_ID if msg.get("is_extended_id") else 0)
-        | (ws.IS_REMOTE_FRAME if msg.get("is_remote_frame") else 0)
-        | (ws.IS_ERROR_FRAME if msg.get("is_error_frame") else 0)
-        | (ws.IS_FD if msg.get("is_fd") else 0)
-        | (ws.IS_BRS if msg.get("bitrate_switch") else 0)
-        | (ws.IS_ESI if msg.get("error_state_indicator") else 0)
-    )
-    dlc = int(msg.get("dlc", len(data)))
-    head = ws.CAN_HEADER.pack(float(msg.get("timestamp", 0.0)), int(msg["arbitration_id"]), dlc, flags)
-    return bytes([ws.BINARY_MESSAGE_TYPE]) + head + data
 
 
 def _as_json(body: bytes) -> bytes:
@@ -126,6 +118,13 @@ class BusServer:
         self.selector.register(self._wake_r, selectors.EVENT_READ)
         self._dirty: set[_Client] = set()
         self.frames = 0  # CAN frames received from clients
+        self.rejected: collections.Counter[str] = collections.Counter()  # clients dropped, by why
+        self._told = 0.0  # when a drop was last written to stderr (at most once a second)
+
+    @property
+    def rejected_total(self) -> int:
+        """Clients dropped for what they sent or did not do."""
+        return sum(self.rejected.values())
 
     @property
     def url(self) -> str:
@@ -136,7 +135,7 @@ class BusServer:
     def serve_forever(self) -> None:
         try:
             while not self._stop.is_set():
-                for key, events in self.selector.select(self._next_timeout()):
+                for key, ready in self.selector.select(self._next_timeout()):
                     if key.fileobj is self.listener:
                         self._accept()
                     elif key.fileobj is self._wake_r:
@@ -145,11 +144,12 @@ class BusServer:
                         client = self.clients.get(key.fileobj)  # type: ignore[call-overload]
                         if client is None:
                             continue
-                        if events & selectors.EVENT_READ:
+                        if ready & selectors.EVENT_READ:
                             self._read(client)
-                        if events & selectors.EVENT_WRITE and client.sock in self.clients:
+                        if ready & selectors.EVENT_WRITE and client.sock in self.clients:
                             self._dirty.add(client)
                 self._run_periodic()
+                self._expire_handshakes()
                 self._flush()
         finally:
             for client in list(self.clients.values()):
@@ -169,10 +169,35 @@ class BusServer:
             sock, _ = self.listener.accept()
         except OSError:
             return
+        if len(self.clients) >= MAX_CLIENTS:
+            self._reject("too many clients")
+            sock.close()
+            return
         sock.setblocking(False)
         sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         self.clients[sock] = _Client(sock)
         self.selector.register(sock, selectors.EVENT_READ)
+
+    def _reject(self, why: str, client: _Client | None = None, detail: str = "") -> None:
+        """Count a client refused or dropped (and drop it); one line on stderr at most once a second."""
+        self.rejected[why] += 1  # counted before the connection closes: what the peer sees comes after
+        if client is not None:
+            self._drop(client)
+        now = time.monotonic()
+        if now - self._told >= 1.0:
+            self._told = now
+            print(
+                f"local bus: dropped a client ({why}{': ' + detail if detail else ''}); "
+                f"{self.rejected_total} dropped so far",
+                file=sys.stderr,
+                flush=True,
+            )
+
+    def _expire_handshakes(self) -> None:
+        now = time.monotonic()
+        for client in [c for c in self.clients.values() if not c.open]:
+            if now - client.since > HANDSHAKE_TIMEOUT_S:
+                self._reject("no handshake", client)
 
     def _read(self, client: _Client) -> None:
         try:
@@ -193,8 +218,9 @@ class BusServer:
                 if frame is None:
                     break
                 self._on_message(client, *frame)
-        except (ws.ProtocolError, ValueError, KeyError, TypeError, json.JSONDecodeError):
-            self._drop(client)  # not the protocol: this client goes, the bus goes on
+        except _NOT_THE_PROTOCOL as exc:  # not the protocol: this client goes, the bus goes on
+            detail = str(exc).splitlines()[0][:100] if str(exc) else type(exc).__name__
+            self._reject("not the protocol", client, detail)
 
     def _handshake(self, client: _Client) -> None:
         end = client.inbuf.find(b"\r\n\r\n")
@@ -229,10 +255,10 @@ class BusServer:
         if opcode == ws.BINARY:
             if not client.open or not payload:
                 return
-            if payload[0] == ws.BINARY_MESSAGE_TYPE and len(payload) >= 15:
-                self._forward(client, [payload])
-            elif payload[0] == ws.BATCH_MESSAGE_TYPE:
-                self._forward(client, ws.unbatch(payload))
+            if payload[0] == ws.BATCH_MESSAGE_TYPE:
+                self._forward(client, [events.check_body(b) for b in ws.unbatch(payload)])
+            else:
+                self._forward(client, [events.check_body(payload)])
             return
         if opcode == ws.PING:
             self._write(client, ws.build(ws.PONG, payload))
@@ -245,29 +271,27 @@ class BusServer:
         if opcode != ws.TEXT:
             return
         event = json.loads(payload)
-        kind = event["type"]
+        if not isinstance(event, dict):
+            raise ws.ProtocolError("an event that is not a JSON object")
+        kind, given = event.get("type"), event.get("payload")
         if kind == "bus_request":
             client.open = True
             self._event(client, "bus_response", {"channel_info": CHANNEL_INFO})
         elif kind == "message" and client.open:
-            self._forward(client, [_can_payload(event)])
+            self._forward(client, [events.frame_body(given)])
         elif kind == "filters":
-            given = event["payload"]
-            client.set_filters(
-                None
-                if given is None
-                else [(int(f["can_id"]), int(f["can_mask"]), f.get("extended")) for f in given]
-            )
+            client.set_filters(events.filters(given))
         elif kind == "batches":
-            client.batches = bool(event["payload"])
-        elif kind == "periodic_start":
-            p = event["payload"]
-            body = _can_payload({"payload": p["msg"]})
-            end = time.monotonic() + p["duration"] if p.get("duration") else None
-            task = [float(p["period"]), time.monotonic(), end, body]
-            client.periodic[int(p["msg"]["arbitration_id"])] = task
+            client.batches = given is True
+        elif kind == "periodic_start" and client.open:
+            arbitration_id, period, duration, body = events.periodic(given)
+            if arbitration_id not in client.periodic and len(client.periodic) >= events.MAX_PERIODIC:
+                raise ws.ProtocolError(f"more than {events.MAX_PERIODIC} cyclic sends")
+            now = time.monotonic()
+            end = None if duration is None else now + duration
+            client.periodic[arbitration_id] = [period, now, end, body]
         elif kind == "periodic_stop":
-            client.periodic.pop(int(event["payload"]), None)
+            client.periodic.pop(events.stopped_id(given), None)
 
     def _event(self, client: _Client, kind: str, payload: Any) -> None:
         self._write(client, ws.build(ws.TEXT, json.dumps({"type": kind, "payload": payload}).encode()))
@@ -315,7 +339,7 @@ class BusServer:
                 continue
             del client.outbuf[:sent]
             if len(client.outbuf) > MAX_BACKLOG:
-                self._drop(client)  # a client that stopped reading: it cannot hold the bus up
+                self._reject("not reading", client)  # a client that stopped reading cannot hold the bus up
                 continue
             writing = bool(client.outbuf)
             if writing != client.writing:  # a system call only when the interest changes
