@@ -38,10 +38,12 @@ def _seconds(value: Any, what: str) -> float:
     return seconds
 
 
-def _check_frame(arbitration_id: int, extended: bool, fd: bool, length: int) -> None:
-    _whole(arbitration_id, "arbitration ID", 0, MAX_EXTENDED_ID if extended else MAX_STANDARD_ID)
+def _check_frame(arbitration_id: Any, extended: bool, fd: bool, length: int) -> int:
+    """The frame's arbitration ID, checked with its data length for the frame's class."""
+    checked = _whole(arbitration_id, "arbitration ID", 0, MAX_EXTENDED_ID if extended else MAX_STANDARD_ID)
     if length not in FD_LENGTHS or (not fd and length > 8):
         raise ProtocolError(f"{length} data bytes is no {'CAN FD' if fd else 'classic CAN'} frame")
+    return checked
 
 
 def frame_body(msg: Any) -> bytes:
@@ -61,8 +63,9 @@ def frame_body(msg: Any) -> bytes:
         | (ws.IS_BRS if msg.get("bitrate_switch") is True else 0)
         | (ws.IS_ESI if msg.get("error_state_indicator") is True else 0)
     )
-    arbitration_id = msg.get("arbitration_id")
-    _check_frame(arbitration_id, bool(flags & ws.IS_EXTENDED_ID), bool(flags & ws.IS_FD), len(payload))
+    arbitration_id = _check_frame(
+        msg.get("arbitration_id"), bool(flags & ws.IS_EXTENDED_ID), bool(flags & ws.IS_FD), len(payload)
+    )
     dlc = _whole(msg.get("dlc", len(payload)), "DLC", 0, 64)
     _seconds(msg.get("timestamp", 0.0), "timestamp")
     return bytes([ws.BINARY_MESSAGE_TYPE]) + ws.CAN_HEADER.pack(0.0, arbitration_id, dlc, flags) + payload
