@@ -206,3 +206,86 @@ def test_a_flood_of_hostile_frames_kills_no_node_and_each_refusal_is_counted(tmp
         (quiet,), _ = run_sequence(scenario)
         assert engagement.engaged and engagement.fault_code == "None"
         assert engagement.duration_ms == quiet.duration_ms
+
+
+# -- valid but extreme: every signal of the test's messages at its DBC limits -----------------------------
+def _limits(message: str) -> dict[str, tuple[float, float]]:
+    return {
+        s.name: (float(s.minimum), float(s.maximum))
+        for s in DB.get_message_by_name(message).signals
+        if s.name not in ("CRC", "AliveCounter")
+    }
+
+
+def _plants(rig):
+    node = rig.gearbox
+    if hasattr(node, "plant"):
+        return [node.plant]
+    return [p for rail in node.box.rails.values() for p in rail.plants.values()]
+
+
+def _out_of_bounds(plant) -> list[str]:
+    """What of ``plant``'s state is outside its physical range (the slip bound the plant checks itself)."""
+    import math
+
+    from dctsim.plant import state as st
+
+    S, p = plant.S, plant.params
+    out = [f"state {k} not finite" for k, v in enumerate(S) if not math.isfinite(float(v))]
+    if not -p.full_travel - 1e-3 <= S[st.POSITION] <= p.full_travel + 1e-3:
+        out.append(f"sleeve at {S[st.POSITION] * 1e3:.2f} mm")
+    for k in (st.P_ACTIVE, st.P_IDLE, st.PS_ACTIVE, st.PS_IDLE):
+        if not -1e5 <= S[k] <= 1.05 * p.supply_pressure:
+            out.append(f"pressure {k} at {S[k] / 1e5:.1f} bar")
+    return out
+
+
+EXTREME_RIGS = {
+    "single": ({}, ("VEH_DriveState", "VEH_ShiftRequest")),
+    "gearbox": ({"scenario": str(ROOT / "scenarios/files/drive/kick-down.toml")}, ("VEH_GearboxDrive",)),
+}
+
+
+def _patterns(messages):
+    """(name, per tick → {message: signals}): all at the minimum ↔ all at the maximum, then each signal
+    alone alternating, at each message's own cycle; all held at the maximum, all held at the minimum."""
+    limits = {m: _limits(m) for m in messages}
+    cycle = {m: round(CODEC.period_s(m) * 1e3) for m in messages}
+
+    def alternate(which):
+        def at(k):
+            return {
+                m: {s: lim[(k // cycle[m]) % 2] for s, lim in limits[m].items() if which in (None, s)}
+                for m in messages
+            }
+
+        return at
+
+    yield "all", alternate(None)
+    for m in messages:
+        for s in limits[m]:
+            yield f"{m}.{s}", alternate(s)
+    for end, side in (("maximum", 1), ("minimum", 0)):
+        yield (
+            f"all held at the {end}",
+            lambda k, side=side: {m: {s: lim[side] for s, lim in limits[m].items()} for m in messages},
+        )
+
+
+@pytest.mark.parametrize("config", EXTREME_RIGS)
+def test_every_played_signal_at_its_dbc_limits_kills_no_node_and_keeps_the_plant_physical(config):
+    """Valid frames only — each signal within its DBC range — but at the range's ends and alternating at the
+    message's cycle (an output shaft 0 ↔ 16383.75 rpm every 10 ms): each pattern runs 400 ms in process;
+    no node raises and every plant's state stays within its physical range at every step."""
+    import dctsim
+
+    options, messages = EXTREME_RIGS[config]
+    for name, pattern in _patterns(messages):
+        with dctsim.Rig(clutch="wet", **options) as rig:
+            for k in range(400):
+                for message, signals in pattern(k).items():
+                    if signals:
+                        rig.send(message, **signals)
+                rig.step(1)
+                bad = [b for plant in _plants(rig) for b in _out_of_bounds(plant)]
+                assert not bad, f"{config}, {name}, t = {k} ms: {bad}"

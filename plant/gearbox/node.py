@@ -18,6 +18,7 @@ from dctsim.dbc.lockstep import NodeSummary
 from dctsim.plant.gearbox.model import Gearbox
 from dctsim.plant.model import RPM, Episode
 from dctsim.plant.params import Value
+from dctsim.plant.physics.drive import OutputShaft
 from dctsim.plant.supervision import (
     COMMAND_TIMEOUT_CYCLES,
     VENTED_FRACTION,
@@ -50,6 +51,7 @@ class GearboxPlantSummary(NodeSummary, total=False):
     command_status: str  # the DBC's GBX_Status.CommandStatus name: Ok, Init, E2eError, Timeout
     vents: list[Vent]
     command_e2e: dict[str, int]
+    output_speed_steps_limited: int  # stated output speeds beyond the shaft's acceleration (reached at it)
 
 
 class GearboxPlantNode(CommandSupervised):
@@ -85,7 +87,9 @@ class GearboxPlantNode(CommandSupervised):
             name: max(1, round(codec.period_s(name) / period_s))
             for name in ("GBX_RailPositions", "GBX_ShaftSpeeds", "GBX_Status")
         }
-        self.drive_changes: list[tuple[float, float, float, str | None]] = []
+        #: what the vehicle last stated: output speed, engine speed (rpm), the shaft behind the closed clutch
+        self._stated: tuple[float, float, str | None] | None = None
+        self.output = OutputShaft(self.box.output_speed)
         #: fault injection: rail → when its sensor fails (it reads its invalid value from then on), s
         self.failed_sensors: dict[str, float] = {}
         self.done = False
@@ -127,9 +131,10 @@ class GearboxPlantNode(CommandSupervised):
             s = frame.signals
             clutch = SHAFT_OF_CLUTCH.get(int(s["ClosedClutch"]))
             output, engine = float(s["OutputShaftSpeed"]), float(s["EngineSpeed"])
-            if (output, engine, clutch) != (self.drive_changes[-1][1:] if self.drive_changes else None):
-                self.box.set_drive(output / RPM, engine / RPM, clutch)
-                self.drive_changes.append((t, output, engine, clutch))
+            if (output, engine, clutch) != self._stated:
+                self._stated = (output, engine, clutch)
+                self.output.state(output / RPM, self.period)  # the output shaft follows in step()
+                self.box.set_drive(self.box.output_speed, engine / RPM, clutch)
 
     def _apply(self) -> None:
         for rail, (minus, plus) in self._commands.items():
@@ -146,6 +151,9 @@ class GearboxPlantNode(CommandSupervised):
 
     def step(self, t: float) -> list[tuple[str, bytes]]:
         self._supervise(t)
+        output = self.output.follow()
+        if output is not None and self._stated is not None:
+            self.box.set_drive(output, self.box.engine_speed, self.box.driving)
         self.box.advance_to(t)
         if self.supervision.lost:
             self.supervision.vented(t, self.box.cylinders_below(VENTED_FRACTION))
@@ -191,4 +199,5 @@ class GearboxPlantNode(CommandSupervised):
             "command_status": self.supervision.label(),
             "vents": self.vents,
             "command_e2e": dict(self.e2e.counts),
+            **({"output_speed_steps_limited": self.output.limited} if self.output.limited else {}),
         }

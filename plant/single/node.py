@@ -11,6 +11,7 @@ from dctsim.dbc import Codec, Decoded
 from dctsim.dbc.lockstep import NodeSummary
 from dctsim.plant.model import RPM, Episode, Plant
 from dctsim.plant.params import PlantParams, clutch_name
+from dctsim.plant.physics.drive import OutputShaft
 from dctsim.plant.single.io import SENSOR_MESSAGES, command_from_signals, sensor_signals
 from dctsim.plant.supervision import (
     COMMAND_TIMEOUT_CYCLES,
@@ -42,6 +43,8 @@ class SynchroniserPlantSummary(NodeSummary, total=False):
     command_e2e: dict[str, int]
     ignored_engaged_gears: list[int]
     tool_switch_ins_refused: int  # excitation switch-ins beyond one per engagement
+    output_speed_steps_limited: int  # stated output speeds beyond the shaft's acceleration (reached at it)
+    drive_changes_total: int  # when more came than drive_changes keeps
 
 
 class SynchroniserPlantNode(CommandSupervised):
@@ -80,6 +83,8 @@ class SynchroniserPlantNode(CommandSupervised):
         self.engaged_gear = 3 if shift == "up" else 5
         self._speed_tolerance_rpm = 0.5 * codec.resolution("VEH_DriveState", "OutputShaftSpeed")
         self.drive_changes: list[tuple[float, float, int]] = []
+        self.drive_changes_total = 0
+        self.output = OutputShaft(self.plant.hub_speed)
         self.ignored_gears: set[int] = set()
         self.supervision = CommandSupervision(codec, "TCU_SyncCmd", command_timeout_cycles)
         self._pending = (False, False, False)  # the latest valid command (taken again after a vent)
@@ -124,11 +129,14 @@ class SynchroniserPlantNode(CommandSupervised):
                     gear
                 )  # a ratio the parameter set does not know: keep the drum as it is
                 gear = self.engaged_gear
-            hub_rpm = self.plant.hub_speed * RPM
-            if abs(rpm - hub_rpm) > self._speed_tolerance_rpm or gear != self.engaged_gear:
-                self.engaged_gear = gear
-                self.plant.set_drive(rpm / RPM, self.ratios.get(gear))
-                self.drive_changes.append((t, rpm, gear))
+            if abs(rpm - self.output.stated * RPM) > self._speed_tolerance_rpm or gear != self.engaged_gear:
+                if gear != self.engaged_gear:
+                    self.engaged_gear = gear
+                    self.plant.set_drive(self.plant.hub_speed, self.ratios.get(gear))
+                self.output.state(rpm / RPM, self.period)  # the hub follows in step(), at a bounded rate
+                self.drive_changes_total += 1
+                if len(self.drive_changes) < MAX_COMMAND_CHANGES:
+                    self.drive_changes.append((t, rpm, gear))
 
     def _supervise(self, t: float) -> None:
         """Vent (both solenoids off) when TCU_SyncCmd is lost: E2E invalid, or nothing valid for 5 cycles.
@@ -143,6 +151,9 @@ class SynchroniserPlantNode(CommandSupervised):
     def step(self, t: float) -> list[tuple[str, bytes]]:
         """Integrate to ``t`` (s) and return the sensor frames due at ``t``."""
         self._supervise(t)
+        hub = self.output.follow()
+        if hub is not None:
+            self.plant.set_drive(hub, self.ratios.get(self.engaged_gear))
         self.plant.advance_to(t)
         k = round(t / self.period)
         sensors = self.plant.sensors()
@@ -163,7 +174,7 @@ class SynchroniserPlantNode(CommandSupervised):
 
     def summary(self) -> SynchroniserPlantSummary:
         """Phase event times (s, None if not reached) and the end state, JSON-ready."""
-        return {
+        out: SynchroniserPlantSummary = {
             "node": self.name,
             "clutch": clutch_name(self.params),
             "shift": self.shift,
@@ -180,3 +191,9 @@ class SynchroniserPlantNode(CommandSupervised):
             "ignored_engaged_gears": sorted(self.ignored_gears),
             "tool_switch_ins_refused": self.plant.tool_switch_ins_refused,
         }
+        # what the vehicle stated that the plant could not take as stated, only when it happened
+        if self.output.limited:
+            out["output_speed_steps_limited"] = self.output.limited
+        if self.drive_changes_total > len(self.drive_changes):
+            out["drive_changes_total"] = self.drive_changes_total
+        return out
