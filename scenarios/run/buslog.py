@@ -19,6 +19,7 @@ from dctsim.dbc import Codec
 from dctsim.dbc.lockstep import CLOCK_MESSAGES, NODE_ORDER
 from dctsim.ground.errors import LogFormatError
 from dctsim.scenarios.results.engagement import RequestFrames
+from dctsim.scenarios.transport.events import FD_LENGTHS
 
 FLUSH_S = 0.25  # the bus log reaches the file at least this often (SIGKILL-safe to within it)
 #: BLF: python-can compresses and writes a container once this much is buffered (its default is 128 kB,
@@ -32,6 +33,24 @@ def check_log_format(path: Path | str, option: str = "--log") -> None:
     (MF4: asammdf, the ``dctsim[mf4]`` extra)."""
     if Path(path).suffix.lower() == ".mf4" and importlib.util.find_spec("asammdf") is None:
         raise LogFormatError(f"{option} {path}: MF4 logs need asammdf: pip install 'dctsim[mf4]'")
+
+
+def log_format(path: Path) -> str:
+    """A log's format by its suffix, under a ``.gz`` (python-can compresses the text formats)."""
+    suffixes = [x.lower() for x in path.suffixes] or [""]
+    return suffixes[-2] if suffixes[-1] == ".gz" and len(suffixes) > 1 else suffixes[-1]
+
+
+def unloggable(msg: can.Message, suffix: str) -> str | None:
+    """Why ``msg`` cannot go into a log of format ``suffix`` (None: it can). A frame of more than 8 bytes
+    that is not FD, or more than 64, is no CAN frame (python-can's BLF and ASC writers cut it to 8 bytes,
+    MF4's raises); a TRC log holds no FD, remote or error frames (python-can's writer drops them)."""
+    n = len(msg.data)
+    if n > 64 or (not msg.is_fd and n > 8) or (msg.is_fd and n not in FD_LENGTHS):
+        return "no CAN frame"
+    if suffix == ".trc" and (msg.is_fd or msg.is_remote_frame or msg.is_error_frame):
+        return "FD, remote or error frame (TRC holds none)"
+    return None
 
 
 def open_writer(path: Path) -> can.io.generic.MessageWriter:
@@ -52,6 +71,9 @@ class BusLog:
         #: the first write that failed (a full disk): no more is written, and the run ends with it
         self.error: str | None = None
         self.frames_logged = 0  # every frame written, clock frames included
+        #: frames the log's format cannot hold, not written (why → how many)
+        self.not_logged: dict[str, int] = {}
+        self._suffix = log_format(path) if path is not None else ""
         self.node_frames = 0  # the nodes' own frames (not the clock protocol's)
         self.per_request = RequestFrames(codec)  # the same, counted per served request
         self.logged: dict[str, int] = {}  # node frames logged, per message
@@ -117,6 +139,10 @@ class BusLog:
         if self.error is not None or self.writer is None:
             self.frames_logged += self.writer is None
             return
+        why = unloggable(msg, self._suffix)
+        if why is not None:
+            self.not_logged[why] = self.not_logged.get(why, 0) + 1
+            return
         try:
             self.writer.on_message_received(msg)
         except OSError as exc:  # a full disk, a file size limit: said once, the run stops (see error)
@@ -140,6 +166,13 @@ class BusLog:
                 stream.flush()
             except OSError as exc:
                 self._fail(exc)
+
+    def notes(self) -> list[str]:
+        """What the log lacks, in a line (a frame its format cannot hold is counted and skipped)."""
+        if not self.not_logged:
+            return []
+        what = ", ".join(f"{n} {why}" for why, n in sorted(self.not_logged.items()))
+        return [f"{sum(self.not_logged.values())} frames not in the {self._suffix} log: {what}"]
 
     def close(self) -> None:
         if self._buffer:

@@ -221,6 +221,7 @@ class Runner:
         frames = buslog.per_request.counts if buslog is not None else []
         result = outcome(self.as_run, summaries, self.codec, frames, played)
         notes = summaries.notes() + self._blame_lateness(summaries, nodes)
+        notes += buslog.notes() if buslog is not None else []
         return RunResult(
             self.scenario.name,
             self.clock,
