@@ -109,6 +109,10 @@ class NvmError(RunFailure, ValueError):
     """An NVM file the TCU cannot read or keep: reported in its summary; the TCU goes on from memory."""
 
 
+class NvmPathError(UserError, ValueError):
+    """An NVM path that is no NVM file (a FIFO, a device, a link, a folder, too big): no TCU starts."""
+
+
 class DiagDataError(UserError, ValueError):
     """A diagnostic value that does not fit its data identifier (its length, its range)."""
 

@@ -44,9 +44,24 @@ def atomic_file(path: Path | str, *, fsync: bool = False) -> Iterator[Path]:
                 os.fsync(fh.fileno())
         os.chmod(tmp, file_mode())  # mkstemp makes it 0600; a result file is as readable as any other
         os.replace(tmp, path)
+        if fsync:
+            _sync_folder(path.parent)  # the rename itself reaches the disk (a power loss keeps the new file)
     finally:
         with contextlib.suppress(FileNotFoundError):
             tmp.unlink()
+
+
+def _sync_folder(folder: Path) -> None:
+    try:
+        fd = os.open(folder, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+    except OSError:
+        return  # a platform that cannot open a folder (Windows) syncs its renames itself
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
 
 
 def write_atomic(path: Path | str, content: str | bytes, *, fsync: bool = False) -> None:

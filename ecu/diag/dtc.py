@@ -25,12 +25,17 @@ goes on — never a crash.
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, field
+import math
+import os
+import stat
+import time
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-from dctsim.ground.errors import NvmError
+from dctsim.ground.errors import NvmError, NvmPathError
 from dctsim.ground.files import write_atomic
+from dctsim.ground.inputs import MAX_INPUT_BYTES
 
 TEST_FAILED = 0x01
 TEST_FAILED_THIS_CYCLE = 0x02
@@ -60,6 +65,9 @@ AGING_CYCLES = 40
 NVM_VERSION = 2
 #: NVM layouts this memory reads (version 1 had no calibration values)
 NVM_READABLE = (1, 2)
+#: a snapshot holds a few plant values; a loaded one with more, or a value beyond this, is not one
+MAX_SNAPSHOT_VALUES = 32
+MAX_SNAPSHOT_MAGNITUDE = 1e9
 
 
 @dataclass(frozen=True)
@@ -224,6 +232,11 @@ class DtcMemory:
         with ``problem`` saying why, when the file system refuses (the TCU goes on from memory)."""
         if self.path is None:
             return True
+        try:
+            check_nvm_path(self.path)  # it became a link, a device, a folder: not written onto
+        except NvmPathError as exc:
+            self.problem = f"{exc}; not written"
+            return False
         text = json.dumps(
             {
                 "version": NVM_VERSION,
@@ -239,31 +252,127 @@ class DtcMemory:
         return True
 
     def _load(self) -> None:
+        """Read the NVM file: every field checked (a DTC it does not know, a status beyond a byte, an
+        occurrence count beyond 255, a snapshot of strings or NaN, deep nesting). A file that fails is
+        reported, kept aside beside it (``NAME.unreadable-TIME``) and the memory starts empty."""
         assert self.path is not None
-        if not self.path.exists():
+        data = read_nvm(self.path)
+        if data is None:
             return
         try:
-            raw: Any = json.loads(self.path.read_text(encoding="utf-8"))
+            raw: Any = json.loads(data)  # not UTF-8: a UnicodeDecodeError, a ValueError
             if not isinstance(raw, dict) or raw.get("version") not in NVM_READABLE:
                 raise NvmError(f"not a version-{NVM_VERSION} DTC memory")
+            dtcs = raw.get("dtcs")
+            if not isinstance(dtcs, dict):
+                raise NvmError("no DTC records")
             loaded = {}
-            for key, fields in raw["dtcs"].items():
-                number = int(key, 16)
+            for key, given in dtcs.items():
+                number = int(key, 16) if isinstance(key, str) and len(key) == 6 else -1
                 if number not in self.records:
-                    raise NvmError(f"unknown DTC {key}")
-                record = DtcRecord(**fields)
-                if not isinstance(record.status, int) or not 0 <= record.status <= 0xFF:
-                    raise NvmError(f"DTC {key}: status {record.status!r}")
-                loaded[number] = record
+                    raise NvmError(f"unknown DTC {key!r:.20}")
+                loaded[number] = _record(given, key)
             calibration = raw.get("calibration", {})
             if not isinstance(calibration, dict) or not all(
-                isinstance(k, str) and isinstance(v, (int, float)) and not isinstance(v, bool)
-                for k, v in calibration.items()
+                isinstance(k, str) and len(k) <= 64 and _finite_number(v) for k, v in calibration.items()
             ):
-                raise NvmError("calibration values are not key → number")
-        except (OSError, ValueError, TypeError, KeyError, AttributeError) as exc:
-            self.problem = f"{self.path}: unreadable DTC memory ({exc}); reset to empty"
+                raise NvmError("calibration values are not key → finite number")
+        except (ValueError, TypeError, RecursionError) as exc:  # NvmError is a ValueError
+            self.problem = f"{self.path}: unreadable DTC memory ({str(exc)[:200]}); {self._set_aside()}"
             self.save()
             return
         self.records.update(loaded)
         self.calibration = dict(calibration)
+
+    def _set_aside(self) -> str:
+        """Move the unreadable file aside (kept for a look, never overwritten); what became of it."""
+        assert self.path is not None
+        aside = self.path.with_name(f"{self.path.name}.unreadable-{time.strftime('%Y%m%dT%H%M%S')}")
+        try:
+            os.rename(self.path, aside)
+        except OSError as exc:
+            return f"it could not be kept aside ({exc.strerror or exc}), reset to empty"
+        return f"kept as {aside.name}, reset to empty"
+
+
+def _finite_number(value: Any) -> bool:
+    return (
+        isinstance(value, (int, float))
+        and not isinstance(value, bool)
+        and math.isfinite(value)
+        and abs(value) <= MAX_SNAPSHOT_MAGNITUDE
+    )
+
+
+def _whole(value: Any, what: str, low: int, high: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+        raise NvmError(f"{what} {value!r:.40} is not a whole number in [{low}, {high}]")
+    return value
+
+
+def _snapshot(value: Any, what: str) -> dict[str, float] | None:
+    if value is None:
+        return None
+    if not isinstance(value, dict) or len(value) > MAX_SNAPSHOT_VALUES:
+        raise NvmError(f"{what} is not a snapshot of at most {MAX_SNAPSHOT_VALUES} values")
+    for k, v in value.items():
+        if not isinstance(k, str) or len(k) > 64 or not _finite_number(v):
+            raise NvmError(f"{what}: {k!r:.40} = {v!r:.40} is no plant value")
+    return {k: float(v) for k, v in value.items()}
+
+
+_RECORD_FIELDS = {f.name for f in fields(DtcRecord)}
+
+
+def _record(given: Any, key: str) -> DtcRecord:
+    """One DTC's record from the NVM file, each field checked for its type and range."""
+    if not isinstance(given, dict) or set(given) - _RECORD_FIELDS:
+        raise NvmError(f"DTC {key}: not a record of {', '.join(sorted(_RECORD_FIELDS))}")
+    passed = given.get("passed_this_cycle", False)
+    if not isinstance(passed, bool):
+        raise NvmError(f"DTC {key}: passed_this_cycle {passed!r:.20}")
+    return DtcRecord(
+        status=_whole(given.get("status", CLEARED_STATUS), f"DTC {key}: status", 0, 0xFF),
+        occurrences=_whole(given.get("occurrences", 0), f"DTC {key}: occurrences", 0, 255),
+        aging=_whole(given.get("aging", 0), f"DTC {key}: aging", 0, AGING_CYCLES),
+        failed_cycles=_whole(given.get("failed_cycles", 0), f"DTC {key}: failed_cycles", 0, 2**31),
+        first=_snapshot(given.get("first"), f"DTC {key}: first snapshot"),
+        latest=_snapshot(given.get("latest"), f"DTC {key}: latest snapshot"),
+        passed_this_cycle=passed,
+    )
+
+
+def check_nvm_path(path: Path) -> None:
+    """Raise NvmPathError unless ``path`` is a regular file of an NVM's size, or nothing yet: never a link
+    (the memory is written by renaming a new file onto it), a device, a FIFO or a folder."""
+    try:
+        info = os.lstat(path)
+    except (FileNotFoundError, NotADirectoryError):
+        return  # nothing there yet (a folder that cannot be made is said when the memory is written)
+    except OSError as exc:
+        raise NvmPathError(f"{path}: cannot use as the NVM file: {exc.strerror or exc}") from None
+    if stat.S_ISLNK(info.st_mode):
+        raise NvmPathError(f"{path}: a symbolic link; give the NVM file itself")
+    if not stat.S_ISREG(info.st_mode):
+        raise NvmPathError(f"{path}: not a regular file; the NVM file must be one (or not exist yet)")
+    if info.st_size > MAX_INPUT_BYTES:
+        raise NvmPathError(f"{path}: {info.st_size} bytes, more than an NVM file can be ({MAX_INPUT_BYTES})")
+
+
+def read_nvm(path: Path) -> bytes | None:
+    """The NVM file's text (None: no file yet), read without following a link or blocking on a FIFO that
+    replaced it since it was checked; NvmPathError for what is no NVM file."""
+    check_nvm_path(path)
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK)
+    except (FileNotFoundError, NotADirectoryError):
+        return None
+    except OSError as exc:
+        raise NvmPathError(f"{path}: cannot read the NVM file: {exc.strerror or exc}") from None
+    with os.fdopen(fd, "rb") as fh:
+        if not stat.S_ISREG(os.fstat(fh.fileno()).st_mode):
+            raise NvmPathError(f"{path}: not a regular file; the NVM file must be one (or not exist yet)")
+        data = fh.read(MAX_INPUT_BYTES + 1)
+    if len(data) > MAX_INPUT_BYTES:
+        raise NvmPathError(f"{path}: more than an NVM file can be ({MAX_INPUT_BYTES} bytes)")
+    return data

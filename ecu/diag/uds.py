@@ -14,6 +14,7 @@ positive response where ISO 14229 allows it.
 
 from __future__ import annotations
 
+import math
 import struct
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -293,7 +294,10 @@ _LIMITS = {"I": (0, 2**32 - 1), "h": (-(2**15), 2**15 - 1), "H": (0, 2**16 - 1),
 def encode_value(fmt: str, scale: float, value: float) -> bytes:
     """A DID's value: ``value × scale`` rounded, saturated to the format's range, packed with ``fmt``."""
     lo, hi = _LIMITS[fmt[-1]]
-    return struct.pack(fmt, min(hi, max(lo, round(value * scale))))
+    scaled = value * scale
+    if math.isnan(scaled):  # no reading: sent as 0
+        scaled = 0.0
+    return struct.pack(fmt, round(min(hi, max(lo, scaled))))  # saturated first: ±inf too
 
 
 def encode_snapshot(values: Mapping[str, float]) -> bytes:
