@@ -4,11 +4,12 @@ to one run. Imports only the standard library: every package may use it."""
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
+import stat
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
-from typing import IO
 
 from dctsim.ground.errors import OutputError, OutputInUse
 
@@ -34,6 +35,13 @@ def atomic_file(path: Path | str, *, fsync: bool = False) -> Iterator[Path]:
     gets, and is removed otherwise. A reader sees the old file or the new one, never half of it."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        info = os.lstat(path)
+    except FileNotFoundError:
+        pass
+    else:  # a FIFO, a device, a folder would be replaced by the rename (a link is replaced, not followed)
+        if not (stat.S_ISREG(info.st_mode) or stat.S_ISLNK(info.st_mode)):
+            raise OutputError(f"{path}: not a regular file; a run writes only regular files")
     fd, name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix="".join(path.suffixes))
     os.close(fd)
     tmp = Path(name)
@@ -74,41 +82,99 @@ def write_atomic(path: Path | str, content: str | bytes, *, fsync: bool = False)
                 fh.write(content)
 
 
+def open_regular(path: Path, flags: int = os.O_RDWR | os.O_CREAT) -> int:
+    """A descriptor of ``path`` for writing, never through a symbolic link (``O_NOFOLLOW``) and never on a
+    FIFO, a device or ``/proc``: :class:`OutputError` in one line for what is no regular file."""
+    try:
+        fd = os.open(path, flags | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC, 0o666)
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            raise OutputError(f"{path}: a symbolic link; a run writes no file through a link") from None
+        raise OutputError(f"{path}: cannot write there: {exc.strerror or exc}") from None
+    if not stat.S_ISREG(os.fstat(fd).st_mode):
+        os.close(fd)
+        raise OutputError(f"{path}: not a regular file; a run writes only regular files")
+    return fd
+
+
+def _flock(fd: int) -> bool:
+    """An exclusive lock on ``fd``, released by the kernel when the process dies (SIGKILL too); False when
+    another process holds it. Where there is no flock (Windows), True."""
+    try:
+        import fcntl
+    except ImportError:
+        return True
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return False
+    return True
+
+
 class OutputLock:
     """Holds ``folder`` for one run: a lock on ``folder/.dctsim.lock`` (flock, so the kernel releases it when
-    the run dies, SIGKILL included). A second run on the same folder raises :class:`OutputInUse`. POSIX
-    only; elsewhere no lock is taken."""
+    the run dies, SIGKILL included). A second run on the same folder raises :class:`OutputInUse`. The folder
+    must be a folder (not a link to one) and the lock file a regular file: a link planted as
+    ``.dctsim.lock`` is refused, never truncated through."""
 
     NAME = ".dctsim.lock"
 
     def __init__(self, folder: Path):
-        self.path = Path(folder) / self.NAME
-        self._fh: IO[str] | None = None
-        try:
-            import fcntl
-        except ImportError:  # Windows
-            return
-        fh = open(self.path, "a+", encoding="utf-8")  # noqa: SIM115 (held until release)
-        try:
-            fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            fh.seek(0)
-            holder = fh.read().strip()
-            fh.close()
+        folder = Path(folder)
+        if folder.is_symlink() or not folder.is_dir():
+            raise OutputError(f"{folder}: not a folder (a link or a file); give an output folder")
+        self.path = folder / self.NAME
+        self._fd: int | None = None
+        fd = open_regular(self.path)
+        if not _flock(fd):
+            holder = os.pread(fd, 32, 0).decode("ascii", "replace").strip()
+            os.close(fd)
             raise OutputInUse(
                 f"{folder}: in use by another run{f' (pid {holder})' if holder else ''}; give another --out"
-            ) from None
-        fh.seek(0)
-        fh.truncate()
-        fh.write(str(os.getpid()))
-        fh.flush()
-        self._fh = fh
+            )
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, str(os.getpid()).encode(), 0)
+        self._fd = fd
 
     def release(self) -> None:
-        if self._fh is not None:
-            self._fh.truncate(0)
-            self._fh.close()  # closing the file releases the lock
-            self._fh = None
+        if self._fd is not None:
+            os.ftruncate(self._fd, 0)
+            os.close(self._fd)  # closing the file releases the lock
+            self._fd = None
 
 
-__all__ = ["OutputError", "OutputInUse", "OutputLock", "atomic_file", "file_mode", "write_atomic"]
+class FileLock:
+    """Holds one file a run writes (its bus log, an export) for that run: flock on the file itself, opened
+    without following a link and without truncating it. A second run writing the same file raises
+    :class:`OutputInUse` before it has touched it; a link, a FIFO or a device is :class:`OutputError`."""
+
+    def __init__(self, path: Path | str):
+        self.path = Path(path)
+        self.created = not os.path.lexists(self.path)
+        fd = open_regular(self.path)
+        if not _flock(fd):
+            os.close(fd)
+            raise OutputInUse(f"{self.path}: being written by another run; give another file")
+        self._fd: int | None = fd
+
+    def release(self) -> None:
+        """Let the file go; one this lock made and nothing wrote (a run that failed first) is removed."""
+        if self._fd is None:
+            return
+        with contextlib.suppress(OSError):
+            if self.created and os.fstat(self._fd).st_size == 0:
+                os.unlink(self.path)
+        os.close(self._fd)
+        self._fd = None
+
+
+__all__ = [
+    "FileLock",
+    "OutputError",
+    "OutputInUse",
+    "OutputLock",
+    "atomic_file",
+    "file_mode",
+    "open_regular",
+    "write_atomic",
+]

@@ -185,11 +185,12 @@ def export(args: argparse.Namespace, codec: Codec) -> int:
     would play them (s from the recording's origin); written to a temporary file, then renamed."""
     import can
 
+    from dctsim.ground.errors import OutputError
     from dctsim.ground.files import atomic_file
     from dctsim.scenarios.cli.run import check_log_suffix
     from dctsim.scenarios.replay import Selection, read_recording
     from dctsim.scenarios.replay.selection import select
-    from dctsim.scenarios.run.buslog import open_writer
+    from dctsim.scenarios.run.buslog import finish_writer, open_writer
 
     target = Path(args.export)
     check_log_suffix(str(target), "--export")
@@ -211,7 +212,9 @@ def export(args: argparse.Namespace, codec: Codec) -> int:
             writer.on_message_received(
                 can.Message(arbitration_id=f.arbitration_id, data=f.data, is_extended_id=False, timestamp=f.t)
             )
-        writer.stop()
+        written = finish_writer(writer)
+        if written is not None and written < len(played):
+            raise OutputError(f"--export {target}: only {written} of {len(played)} frames written; not kept")
     names = sorted({f.name for f in played})
     print(f"exported {len(played)} frames ({', '.join(names)}) of {', '.join(sel.drive)} to {target}")
     return 0

@@ -133,7 +133,7 @@ class BusHistory:
         suffix), simulated time stamps."""
         import can
 
-        from dctsim.scenarios.run.buslog import open_writer
+        from dctsim.scenarios.run.buslog import finish_writer, open_writer
 
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -142,7 +142,7 @@ class BusHistory:
             writer.on_message_received(
                 can.Message(timestamp=t, arbitration_id=frame_id, data=data, is_extended_id=False)
             )
-        writer.stop()
+        finish_writer(writer)
         return path
 
     def raw_frames(self) -> list[tuple[float, int, bytes]]:

@@ -20,7 +20,7 @@ from dctsim.dbc import Codec
 from dctsim.dbc.lockstep import Node
 from dctsim.ecu import Calibration
 from dctsim.ground.errors import OutputError, ScenarioError
-from dctsim.ground.files import OutputLock, write_atomic
+from dctsim.ground.files import FileLock, OutputLock, write_atomic
 from dctsim.plant import PlantParams
 from dctsim.plant.params import clutch_name
 from dctsim.scenarios.format.dump import dump_scenario
@@ -32,7 +32,7 @@ from dctsim.scenarios.results.outcome import outcome
 from dctsim.scenarios.results.run import RunResult
 from dctsim.scenarios.results.summaries import ClockFigures, NodeSummaries
 from dctsim.scenarios.results.trace import write_trace
-from dctsim.scenarios.run.buslog import open_writer
+from dctsim.scenarios.run.buslog import finish_writer, open_writer
 from dctsim.scenarios.run.stepper import Stepper
 
 #: a batch run keeps the plant's trace (the single synchroniser's) up to this long (50 µs rows, in memory)
@@ -184,15 +184,22 @@ def run(
     codec = codec or Codec()
     folder = Path(out) if out is not None else None
     log_path = Path(log) if log is not None else (folder / "bus.log" if folder is not None else None)
-    lock = None
-    if folder is not None:
-        try:
+    locks: list[OutputLock | FileLock] = []
+    try:  # the folder and the log are this run's alone while it runs
+        if folder is not None:
             folder.mkdir(parents=True, exist_ok=True)
-            lock = OutputLock(folder)
-        except OSError as exc:
-            raise OutputError(
-                f"{folder}: cannot write the run's output there: {exc.strerror or exc}"
-            ) from None
+            locks.append(OutputLock(folder))
+        if log_path is not None:
+            log_path.parent.mkdir(parents=True, exist_ok=True)
+            locks.append(FileLock(log_path))
+    except (OutputError, OSError) as exc:
+        for held in reversed(locks):
+            held.release()
+        if isinstance(exc, OutputError):
+            raise
+        raise OutputError(
+            f"{folder or log_path}: cannot write the run's output there: {exc.strerror or exc}"
+        ) from None
     try:
         traced = folder is not None and not scenario.gearbox and scenario.max_s <= TRACE_MAX_S
         nodes = build_nodes(scenario, codec, trace=traced)
@@ -213,7 +220,9 @@ def run(
                 writer.on_message_received(
                     can.Message(timestamp=t, arbitration_id=frame_id, data=data, is_extended_id=False)
                 )
-            writer.stop()
+            written = finish_writer(writer)
+            if written is not None and written < len(frames):
+                raise OutputError(f"{log_path}: only {written} of {len(frames)} frames written")
         if folder is not None:
             write_atomic(folder / "scenario.toml", dump_scenario(scenario.with_(clock="lockstep")))
             for name, summary in summaries.present().items():
@@ -224,8 +233,8 @@ def run(
                 write_trace(nodes.gearbox.plant.trace(), folder / "trace.csv")  # type: ignore[union-attr]
         result = outcome(scenario, summaries, codec, per_request.counts)
     finally:
-        if lock is not None:
-            lock.release()
+        for held in reversed(locks):
+            held.release()
     killed = sorted(n.name for n in nodes if getattr(n, "killed_s", None) is not None)
     return RunResult(
         scenario.name,

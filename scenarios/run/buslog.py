@@ -60,6 +60,20 @@ def open_writer(path: Path) -> can.io.generic.MessageWriter:
     return can.Logger(str(path))
 
 
+def finish_writer(writer: can.io.generic.MessageWriter) -> int | None:
+    """Stop a python-can writer with everything it was given written; the frames it wrote when it counts
+    them (None otherwise). python-can's SqliteWriter (4.6) ends its thread after its next batch of 500 and
+    drops what is still queued: its queue is drained first."""
+    if isinstance(writer, can.SqliteWriter):
+        deadline = time.monotonic() + 60.0
+        while not writer.buffer.empty() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        writer.stop()
+        return int(writer.num_frames)
+    writer.stop()
+    return None
+
+
 class BusLog:
     """Writes the frames of a run to ``path`` and counts them (per message, node frames apart); with no
     ``path`` it only counts and orders them (a rig that keeps its frames itself)."""
@@ -180,6 +194,9 @@ class BusLog:
         if self.writer is None:
             return
         try:
-            self.writer.stop()
+            written = finish_writer(self.writer)
         except OSError as exc:
             self._fail(exc)
+            return
+        if written is not None and written < self.frames_logged:
+            self._fail(OSError(f"{written} of {self.frames_logged} frames written"))

@@ -23,7 +23,7 @@ import can
 from dctsim.dbc import Codec
 from dctsim.dbc.lockstep import NODE_ORDER
 from dctsim.ground.errors import OutputError, RunError
-from dctsim.ground.files import OutputLock, write_atomic
+from dctsim.ground.files import FileLock, OutputLock, write_atomic
 from dctsim.scenarios.format.dump import dump_scenario
 from dctsim.scenarios.format.scenario import Scenario
 from dctsim.scenarios.nodes.assembly import command_message, command_timeout_cycles, scenario_calibration
@@ -164,9 +164,15 @@ class Runner:
         start = time.perf_counter()
         check_log_format(self.log_path)
         url = self.session.open(self.bus_spec)  # the user's mistake: raised before anything is written
-        try:  # the output folder is this run's alone while it runs (a second run on it is refused)
+        try:  # the output folder and the log are this run's alone while it runs (a second run is refused)
             self.out.mkdir(parents=True, exist_ok=True)
+            self.log_path.parent.mkdir(parents=True, exist_ok=True)
             lock = OutputLock(self.out)
+            try:
+                log_lock = FileLock(self.log_path)
+            except OutputError:
+                lock.release()
+                raise
         except (OutputError, OSError) as exc:
             self.session.stop(drain=False)
             if isinstance(exc, OutputError):
@@ -177,6 +183,7 @@ class Runner:
         try:
             return self._run_locked(start, url)
         finally:
+            log_lock.release()
             lock.release()
 
     def _run_locked(self, start: float, url: str) -> RunResult:
