@@ -21,6 +21,7 @@ from cantools.database.can import Database, Message
 from e2e import p01
 
 from dctsim.dbc.busload import DEFAULT_BITRATE, bus_load
+from dctsim.dbc.contract import GEARBOX_MESSAGES, contract_problem
 from dctsim.dbc.packing import Layout, layout_of, pack, unpack
 from dctsim.dbc.parsed import load_database
 from dctsim.ground.errors import DbcError, FrameRejected
@@ -126,6 +127,12 @@ class Codec:
                     )
                 self._data_id[m.name] = int(attrs["E2E_DataID"].value)
             self._limits[m.name] = {s.name: (s.minimum, s.maximum) for s in m.signals}
+        if self.path.resolve() != DEFAULT_DBC.resolve():
+            contract = load_database(DEFAULT_DBC)
+            assert isinstance(contract, Database)
+            problem = contract_problem(contract, self.db, set(self._data_id))
+            if problem is not None:
+                raise DbcError(f"{self.path}: {problem}")
         #: diagnostic messages (DiagRequest/DiagResponse = Yes): ISO-TP bytes, of any length up to the DBC's
         self.diagnostic = frozenset(
             m.name
@@ -159,6 +166,16 @@ class Codec:
         }
 
     # -- look-ups ---------------------------------------------------------------------------------
+    def require_gearbox(self) -> None:
+        """Raise DbcError unless this DBC defines the whole gearbox's messages (a DBC of the single
+        synchroniser alone may lack them)."""
+        missing = [name for name in GEARBOX_MESSAGES if name not in self._by_name]
+        if missing:
+            raise DbcError(
+                f"{self.path}: lacks the whole gearbox's message {missing[0]}"
+                + (f" (and {len(missing) - 1} more)" if len(missing) > 1 else "")
+            )
+
     def message(self, name: str) -> Message:
         try:
             return self._by_name[name]

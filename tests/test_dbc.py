@@ -1,9 +1,14 @@
+import re
+from pathlib import Path
+
 import cantools
 import pytest
 from e2e import p01
 
 from dctsim.dbc import Codec, frame_bits
 from dctsim.ground.errors import DbcError
+
+ROOT = Path(__file__).resolve().parents[1]
 
 REQUIRED = {
     "TCU_SyncCmd": ("TCU", {"ActiveSolenoid", "IdleSolenoid", "ExcitationEngage", "AliveCounter", "CRC"}),
@@ -363,3 +368,100 @@ def test_a_dbc_file_is_parsed_once_for_its_contents_and_again_when_they_change(t
     assert len(parsed) == 1 and first.db is second.db
     path.write_text(text.replace('"Baudrate" 500000', '"Baudrate" 250000'))  # same size, new contents
     assert Codec(path).bitrate() == 250000 and len(parsed) == 2
+
+
+SLEEVE = " SG_ SleevePosition : 16|16@1- (0.001,0) [-20|20]"
+
+
+@pytest.mark.parametrize(
+    "old, new, needle",
+    [
+        (SLEEVE, " SG_ SleevePosition : 16|4@1- (0.001,0) [-20|20]", "4 signed bits cannot hold its range"),
+        (SLEEVE, " SG_ SleevePosition : 16|16@1- (0.01,0) [-20|20]", "resolution 0.01"),
+        (SLEEVE, " SG_ SleevePosition : 16|16@1- (0.001,0) [-10|10]", "range [-10"),
+        (SLEEVE, " SG_ SleevePosition : 16|16@1+ (0.001,0) [-20|20]", "16 bits cannot hold its range"),
+        (' 4 "Engaged"', ' 4 "Locked"', "TCU_SyncStatus.SyncState: a value table other than the contract's"),
+        (" SG_ ExcitationEngage ", " SG_ ExcitationOn ", "message TCU_SyncCmd lacks signal ExcitationEngage"),
+    ],
+    ids=["4-bit sleeve", "resolution", "range", "unsigned", "value table", "signal renamed"],
+)
+def test_a_dbc_that_changes_what_a_contract_signal_means_is_refused_in_one_line(
+    tmp_path, codec, old, new, needle
+):
+    text = codec.path.read_text()
+    assert old in text
+    path = tmp_path / "changed.dbc"
+    path.write_text(text.replace(old, new))
+    with pytest.raises(DbcError, match=re.escape(needle)):
+        Codec(path)
+
+
+def test_a_dbc_that_drops_a_messages_e2e_protection_is_refused(tmp_path, codec):
+    text = codec.path.read_text()
+    lines = [ln for ln in text.splitlines() if not (ln.startswith('BA_ "E2E_DataID" BO_ 176 '))]
+    path = tmp_path / "unprotected.dbc"
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.raises(DbcError, match="GBX_SleevePosition without its E2E protection"):
+        Codec(path)
+
+
+def test_a_dbc_that_moves_messages_and_signals_is_taken(tmp_path, codec):
+    """What another DBC may change: IDs, cycle times, where a signal's bits are."""
+    text = codec.path.read_text().replace(" 768 ", " 770 ")  # the message, its comments and value tables
+    text = text.replace(" SG_ Strategy : 32|2@1+", " SG_ Strategy : 56|2@1+")
+    path = tmp_path / "moved.dbc"
+    path.write_text(text)
+    moved = Codec(path)
+    signals = dict.fromkeys((s.name for s in moved.message("TCU_SyncStatus").signals), 0)
+    signals.update(SyncState=4, EngagementTime=92.77, Strategy=1)
+    data = moved.encode("TCU_SyncStatus", signals)
+    assert moved.frame_id("TCU_SyncStatus") == 770
+    decoded = moved.decode_message("TCU_SyncStatus", data).signals
+    assert decoded["EngagementTime"] == pytest.approx(92.77) and decoded["Strategy"] == 1
+    assert data != codec.encode("TCU_SyncStatus", signals)  # the same values, other bits
+
+
+def test_the_issues_4_bit_sleeve_dbc_is_refused_by_the_cli_before_anything_runs(tmp_path, codec):
+    import subprocess
+    import sys
+
+    path = tmp_path / "bad.dbc"
+    path.write_text(
+        codec.path.read_text().replace(SLEEVE, " SG_ SleevePosition : 16|4@1- (0.001,0) [-20|20]")
+    )
+    scenario = ROOT / "scenarios" / "files" / "table3" / "wet_up_sleeve_override_a25.toml"
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "dctsim",
+            "--dbc",
+            str(path),
+            "run",
+            str(scenario),
+            "--out",
+            str(tmp_path / "o"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and "cannot hold its range" in proc.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_single_synchroniser_dbc_runs_the_single_synchroniser_and_refuses_the_gearbox(tmp_path, codec):
+    from dctsim.dbc.contract import GEARBOX_MESSAGES
+    from dctsim.scenarios.format import load_scenario
+    from dctsim.scenarios.nodes.assembly import build_nodes
+
+    text = codec.path.read_text()
+    for name in GEARBOX_MESSAGES:
+        text = text.replace(f" {name}:", f" {name}Elsewhere:")
+    path = tmp_path / "single.dbc"
+    path.write_text(text)
+    single = Codec(path)
+    build_nodes(load_scenario(ROOT / "scenarios/files/table3/wet_up_open_loop_a25.toml"), single)
+    with pytest.raises(DbcError, match="lacks the whole gearbox's message TCU_RailCmd \\(and 4 more\\)"):
+        build_nodes(load_scenario(ROOT / "scenarios/files/drive/launch.toml"), single)

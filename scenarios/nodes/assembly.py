@@ -89,6 +89,7 @@ def build_nodes(
     veh: VehicleNode
     tcu: TcuNode
     if scenario.gearbox:
+        codec.require_gearbox()
         gbx, veh, tcu = _gearbox_nodes(scenario, codec, cal, period, nvm)
     else:
         gbx, veh, tcu = _single_nodes(scenario, codec, cal, period, params, trace, nvm)
