@@ -22,10 +22,14 @@ from urllib.parse import urlparse
 import can
 
 from dctsim.ground.errors import BusError
-from dctsim.scenarios.transport.address import ALLOW_REMOTE_ENV, is_loopback
+from dctsim.scenarios.transport.address import ALLOW_REMOTE_ENV, is_loopback, loopback_address, remote_hosts
 
 #: python-can interfaces that talk over IP: always to the network (multicast), or to the host they name
 NETWORK_INTERFACES = {"udp_multicast": None, "socketcand": "host", "remote": "channel"}
+#: options that name a host, whatever the interface
+HOST_OPTIONS = frozenset({"host", "ip", "ip_address", "address", "server", "hostname"})
+#: a --bus value this long, or nested this deep (dctsim:dctsim:…), is no bus
+MAX_SPEC = 1000
 #: options python-can takes as whole numbers (bit/s)
 INTEGER_OPTIONS = {"bitrate", "data_bitrate", "receive_own_messages_timeout"}
 
@@ -39,6 +43,10 @@ def parse_bus(spec: str) -> dict[str, Any]:
     spec = (spec or "").strip()
     if not spec:
         raise BusError("--bus: empty value (examples: ws://127.0.0.1:54701/, virtual:dct, socketcan:vcan0)")
+    if len(spec) > MAX_SPEC:
+        raise BusError(f"--bus: a value of {len(spec)} characters is no bus")
+    while spec.startswith("dctsim:") and not spec.startswith("dctsim://"):
+        spec = spec[len("dctsim:") :]  # python-can's name of the local bus's interface: the URL follows
     if spec.startswith("hub:"):  # a lockstep hub's socket file (scenarios.transport.hub), given to our nodes
         return {"interface": "dctsim-hub", "channel": spec[4:]}
     if is_local_bus(spec):
@@ -51,14 +59,18 @@ def parse_bus(spec: str) -> dict[str, Any]:
             raise BusError(
                 f"--bus {spec}: a local bus URL needs a host and a port, e.g. ws://127.0.0.1:54701/"
             )
-        if not is_loopback(url.hostname):
+        if url.username is not None or url.password is not None or url.query or url.fragment:
+            raise BusError(f"--bus {spec}: a local bus URL is ws://HOST:PORT/ (no user, query or fragment)")
+        address = loopback_address(url.hostname)
+        if address is None:
             raise BusError(f"--bus {spec}: only loopback addresses (127.0.0.1, ::1) are allowed")
-        return {"interface": "dctsim", "channel": spec}
+        host = f"[{address}]" if ":" in address else address
+        return {"interface": "dctsim", "channel": f"{url.scheme}://{host}:{port}{url.path or '/'}"}
     head, *extras = spec.split(",")
     interface, _, channel = head.partition(":")
     interface = interface.strip()
     if interface == "dctsim":
-        return parse_bus(channel)
+        raise BusError(f"--bus {spec}: the dctsim interface takes a local bus URL, ws://127.0.0.1:PORT/")
     if interface not in can.VALID_INTERFACES:
         raise BusError(
             f"--bus {spec}: unknown python-can interface {interface!r} "
@@ -84,7 +96,18 @@ def parse_bus(spec: str) -> dict[str, Any]:
 def _refuse_network(spec: str, kwargs: dict[str, Any]) -> None:
     """BusError for an interface that reaches beyond this machine, unless the user allowed it."""
     interface = kwargs["interface"]
-    if interface not in NETWORK_INTERFACES or os.environ.get(ALLOW_REMOTE_ENV) == "1":
+    if os.environ.get(ALLOW_REMOTE_ENV) == "1":
+        return
+    for key, value in kwargs.items():  # a serial port that is a TCP socket (pyserial's socket://, rfc2217://)
+        if not isinstance(value, str) or key == "interface":
+            continue
+        far = remote_hosts(value) + ([value] if key in HOST_OPTIONS and not is_loopback(value) else [])
+        if far:
+            raise BusError(
+                f"--bus {spec}: {key} {value!r} reaches beyond this machine ({far[0]}); dctsim talks to "
+                f"loopback and local interfaces only (--allow-remote to allow it)"
+            )
+    if interface not in NETWORK_INTERFACES:
         return
     where = NETWORK_INTERFACES[interface]
     target = str(kwargs.get(where, "")) if where else ""
