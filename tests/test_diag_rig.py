@@ -269,3 +269,21 @@ def test_the_test_engagement_routine_engages_when_conditions_allow_and_reports_i
         assert tester.routine_control(0x0202, RoutineControl.ControlType.startRoutine).positive
         rig.wait_for("TCU_SyncStatus.SyncState", "Idle", within_ms=300)
         assert abs(rig.plant.sleeve_mm) < 0.5
+
+
+def test_dtc_setting_off_ends_with_the_session_5_s_after_the_tester_left_not_at_its_next_request():
+    """ControlDTCSetting off, then the tester goes quiet: S3 (5 s) returns the TCU to the default session on
+    its own clock, and a fault 10 s later is stored."""
+    from udsoncan.services import ControlDTCSetting
+
+    with dctsim.Rig(clutch="wet", shift="up") as rig:
+        rig.step(10)
+        rig.diag.change_session(3)
+        rig.diag.control_dtc_setting(ControlDTCSetting.SettingType.off)
+        rig.step(10_000)  # no request for 10 s
+        rig.inject("drop", "GBX_SleevePosition")
+        rig.send("VEH_ShiftRequest", SyncRequest="Engage", TargetGear=4)
+        rig.wait_for("TCU_SyncStatus.FaultCode", "SleeveSignalTimeout", within_ms=200)
+        rig.step(20)
+        status = rig.diag.get_dtc_by_status_mask(0x08).service_data.dtcs
+    assert [dtc.id for dtc in status] == [d.BY_FAULT["SleeveSignalTimeout"].number]

@@ -98,6 +98,7 @@ class DiagChannel:
     def step(self, t: float) -> list[tuple[str, bytes]]:
         """Take the tick's test results, serve the requests that are complete; the frames to send."""
         self._now = t
+        self.uds.expire(t)  # S3 runs on the TCU's clock: a session (and DTC setting off) ends on its own
         self._observe(t)
         return self.transport.step(t)
 

@@ -77,6 +77,7 @@ class GearboxDiag:
         self, t: float, positions: Mapping[str, float | None], faults: Mapping[str, FaultCode | None]
     ) -> list[tuple[str, bytes]]:
         """The tick's test results, then the requests complete at ``t``; the frames to send."""
+        self.uds.expire(t)  # S3 runs on the TCU's clock: a session (and DTC setting off) ends on its own
         self._positions = positions
         if faults != self._faults_before:  # (the same input faults as last tick: nothing to report)
             self._faults_before = faults
