@@ -1,10 +1,11 @@
-"""The local bus server's reading of python-can-remote's events: each field checked for its type and range
-before it becomes a frame, a filter or a cyclic send, so what a client sends is a CAN frame or a
-:class:`~dctsim.scenarios.transport.wsframe.ProtocolError` (its client is dropped), never an exception from
-``struct``, ``int()`` or ``bytes()`` in the server's loop."""
+"""The local bus server's reading (and writing) of python-can-remote's events: each field checked for its
+type and range before it becomes a frame, a filter or a cyclic send, so what a client sends is a CAN frame
+or a :class:`~dctsim.scenarios.transport.wsframe.ProtocolError` (its client is dropped), never an exception
+from ``struct``, ``int()`` or ``bytes()`` in the server's loop."""
 
 from __future__ import annotations
 
+import json
 import math
 from typing import Any
 
@@ -119,3 +120,24 @@ def periodic(payload: Any) -> tuple[int, float, float | None, bytes]:
 def stopped_id(payload: Any) -> int:
     """A ``periodic_stop`` event's payload: the arbitration ID whose cyclic send ends."""
     return _whole(payload, "arbitration ID", 0, MAX_EXTENDED_ID)
+
+
+def as_json(body: bytes) -> bytes:
+    """A binary CAN message body as python-can-remote's JSON ``message`` event (for ``can.json.v1``)."""
+    timestamp, arbitration_id, dlc, flags = ws.CAN_HEADER.unpack_from(body, 1)
+    payload = {
+        "timestamp": timestamp,
+        "arbitration_id": arbitration_id,
+        "is_extended_id": bool(flags & ws.IS_EXTENDED_ID),
+        "is_remote_frame": bool(flags & ws.IS_REMOTE_FRAME),
+        "is_error_frame": bool(flags & ws.IS_ERROR_FRAME),
+        "dlc": dlc,
+        "data": list(body[15:]),
+    }
+    if flags & ws.IS_FD:
+        payload.update(
+            is_fd=True,
+            bitrate_switch=bool(flags & ws.IS_BRS),
+            error_state_indicator=bool(flags & ws.IS_ESI),
+        )
+    return json.dumps({"type": "message", "payload": payload}).encode()

@@ -80,27 +80,6 @@ class _Client:
         self._wanted = {}  # (ID, extended) → passes, as IDs are seen
 
 
-def _as_json(body: bytes) -> bytes:
-    """A binary CAN message body as python-can-remote's JSON ``message`` event (for ``can.json.v1``)."""
-    timestamp, arbitration_id, dlc, flags = ws.CAN_HEADER.unpack_from(body, 1)
-    payload = {
-        "timestamp": timestamp,
-        "arbitration_id": arbitration_id,
-        "is_extended_id": bool(flags & ws.IS_EXTENDED_ID),
-        "is_remote_frame": bool(flags & ws.IS_REMOTE_FRAME),
-        "is_error_frame": bool(flags & ws.IS_ERROR_FRAME),
-        "dlc": dlc,
-        "data": list(body[15:]),
-    }
-    if flags & ws.IS_FD:
-        payload.update(
-            is_fd=True,
-            bitrate_switch=bool(flags & ws.IS_BRS),
-            error_state_indicator=bool(flags & ws.IS_ESI),
-        )
-    return json.dumps({"type": "message", "payload": payload}).encode()
-
-
 class BusServer:
     """The server: ``serve_forever()`` in a thread or process, ``shutdown()`` from another thread."""
 
@@ -319,7 +298,7 @@ class BusServer:
             elif client.binary:
                 self._write(client, b"".join(ws.build(ws.BINARY, b) for b in wanted))
             else:
-                self._write(client, b"".join(ws.build(ws.TEXT, _as_json(b)) for b in wanted))
+                self._write(client, b"".join(ws.build(ws.TEXT, events.as_json(b)) for b in wanted))
 
     def _write(self, client: _Client, data: bytes) -> None:
         client.outbuf += data
