@@ -1,9 +1,10 @@
 """What another DBC must keep of the embedded one: the nodes read and write every signal of the bus
 contract by its physical value, so a DBC given instead may move a message (its ID, its cycle time, a
-signal's bits) but not change what a signal's values mean — its resolution, offset and range, its value
-table — nor make its bit field too small to hold the range, nor drop a message's E2E protection. A DBC that
-does is refused in one line before anything runs (a 4-bit sleeve position that keeps its ±20 mm range would
-read every position as a few raw steps, and a run would report a wrong engagement with exit 0)."""
+signal's bits; a message's E2E protection, the CRC and counter with it) but not change what a signal's
+values mean — its resolution, offset and range, its value table — nor make its bit field too small to hold
+the range. A DBC that does is refused in one line before anything runs (a 4-bit sleeve position that keeps
+its ±20 mm range would read every position as a few raw steps, and a run would report a wrong engagement
+with exit 0)."""
 
 from __future__ import annotations
 
@@ -11,6 +12,8 @@ import math
 
 from cantools.database.can import Database, Message, Signal
 
+#: the signals of E2E profile 1: a message the other DBC does not protect has none
+E2E_SIGNALS = frozenset({"CRC", "AliveCounter"})
 #: the messages of the whole gearbox: a DBC for the single synchroniser alone may lack them
 GEARBOX_MESSAGES = (
     "TCU_RailCmd",
@@ -63,7 +66,8 @@ def signal_problem(ours: Signal, theirs: Signal) -> str | None:
 
 def contract_problem(contract: Database, given: Database, protected: set[str]) -> str | None:
     """The first way ``given`` breaks the contract of ``contract`` (the embedded DBC), for the messages
-    both define; ``protected``: the messages ``given`` protects with E2E."""
+    both define; ``protected``: the messages ``given`` protects with E2E (the others need no CRC or
+    counter)."""
     by_name = {m.name: m for m in given.messages}
     for ours in contract.messages:
         theirs: Message | None = by_name.get(ours.name)
@@ -71,13 +75,12 @@ def contract_problem(contract: Database, given: Database, protected: set[str]) -
             continue  # a message the contract needs and lacks is said by the codec
         their_signals = {s.name: s for s in theirs.signals}
         for sig in ours.signals:
+            if sig.name in E2E_SIGNALS and theirs.name not in protected:
+                continue  # a message without E2E in that DBC: its frames are taken unprotected
             other = their_signals.get(sig.name)
             if other is None:
                 return f"message {ours.name} lacks signal {sig.name}"
             problem = signal_problem(sig, other)
             if problem is not None:
                 return f"signal {ours.name}.{sig.name}: {problem}"
-        attrs = ours.dbc.attributes if ours.dbc else {}
-        if "E2E_DataID" in attrs and int(attrs["E2E_DataID"].value) > 0 and ours.name not in protected:
-            return f"message {ours.name} without its E2E protection (E2E_DataID)"
     return None

@@ -12,6 +12,7 @@ from typing import TypedDict
 
 from dctsim.ecu.calibration import Calibration
 from dctsim.ecu.clock import elapsed_us
+from dctsim.ecu.monitors import BoundedLog
 from dctsim.ecu.states import FaultCode, SyncRequest, SyncState
 
 
@@ -57,7 +58,7 @@ class SyncController:
         span = cal.velocity_span_ms // cal.fast_period_ms  # a whole multiple (calibration)
         self._history: deque = deque(maxlen=span + 1)
         #: one record per request served: request, requested_s, completed_s, state, fault, overrides, …
-        self.records: list[RequestRecord] = []
+        self.records: BoundedLog[RequestRecord] = BoundedLog()
         self._disengage_time = 0.0  # s: when the current disengagement began (set before DISENGAGING)
         self._stopped_since: float | None = None  # disengaging: sleeve standing still since (s)
         self._kick: tuple[float, bool] | None = None  # a push towards neutral: (since s, by the active side)

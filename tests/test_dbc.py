@@ -396,15 +396,6 @@ def test_a_dbc_that_changes_what_a_contract_signal_means_is_refused_in_one_line(
         Codec(path)
 
 
-def test_a_dbc_that_drops_a_messages_e2e_protection_is_refused(tmp_path, codec):
-    text = codec.path.read_text()
-    lines = [ln for ln in text.splitlines() if not (ln.startswith('BA_ "E2E_DataID" BO_ 176 '))]
-    path = tmp_path / "unprotected.dbc"
-    path.write_text("\n".join(lines) + "\n")
-    with pytest.raises(DbcError, match="GBX_SleevePosition without its E2E protection"):
-        Codec(path)
-
-
 def test_a_dbc_that_moves_messages_and_signals_is_taken(tmp_path, codec):
     """What another DBC may change: IDs, cycle times, where a signal's bits are."""
     text = codec.path.read_text().replace(" 768 ", " 770 ")  # the message, its comments and value tables

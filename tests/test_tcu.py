@@ -530,7 +530,24 @@ def test_the_tcu_reports_a_change_of_mind_at_its_stop_over_the_bus():
         errors = rig.close()
     assert errors == []
     node = SynchroniserTcuNode("open-loop", load_calibration(), CODEC)
-    node.tcu.controller.records[:] = [
+    node.tcu.controller.records.append(
         {"request": "engage", "requested_s": 0.0, "completed_s": 0.01, "state": "Superseded"}
-    ]
+    )
     assert node.summary()["requests"][0]["state"] == "Superseded"
+
+
+def test_requests_toggled_every_tick_for_long_keep_the_tcus_memory_bounded():
+    """A bus that flips the request every tick (hostile, or a broken vehicle) for 30 000 ticks: the TCU keeps
+    its latest 10 000 request records and counts them all; the gearbox's change detection still sees each."""
+    from dctsim.ecu.monitors import MAX_LOG_ENTRIES, FaultRecord
+
+    cal = load_calibration()
+    ctl = SyncController(make_strategy("open-loop", cal), cal)
+    for k in range(30_000):
+        ctl.fast_task(k * 1e-3, 0.0, SyncRequest.ENGAGE if k % 2 else SyncRequest.DISENGAGE)
+    assert len(ctl.records) == MAX_LOG_ENTRIES and ctl.records.total == 30_000
+    assert ctl.records[-1]["request"] == "engage" and ctl.records.since(29_998)[-1] is ctl.records[-1]
+    record = FaultRecord()
+    for k in range(25_000):
+        record.occurred(k * 1e-3, "SleeveSignalTimeout")
+    assert len(record.log) == MAX_LOG_ENTRIES and record.counts["SleeveSignalTimeout"]["count"] == 25_000

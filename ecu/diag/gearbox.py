@@ -83,10 +83,10 @@ class GearboxDiag:
             self._faults_before = faults
             for rail, name in POSITION_SIGNAL.items():  # each rail's DTC is named as its position signal
                 self._report(name, faults.get(rail) is not None, t)
-        if len(self.node.manager.faults) == self._seen_faults:
+        if self.node.manager.faults.total == self._seen_faults:
             return self.transport.step(t)
-        new = self.node.manager.faults[self._seen_faults :]
-        self._seen_faults = len(self.node.manager.faults)
+        new = self.node.manager.faults.since(self._seen_faults)
+        self._seen_faults = self.node.manager.faults.total
         reported = {name for _, name, _ in new}
         for fault in reported:
             self._last.pop(_dtc_name(fault), None)

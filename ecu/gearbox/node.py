@@ -183,15 +183,15 @@ class GearboxTcuNode:
         """The tick's new fault occurrences, by their DBC names: the layer's, and each rail controller's as it
         changed to one."""
         m = self.manager
-        if len(m.faults) != self._layer_faults_seen:
-            for at, layer_fault, where in m.faults[self._layer_faults_seen :]:
+        if m.faults.total != self._layer_faults_seen:
+            for at, layer_fault, where in m.faults.since(self._layer_faults_seen):
                 self.record.occurred(at, self._fault_names[int(PreselectFault[layer_fault])], where=where)
-            self._layer_faults_seen = len(m.faults)
-        if len(m.rail_faults) != self._rail_faults_seen:
-            for at, rail, fault, state in m.rail_faults[self._rail_faults_seen :]:
+            self._layer_faults_seen = m.faults.total
+        if m.rail_faults.total != self._rail_faults_seen:
+            for at, rail, fault, state in m.rail_faults.since(self._rail_faults_seen):
                 states = self.codec.choices("TCU_GearboxStatus", STATE_SIGNAL[rail])
                 self.record.occurred(at, self._fault_names[int(fault)], states[int(state)], rail)
-            self._rail_faults_seen = len(m.rail_faults)
+            self._rail_faults_seen = m.rail_faults.total
 
     def status_signals(self, positions: dict[str, float | None]) -> dict[str, int]:
         m = self.manager
@@ -242,7 +242,7 @@ class GearboxTcuNode:
             "target": m.target,
             "faults": [{"t": t, "fault": f, "where": w} for t, f, w in m.faults],
             "fault_counts": self.record.counts,
-            "fault_log": self.record.log,
+            "fault_log": list(self.record.log),
             "rails": {rail: self._rail_summary(rail) for rail in m.rails},
             "e2e": self.com.counters(),
             **({"dtcs": self.diag.memory.statuses()} if self.diag is not None else {}),

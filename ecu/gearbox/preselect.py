@@ -32,6 +32,7 @@ from dctsim.dbc.layout import FORWARD, PLUS_GEAR, RAIL_OF_GEAR, RAILS, SHAFT_OF_
 from dctsim.ecu.calibration import Calibration
 from dctsim.ecu.controller import SyncController
 from dctsim.ecu.gearbox.schedule import ShiftSchedule
+from dctsim.ecu.monitors import BoundedLog
 from dctsim.ecu.states import FaultCode, SyncRequest, SyncState
 from dctsim.ecu.strategies import make_strategy
 
@@ -78,9 +79,11 @@ class PreselectionManager:
     schedule: ShiftSchedule = field(init=False)
     rails: dict[str, RailControl] = field(init=False)
     target: str | None = field(default=None, init=False)
-    faults: list[tuple[float, str, str]] = field(default_factory=list, init=False)
+    faults: BoundedLog[tuple[float, str, str]] = field(default_factory=BoundedLog, init=False)
     #: each rail controller's fault as it changed to one: (time s, rail, fault, the controller's state)
-    rail_faults: list[tuple[float, str, FaultCode, SyncState]] = field(default_factory=list, init=False)
+    rail_faults: BoundedLog[tuple[float, str, FaultCode, SyncState]] = field(
+        default_factory=BoundedLog, init=False
+    )
     _blocked: set[str] = field(default_factory=set, init=False)  # shafts no engagement may start on
     _last_output_rpm: float | None = field(default=None, init=False)
     _trend: float = field(default=0.0, init=False)
@@ -150,9 +153,9 @@ class PreselectionManager:
             x = positions.get(name)
             if x is not None and side is not None and side != PLUS_GEAR[name]:
                 x = -x  # the controller's frame: + towards the rail's side
-            requests = len(ctl.records)
+            requests = ctl.records.total
             cmd = ctl.fast_task(t, x, rail.request, faults.get(name))
-            if len(ctl.records) != requests and side is not None:
+            if ctl.records.total != requests and side is not None:
                 ctl.records[-1]["gear"] = side  # which of the rail's gears the request is for
             if ctl.fault is not rail.fault:
                 rail.fault = ctl.fault

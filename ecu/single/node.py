@@ -41,6 +41,7 @@ class SynchroniserTcuSummary(NodeSummary, total=False):
     calibration_written: dict[str, float]  # calibration values a tester wrote (in NVM)
     restarts: int  # ECUResets
     nvm_problem: str  # why the NVM file was reset or not written
+    requests_total: int  # when more requests came than ``requests`` keeps (its latest)
 
 
 #: the diagnostic requests the TCU serves (its response is TCU_DiagResponse)
@@ -155,6 +156,7 @@ class SynchroniserTcuNode:
             "sleeve_input": self._label("SleeveInputStatus", STATUS[self.tcu.sleeve_status]),
             "pressure_input": self._label("PressureInputStatus", STATUS[self.tcu.pressure_status]),
             **(self._diag_summary() if self.diag is not None else {}),
+            **({"requests_total": ctl.records.total} if ctl.records.dropped else {}),
         }
 
     def _diag_summary(self) -> dict:

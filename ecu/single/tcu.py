@@ -187,7 +187,7 @@ class Tcu:
     @property
     def fault_log(self) -> list[FaultLogEntry]:
         """One entry per fault occurrence (rising edge)."""
-        return self.record.log
+        return list(self.record.log)
 
     @property
     def active_faults(self) -> frozenset[FaultCode]:
