@@ -49,6 +49,13 @@ def die_with_parent() -> None:
         os.kill(os.getpid(), signal.SIGKILL)
 
 
+def worker_dies_with(parent: int) -> None:
+    """Initializer of a pool worker (``ProcessPoolExecutor(initializer=…)``) started by process ``parent``:
+    it dies with that process, as :func:`die_with_parent` promises for the rig's children."""
+    os.environ[PARENT_ENV] = str(parent)
+    die_with_parent()
+
+
 def death_signal_in_child() -> None:
     """``preexec_fn`` of a child: SIGKILL it when this process dies (Linux; kept across the exec, so it holds
     for any program). Elsewhere nothing: our own nodes watch their parent themselves."""

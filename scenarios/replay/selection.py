@@ -40,6 +40,10 @@ def parse_filter(items, codec: Codec) -> set[int]:
     return ids
 
 
+#: frames one replay plays at most (each pass of a loop is held in memory, ≈ 100 bytes a frame)
+MAX_PLAYED_FRAMES = 2_000_000
+
+
 def select(rec: Recording, sel: Selection, codec: Codec) -> tuple[list[Recorded], list[Recorded], float]:
     """(frames to play, recorded frames of the live nodes to compare with, end time), times mapped onto the
     replay's clock. Looping repeats the played frames; the comparison covers the first pass."""
@@ -69,6 +73,11 @@ def select(rec: Recording, sel: Selection, codec: Codec) -> tuple[list[Recorded]
         raise ReplayError(
             f"{rec.path}: the recording has no frames from {', '.join(sel.drive)} to play "
             f"(in the window, through the filter)"
+        )
+    if len(played) * sel.loop > MAX_PLAYED_FRAMES:
+        raise ReplayError(
+            f"--loop {sel.loop}: {len(played)} frames a pass, {len(played) * sel.loop} in all — more than a "
+            f"replay plays ({MAX_PLAYED_FRAMES}); loop fewer times"
         )
     out = [mapped(f, span * k) for k in range(sel.loop) for f in played]
     reference = [mapped(f) for f in inside if f.sender not in sel.drive]

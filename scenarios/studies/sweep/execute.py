@@ -16,6 +16,7 @@ from urllib.parse import urlparse
 
 from dctsim.ground.errors import SweepError
 from dctsim.ground.files import atomic_file, write_atomic
+from dctsim.ground.lifetime import worker_dies_with
 from dctsim.scenarios.studies.sweep.rows import columns, normalise, read_rows, rows_csv, run_chunk
 from dctsim.scenarios.studies.sweep.spec import Spec
 from dctsim.scenarios.studies.sweep.stats import sensitivity, summarise
@@ -72,6 +73,8 @@ class SweepResult:
 
 
 CONNECT_TIMEOUT_S = 10.0
+#: a local pool's workers at most, per core
+MAX_WORKERS_PER_CORE = 4
 
 
 def make_executor(
@@ -95,8 +98,15 @@ def make_executor(
         n = max(1, sum(w.get("nthreads", 1) for w in client.scheduler_info()["workers"].values()))
         executor = client.get_executor(pure=False)
         return executor, client.close, n
-    n = workers or os.cpu_count() or 1
-    pool = ProcessPoolExecutor(max_workers=n)
+    cores = os.cpu_count() or 1
+    if workers is not None and not 1 <= workers <= MAX_WORKERS_PER_CORE * cores:
+        raise SweepError(
+            f"--workers {workers}: from 1 to {MAX_WORKERS_PER_CORE * cores} on this machine's {cores} cores "
+            f"(more processes than that only wait for a core)"
+        )
+    n = workers or cores
+    # each worker dies with this process (a SIGKILL of the sweep leaves none running)
+    pool = ProcessPoolExecutor(max_workers=n, initializer=worker_dies_with, initargs=(os.getpid(),))
     return pool, lambda: pool.shutdown(wait=True, cancel_futures=True), n
 
 

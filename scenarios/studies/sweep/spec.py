@@ -198,20 +198,27 @@ def _number(path, where, value):
     return float(value)
 
 
+#: a sweep's rows at most: 100 000 engagements are ≈ an hour on a 2-core machine; more is a typo, and every
+#: row's index and result are held in memory until the table is written
+MAX_ROWS = 100_000
+
+
 def _grid_values(path, where, axis, raw) -> tuple:
     if isinstance(raw, dict):
         unknown = set(raw) - {"from", "to", "steps", "endpoint"}
         if unknown or not {"from", "to", "steps"} <= set(raw):
             _fail(path, where, "expected { from = …, to = …, steps = … [, endpoint = false] } or a list")
         steps = raw["steps"]
-        if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
-            _fail(path, f"{where}.steps", "must be a whole number ≥ 1")
+        if isinstance(steps, bool) or not isinstance(steps, int) or not 1 <= steps <= MAX_ROWS:
+            _fail(path, f"{where}.steps", f"must be a whole number from 1 to {MAX_ROWS}")
         lo, hi = _number(path, f"{where}.from", raw["from"]), _number(path, f"{where}.to", raw["to"])
         endpoint = raw.get("endpoint", True)
         if not isinstance(endpoint, bool):
             _fail(path, f"{where}.endpoint", "must be true or false")
         values = tuple(float(v) for v in np.linspace(lo, hi, steps, endpoint=endpoint))
     elif isinstance(raw, list) and raw:
+        if len(raw) > MAX_ROWS:
+            _fail(path, where, f"{len(raw)} values, more than a sweep has rows ({MAX_ROWS})")
         values = tuple(raw)
     else:
         _fail(path, where, "expected a non-empty list or { from, to, steps }")
@@ -356,6 +363,13 @@ def load_spec(path: str | Path) -> Spec:
     if plain_name(name):
         _fail(path, "sweep.name", str(plain_name(name)))
     spec = Spec(name, seed, samples, base, tuple(grid), tuple(random), str(path))
+    if spec.rows > MAX_ROWS:
+        _fail(
+            path,
+            "grid",
+            f"{spec.rows} rows ({spec.grid_points} grid points × {samples} samples), more than "
+            f"{MAX_ROWS}; split the sweep",
+        )
     check_base(spec)
     return spec
 
