@@ -27,6 +27,9 @@ CONTROL_START = 1
 CONTROL_STOP = 2
 #: SIM_Tick.TickCounter wraps at 2**24 (its 24 bits): a node runs only the tick after the one it ran last
 TICK_COUNTER_MODULO = 1 << 24
+#: the longest lockstep run, s: SIM_Tick.SimTime counts µs in 32 bits (4294.97 s), less a margin for the
+#: settling after the last request
+LOCKSTEP_MAX_S = 4290.0
 #: messages of the clock protocol itself (not production traffic)
 CLOCK_MESSAGES = ("SIM_Tick", "SIM_Control", "TCU_TickAck", "GBX_TickAck", "VEH_TickAck")
 #: the nodes of the rig in the fixed order a lockstep log lists their frames within a tick, and their phases

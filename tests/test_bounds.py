@@ -149,3 +149,30 @@ def test_a_sweep_killed_leaves_none_of_its_workers_running(tmp_path):
             proc.kill()
         for p in psutil.Process().children(recursive=True):
             p.kill()
+
+
+@pytest.mark.parametrize(
+    "max_ms, clock, needle",
+    [
+        ("inf", "batch", "run.max_ms: must be > 0 and finite"),
+        ("nan", "batch", "run.max_ms: must be > 0 and finite"),
+        ("1e12", "batch", "must be at most"),
+        ("4300000", "lockstep", "a lockstep run lasts at most 4290000 ms"),
+    ],
+)
+def test_a_run_longer_than_its_clock_can_count_is_refused_up_front(tmp_path, max_ms, clock, needle):
+    path = tmp_path / "long.toml"
+    path.write_text(f'[plant]\nclutch = "wet"\n[run]\nmax_ms = {max_ms}\n')
+    _one_line(["run", str(path), "--clock", clock, "--out", str(tmp_path / "o")], tmp_path, needle)
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_rig_bound_that_is_no_time_is_refused():
+    import dctsim
+    from dctsim.ground.errors import RigError
+
+    for bad in (float("inf"), float("nan"), -1.0, 0.0):
+        with pytest.raises(RigError, match="a time bound in s"):
+            dctsim.Rig(max_s=bad)
+    with pytest.raises(RigError, match="over a bus a rig runs at most 3600 s"):
+        dctsim.Rig(clock="lockstep", max_s=10_000)

@@ -71,6 +71,7 @@ Every field is checked on load; a mistake raises :class:`ScenarioError` naming t
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -135,6 +136,18 @@ class Scenario:
         return (first, *(s.alignment for s in engages[1:]))
 
 
+#: a run's length at most, ms (a week: the longest soak worth one run)
+MAX_RUN_MS = 7 * 24 * 3600e3
+
+
+def _run_length(ms: float) -> str | None:
+    if not math.isfinite(ms) or ms <= 0:
+        return "must be > 0 and finite"
+    if ms > MAX_RUN_MS:
+        return f"must be at most {MAX_RUN_MS:.0f} (a week)"
+    return None
+
+
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario file. Relative ``params``/``calibration`` paths are relative to it."""
     path = Path(path)
@@ -160,7 +173,7 @@ def load_scenario(path: str | Path) -> Scenario:
             fail(path, f"plant.set.{key}", f"expected a number or a name, got {value!r}")
     cal_set = take(ecu, "set", dict, path, "ecu", {})
     configuration = "gearbox" if gearbox else "single"
-    max_s = take(run, "max_ms", float, path, "run", 400.0, lambda v: None if v > 0 else "must be > 0") * 1e-3
+    max_s = take(run, "max_ms", float, path, "run", 400.0, _run_length) * 1e-3
     return Scenario(
         name=take(doc, "name", str, path, "", path.stem, plain_name) if "name" in doc else name_of_file(path),
         description=take(doc, "description", str, path, "", ""),

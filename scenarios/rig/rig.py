@@ -90,6 +90,10 @@ class Rig(BusHistory):
             raise RigError(f"Rig(ecu={ecu!r}): a command runs on a bus (clock='lockstep' or 'realtime')")
         if trace and clock != "inprocess":
             raise RigError("Rig(trace=True): the plant's trace is kept in process (clock='inprocess')")
+        if not (isinstance(max_s, int | float) and math.isfinite(max_s) and max_s > 0):
+            raise RigError(f"Rig(max_s={max_s!r}): a time bound in s, > 0")
+        if clock != "inprocess" and max_s > RIG_MAX_S:
+            raise RigError(f"Rig(max_s={max_s!r}): over a bus a rig runs at most {RIG_MAX_S:g} s")
         #: the time bound (simulated s): a test that steps past it fails instead of running on
         self.max_s = max_s
         self.log_path = Path(log) if log is not None else None

@@ -21,8 +21,8 @@ from typing import Any, cast
 import can
 
 from dctsim.dbc import Codec
-from dctsim.dbc.lockstep import NODE_ORDER
-from dctsim.ground.errors import OutputError, RunError
+from dctsim.dbc.lockstep import LOCKSTEP_MAX_S, NODE_ORDER
+from dctsim.ground.errors import OutputError, RunError, ScenarioError
 from dctsim.ground.files import FileLock, OutputLock, write_atomic
 from dctsim.scenarios.format.dump import dump_scenario
 from dctsim.scenarios.format.scenario import Scenario
@@ -163,6 +163,12 @@ class Runner:
     def run(self) -> RunResult:
         start = time.perf_counter()
         check_log_format(self.log_path)
+        length = self._as_run().max_s
+        if self.clock == "lockstep" and length > LOCKSTEP_MAX_S:
+            raise ScenarioError(
+                f"{self.scenario.name}: a lockstep run lasts at most {LOCKSTEP_MAX_S * 1e3:.0f} ms "
+                f"(SIM_Tick's time is 32 bits of µs), not {length * 1e3:.0f}; run it in batch or real time"
+            )
         url = self.session.open(self.bus_spec)  # the user's mistake: raised before anything is written
         try:  # the output folder and the log are this run's alone while it runs (a second run is refused)
             self.out.mkdir(parents=True, exist_ok=True)
