@@ -650,7 +650,7 @@ def test_a_full_disk_ends_a_run_in_one_line_with_no_process_left(tmp_path):
     )
     _, err = proc.communicate(timeout=120)
     lines = [ln for ln in err.splitlines() if ln.strip()]
-    assert proc.returncode == 2, err
+    assert proc.returncode == 1, err  # a run that could not write its log whole failed; the input was good
     assert lines == [f"dctsim: error: {tmp_path / 'o' / 'bus.log'}: cannot write the bus log: File too large"]
     left = subprocess.run(["pgrep", "-f", str(tmp_path / "o")], capture_output=True, text=True).stdout.split()
     assert left == []  # the bus server and the nodes (their command lines name the folder) are gone

@@ -9,6 +9,7 @@ import sqlite3
 import stat
 import subprocess
 import sys
+from pathlib import Path
 
 import can
 import pytest
@@ -187,3 +188,29 @@ def test_a_run_logging_to_sqlite_keeps_every_frame(tmp_path, scenario):
     assert result.errors == [] and result.frames_logged > 500
     with sqlite3.connect(log) as db:
         assert db.execute("SELECT COUNT(*) FROM messages").fetchone()[0] == result.frames_logged
+
+
+def test_a_trace_the_disk_cuts_short_ends_at_a_whole_row_and_fails_the_run(tmp_path):
+    """A file size limit (as `ulimit -f`) the bus log fits in and the trace does not: the trace ends at its
+    last whole row and the run exits 1 (no PASS on a result cut short)."""
+    import resource
+    import signal
+
+    def limit():
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a write past the limit fails with EFBIG instead
+        resource.setrlimit(resource.RLIMIT_FSIZE, (200_000, 200_000))
+
+    path = Path(__file__).resolve().parents[1] / "scenarios/files/table3/wet_up_open_loop_a25.toml"
+    proc = subprocess.run(
+        [*DCTSIM, "run", str(path), "--clock", "lockstep", "--out", str(tmp_path / "o"), "--quiet"],
+        preexec_fn=limit,
+        capture_output=True,
+        text=True,
+        timeout=180,
+    )
+    assert proc.returncode == 1, proc.stderr
+    assert "the trace stops after" in proc.stderr and "Traceback" not in proc.stderr
+    text = (tmp_path / "o" / "trace.csv").read_text()
+    assert text.endswith("\n")
+    width = len(text.splitlines()[0].split(","))
+    assert all(len(line.split(",")) == width for line in text.splitlines())

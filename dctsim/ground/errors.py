@@ -105,6 +105,10 @@ class PlantDiverged(RunFailure, RuntimeError):
     """The state left its physical range: the run cannot go on (the message says when and what)."""
 
 
+class OutputLost(RunFailure, RuntimeError):
+    """A result the run could not write whole (a full disk, a file size limit): no verdict stands on it."""
+
+
 class NvmError(RunFailure, ValueError):
     """An NVM file the TCU cannot read or keep: reported in its summary; the TCU goes on from memory."""
 

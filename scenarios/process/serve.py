@@ -102,6 +102,8 @@ def serve(
         if stream is not None and plant is not None:
             stream.add(plant.take_trace())
             stream.close()
+            if stream.error is not None and not error:
+                error, rc = stream.error, 1  # a trace cut short: the run has no whole result
     except OSError as exc:
         error, rc = f"cannot write {exc.filename or 'its output'}: {exc.strerror or exc}", 1
     if error:

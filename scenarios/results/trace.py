@@ -119,26 +119,32 @@ class TraceStream:
         self.written = 0
         self.rows = 0
         self.full = False  # at its limit, or the disk refused it: no more rows
+        #: why the disk refused the trace (None: it did not): the trace ends at its last whole row, and the
+        #: node that wrote it fails (a trace cut short is not a result)
+        self.error: str | None = None
         self.csv_path.parent.mkdir(parents=True, exist_ok=True)
-        fd = os.open(self.csv_path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, file_mode())
-        self._file = os.fdopen(fd, "w", encoding="utf-8", newline="")
+        self._fd: int | None = os.open(self.csv_path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, file_mode())
         self._write(CSV_HEADER)
 
     def _write(self, text: str) -> bool:
-        """Append ``text``; False (said once, the trace stops there) if the disk will not take it: the trace
-        is the run's by-product, and a full disk must not stop the plant."""
+        """Append ``text`` (whole rows), straight to the file; False if the disk will not take it all: the
+        file is cut back to its last whole row, and the trace stops there (the plant runs on)."""
+        data = text.encode("ascii")
+        assert self._fd is not None
+        done = 0
         try:
-            self._file.write(text)
-            self._file.flush()
+            while done < len(data):
+                done += os.write(self._fd, data[done:])
         except OSError as exc:
-            if not self.full:
-                self.full = True
-                self.warn(
-                    f"cannot write {self.csv_path}: {exc.strerror or exc}; the trace stops after {self.rows} "
-                    "rows"
-                )
+            with contextlib.suppress(OSError):
+                os.ftruncate(self._fd, self.written)  # no row cut in half
+            self.full = True
+            self.error = (
+                f"cannot write {self.csv_path}: {exc.strerror or exc}; the trace stops after {self.rows} rows"
+            )
+            self.warn(self.error)
             return False
-        self.written += len(text)
+        self.written += len(data)
         return True
 
     def add(self, trace: dict) -> None:
@@ -159,9 +165,11 @@ class TraceStream:
 
     def close(self) -> None:
         """Close the CSV; for .parquet/.mf4 convert it into the file asked for and remove it."""
-        with contextlib.suppress(OSError):  # rows the disk refused: said by _write, the CSV whole up to them
-            self._file.close()
-        if self.csv_path != self.path:
+        if self._fd is not None:
+            with contextlib.suppress(OSError):  # refused rows: said by _write, the CSV whole up to them
+                os.close(self._fd)
+            self._fd = None
+        if self.csv_path != self.path and self.error is None:
             write_trace(read_trace_csv(self.csv_path), self.path)
             self.csv_path.unlink()
 

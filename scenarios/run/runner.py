@@ -22,7 +22,7 @@ import can
 
 from dctsim.dbc import Codec
 from dctsim.dbc.lockstep import LOCKSTEP_MAX_S, NODE_ORDER
-from dctsim.ground.errors import OutputError, RunError, ScenarioError
+from dctsim.ground.errors import OutputError, OutputLost, RunError, ScenarioError
 from dctsim.ground.files import FileLock, OutputLock, write_atomic
 from dctsim.scenarios.format.dump import dump_scenario
 from dctsim.scenarios.format.scenario import Scenario
@@ -226,7 +226,7 @@ class Runner:
             errors += session.stop()
         buslog = session.log
         if buslog is not None and buslog.error is not None:
-            raise OutputError(buslog.error)  # the log is not whole: no result stands on it
+            raise OutputLost(buslog.error)  # the log is not whole: no result stands on it
         summaries, nodes = collect_summaries(self.out, self.supervisor, buslog, self.codec, errors)
         played = None
         if self.source is not None and "VEH" in self.source.nodes and not self.scenario.gearbox:
