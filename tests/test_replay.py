@@ -355,3 +355,57 @@ def test_replay_in_real_time_compares_at_the_best_shift_without_counters(tmp_pat
     assert not any(k.endswith((".CRC", ".AliveCounter")) for k in cmp.signals)
     assert cmp.signals["TCU_SyncCmd.ActiveSolenoid"].compared > 100
     assert result.send_timing["frames"] == result.played > 100
+
+
+def _text_log(path, times):
+    from dctsim.dbc import Codec
+
+    codec = Codec()
+    data = codec.encode("VEH_ShiftRequest", {"SyncRequest": 1, "TargetGear": 4}).hex().upper()
+    fid = codec.frame_id("VEH_ShiftRequest")
+    path.write_text("".join(f"({t:.6f}) vcan0 {fid:03X}#{data}\n" for t in times))
+    return path
+
+
+@pytest.mark.parametrize(
+    "times, needle",
+    [
+        ([1e15 + k * 1e-3 for k in range(50)], "is no time of a recording"),
+        ([1e300] * 50, "is no time of a recording"),
+        ([1.0 + k * 1e-3 if k % 2 else 1e9 for k in range(50)], "the time goes back"),
+        ([0.0, 8 * 24 * 3600.0], "more than one recording does"),
+    ],
+    ids=["far future", "1e300", "jumping back", "a span of 8 days"],
+)
+def test_a_log_whose_times_are_no_recordings_is_one_line(tmp_path, times, needle):
+    import subprocess
+    import sys
+
+    log = _text_log(tmp_path / "odd.log", times)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "dctsim",
+            "replay",
+            str(log),
+            "--drive",
+            "VEH",
+            "--export",
+            str(tmp_path / "x.asc"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and needle in proc.stderr
+    assert not (tmp_path / "x.asc").exists()
+
+
+def test_a_log_with_negative_times_of_one_recording_replays(tmp_path):
+    from dctsim.dbc import Codec
+    from dctsim.scenarios.replay import read_recording
+
+    recording = read_recording(_text_log(tmp_path / "neg.log", [-5.0 + k * 1e-3 for k in range(50)]), Codec())
+    assert len(recording.frames) == 50 and recording.frames[0].t == 0.0

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import struct
 import sys
 from typing import Any
 
@@ -98,7 +99,12 @@ def run_diag(args: argparse.Namespace) -> int:
     import udsoncan
     from udsoncan.client import Client
     from udsoncan.connections import PythonIsoTpConnection
-    from udsoncan.exceptions import NegativeResponseException, TimeoutException
+    from udsoncan.exceptions import (
+        InvalidResponseException,
+        NegativeResponseException,
+        TimeoutException,
+        UnexpectedResponseException,
+    )
 
     from dctsim.ecu.diag import security_key
     from dctsim.ecu.diag.channel import DID_FORMATS
@@ -128,8 +134,17 @@ def run_diag(args: argparse.Namespace) -> int:
     except TimeoutException:
         where = args.bus or "the bus"
         raise DiagError(f"no answer from the TCU within {args.timeout:g} s (is it on {where}?)") from None
+    except (InvalidResponseException, UnexpectedResponseException) as exc:
+        raise DiagError(f"the TCU's answer is not one to the request: {_first_line(exc)}") from None
+    except (ValueError, IndexError, KeyError, TypeError, struct.error) as exc:  # an answer udsoncan took
+        raise DiagError(f"cannot read the TCU's answer: {type(exc).__name__}: {_first_line(exc)}") from None
     finally:
         bus.shutdown()
+
+
+def _first_line(exc: Exception) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0][:200] if text else type(exc).__name__
 
 
 def _ask(client: Any, args: argparse.Namespace) -> int:

@@ -7,6 +7,9 @@ The recording's origin is its ``SIM_Control`` Start frame (real-time recordings)
 
 from __future__ import annotations
 
+import math
+import os
+import stat
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -15,6 +18,21 @@ import can
 from dctsim.dbc import Codec
 from dctsim.dbc.lockstep import CLOCK_MESSAGES
 from dctsim.ground.errors import DbcError, ReplayError
+
+#: a log's time stamps, s: a wall-clock epoch time or a run's own; beyond ±1e10 s (the year 2286) a float
+#: no longer holds microseconds, and no recording is from there
+MAX_TIMESTAMP_S = 1e10
+#: a log's time may step back this much (frames of two interfaces merged a little out of order), no more
+MAX_BACKWARDS_S = 1.0
+#: one recording spans at most a week
+MAX_SPAN_S = 7 * 24 * 3600.0
+
+
+def _check_time(path: Path, n: int, t: float, before: float | None) -> None:
+    if not math.isfinite(t) or abs(t) > MAX_TIMESTAMP_S:
+        raise ReplayError(f"{path}: frame {n}: time stamp {t!r} is no time of a recording (s, within ±1e10)")
+    if before is not None and t < before - MAX_BACKWARDS_S:
+        raise ReplayError(f"{path}: frame {n}: the time goes back {before - t:.6g} s (not one recording)")
 
 
 @dataclass(frozen=True)
@@ -46,13 +64,20 @@ class Recording:
 def read_recording(path: str | Path, codec: Codec) -> Recording:
     """Read any python-can log format; a log that is missing, unknown, corrupt or empty is a ReplayError."""
     path = Path(path)
-    if not path.exists():
-        raise ReplayError(f"{path}: log file not found")
+    try:
+        info = os.stat(path)
+    except FileNotFoundError:
+        raise ReplayError(f"{path}: log file not found") from None
+    except OSError as exc:
+        raise ReplayError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    if not stat.S_ISREG(info.st_mode):
+        raise ReplayError(f"{path}: not a regular file")
     clock_ids = {codec.frame_id(n): n for n in CLOCK_MESSAGES}
     tick_id, control_id = codec.frame_id("SIM_Tick"), codec.frame_id("SIM_Control")
     raw = []
     origin_start = origin_tick = None
     n = 0
+    latest: float | None = None  # the latest time stamp read
     try:
         reader = can.LogReader(str(path))
     except ValueError as exc:
@@ -61,6 +86,8 @@ def read_recording(path: str | Path, codec: Codec) -> Recording:
         raise ReplayError(f"{path}: cannot read: {exc}") from None
     try:
         for n, msg in enumerate(reader, 1):
+            _check_time(path, n, msg.timestamp, latest)
+            latest = msg.timestamp if latest is None else max(latest, msg.timestamp)
             if msg.is_error_frame or msg.is_remote_frame:
                 continue
             data = bytes(msg.data)
@@ -95,6 +122,9 @@ def read_recording(path: str | Path, codec: Codec) -> Recording:
         )
     if not raw:
         raise ReplayError(f"{path}: no frames to replay (empty, or clock frames only)")
+    span = max(ts for _, ts, _, _ in raw) - min(ts for _, ts, _, _ in raw)
+    if span > MAX_SPAN_S:
+        raise ReplayError(f"{path}: its frames span {span:.6g} s, more than one recording does (a week)")
     origin = (
         origin_start if origin_start is not None else origin_tick if origin_tick is not None else raw[0][1]
     )
