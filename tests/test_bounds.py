@@ -176,3 +176,8 @@ def test_a_rig_bound_that_is_no_time_is_refused():
             dctsim.Rig(max_s=bad)
     with pytest.raises(RigError, match="over a bus a rig runs at most 3600 s"):
         dctsim.Rig(clock="lockstep", max_s=10_000)
+
+
+@pytest.mark.parametrize("port", ["70000", "-5"])
+def test_a_bus_port_that_is_no_port_is_one_line(tmp_path, port):
+    _one_line(["bus", "--port", port], tmp_path, "a TCP port is 0 (a free one) to 65535")

@@ -218,6 +218,8 @@ def run_bus(args: argparse.Namespace) -> int:
     from dctsim.scenarios.transport.bus import is_loopback
     from dctsim.scenarios.transport.localbus import main as localbus_main
 
+    if not 0 <= args.port <= 65535:
+        raise UsageError(f"--port {args.port}: a TCP port is 0 (a free one) to 65535")
     if args.port and (
         is_loopback(args.host) or args.allow_remote
     ):  # a busy port: one line, before anything else

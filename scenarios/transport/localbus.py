@@ -358,6 +358,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--allow-remote", action="store_true")
     args = ap.parse_args(argv)
     die_with_parent()
+    if not 0 <= args.port <= 65535:
+        print(f"error: local bus: --port {args.port}: a TCP port is 0 (a free one) to 65535", file=sys.stderr)
+        return 2
     if not is_loopback(args.host):
         if not args.allow_remote:
             print(
