@@ -105,6 +105,10 @@ class PlantDiverged(RunFailure, RuntimeError):
     """The state left its physical range: the run cannot go on (the message says when and what)."""
 
 
+class SweepLost(RunFailure, RuntimeError):
+    """A sweep whose executor went away (the Dask scheduler lost, the local pool broken): rows are kept."""
+
+
 class OutputLost(RunFailure, RuntimeError):
     """A result the run could not write whole (a full disk, a file size limit): no verdict stands on it."""
 

@@ -97,9 +97,10 @@ def run(args: argparse.Namespace) -> int:
             for s in result.sensitivity:
                 print(f"  {s['strategy']:18s} {s['parameter']:36s} {s['ms_per_sd']:+8.3f}")
         rate = result.rate
+        lost = f", {result.workers_lost} lost during the sweep" if result.workers_lost else ""
         print(
             f"\n{len(result.rows)} engagements ({result.resumed} resumed) in {result.wall_s:.1f} s "
-            f"({rate:.0f}/s on {result.workers} workers); wrote {', '.join(p.name for p in result.files)} "
-            f"to {out}"
+            f"({rate:.0f}/s on {result.workers} workers{lost}); wrote "
+            f"{', '.join(p.name for p in result.files)} to {out}"
         )
     return 0

@@ -4,17 +4,26 @@ them and the same call resumes), then the table and summary written."""
 
 from __future__ import annotations
 
+import contextlib
 import json
+import logging
 import os
 import time
 from collections.abc import Callable
-from concurrent.futures import FIRST_COMPLETED, Executor, ProcessPoolExecutor, wait
+from concurrent.futures import (
+    FIRST_COMPLETED,
+    BrokenExecutor,
+    CancelledError,
+    Executor,
+    ProcessPoolExecutor,
+    wait,
+)
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 from urllib.parse import urlparse
 
-from dctsim.ground.errors import SweepError
+from dctsim.ground.errors import SweepError, SweepLost
 from dctsim.ground.files import atomic_file, write_atomic
 from dctsim.ground.lifetime import worker_dies_with
 from dctsim.scenarios.studies.sweep.rows import columns, normalise, read_rows, rows_csv, run_chunk
@@ -27,6 +36,18 @@ PARTIAL = "rows.partial.csv"
 
 def _chunks(indices: list[int], size: int) -> list[list[int]]:
     return [indices[i : i + size] for i in range(0, len(indices), size)]
+
+
+def _quiet_dask() -> None:
+    """Dask logs a traceback for each connection it loses (its own handler on ``distributed``, and levels on
+    its modules' loggers): a lost scheduler is said by the sweep, in one line."""
+    silent = logging.CRITICAL + 1
+    for name in list(logging.root.manager.loggerDict):
+        if name.split(".")[0] in ("distributed", "tornado", "asyncio"):
+            logging.getLogger(name).setLevel(silent)
+    for name in ("distributed", "tornado"):
+        for handler in logging.getLogger(name).handlers:
+            handler.setLevel(silent)
 
 
 def _loopback_scheduler(address: str, allow_remote: bool) -> None:
@@ -51,6 +72,7 @@ class SweepResult:
     resumed: int = 0
     wall_s: float = 0.0
     workers: int = 1
+    workers_lost: int = 0  # of a Dask cluster's, during the sweep (their rows ran on the others)
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -63,6 +85,7 @@ class SweepResult:
             "files": [str(p) for p in self.files],
             "wall_s": round(self.wall_s, 3),
             "workers": self.workers,
+            "workers_lost": self.workers_lost,
             "engagements_per_s": round(self.rate, 2) if self.wall_s else None,
         }
 
@@ -84,19 +107,26 @@ def make_executor(
     connect_timeout_s: float = CONNECT_TIMEOUT_S,
 ) -> tuple[Executor, Callable[[], None], int]:
     """(executor, close, worker count): a local process pool, or a Dask cluster's executor (given up
-    after ``connect_timeout_s`` seconds)."""
+    after ``connect_timeout_s`` seconds). A Dask executor's ``live_workers()`` counts the cluster's workers
+    now (a worker lost during the sweep is told)."""
     if scheduler:
         _loopback_scheduler(scheduler, allow_remote)
         try:
             from dask.distributed import Client
         except ImportError:
             raise SweepError("--scheduler needs Dask: pip install 'dctsim[dask]'") from None
+        _quiet_dask()
         try:
             client = Client(scheduler, timeout=connect_timeout_s)
         except (OSError, TimeoutError) as exc:
             raise SweepError(f"--scheduler {scheduler}: cannot connect: {exc}") from None
         n = max(1, sum(w.get("nthreads", 1) for w in client.scheduler_info()["workers"].values()))
         executor = client.get_executor(pure=False)
+
+        def live_workers() -> int:
+            return sum(w.get("nthreads", 1) for w in client.scheduler_info()["workers"].values())
+
+        executor.live_workers = live_workers
         return executor, client.close, n
     cores = os.cpu_count() or 1
     if workers is not None and not 1 <= workers <= MAX_WORKERS_PER_CORE * cores:
@@ -149,6 +179,7 @@ def run_sweep(
         on_start(n_workers)
     start = time.perf_counter()
     resumed = len(done)
+    lost = 0  # of a Dask cluster's workers, during the sweep
     try:
         out.mkdir(parents=True, exist_ok=True)
         if not resume:
@@ -162,13 +193,17 @@ def run_sweep(
                 while pending:
                     finished, pending = wait(pending, return_when=FIRST_COMPLETED)
                     for fut in finished:
-                        rows = fut.result()
+                        rows = _result(fut, scheduler, len(done), partial)
                         sink.write(rows_csv(spec, rows, header=False))
                         sink.flush()
                         for r in rows:
                             done[r["index"]] = r
                         if on_progress is not None:
                             on_progress(len(done), spec.rows, resumed)
+            live = getattr(executor, "live_workers", None)
+            if live is not None:
+                with contextlib.suppress(Exception):  # the cluster's own bookkeeping: a figure, not a row
+                    lost = max(0, n_workers - live())
     finally:
         if close is not None:
             close()
@@ -182,11 +217,25 @@ def run_sweep(
         resumed=spec.rows - len(todo),
         wall_s=time.perf_counter() - start,
         workers=n_workers,
+        workers_lost=lost,
     )
     result.files = write_outputs(result)
     partial.unlink(missing_ok=True)
     meta.unlink(missing_ok=True)
     return result
+
+
+def _result(fut: Any, scheduler: str | None, kept: int, partial: Path) -> list[dict]:
+    """A chunk's rows; the executor lost (the Dask scheduler gone, the local pool broken) is one line that
+    says what was kept."""
+    try:
+        return cast(list[dict], fut.result())
+    except (CancelledError, BrokenExecutor, OSError, TimeoutError) as exc:
+        what = f"the Dask scheduler {scheduler}" if scheduler else "the local worker pool"
+        raise SweepLost(
+            f"lost {what} ({type(exc).__name__}); {kept} finished engagements kept in {partial}; run the "
+            f"same command again to resume"
+        ) from None
 
 
 def write_outputs(result: SweepResult) -> list[Path]:
