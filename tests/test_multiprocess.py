@@ -287,7 +287,14 @@ def test_dctsim_bus_prints_its_url_and_serves_clients():
 
 
 @pytest.mark.slow
-def test_sigterm_stops_a_run_cleanly_with_the_log_whole_and_no_process_left(tmp_path):
+@pytest.mark.parametrize(
+    "sig, to_group, code",
+    [(signal.SIGTERM, False, 143), (signal.SIGINT, True, 130)],
+    ids=["sigterm", "ctrl-c-to-the-terminal-group"],
+)
+def test_a_signal_stops_a_run_cleanly_with_the_log_whole_and_no_process_left(tmp_path, sig, to_group, code):
+    """SIGTERM to the run, or Ctrl-C as a terminal sends it (SIGINT to the whole foreground group): the
+    nodes stop cleanly, the verdict says so and the exit status is a shell's (128 + the signal)."""
     scenario = tmp_path / "long.toml"
     scenario.write_text(
         'name = "long"\n[run]\nmax_ms = 20000\n[[sequence]]\nrequest = "engage"\n'
@@ -298,6 +305,8 @@ def test_sigterm_stops_a_run_cleanly_with_the_log_whole_and_no_process_left(tmp_
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        start_new_session=True,  # a group of its own, as a terminal's foreground job has
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     pids = []
     try:
@@ -308,14 +317,19 @@ def test_sigterm_stops_a_run_cleanly_with_the_log_whole_and_no_process_left(tmp_
             if line.startswith("[run] t =") and float(line.split()[3]) >= 300:
                 break
         assert len(pids) == 3
-        proc.send_signal(signal.SIGTERM)
+        if to_group:
+            os.killpg(proc.pid, sig)
+        else:
+            proc.send_signal(sig)
         out, err = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-    assert proc.returncode == 1
-    assert "interrupted by SIGTERM; stopped cleanly" in err and "bus.log" in out
+    assert proc.returncode == code, err
+    assert out.splitlines()[-1].startswith(f"INTERRUPTED by {sig.name}: stopped cleanly")
+    assert out.splitlines()[-1].endswith(f"(exit {code})") and "bus.log" in out
+    assert "error" not in err and "Traceback" not in err
     frames = list(can.LogReader(str(tmp_path / "o" / "bus.log")))
     assert len(frames) > 300 * 2  # at least the 300 simulated ms before the signal
     for pid in pids:  # every node process is gone

@@ -166,6 +166,7 @@ def test_replay_cli_json_and_exit_codes(tmp_path, recordings):
     assert ok.returncode == 0, ok.stderr
     doc = json.loads(ok.stdout)
     assert doc["ok"] and not doc["comparison"]["diverged"] and doc["played_frames"] > 0
+    assert doc["exit_code"] == 0 and doc["verdict"].startswith("PASS")
     bad = _cli(
         "replay",
         str(log),
@@ -182,6 +183,7 @@ def test_replay_cli_json_and_exit_codes(tmp_path, recordings):
     assert bad.returncode == 1 and re.search(
         r"DIVERGED: first TCU_SyncCmd.ActiveSolenoid at \d+\.\d ms", bad.stdout
     )
+    assert bad.stdout.splitlines()[-1].endswith("(exit 1)") and "(exit 0)" not in bad.stdout
     # a slightly weaker pump, plant live against the recorded commands: physical signals move a little;
     # with tolerances above the errors the strict run reports, the same replay passes
     strict = _cli(
@@ -203,6 +205,19 @@ def test_replay_cli_json_and_exit_codes(tmp_path, recordings):
         k: r["max_error"] for k, r in report["signals"].items() if r["first_divergence_s"] is not None
     }
     assert "GBX_Pressures.Cylinder1Pressure" in diverged and not report["missing_frames"]
+    assert json.loads(strict.stdout)["verdict"].startswith("FAIL: the live frames diverged")
+    # the TCU and plant live, the gear engaged a little later than recorded: the request is served, the
+    # frames diverge — the replay fails, and its one verdict line, the last, says so (never the run's PASS)
+    later = _cli(
+        "replay", str(log), "--drive", "VEH", "--compare", "--cal", "position.engaged_mm=8.0",
+        "--out", str(tmp_path / "e"),
+    )  # fmt: skip
+    assert later.returncode == 1 and "(exit 0)" not in later.stdout and "PASS" not in later.stdout
+    assert re.fullmatch(
+        r"FAIL: the live frames diverged from the recording \(first TCU_SyncCmd.ActiveSolenoid at "
+        r"\d+\.\d ms\) \(exit 1\)",
+        later.stdout.splitlines()[-1],
+    )
     ok2 = _cli(
         "replay",
         str(log),
@@ -217,6 +232,7 @@ def test_replay_cli_json_and_exit_codes(tmp_path, recordings):
         str(tmp_path / "d"),
     )
     assert ok2.returncode == 0, ok2.stdout
+    assert ok2.stdout.splitlines()[-1].endswith("; no divergence from the recording (exit 0)")
 
 
 @pytest.mark.parametrize(

@@ -136,6 +136,7 @@ def run(args: argparse.Namespace) -> int:
         out=out,
         log=args.replay_log,
         progress=progress,
+        stop_on_signals=True,
     )
     if args.json:
         doc = result.to_json()
@@ -155,7 +156,7 @@ def run(args: argparse.Namespace) -> int:
                 f"{st['max_ms']:.3f} ms, at the end {st['drift_end_ms']:+.3f} ms"
             )
         if result.run.engagements or result.run.rails:
-            print(format_run(result.run))
+            print(format_run(result.run, verdict=False))
         if result.comparison is not None:
             print(result.comparison.table())
             first = result.comparison.first()
@@ -169,9 +170,10 @@ def run(args: argparse.Namespace) -> int:
                 print("DIVERGED: frames missing or extra (see above)")
             else:
                 print("no divergence: every live frame within tolerance of the recording")
+        print(f"{result.verdict} (exit {result.exit_code})")
         for err in result.run.errors:
             print(f"dctsim replay: error: {err}", file=sys.stderr)
-    return 0 if result.ok else 1
+    return result.exit_code
 
 
 def origin_line(recording: Any, requests: list) -> str:

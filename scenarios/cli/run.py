@@ -5,10 +5,8 @@ from __future__ import annotations
 
 import argparse
 import json
-import signal
 import sys
 from pathlib import Path
-from types import FrameType
 from typing import Any
 
 from dctsim.dbc import Codec
@@ -97,7 +95,7 @@ def run_scenario(sc: Scenario, args: argparse.Namespace) -> int:
         print(format_run(result))
         for err in result.errors:
             print(f"dctsim run: error: {err}", file=sys.stderr)
-    return 0 if result.ok else 1
+    return result.exit_code
 
 
 def _batch(sc: Scenario, args: argparse.Namespace) -> RunResult:
@@ -110,11 +108,7 @@ def _over_the_bus(sc: Scenario, args: argparse.Namespace, clock: str) -> RunResu
     from dctsim.scenarios.run.runner import Runner
 
     progress = (lambda text: print(f"[run] {text}", file=sys.stderr, flush=True)) if not args.quiet else None
-    runner = Runner(sc, clock=clock, bus=args.bus, log=args.log, out=args.out, progress=progress)
-
-    def interrupt(signum: int, _frame: FrameType | None) -> None:
-        runner.interrupt(signal.Signals(signum).name)
-
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, interrupt)
+    runner = Runner(
+        sc, clock=clock, bus=args.bus, log=args.log, out=args.out, progress=progress, stop_on_signals=True
+    )
     return runner.run()

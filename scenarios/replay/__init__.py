@@ -83,11 +83,42 @@ class ReplayResult:
         if self.comparison is not None and self.comparison.diverged:
             return False
         run = self.run  # a window of the recording without requests asks nothing
+        if run.interrupted is not None:
+            return False
         return run.ok or not (run.errors or run.checks or run.requests or run.engagements)
+
+    @property
+    def exit_code(self) -> int:
+        """0 if :attr:`ok`, 1 if not, 128 + the signal's number if one stopped the replay."""
+        if self.run.interrupted is not None:
+            return self.run.exit_code
+        return 0 if self.ok else 1
+
+    @property
+    def verdict(self) -> str:
+        """The replay's verdict in one line — the run's, and then the comparison's: a replay whose requests
+        were all served but whose live frames diverged from the recording fails."""
+        run = self.run
+        if not run.ok and (run.interrupted or run.errors or run.checks or run.requests or run.engagements):
+            return run.verdict
+        diverged = self.comparison is not None and self.comparison.diverged
+        if diverged:
+            assert self.comparison is not None
+            first = self.comparison.first()
+            where = (
+                f"first {first.signal} at {first.first_divergence_s * 1e3:.1f} ms"
+                if first is not None and first.first_divergence_s is not None
+                else "frames missing or extra"
+            )
+            return f"FAIL: the live frames diverged from the recording ({where})"
+        asked = run.verdict if run.ok else "PASS: nothing was requested in the replayed window"
+        return asked + ("; no divergence from the recording" if self.comparison is not None else "")
 
     def to_json(self) -> dict[str, Any]:
         out: dict[str, Any] = {
             "ok": self.ok,
+            "verdict": self.verdict,
+            "exit_code": self.exit_code,
             "drive": list(self.drive),
             "live": [n for n in NODES if n not in self.drive],
             "played_frames": self.played,

@@ -100,7 +100,7 @@ def _gearbox_lines(result: RunResult) -> list[str]:
     return lines
 
 
-def format_run(result: RunResult) -> str:
+def format_run(result: RunResult, verdict: bool = True) -> str:
     """A run's summary: each request with its outcome, each engagement with its phases (the whole gearbox:
     the shifts, each rail's engagements, the faults), each node's clock, the checks of its [expect], where
     the log is."""
@@ -159,5 +159,6 @@ def format_run(result: RunResult) -> str:
     elif result.log:
         lines.append(f"log {result.log} ({result.frames_logged} frames), {result.wall_s:.1f} s")
     lines += [f"  note: {note}" for note in result.notes]
-    lines.append(f"{result.verdict} (exit {0 if result.ok else 1})")
+    if verdict:  # a replay that compares says its own, after the comparison
+        lines.append(f"{result.verdict} (exit {result.exit_code})")
     return "\n".join(lines)

@@ -3,6 +3,7 @@ rail of the whole gearbox — and per node, and what went wrong."""
 
 from __future__ import annotations
 
+import signal
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -44,13 +45,23 @@ class RunResult:
     rails: dict[str, list[RailEngagement]] = field(default_factory=dict)
     shifts: list[Shift] = field(default_factory=list)
     faults: list[FaultLogEntry] = field(default_factory=list)
+    #: the signal (``SIGINT``, ``SIGTERM``) that stopped the run before its end; what ran so far is kept
+    interrupted: str | None = None
+
+    @property
+    def exit_code(self) -> int:
+        """0 if :attr:`ok`, 1 if not; a run a signal stopped exits 128 + the signal's number, as a shell
+        reports it (130 for Ctrl-C)."""
+        if self.interrupted is not None:
+            return 128 + int(getattr(signal.Signals, self.interrupted, signal.SIGINT))
+        return 0 if self.ok else 1
 
     @property
     def ok(self) -> bool:
         """No error, and: a scenario's expectations all held; otherwise every request of the sequence served
         as asked (engaged, back in neutral, done) — the whole gearbox: no fault logged and no rail's
         engagement failed."""
-        if self.errors:
+        if self.errors or self.interrupted is not None:
             return False
         if self.checks:
             return all(c.ok for c in self.checks)
@@ -65,6 +76,8 @@ class RunResult:
     @property
     def verdict(self) -> str:
         """Why :attr:`ok` is what it is, in one line: the first thing that failed, or what passed."""
+        if self.interrupted is not None:
+            return f"INTERRUPTED by {self.interrupted}: stopped cleanly, what ran so far is above"
         if self.errors:
             return f"FAIL: {self.errors[0]}"
         if self.checks:
@@ -123,6 +136,8 @@ class RunResult:
             "clock": self.clock,
             "ok": self.ok,
             "verdict": self.verdict,
+            "exit_code": self.exit_code,
+            "interrupted": self.interrupted,
             **gearbox,
             "checks": [c.to_json() for c in self.checks],
             "killed": self.killed,

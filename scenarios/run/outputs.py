@@ -12,14 +12,20 @@ from dctsim.scenarios.run.supervisor import Supervisor
 
 
 def collect_summaries(
-    out: Path, sup: Supervisor, buslog: BusLog | None, codec: Codec, errors: list[str]
+    out: Path,
+    sup: Supervisor,
+    buslog: BusLog | None,
+    codec: Codec,
+    errors: list[str],
+    interrupted: bool = False,
 ) -> tuple[NodeSummaries, dict[str, ClockFigures]]:
-    """The summaries the nodes wrote, each node's clock figures, its frames checked against the log."""
+    """The summaries the nodes wrote, each node's clock figures, its frames checked against the log (a
+    run a signal stopped may end before a node could write one: no error then)."""
     names = (*sup.live, *sup.killed)
     summaries = NodeSummaries.read(out, names)
     present = summaries.present()
     for name in names:
-        if name not in present and name in sup.procs and name not in sup.killed:
+        if name not in present and name in sup.procs and name not in sup.killed and not interrupted:
             errors.append(f"node {name} wrote no summary")
     nodes: dict[str, ClockFigures] = {}
     logged = buslog.logged if buslog is not None else {}

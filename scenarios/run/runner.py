@@ -11,7 +11,9 @@ which some nodes are played from a recording by a :class:`FrameSource` instead o
 from __future__ import annotations
 
 import math
+import signal
 import sys
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import replace
@@ -35,7 +37,7 @@ from dctsim.scenarios.run.gaps import GapMonitor
 from dctsim.scenarios.run.outputs import collect_summaries
 from dctsim.scenarios.run.session import BusSession
 from dctsim.scenarios.run.source import FrameSource
-from dctsim.scenarios.run.timemaster import TimeMaster
+from dctsim.scenarios.run.timemaster import Interrupted, TimeMaster
 
 __all__ = ["PREROLL_S", "FrameSource", "RunError", "RunResult", "Runner", "run"]
 
@@ -60,8 +62,12 @@ class Runner:
         source: FrameSource | None = None,
         observer: Callable[[can.Message, float], None] | None = None,
         warn: Callable[[str], None] | None = None,
+        stop_on_signals: bool = False,
     ):
         self.scenario = scenario
+        #: SIGINT/SIGTERM stop the run cleanly while it runs (the command line's; a library caller keeps its
+        #: own handlers)
+        self.stop_on_signals = stop_on_signals
         self.source = source
         self.observer = observer
         played = source.nodes if source is not None else ()
@@ -161,6 +167,20 @@ class Runner:
 
     # -- the run ---------------------------------------------------------------------------------------
     def run(self) -> RunResult:
+        """Run the scenario over the bus; with ``stop_on_signals``, SIGINT/SIGTERM stop it cleanly (the
+        result says :attr:`RunResult.interrupted`)."""
+        if not self.stop_on_signals or threading.current_thread() is not threading.main_thread():
+            return self._run()
+        before = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+        for sig in before:
+            signal.signal(sig, lambda signum, _frame: self.interrupt(signal.Signals(signum).name))
+        try:
+            return self._run()
+        finally:
+            for sig, handler in before.items():
+                signal.signal(sig, handler)
+
+    def _run(self) -> RunResult:
         start = time.perf_counter()
         check_log_format(self.log_path)
         length = self._as_run().max_s
@@ -220,14 +240,18 @@ class Runner:
                 self._run_lockstep(master)
             else:
                 self._run_realtime(master, url)
+        except Interrupted:
+            pass  # said by the verdict; the nodes are stopped as at the end of any run
         except RunError as exc:
             errors.append(str(exc))
         finally:
-            errors += session.stop()
+            errors += session.stop(interrupted=self.interrupted is not None)
         buslog = session.log
         if buslog is not None and buslog.error is not None:
             raise OutputLost(buslog.error)  # the log is not whole: no result stands on it
-        summaries, nodes = collect_summaries(self.out, self.supervisor, buslog, self.codec, errors)
+        summaries, nodes = collect_summaries(
+            self.out, self.supervisor, buslog, self.codec, errors, self.interrupted is not None
+        )
         played = None
         if self.source is not None and "VEH" in self.source.nodes and not self.scenario.gearbox:
             played = self.source.requests(cast(dict, summaries.tcu))  # the requests as the recording has them
@@ -254,6 +278,7 @@ class Runner:
             rails=result.rails,
             shifts=result.shifts,
             faults=result.faults,
+            interrupted=self.interrupted,
         )
 
     def _blame_lateness(self, summaries: NodeSummaries, nodes: dict[str, ClockFigures]) -> list[str]:

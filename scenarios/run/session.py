@@ -25,6 +25,7 @@ from dctsim.scenarios.transport.hub import Hub
 
 #: how long a stop drains what real-time nodes still send before they exit, s at most
 DRAIN_S = 10.0
+PROMPT_DRAIN_S = 1.0  # a run stopped early: the nodes that saw Stop have stopped by then
 
 
 class BusSession:
@@ -112,11 +113,13 @@ class BusSession:
         self.log.started = True
 
     # -- the end ----------------------------------------------------------------------------------------
-    def stop(self, drain: bool = True) -> list[str]:
+    def stop(self, drain: bool = True, interrupted: bool = False) -> list[str]:
         """Stop the run: SIM_Control Stop (in lockstep at the last tick's time); with ``drain``, the bus read
         while the nodes stop (bounded; in real time what they still send goes to the log); every node waited
         for (terminated, then killed, if it does not stop), the log closed, the bus shut and the server
-        stopped. What went wrong, one line each."""
+        stopped. ``interrupted`` (a signal stopped the run) or nodes never all ready: Stop may find a node
+        not yet listening, so the nodes still running after a short drain are sent SIGTERM. What went wrong,
+        one line each."""
         errors: list[str] = []
         master, bus = self.master, self.bus
         if bus is not None and master is not None:
@@ -125,7 +128,9 @@ class BusSession:
                 master.send(
                     "SIM_Control", {"Command": CONTROL_STOP}, master.final_time_s if lockstep else None
                 )
-            end = time.monotonic() + DRAIN_S
+        prompt = interrupted or self.log is None or not self.log.started
+        if bus is not None and master is not None:
+            end = time.monotonic() + (PROMPT_DRAIN_S if prompt else DRAIN_S)
             while drain and time.monotonic() < end and self.supervisor.any_running():
                 try:
                     msg = bus.recv(0.05)
@@ -133,7 +138,7 @@ class BusSession:
                     break
                 if msg is not None and master.clock == "realtime" and self.log is not None:
                     self.log.record(msg, None)
-        errors += self.supervisor.wait_all()
+        errors += self.supervisor.wait_all(terminate=prompt)
         if self.log is not None:
             self.log.close()
         if bus is not None:

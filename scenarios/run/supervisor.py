@@ -31,6 +31,7 @@ class LocalBusServer:
             stderr=subprocess.PIPE,
             text=True,
             env=child_env(),
+            process_group=0,  # a terminal's Ctrl-C reaches the run alone, which stops the bus last
         )
         assert self.proc.stdout is not None and self.proc.stderr is not None
         deadline = time.monotonic() + timeout_s
@@ -114,6 +115,7 @@ class Supervisor:
                     stderr=stderr,
                     env=child_env(PYTHONUNBUFFERED="1", **(env or {})),
                     preexec_fn=death_signal_in_child,
+                    process_group=0,  # a terminal's Ctrl-C reaches the run alone, which stops its nodes
                 )
             except OSError as exc:
                 raise RunError(f"cannot start {name} ({argv[0]}): {exc.strerror or exc}") from None
@@ -137,9 +139,27 @@ class Supervisor:
     def any_running(self) -> bool:
         return any(p.poll() is None for p in self.procs.values())
 
-    def wait_all(self) -> list[str]:
-        """Wait for every node to exit (terminate, then kill, one that does not); the errors to report."""
+    def wait_all(self, terminate: bool = False) -> list[str]:
+        """Wait for every node to exit (terminate, then kill, one that does not); the errors to report.
+        ``terminate``: the run was stopped before its end (a signal, a node never ready): every node still
+        running is sent SIGTERM at once — it stops cleanly on it, or dies if it had not started — and that is
+        no error of the node's."""
         errors: list[str] = []
+        if terminate:
+            for proc in self.procs.values():
+                if proc.poll() is None:
+                    proc.terminate()
+            for name, proc in self.procs.items():
+                try:
+                    rc = proc.wait(10)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    rc = proc.wait(5)
+                    errors.append(f"node {name} did not stop on SIGTERM; killed")
+                if rc not in (0, -signal.SIGTERM, -signal.SIGKILL) and name not in self.killed:
+                    tail = last_line(self.stderr_path(name))
+                    errors.append(f"node {name} exited with status {rc}{': ' + tail if tail else ''}")
+            return errors
         for name, proc in self.procs.items():
             if name in self.expected_kills and proc.poll() == -signal.SIGKILL:
                 self.killed.setdefault(name, proc.returncode)

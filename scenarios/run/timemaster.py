@@ -24,6 +24,10 @@ from dctsim.scenarios.run.gaps import GapMonitor
 from dctsim.scenarios.run.supervisor import Supervisor
 
 
+class Interrupted(RunError):
+    """The run was stopped by a signal (its name is the message): not an error of the run's own."""
+
+
 class Ack(NamedTuple):
     """A node's latest ``<NODE>_TickAck``: the tick it acknowledged, whether it was its Ready announce, and
     whether the node has nothing more to do (Done)."""
@@ -114,7 +118,7 @@ class TimeMaster:
             if self.log.error is not None:
                 raise RunError(self.log.error)
             if self.interrupted is not None:
-                raise RunError(f"interrupted by {self.interrupted}; stopped cleanly")
+                raise Interrupted(self.interrupted)
             try:
                 msg = self.bus.recv(0.05)
             except can.CanError as exc:
