@@ -25,6 +25,7 @@ import can
 import numpy as np
 
 from dctsim.scenarios.format import Step, load_scenario, shipped_scenarios
+from dctsim.scenarios.results.summaries import lateness_text
 from dctsim.scenarios.run import LocalBusServer, run
 from dctsim.scenarios.transport.bus import open_bus
 
@@ -165,9 +166,7 @@ def main(argv=None) -> int:
         print(f"  {result.verdict}")
         for name, fig in result.nodes.items():
             print(
-                f"  {name}: {fig['ticks']} ticks, lateness p50 {fig['lateness_p50_ms']:.3f} ms, "
-                f"p99 {fig['lateness_p99_ms']:.3f} ms, max {fig['lateness_max_ms']:.3f} ms, "
-                f"overruns {fig['overruns']}"
+                f"  {name}: {fig['ticks']} ticks, lateness {lateness_text(fig)}, overruns {fig['overruns']}"
             )
         lock = run(base, out=Path(tmp) / "lock").engagements[0].duration_ms
         rt = []

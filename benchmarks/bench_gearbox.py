@@ -23,6 +23,7 @@ import time
 from pathlib import Path
 
 from dctsim.scenarios.format import load_scenario
+from dctsim.scenarios.results.summaries import lateness_text
 from dctsim.scenarios.run import Runner, batch
 from dctsim.scenarios.run.batch import run_sequence
 
@@ -82,10 +83,7 @@ def lateness(title: str, out: Path) -> float:
     print(title)
     for node in ("GBX", "TCU", "VEH"):
         c = json.loads((out / f"{node}.json").read_text())["clock"]
-        print(
-            f"  {node}: {c['ticks']} ticks, lateness p50 {c['lateness_p50_ms']:.3f} ms, p99 "
-            f"{c['lateness_p99_ms']:.3f} ms, max {c['lateness_max_ms']:.3f} ms, {c['overruns']} overruns"
-        )
+        print(f"  {node}: {c['ticks']} ticks, lateness {lateness_text(c)}, {c['overruns']} overruns")
     return float(json.loads((out / "GBX.json").read_text())["clock"]["lateness_p99_ms"])
 
 

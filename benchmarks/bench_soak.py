@@ -23,6 +23,7 @@ from collections import Counter
 from pathlib import Path
 
 from dctsim.scenarios.format import Fault, Scenario, Step
+from dctsim.scenarios.results.summaries import lateness_text
 from dctsim.scenarios.run import Runner
 
 TARGETS = {  # message → fault kinds that make sense for it (unprotected frames are not corrupted)
@@ -142,9 +143,7 @@ def main() -> int:
     for name, fig in result.nodes.items():
         sent = sum(fig.get("frames_sent", {}).values())
         print(
-            f"node {name}: {fig['ticks']} ticks, lateness p50 {fig['lateness_p50_ms']:.3f} / p99 "
-            f"{fig['lateness_p99_ms']:.3f} / max {fig['lateness_max_ms']:.3f} ms, {fig['overruns']} "
-            "overruns; "
+            f"node {name}: {fig['ticks']} ticks, lateness {lateness_text(fig)}, {fig['overruns']} overruns; "
             f"frames sent {sent}, logged {fig['frames_logged']}, missing {fig['frames_missing']}"
         )
         if fig["frames_missing"]:

@@ -299,6 +299,24 @@ def test_a_long_run_keeps_its_clock_figures_and_commands_in_fixed_memory():
     assert [c[:2] for c in node.commands] == [(0.0, False), (5.0, True), (15.0, False)]
 
 
+def test_a_lateness_beyond_the_histograms_second_is_said_as_more_than_a_second():
+    """A host that stalled a node for seconds: its percentiles lie beyond the histogram's 1 s range, known
+    only to be at least that — said as ``> 1 s``, never as the overflow bin's middle; the maximum is exact."""
+    from dctsim.scenarios.process.clockstats import ClockStats
+    from dctsim.scenarios.results.summaries import lateness_text
+
+    stats = ClockStats("realtime")
+    for late in (0.2e-3, 1.5, 2.5, 3.5):
+        stats.lateness.add(late)
+    fig = stats.to_json()
+    assert fig["lateness_p99_ms"] == 1000.0 and fig["lateness_max_ms"] == 3500.0
+    assert lateness_text(fig) == "p50 > 1 s / p99 > 1 s / max 3500.000 ms"
+    stats.lateness.add(0.9)  # within the range: to its bin's resolution
+    for _ in range(20):
+        stats.lateness.add(0.9)
+    assert lateness_text(stats.to_json()).startswith("p50 900.050 / p99 > 1 s")
+
+
 @pytest.mark.parametrize("clutch,shift", [("wet", "up"), ("wet", "down"), ("dry", "up"), ("dry", "down")])
 def test_spoofed_well_formed_commands_never_diverge_the_plant_and_refused_tool_steps_are_reported(
     clutch, shift

@@ -8,12 +8,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from dctsim.scenarios.results.summaries import ClockFigures
+from dctsim.scenarios.results.summaries import LATENESS_RANGE_MS, ClockFigures
 
 
 class LatenessHistogram:
     """Tick lateness in fixed memory for any run length: counts in 1 µs bins up to 10 ms and 100 µs bins up
-    to 1 s (later is counted at 1 s), the exact maximum. Percentiles to the bin's resolution."""
+    to 1 s (later is counted at 1 s), the exact maximum. Percentiles to the bin's resolution; one beyond
+    1 s is given as 1 s (``LATENESS_RANGE_MS``: at least that)."""
 
     FINE_S, FINE_BINS = 1e-6, 10_000  # 0 … 10 ms
     COARSE_S, COARSE_BINS = 1e-4, 9_900  # 10 ms … 1 s
@@ -40,6 +41,8 @@ class LatenessHistogram:
         i = int(np.searchsorted(np.cumsum(self.counts), rank))
         if i < self.FINE_BINS:
             return (i + 0.5) * self.FINE_S
+        if i >= len(self.counts) - 1:  # beyond the range: known only to be at least its end
+            return LATENESS_RANGE_MS / 1e3
         return self.FINE_BINS * self.FINE_S + (i - self.FINE_BINS + 0.5) * self.COARSE_S
 
     def __bool__(self) -> bool:

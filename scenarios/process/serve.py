@@ -19,7 +19,7 @@ from dctsim.ground.files import write_atomic
 from dctsim.ground.lifetime import orphaned
 from dctsim.scenarios.process.clock import ClockStats, NodeRunner, stop_on_signals
 from dctsim.scenarios.process.control import NodeControl
-from dctsim.scenarios.results.summaries import ClockFigures
+from dctsim.scenarios.results.summaries import ClockFigures, lateness_text
 from dctsim.scenarios.results.trace import TRACE_LIMIT_BYTES, TraceStream
 from dctsim.scenarios.transport.bus import open_bus
 
@@ -109,15 +109,7 @@ def serve(
     if error:
         print(f"dctsim {node.name}: error: {error}", file=sys.stderr)
     elif stats:
-        late = (
-            (
-                f", lateness p50 {figures['lateness_p50_ms']:.3f} / p99 {figures['lateness_p99_ms']:.3f} "
-                "/ max "
-                f"{figures['lateness_max_ms']:.3f} ms, {stats.overruns} overruns"
-            )
-            if stats.lateness
-            else ""
-        )
+        late = f", lateness {lateness_text(figures)}, {stats.overruns} overruns" if stats.lateness else ""
         why = f"{runner.ended}; " if runner.ended else ""
         print(f"dctsim {node.name}: {why}stopped after {stats.ticks} ticks ({clock}){late}", file=sys.stderr)
     return rc

@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import Any
 
 from dctsim.scenarios.results.run import RunResult
+from dctsim.scenarios.results.summaries import lateness_text
 from dctsim.scenarios.studies.sweep.stats import STAT_KEYS
 from dctsim.scenarios.studies.table3 import (
     ALIGNMENT_LABELS,
@@ -134,10 +135,7 @@ def format_run(result: RunResult, verdict: bool = True) -> str:
     for name, fig in result.nodes.items():
         extra = ""
         if "lateness_p50_ms" in fig:
-            extra = (
-                f", lateness p50 {fig['lateness_p50_ms']:.3f} / p99 {fig['lateness_p99_ms']:.3f} / "
-                f"max {fig['lateness_max_ms']:.3f} ms, {fig['overruns']} overruns"
-            )
+            extra = f", lateness {lateness_text(fig)}, {fig['overruns']} overruns"
         missing = (
             f", {fig['frames_missing']} sent frames missing from the log" if fig.get("frames_missing") else ""
         )

@@ -25,6 +25,23 @@ TcuSummary = SynchroniserTcuSummary | GearboxTcuSummary
 VehicleSummary = ShiftRequesterSummary | DriveVehicleSummary
 
 
+#: the lateness histogram's range, ms: a percentile beyond it is only known to be at least this
+LATENESS_RANGE_MS = 1000.0
+
+
+def lateness_text(fig: ClockFigures) -> str:
+    """``p50 … / p99 … / max … ms`` of a node's clock figures; a percentile beyond the histogram's range
+    is said as ``> 1 s`` (it is known only to be at least that; the maximum is exact)."""
+
+    def pct(value: float) -> str:
+        return "> 1 s" if value >= LATENESS_RANGE_MS else f"{value:.3f}"
+
+    return (
+        f"p50 {pct(fig['lateness_p50_ms'])} / p99 {pct(fig['lateness_p99_ms'])} / "
+        f"max {fig['lateness_max_ms']:.3f} ms"
+    )
+
+
 class ClockFigures(TypedDict, total=False):
     """What a node measured of its own clock (lateness in ms) and what it sent; the runner adds what of that
     reached its log. ``error`` replaces the figures when the node's clock failed."""
@@ -35,9 +52,9 @@ class ClockFigures(TypedDict, total=False):
     frames_sent: dict[str, int]
     frames_rejected: dict[str, dict[str, int]]  # message (or "other") → reason → frames refused
     start_wall_s: float  # real time: wall-clock time of the node's t = 0 (s since the epoch)
-    lateness_p50_ms: float
+    lateness_p50_ms: float  # a percentile beyond the histogram's range is given as LATENESS_RANGE_MS
     lateness_p99_ms: float
-    lateness_max_ms: float
+    lateness_max_ms: float  # exact
     error: str | None
     frames_logged: int
     frames_missing: int
