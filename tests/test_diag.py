@@ -237,3 +237,31 @@ def test_ecu_reset_starts_a_new_operation_cycle_and_the_default_session():
 def test_the_security_key_is_the_documented_function(seed):
     rotated = ((seed << 7) | (seed >> 25)) & 0xFFFFFFFF
     assert security_key(seed) == ((rotated ^ 0x5A3C96E1) + 0x1234567) % 2**32
+
+
+def _seeds(server: UdsServer, n: int = 3) -> list[int]:
+    ask(server, DiagnosticSessionControl.make_request(Session.extendedDiagnosticSession))
+    out = []
+    for _ in range(n):
+        raw = server.handle(bytes([0x27, 0x01]), 0.0)
+        assert raw is not None and raw[:2] == b"\x67\x01"
+        out.append(int.from_bytes(raw[2:6], "big"))
+    return out
+
+
+def test_seeds_differ_at_every_start_in_real_time_and_are_a_fixed_sequence_in_deterministic_runs():
+    """A seed/key pair recorded from one start never opens a real-time TCU's next start; lockstep and batch
+    runs (the default) give the same seeds every time, so their logs stay byte-identical."""
+    assert _seeds(server_with()) == _seeds(server_with())
+    first, second = _seeds(server_with(random_seeds=True)), _seeds(server_with(random_seeds=True))
+    assert first != second and 0 not in first + second
+    from dctsim.dbc import Codec
+    from dctsim.scenarios.format.scenario import Scenario
+    from dctsim.scenarios.nodes.assembly import build_nodes
+
+    def tcu_seeds(**kw) -> list[int]:
+        tcu = build_nodes(Scenario(name="s"), Codec(), **kw).tcu
+        inner = getattr(tcu, "node", tcu)  # a scenario's faults wrap it
+        return _seeds(inner.diag.uds)
+
+    assert tcu_seeds() == tcu_seeds() and tcu_seeds(random_seeds=True) != tcu_seeds(random_seeds=True)

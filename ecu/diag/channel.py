@@ -67,6 +67,7 @@ class DiagChannel:
         fault_name: Callable[[FaultCode], str],
         nvm: Path | None = None,
         restart: Callable[[], None] = lambda: None,
+        random_seeds: bool = False,
     ):
         self.tcu = tcu
         self.codec = codec
@@ -83,6 +84,7 @@ class DiagChannel:
             on_reset=self._reset,
             routines=self._routines(),
             writers={did: self._writer(d) for did, d in CALIBRATION_DIDS.items()},
+            random_seeds=random_seeds,
         )
         self.transport = IsoTpServer(self.uds.handle)
         self._last: dict[FaultCode, bool] = {}

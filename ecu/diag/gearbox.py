@@ -36,12 +36,12 @@ DID_FORMATS = {
 class GearboxDiag:
     """Fault memory, UDS and ISO-TP for one :class:`~ecu.gearbox_tcu.GearboxTcuNode`."""
 
-    def __init__(self, node, nvm: Path | None = None):
+    def __init__(self, node, nvm: Path | None = None, random_seeds: bool = False):
         self.node = node
         self.memory = DtcMemory(nvm, definitions=GEARBOX_DTCS)
         if nvm is not None and nvm.exists() and self.memory.problem is None:
             self.memory.new_operation_cycle()
-        self.uds = UdsServer(self.memory, self._dids())
+        self.uds = UdsServer(self.memory, self._dids(), random_seeds=random_seeds)
         self.transport = IsoTpServer(self.uds.handle)
         self._positions: Mapping[str, float | None] = {}
         self._last: dict[str, bool] = {}

@@ -1,20 +1,21 @@
 """The TCU's UDS server (ISO 14229-1): a request's bytes in, the response's bytes out (None: no response),
-with the sessions, security and negative response codes a production ECU gives. Time is the TCU's own (s),
-so the session timeout and the security delay are simulated time in lockstep.
+with the sessions, security and negative response codes a production ECU gives. Time is the TCU's own (s), so
+the session timeout and the security delay are simulated time in lockstep.
 
 Services: DiagnosticSessionControl (0x10: default, extended; P2 50 ms, P2* 5000 ms), ECUReset (0x11: hard
 reset — the TCU restarts, a new operation cycle; conditions not correct while the sleeve moves),
 ClearDiagnosticInformation (0x14), ReadDTCInformation (0x19: sub-functions 0x01, 0x02, 0x04, 0x06),
 ReadDataByIdentifier (0x22), WriteDataByIdentifier (0x2E: extended session and security), SecurityAccess
 (0x27: level 1, seed 0x01 / key 0x02, the key algorithm in :func:`security_key`, locked for 10 s after 3
-invalid keys), TesterPresent (0x3E), RoutineControl (0x31: start and results, extended session and
-security), ControlDTCSetting (0x85: on, off; extended session). A sub-function's bit 7 suppresses the
-positive response where ISO 14229 allows it.
-"""
+invalid keys; the seeds differ at every start in real time, a fixed sequence in deterministic runs),
+TesterPresent (0x3E), RoutineControl (0x31: start and results, extended session and security),
+ControlDTCSetting (0x85: on, off; extended session). A sub-function's bit 7 suppresses the positive response
+where ISO 14229 allows it."""
 
 from __future__ import annotations
 
 import math
+import secrets
 import struct
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -46,6 +47,10 @@ SEED_LEVEL, KEY_LEVEL = 0x01, 0x02
 START_ROUTINE, ROUTINE_RESULTS = 0x01, 0x03
 #: ReadDTCInformation's DTC format identifier: ISO 14229-1 DTC format
 DTC_FORMAT_14229 = 0x01
+
+
+#: the seeds' generator state at start when they are a fixed sequence (deterministic runs)
+FIXED_SEED_STATE = 0x2545F491
 
 
 def security_key(seed: int) -> int:
@@ -85,9 +90,16 @@ class UdsServer:
     failed_keys: int = 0
     locked_until: float = -1.0
     last_request: float = 0.0
-    #: the seeds' generator state (a fixed sequence: lockstep runs give the same seeds)
-    _seed_state: int = 0x2545F491
+    #: SecurityAccess seeds that differ at every start (a recorded seed/key pair never opens it again); off
+    #: (the default): a fixed sequence, so lockstep and batch runs with a tester give the same frames
+    random_seeds: bool = False
     counts: dict[int, int] = field(default_factory=dict)  # requests per service
+    #: the seeds' generator state (xorshift32: never zero)
+    _seed_state: int = FIXED_SEED_STATE
+
+    def __post_init__(self) -> None:
+        if self.random_seeds:
+            self._seed_state = secrets.randbits(32) or FIXED_SEED_STATE
 
     def handle(self, request: bytes, now: float) -> bytes | None:
         """The response to ``request`` at TCU time ``now`` (s); None when the positive response is
@@ -179,7 +191,7 @@ class UdsServer:
         return bytes([sub])
 
     def _next_seed(self) -> int:
-        x = self._seed_state  # xorshift32: a fixed, non-zero sequence
+        x = self._seed_state  # xorshift32: non-zero from a non-zero state
         x ^= (x << 13) & 0xFFFFFFFF
         x ^= x >> 17
         x ^= (x << 5) & 0xFFFFFFFF

@@ -78,6 +78,7 @@ class GearboxTcuNode:
         strategies: dict[str, str] | None = None,
         engaged: tuple[str, ...] = (),
         nvm: Path | None = None,
+        random_seeds: bool = False,
     ):
         self.codec = codec
         self.cal = cal
@@ -103,7 +104,7 @@ class GearboxTcuNode:
         self._rail_faults_seen = 0
         self._fault_names = codec.choices("TCU_GearboxStatus", "Fault")
         #: UDS over ISO-TP and the fault memory, if the DBC has the diagnostic messages
-        self.diag = GearboxDiag(self, nvm) if codec.diagnostic >= DIAG_REQUESTS else None
+        self.diag = GearboxDiag(self, nvm, random_seeds) if codec.diagnostic >= DIAG_REQUESTS else None
         self.receives = INPUTS + (tuple(sorted(DIAG_REQUESTS)) if self.diag is not None else ())
 
     def warm_up(self) -> None:

@@ -52,7 +52,14 @@ class SynchroniserTcuNode:
     name = "TCU"
     phase = 1  # control: runs after the sensor frames of the same tick have arrived
 
-    def __init__(self, strategy: str, cal: Calibration, codec: Codec, nvm: Path | None = None):
+    def __init__(
+        self,
+        strategy: str,
+        cal: Calibration,
+        codec: Codec,
+        nvm: Path | None = None,
+        random_seeds: bool = False,
+    ):
         self.codec = codec
         self.tcu = Tcu(strategy, cal, codec)
         self.restarts = 0
@@ -62,7 +69,14 @@ class SynchroniserTcuNode:
         self.nvm = nvm
         #: UDS over ISO-TP and the fault memory (persisted to ``nvm``), if the DBC has the diagnostic messages
         self.diag = (
-            DiagChannel(self.tcu, codec, lambda code: self._label("FaultCode", code), nvm, self.restart)
+            DiagChannel(
+                self.tcu,
+                codec,
+                lambda code: self._label("FaultCode", code),
+                nvm,
+                self.restart,
+                random_seeds=random_seeds,
+            )
             if codec.diagnostic >= DIAG_REQUESTS
             else None
         )

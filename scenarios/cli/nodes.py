@@ -191,7 +191,14 @@ def run_node(args: argparse.Namespace) -> int:
     sc = node_scenario(args)
     codec = Codec()
     nvm = Path(args.nvm) if getattr(args, "nvm", None) else None
-    nodes = build_nodes(sc, codec, trace=bool(getattr(args, "trace", None)), self_kill=True, nvm=nvm)
+    nodes = build_nodes(
+        sc,
+        codec,
+        trace=bool(getattr(args, "trace", None)),
+        self_kill=True,
+        nvm=nvm,
+        random_seeds=args.clock == "realtime",  # a lockstep run with a tester stays deterministic
+    )
     node = {"plant": nodes.gbx, "ecu": nodes.tcu, "veh": nodes.veh}[args.command]
     if args.control and not isinstance(node, FaultyNode):  # faults come at run time: the wrapper is there
         node = FaultyNode(node, [], codec, self_kill=True)

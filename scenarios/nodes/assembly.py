@@ -78,11 +78,13 @@ def build_nodes(
     trace: bool = False,
     self_kill: bool = False,
     nvm: Path | None = None,
+    random_seeds: bool = False,
 ) -> RigNodes:
     """The GBX, VEH and TCU nodes of a scenario (parameters and calibration loaded and validated), each with
     the scenario's faults that live in it (``self_kill``: a kill fault SIGKILLs this process); ``nvm``: the
-    file the TCU keeps its fault memory in (None: in memory only). ``params`` (the single synchroniser's
-    parameter set) and ``cal`` replace what the scenario names."""
+    file the TCU keeps its fault memory in (None: in memory only); ``random_seeds``: the TCU's SecurityAccess
+    seeds differ at every start (real time; a fixed sequence keeps other runs deterministic). ``params``
+    (the single synchroniser's parameter set) and ``cal`` replace what the scenario names."""
     cal = cal or scenario_calibration(scenario)
     period = cal.fast_period_ms * 1e-3
     gbx: PlantNode
@@ -90,9 +92,9 @@ def build_nodes(
     tcu: TcuNode
     if scenario.gearbox:
         codec.require_gearbox()
-        gbx, veh, tcu = _gearbox_nodes(scenario, codec, cal, period, nvm)
+        gbx, veh, tcu = _gearbox_nodes(scenario, codec, cal, period, nvm, random_seeds)
     else:
-        gbx, veh, tcu = _single_nodes(scenario, codec, cal, period, params, trace, nvm)
+        gbx, veh, tcu = _single_nodes(scenario, codec, cal, period, params, trace, nvm, random_seeds)
     return RigNodes(
         wrap(gbx, scenario.faults, codec, self_kill),
         wrap(veh, scenario.faults, codec, self_kill),
@@ -113,6 +115,7 @@ def _single_nodes(
     params: PlantParams | None,
     trace: bool,
     nvm: Path | None,
+    random_seeds: bool = False,
 ) -> tuple[SynchroniserPlantNode, ShiftRequesterNode, SynchroniserTcuNode]:
     if params is None:
         params = load_params(
@@ -141,11 +144,16 @@ def _single_nodes(
         period_s=period,
         drive=drive,
     )
-    return gbx, veh, SynchroniserTcuNode(scenario.strategy, cal, codec, nvm)
+    return gbx, veh, SynchroniserTcuNode(scenario.strategy, cal, codec, nvm, random_seeds)
 
 
 def _gearbox_nodes(
-    scenario: Scenario, codec: Codec, cal: Calibration, period: float, nvm: Path | None
+    scenario: Scenario,
+    codec: Codec,
+    cal: Calibration,
+    period: float,
+    nvm: Path | None,
+    random_seeds: bool = False,
 ) -> tuple[GearboxPlantNode, DriveVehicleNode, GearboxTcuNode]:
     drive = scenario.drive
     assert drive is not None  # a gearbox scenario has its drive
@@ -167,7 +175,7 @@ def _gearbox_nodes(
         overrides=dict(scenario.param_set),
     )
     strategies = {rail: drive.strategies.get(rail, scenario.strategy) for rail in RAILS}
-    tcu = GearboxTcuNode(cal, codec, strategies, engaged=drive.engaged, nvm=nvm)
+    tcu = GearboxTcuNode(cal, codec, strategies, engaged=drive.engaged, nvm=nvm, random_seeds=random_seeds)
     schedule = ShiftSchedule.of(cal).gear  # the TCU's, handed over: the vehicle imports no ECU code
     veh = DriveVehicleNode(codec, drive, scenario.max_s, schedule, ratios, period_s=period)
     return gbx, veh, tcu

@@ -214,16 +214,21 @@ class NodeRunner:
 
     def _tick(self, msg: can.Message) -> int | None:
         """Take a SIM_Tick: its time becomes the node's time (frames of the phase are stamped with it), and
-        the TickCounter is returned if this node must run the tick now. None for another phase's tick, a
-        refused frame, or a tick of this phase out of sequence (not the next one; counted as ``sequence``)."""
+        the TickCounter is returned if this node must run the tick now. None for another phase's tick (its
+        time taken only if it is this tick's or the next's), a refused frame, or a tick out of sequence
+        (counted as ``sequence``: a forged one's time never becomes the node's)."""
         decoded = self._accept(msg)
         if decoded is None:
             return None
         counter = int(decoded.signals["TickCounter"])
         phase = int(decoded.signals["Phase"])
         if phase != self.node.phase:
+            if not (self._next(counter) or counter == self._last_tick):  # neither this tick nor the next:
+                reasons = self.rejected.setdefault("SIM_Tick", {})  # its time is no time of this run's
+                reasons["sequence"] = reasons.get("sequence", 0) + 1
+                return None
             self.now = decoded.signals["SimTime"] * 1e-6
-            if self.chain_after and phase == PHASE_INPUTS and self._next(counter):
+            if self.chain_after and self._next(counter) and phase == PHASE_INPUTS:
                 self._chained = (counter, self.now, set(self.chain_after))  # runs once they have acked it
             return None
         if not self._next(counter):

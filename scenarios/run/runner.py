@@ -259,6 +259,13 @@ class Runner:
         result = outcome(self.as_run, summaries, self.codec, frames, played)
         notes = summaries.notes() + self._blame_lateness(summaries, nodes)
         notes += buslog.notes() if buslog is not None else []
+        if self.master is not None and self.master.spoofed:
+            lockstep = (
+                "; this lockstep log is not the run's deterministic one" if self.clock == "lockstep" else ""
+            )
+            notes.append(
+                f"{self.master.spoofed_text()} on the bus from another sender, none acted on{lockstep}"
+            )
         return RunResult(
             self.scenario.name,
             self.clock,

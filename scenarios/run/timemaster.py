@@ -16,7 +16,7 @@ from typing import NamedTuple
 import can
 
 from dctsim.dbc import Codec
-from dctsim.dbc.lockstep import CONTROL_START, NODE_ORDER
+from dctsim.dbc.lockstep import CONTROL_START, NODE_ORDER, TICK_COUNTER_MODULO
 from dctsim.ground.errors import RunError
 from dctsim.scenarios.process.clock import accept_frame, frame
 from dctsim.scenarios.run.buslog import BusLog
@@ -73,6 +73,13 @@ class TimeMaster:
         #: real time: watches the gaps of the frames the timeouts depend on (set by the runner)
         self.gaps: GapMonitor | None = None
         self._ack_ids = {codec.frame_id(f"{n}_TickAck"): n for n in supervisor.live}
+        self._clock_ids = {codec.frame_id(n): n for n in ("SIM_Tick", "SIM_Control")}
+        #: frames forged on the clock protocol's IDs (message → count): a SIM_Tick or SIM_Control from
+        #: another sender, a lockstep TickAck out of turn (not the tick's counter, a second one in a tick) —
+        #: never acted on; a lockstep log that holds them is not the run's deterministic one
+        self.spoofed: dict[str, int] = {}
+        self._tick: int | None = None  # lockstep: the tick being run
+        self._acked_in_tick: set[str] = set()  # … and the nodes that have acked it
         self.interrupted: str | None = None
         #: lockstep on dctsim's bus with our own phase-1 nodes (started with ``--chain-after``): one SIM_Tick
         #: a tick, the phase-1 nodes running on the phase-0 nodes' acks — a hop and a frame less per tick
@@ -128,20 +135,59 @@ class TimeMaster:
                 self.supervisor.check_alive()
                 checked = now
                 if now > deadline:
-                    raise RunError(f"timed out after {timeout_s:.0f} s waiting for {what}")
+                    raise RunError(f"timed out after {timeout_s:.0f} s waiting for {what}{self._hint()}")
             if msg is None:
                 continue
             if self.gaps is not None:
                 self.gaps.see(msg.arbitration_id, time.time())
+            if msg.arbitration_id in self._clock_ids:  # the master's own messages: someone else's copy
+                self._spoof(self._clock_ids[msg.arbitration_id])
+                self.log.record(msg, sim_time)
+                continue
             node = self._ack_ids.get(msg.arbitration_id)
             decoded = accept_frame(self.codec, msg, self.rejected) if node is not None else None
             if node is not None and decoded is not None:
                 sig = decoded.signals
+                if self._out_of_turn(node, sig):
+                    self._spoof(f"{node}_TickAck")
+                    self.log.record(msg, sim_time)
+                    continue
                 self.acks[node] = Ack(int(sig["TickCounter"]), bool(sig["Ready"]), bool(sig["Done"]))
                 if sig["Ready"] and self.clock == "lockstep":
                     continue  # a node's Ready announce (every 0.2 s until it sees the first tick) can cross
                     # the start: part of the handshake, never logged, so lockstep logs stay deterministic
             self.log.record(msg, sim_time)
+
+    def _out_of_turn(self, node: str, sig: dict) -> bool:
+        """Lockstep: a TickAck no node sends — not the running tick's counter, or a second one in it (a
+        node acks each tick once; its Ready announces are the handshake's)."""
+        if self.clock != "lockstep" or self._tick is None or sig["Ready"]:
+            return False
+        if int(sig["TickCounter"]) != self._tick % TICK_COUNTER_MODULO or node in self._acked_in_tick:
+            return True
+        self._acked_in_tick.add(node)
+        return False
+
+    def _spoof(self, name: str) -> None:
+        if not self.spoofed:
+            self.progress(f"a forged {name} on the bus (another sender on the clock protocol's IDs)")
+        self.spoofed[name] = self.spoofed.get(name, 0) + 1
+        reasons = self.rejected.setdefault(name, {})
+        reasons["forged"] = reasons.get("forged", 0) + 1
+
+    def _hint(self) -> str:
+        if not self.spoofed:
+            return ""
+        return f" ({self.spoofed_text()}: the nodes may be out of step)"
+
+    def spoofed_text(self) -> str:
+        """The forged clock frames seen, in a few words ('' if none)."""
+        what = ", ".join(f"{n} {name}" for name, n in sorted(self.spoofed.items()))
+        return f"{sum(self.spoofed.values())} forged clock frames ({what})" if self.spoofed else ""
+
+    def _begin_tick(self, k: int) -> None:
+        self._tick = k
+        self._acked_in_tick = set()
 
     # -- the clocks -------------------------------------------------------------------------------------
     def wait_ready(self, timeout_s: float) -> None:
@@ -186,6 +232,7 @@ class TimeMaster:
     ) -> bool:
         """One lockstep tick, phase by phase (its frames logged in the fixed order); True if a node said
         Done."""
+        self._begin_tick(k)
         if self.chained:
             done = self._chained_tick(k, t, played)
             if done is not None:
