@@ -153,3 +153,37 @@ def test_a_rail_in_neutral_rests_while_another_carries_its_shaft_and_takes_the_s
     assert (sixth.hub_speed + sixth.S[st.SLIP]) * sixth.params.target_ratio == pytest.approx(shaft, rel=5e-3)
     run(box, k + 300, k + 1, **{"6_R": (True, False)})
     assert box.engaged_gears()["even"] == "6"
+
+
+def _engage_reverse(output_rpm: float) -> tuple[float, list[float]]:
+    """Reverse engaged from neutral with both clutches open, the engine idling at 800 rpm and the car rolling
+    at ``output_rpm``: (the engagement's duration in ms, the even shaft's speed every ms, rpm)."""
+    box = Gearbox("wet", "up")
+    box.set_drive(output_rpm * RPM, 800 * RPM, None)
+    speeds = []
+    for k in range(1, 1001):
+        if k == 1:
+            box.command("6/R", False, True)
+        box.advance_to(k * 1e-3)
+        speeds.append(box.shaft_speed("even") / RPM)
+        if box.engaged_gears()["even"] == "R":
+            return float(k), speeds
+    raise AssertionError(f"reverse did not engage at {output_rpm} rpm")
+
+
+def test_reverse_turns_its_gear_against_its_shaft_so_it_synchronises_the_shaft_against_the_output():
+    """Reverse's idler: the gear turns at −ω_shaft/γ_R. Engaging it synchronises the shaft to −γ_R·ω_out —
+    continuous through the interlock — and is harder while the car rolls forward (the shaft must turn
+    against the engine) than at rest or rolling back (the shaft stays with the engine's direction)."""
+    g = ratio(load_params(CLUTCH_FILES["wet"]), "R")
+    times = {}
+    for output_rpm in (100.0, 0.0, -100.0):
+        times[output_rpm], speeds = _engage_reverse(output_rpm)
+        engaged = speeds[-1]
+        assert engaged == pytest.approx(-g * output_rpm, abs=1e-6)  # −γ_R·ω_out once in
+        # synchronised on the way: the shaft passes through its engaged speed (within a millisecond's
+        # change) before the splines interlock; what the drag adds after unblocking is the interlock's
+        # small clash, not a jump between two directions
+        assert min(abs(v - engaged) for v in speeds[:-1]) < 30.0
+        assert abs(speeds[-2] - engaged) < 200.0
+    assert times[-100.0] < times[0.0] < times[100.0]

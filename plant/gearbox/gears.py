@@ -24,8 +24,10 @@ CONES = {"1": 3, "2": 3, "R": 3}
 BLOCKER_SCALING = 0.5
 
 
-def mirror(gear: str) -> float:
-    """−1 for reverse, whose plant runs with every speed negated (eqs. 1–13 are odd in them), else +1."""
+def idler(gear: str) -> float:
+    """The sign of the gear's turning against its shaft's: −1 for reverse, whose idler makes the gear turn
+    against its shaft (gear speed ω_G = −ω_shaft/γ_R, an effective ratio −γ_R), else +1. The hub turns with
+    the output in every gear."""
     return -1.0 if gear == "R" else 1.0
 
 

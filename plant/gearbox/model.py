@@ -8,9 +8,12 @@ one 2nd, 4th, 6th and reverse; the rails are 1/3 and 5/7 (odd), 2/4 and 6/R (eve
 
 Physics, and what is taken as given:
 
-- A gear's synchroniser is the paper's with the 4th-gear set scaled (:mod:`.gears`). Reverse turns against
-  the output; its synchroniser is the mirror image (its plant runs with the speeds negated, which eqs. 1–13
-  are odd in).
+- A gear's synchroniser is the paper's with the 4th-gear set scaled (:mod:`.gears`). Reverse's gear is
+  driven from its shaft through an idler, so it turns against the shaft: ω_G = −ω_shaft/γ_R, while the hub
+  turns with the output as in every gear. Its plant has the hub at +ω_out and the drum and shaft negated
+  (the shaft seen through the idler; the drag laws, odd in the speeds, then reach the gear with the idler's
+  sign): reverse synchronises the shaft to −γ_R·ω_out — to standstill with the car at rest, against the
+  engine's direction when it rolls forward.
 - Each rail is a double-acting cylinder with two on/off solenoids: the one that pushes towards the gear
   being engaged is the paper's *active* cylinder, the other its *idle* one.
 - The vehicle gives the output speed, the engine (clutch drum) speed and which clutch is closed
@@ -40,7 +43,7 @@ from pathlib import Path
 from dctsim.dbc.layout import GEARS, RAIL_OF_GEAR, RAILS, SHAFT_OF_GEAR, SHAFT_OF_RAIL, SHAFTS
 from dctsim.ground.errors import ParamError
 from dctsim.plant import state as st
-from dctsim.plant.gearbox.gears import gear_params, mirror
+from dctsim.plant.gearbox.gears import gear_params, idler
 from dctsim.plant.model import SHIFTS, Plant
 from dctsim.plant.params import CLUTCH_FILES, Value
 
@@ -279,8 +282,8 @@ class Gearbox:
         S, p = plant.S, plant.params
         S[st.POSITION] = S[st.VELOCITY] = 0.0
         S[st.P_ACTIVE] = S[st.P_IDLE] = S[st.PS_ACTIVE] = S[st.PS_IDLE] = p.exhaust_pressure
-        sign = mirror(gear)
-        hub = sign * self.output_speed
+        sign = idler(gear)
+        hub = self.output_speed
         shaft = self.engine_speed if shaft_speed is None else shaft_speed
         gear_speed = sign * shaft / p.target_ratio
         S[st.HUB_SPEED] = hub
@@ -290,16 +293,15 @@ class Gearbox:
         return plant
 
     def _drive(self, plant: Plant, gear: str) -> None:
-        sign = mirror(gear)
-        plant.set_drive(sign * self.output_speed, None)
-        plant.S[st.ENGINE_SPEED] = sign * self.engine_speed
+        plant.set_drive(self.output_speed, None)
+        plant.S[st.ENGINE_SPEED] = idler(gear) * self.engine_speed  # the drum seen through the idler
 
     def _take_shaft(self, rail: Rail) -> None:
         """``rail``'s plant, frozen while another carried the shaft, takes the shaft's speed now (its free
         gear turns with the shaft), the sleeve's and the cylinders' state kept."""
         assert rail.side is not None
         plant = rail.plants[rail.side]
-        sign = mirror(rail.side)
+        sign = idler(rail.side)
         gear_speed = sign * self.shaft_speed(rail.shaft) / plant.params.target_ratio
         self._drive(plant, rail.side)
         plant.S[st.SLIP] = plant.S[st.TOOL_SPEED] = gear_speed - plant.S[st.HUB_SPEED]
@@ -324,7 +326,7 @@ class Gearbox:
         else its carrier's gear's."""
         gear = self.engaged_gears()[shaft]
         if gear is not None:
-            sign = mirror(gear)
+            sign = idler(gear)
             return sign * self.output_speed * self.params[gear].target_ratio
         if self.driving == shaft:
             return self.engine_speed
@@ -333,7 +335,7 @@ class Gearbox:
         if rail is None or rail.side is None:
             return self.engine_speed  # never worked on: dragged to the drum's speed
         plant = rail.plants[rail.side]
-        sign = mirror(rail.side)
+        sign = idler(rail.side)
         return sign * float(plant.S[st.HUB_SPEED] + plant.S[st.SLIP]) * plant.params.target_ratio
 
     def engaged_gears(self) -> dict[str, str | None]:
