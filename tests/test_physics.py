@@ -1,16 +1,17 @@
 """Physics checks that fail if the physics is wrong: closed forms, balances, signs, convergence."""
 
 import math
-import random
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from dctsim.plant import Plant, load_params
 from dctsim.plant import state as dyn
 from dctsim.plant.physics.chamfer import blocking_torque
 from dctsim.plant.physics.cone import cone_friction_torque, viscous_cone_torque
-from dctsim.plant.physics.excitation import natural_frequency, tool_spring_torque, tool_step
+from dctsim.plant.physics.excitation import natural_frequency
 from dctsim.plant.physics.hydraulics import steady_pressure
 
 
@@ -202,37 +203,74 @@ def test_excitation_step_continuity(continuity):
         assert abs(after - gear) < 0.05 * 10.0
 
 
-def _tool_energy_over_switches(continuity: str, seed: int) -> tuple[float, float]:
-    """The tool's energy in the frame of a gear turning steadily at 50 rad/s of slip, before and after 200
-    random switches of eq. (13)'s inertia step (the kernel's tool block driven directly, without the plant's
-    once-per-engagement input rule), J."""
-    p = load_params(clutch="wet", overrides={"excitation.step_continuity": continuity})
-    rng = random.Random(seed)
-    gear, speed, deflection, stepped = 50.0, 70.0, 0.0, 0  # rad/s, rad/s, rad: swinging 20 rad/s past it
-
-    def energy():
-        inertia = p.tool_inertia_final if stepped else p.tool_inertia_initial
-        return 0.5 * inertia * (speed - gear) ** 2 + 0.5 * p.tool_stiffness * deflection**2
-
-    first = energy()
-    for _ in range(200):
-        excite = not stepped
-        for _ in range(rng.randint(1, 400)):  # 5 µs steps: up to 2 ms, a period of I_C0's swing is 1.1 ms
-            t_spring = tool_spring_torque(deflection, p.tool_stiffness)
-            stepped, speed, deflection = tool_step(
-                p, excite, stepped, speed, deflection, t_spring, gear, p.step
-            )
-    return first, energy()
+def _mechanism_energy(plant: Plant) -> float:
+    """The gear's and the tool's energy in the hub's frame (the hub turns at constant speed), J: ½·I·s² of
+    the gear with the tool's pinion, ½·I_C·θ̇_C² of the tool, ½·K_C·(θ_C − θ_gear)² of its spring."""
+    p, S, M = plant.params, plant.S, plant.M
+    gear_inertia = p.gear_inertia + p.tool_pinion_inertia / p.tool_ratio**2
+    tool_inertia = p.tool_inertia_final if M[dyn.TOOL_STEPPED] else p.tool_inertia_initial
+    return (
+        0.5 * gear_inertia * S[dyn.SLIP] ** 2
+        + 0.5 * tool_inertia * S[dyn.TOOL_SPEED] ** 2
+        + 0.5 * p.tool_stiffness * S[dyn.TOOL_DEFLECTION] ** 2
+    )
 
 
-@pytest.mark.parametrize("seed", range(3))
-def test_only_the_velocity_reading_of_the_step_creates_energy_when_switched_at_random(seed):
-    """½·ΔI·θ̇_C² comes from nowhere at each velocity-continuous step in at speed; the gear reading (the
-    shipped one) is a collision with ΔI turning with the gear: switching it only ever loses energy."""
-    first, last = _tool_energy_over_switches("gear", seed)
-    assert last < 1.05 * first  # J: the explicit integration's own wobble, no pumping
-    first_v, last_v = _tool_energy_over_switches("velocity", seed)
-    assert last_v > 10.0 * first_v
+def _energy_made(clutch: str, continuity: str, shift: str, alignment: float, commands) -> float:
+    """The most energy the gear and tool ever had beyond their start and the work put into them (by the
+    drag, and by the sleeve through the cone and the chamfers: ∫(T_D + T_cone + T_index)·s dt), as a
+    fraction of their energy at the start, over ``commands`` — (duration s, active, idle, tool) each held."""
+    p = load_params(
+        clutch=clutch, overrides={"excitation.step_continuity": continuity, "excitation.fitted": True}
+    )
+    plant = Plant(p, shift, alignment, trace=False)
+    start = _mechanism_energy(plant)
+    work, made, steps = 0.0, 0.0, 0
+    for duration, active, idle, tool in commands:
+        plant.command(active=active, idle=idle, excitation=tool)
+        for _ in range(max(1, round(duration / p.step))):
+            steps += 1
+            slip_before = plant.S[dyn.SLIP]
+            plant.advance_to(steps * p.step)
+            S = plant.S
+            torque = S[dyn.DRAG_TORQUE] + S[dyn.CONE_TORQUE] + S[dyn.INDEXING_TORQUE]
+            work += p.step * torque * 0.5 * (slip_before + S[dyn.SLIP])
+            made = max(made, _mechanism_energy(plant) - (start + work))
+    return made / start
+
+
+COMMANDS = st.lists(
+    st.tuples(st.floats(1e-3, 0.03), st.booleans(), st.booleans(), st.booleans()), min_size=1, max_size=8
+)
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    clutch=st.sampled_from(["wet", "dry"]),
+    shift=st.sampled_from(["up", "down"]),
+    alignment=st.floats(0.0, 1.0, exclude_max=True),
+    commands=COMMANDS,
+)
+def test_the_shipped_tool_step_never_makes_energy_whatever_the_commands(clutch, shift, alignment, commands):
+    """Any sequence of solenoid and tool commands: the gear and the tool never hold more energy in the hub's
+    frame than they started with plus the work the drag and the sleeve (through cone and chamfers) put in —
+    the shipped reading of eq. (13)'s step is passive (ΔI joins at rest relative to the hub)."""
+    assert (
+        load_params(clutch=clutch).tool_step_mode
+        == load_params(clutch=clutch, overrides={"excitation.step_continuity": "momentum"}).tool_step_mode
+    )
+    # 1e-6: the work integral's trapezoid against the integrator's own update (≈ 3e-8 seen); a made
+    # energy is of the order of the start's (the other readings: 0.8–6.6 times it)
+    assert _energy_made(clutch, "momentum", shift, alignment, commands) <= 1e-6
+
+
+@pytest.mark.parametrize("continuity", ["gear", "velocity"])
+@pytest.mark.parametrize("clutch", ["wet", "dry"])
+def test_the_other_readings_of_the_tool_step_make_energy(continuity, clutch):
+    """ΔI joining turning with the gear, or θ̇_C kept through the step, adds ½·ΔI·s² in the hub's frame at the
+    switch-in: both are named options, not the shipped reading (docs/physics.md)."""
+    commands = [(0.01, False, False, False), (0.02, False, False, True)]  # the tool in while the gear slips
+    assert _energy_made(clutch, continuity, "up", 0.25, commands) > 0.5
 
 
 @pytest.mark.parametrize("continuity", ["velocity", "momentum", "gear"])

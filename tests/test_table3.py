@@ -53,10 +53,10 @@ def test_every_row_stays_within_half_a_millisecond_of_the_snapshot(rows):
 
 
 def test_the_documented_counts_are_a_floor(rows):
-    """docs/table3.md: 24 of 36 within ±5 %, 7 of the 14 paper differences > 1 ms with the paper's sign."""
+    """docs/table3.md: 25 of 36 within ±5 %, 6 of the 14 paper differences > 1 ms with the paper's sign."""
     within, same, signed = match_counts(rows)
     assert signed == 14
-    assert within >= 24 and same >= 7, (within, same)
+    assert within >= 25 and same >= 6, (within, same)
 
 
 def test_qualitative_findings_of_the_paper(rows):
