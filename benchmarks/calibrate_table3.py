@@ -18,7 +18,7 @@ from scipy.optimize import differential_evolution
 from dctsim.plant import Plant, load_params
 from dctsim.plant.params import fit_tool_for
 from dctsim.scenarios.cli.common import assignments
-from dctsim.scenarios.studies.table3 import ALIGNMENTS, PAPER_MS
+from dctsim.scenarios.studies.table3 import ALIGNMENTS, PAPER_MS, positions_for
 
 #: parameter → (low, high): plausible ranges from model-notes §2; "dry:" keys apply to the dry set only
 RANGES = {
@@ -34,10 +34,6 @@ RANGES = {
 
 FIXED: dict = {}  # --set: parameters held at a value during the fit (both clutches)
 
-#: the TCU's positions follow the gearbox's X_C: the override's hub zone 0.1 mm past it (past the chamfer
-#: tips), the tool trigger 0.1 mm before it, "engaged" 0.2 mm short of full travel (X_C + 3 mm) — as shipped,
-#: 5.9 / 5.7 / 8.6 mm for X_C = 5.8 mm
-TCU_FROM_X_C = {"position.hub_zone_mm": 0.1, "excitation.trigger_mm": -0.1, "position.engaged_mm": 2.8}
 
 
 def plant_overrides(values: dict, clutch: str, fixed=None) -> dict:
@@ -58,7 +54,7 @@ def tcu_overrides(values: dict, fixed=None) -> dict:
     """The TCU calibration's positions moved with the fitted (or held) X_C."""
     fixed = FIXED if fixed is None else fixed
     x_c = values.get("sleeve.hub_contact_mm", fixed.get("sleeve.hub_contact_mm"))
-    return {} if x_c is None else {k: round(float(x_c) + d, 4) for k, d in TCU_FROM_X_C.items()}
+    return {} if x_c is None else positions_for(float(x_c))
 
 
 def durations(values: dict, fixed=None) -> dict:
@@ -141,8 +137,23 @@ def main():
     ap.add_argument(
         "--predict", action="store_true", help="then run the whole Table 3 through the TCU with it"
     )
+    ap.add_argument(
+        "--range",
+        action="append",
+        default=[],
+        metavar="KEY=LOW:HIGH",
+        help="fit a parameter of RANGES over another range (repeatable; e.g. "
+        "wet:drag.clutch_viscous_Nms_per_rad=0.02:0.067 frees the clutch-pack drag below the paper's "
+        "8–10 N·m, docs/table3.md)",
+    )
     args = ap.parse_args()
     FIXED.update(assignments(args.set, "--set"))
+    for item in args.range:
+        key, _, span = item.partition("=")
+        low, _, high = span.partition(":")
+        if key not in RANGES or not low or not high or not float(low) < float(high):
+            ap.error(f"--range {item}: KEY=LOW:HIGH with KEY one of {', '.join(RANGES)}")
+        RANGES[key] = (float(low), float(high))
     best, cost = fit(args.evals, args.seed, args.workers)
     d = durations(best)
     for k, v in best.items():

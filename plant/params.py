@@ -41,6 +41,7 @@ __all__ = [
     "DERIVED",
     "FIELDS",
     "OVERRIDE_INPUTS",
+    "PARAM_SETS",
     "SCHEMA",
     "TOOL_STEP_CONTINUITY",
     "UNBLOCKING_OPTIONS",
@@ -57,6 +58,13 @@ __all__ = [
 
 PARAM_DIR = Path(__file__).with_name("params")
 CLUTCH_FILES = {"wet": PARAM_DIR / "wet_4th.toml", "dry": PARAM_DIR / "dry_4th.toml"}
+#: the embedded parameter sets, each a file per clutch: ``shipped`` keeps the paper's clutch-pack drag;
+#: ``table3-fit`` is the open-loop fit with that drag freed below the paper's §4.3 — an alternative that
+#: contradicts the paper, never the default (docs/table3.md)
+PARAM_SETS = {
+    "shipped": CLUTCH_FILES,
+    "table3-fit": {c: PARAM_DIR / f"{c}_4th_table3_fit.toml" for c in ("wet", "dry")},
+}
 
 
 def _coerce(field: Field, value, where: str) -> float:

@@ -59,8 +59,8 @@ SCHEMA: tuple[Field, ...] = (
         1.0,
         doc="I_FW, reflected to the gear [SEED T2]",
     ),
-    Field("speeds.output_shaft_rpm", "output_speed", 2 * math.pi / 60, 10, 12000, doc="ω_H, hub speed"),
-    Field("speeds.upshift_engaged_ratio", "upshift_ratio", 1, 0.3, 6, doc="γ₃ (3rd engaged) [CALIB]"),
+    Field("speeds.output_shaft_rpm", "output_speed", 2 * math.pi / 60, 10, 12000, doc="ω_H, hub speed [EST]"),
+    Field("speeds.upshift_engaged_ratio", "upshift_ratio", 1, 0.3, 6, doc="γ₃ (3rd engaged) [EST]"),
     Field("speeds.downshift_engaged_ratio", "downshift_ratio", 1, 0.3, 6, doc="γ₅ (5th engaged) [CALIB]"),
     # cone clutch, eq. (1)
     Field("cone.count", "cone_count", 1, 1, 4, "int", doc="n_c, friction cones"),
@@ -75,7 +75,7 @@ SCHEMA: tuple[Field, ...] = (
     Field("chamfer.pitch_radius_mm", "chamfer_radius", 1e-3, 5, 300, doc="R_I [SEED T2]"),
     Field("chamfer.angle_deg", "chamfer_angle", DEG, 30, 85, doc="β from the shaft axis [SEED T2]"),
     Field("chamfer.friction", "chamfer_friction", 1, 0.0, 0.4, doc="μ_I [SEED T2]"),
-    Field("chamfer.count", "chamfer_count", 1, 8, 200, "int", doc="N_C [EST]"),
+    Field("chamfer.count", "chamfer_count", 1, 8, 200, "int", doc="N_C [CALIB]"),
     Field("chamfer.ring_rotation_fraction", "ring_rotation_fraction", 1, 0.02, 0.5, doc="Δθ_r/δ [EST]"),
     Field("chamfer.hub_half_width_fraction", "hub_half_width_fraction", 1, 0.05, 0.5, doc="ψ_c/δ [EST]"),
     Field("chamfer.tip_land_mm", "tip_land", 1e-3, 0.0, 2.0, doc="flat tip land, tip-on-tip [EST]"),
@@ -95,8 +95,8 @@ SCHEMA: tuple[Field, ...] = (
     Field("sleeve.mass_kg", "sleeve_mass", 1, 0.05, 10, doc="m_s, sleeve+fork+rail+piston [EST]"),
     Field("sleeve.damping_Ns_per_m", "sleeve_damping", 1, 0.0, 1e4, doc="c_x [EST]"),
     Field("sleeve.cone_contact_mm", "cone_contact", 1e-3, 0.1, 20, doc="X₀ [EST]"),
-    Field("sleeve.hub_contact_mm", "hub_contact", 1e-3, 0.2, 30, doc="X_C [EST]"),
-    Field("sleeve.full_travel_mm", "full_travel", 1e-3, 0.5, 40, doc="X_full [EST]"),
+    Field("sleeve.hub_contact_mm", "hub_contact", 1e-3, 0.2, 30, doc="X_C [CALIB]"),
+    Field("sleeve.full_travel_mm", "full_travel", 1e-3, 0.5, 40, doc="X_full [CALIB: moves with X_C]"),
     Field("sleeve.end_stop_stiffness_N_per_m", "stop_stiffness", 1, 1e5, 1e10, doc="[CODE Modelica_TDL]"),
     Field("sleeve.end_stop_damping_Ns_per_m", "stop_damping", 1, 0.0, 1e6, doc="[EST]"),
     Field("detent.peak_force_N", "detent_peak", 1, 0.0, 1000, doc="[EST]"),
@@ -106,7 +106,7 @@ SCHEMA: tuple[Field, ...] = (
     Field("hydraulics.supply_bar", "supply_pressure", BAR, 1, 200, doc="P_IN [CALIB]"),
     Field("hydraulics.exhaust_bar", "exhaust_pressure", BAR, -0.5, 5, doc="P_EX, gauge [EST]"),
     Field(
-        "hydraulics.solenoid_time_constant_ms", "solenoid_tau", 1e-3, 0.05, 100, doc="τ, switching on [EST]"
+        "hydraulics.solenoid_time_constant_ms", "solenoid_tau", 1e-3, 0.05, 100, doc="τ, switching on [CALIB]"
     ),
     Field(
         "hydraulics.solenoid_release_time_constant_ms",
@@ -130,8 +130,8 @@ SCHEMA: tuple[Field, ...] = (
         "(ideal-push-back, Fig. 9)",
     ),
     Field("hydraulics.orifice_active_mm", "orifice_active", 1e-3, 0.1, 20, doc="D_CV1 [CALIB]"),
-    Field("hydraulics.orifice_idle_mm", "orifice_idle", 1e-3, 0.1, 20, doc="D_CV2 [CALIB]"),
-    Field("hydraulics.bore_mm", "bore", 1e-3, 2, 200, doc="D_S; A_S = πD_S²/4 [CALIB]"),
+    Field("hydraulics.orifice_idle_mm", "orifice_idle", 1e-3, 0.1, 20, doc="D_CV2 [CALIB: = D_CV1]"),
+    Field("hydraulics.bore_mm", "bore", 1e-3, 2, 200, doc="D_S; A_S = πD_S²/4 [EST]"),
     Field("hydraulics.dead_volume_cm3", "dead_volume", 1e-6, 0.01, 1000, doc="[EST]"),
     Field(
         "hydraulics.bulk_modulus_GPa",

@@ -166,3 +166,87 @@ def test_open_loop_and_override_runs_are_the_same_with_or_without_the_tools_para
     other_tool = {"excitation.stiffness_Nm_per_rad": 300.0, "excitation.inertia_final_kg_m2": 0.5}
     assert run(**other_tool) == shipped
     assert run(**{"excitation.fitted": True})[0] != shipped[0]  # a tool fitted on purpose is there
+
+
+#: what the shipped fit fits (benchmarks/calibrate_table3.py's RANGES) and what moves with it
+FITTED = {
+    "hydraulics.supply_bar",
+    "hydraulics.solenoid_time_constant_ms",
+    "hydraulics.orifice_active_mm",
+    "speeds.downshift_engaged_ratio",
+    "drag.clutch_viscous_Nms_per_rad",
+    "sleeve.hub_contact_mm",
+    "chamfer.count",
+}
+TIED = {"hydraulics.orifice_idle_mm", "sleeve.full_travel_mm"}
+TAG = re.compile(r"\[(SEED|EST|CALIB|CODE|PAGE)\b")
+
+
+def _file_tags(path) -> dict[str, str]:
+    """key → the tag its comment carries in a parameter file."""
+    tags, section = {}, ""
+    for line in path.read_text().splitlines():
+        if m := re.match(r"^\[(\w+)\]", line):
+            section = m.group(1)
+        elif (m := re.match(r"^(\w+)\s*=[^#]*#(.*)$", line)) and (tag := TAG.search(m.group(2))):
+            tags[f"{section}.{m.group(1)}"] = tag.group(1)
+    return tags
+
+
+def test_the_calib_tags_say_exactly_what_the_fit_fitted():
+    """[CALIB] on a key in the parameter files and in docs/parameters.md means the open-loop fit fitted it
+    (or it moves with a fitted one); every other tagged key says where it comes from instead."""
+    import importlib.util
+    from pathlib import Path
+
+    root = Path(__file__).parents[1]
+    spec = importlib.util.spec_from_file_location(
+        "calibrate_table3", root / "benchmarks" / "calibrate_table3.py"
+    )
+    assert spec is not None and spec.loader is not None
+    fit = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(fit)
+
+    assert {k.split(":")[-1] for k in fit.RANGES} == FITTED
+    docs = {}
+    for line in (root / "docs" / "parameters.md").read_text().splitlines():
+        if (m := re.match(r"^\| `([\w.]+)` \|.*\|([^|]*)\|$", line)) and (tag := TAG.search(m.group(2))):
+            docs[m.group(1)] = tag.group(1)
+    for clutch, path in CLUTCH_FILES.items():
+        tags = _file_tags(path)
+        calib = {k for k, t in tags.items() if t == "CALIB"}
+        expected = FITTED | TIED if clutch == "wet" else (FITTED | TIED) - {"drag.clutch_viscous_Nms_per_rad"}
+        assert calib == expected, (clutch, calib ^ expected)
+        for key, tag in tags.items():
+            assert docs.get(key, tag) == tag, (key, tag, docs.get(key))
+    assert {k for k, t in docs.items() if t == "CALIB"} == FITTED | TIED
+
+
+def test_the_table3_fit_is_an_alternative_set_that_says_it_contradicts_the_paper():
+    """The freed-drag fit loads as a pair of files, each header saying it contradicts §4.3 and is not the
+    default; it differs from the shipped set in the fitted values only, the clutch-pack drag below 8 N·m."""
+    from dctsim.plant.params import PARAM_SETS
+
+    fit = PARAM_SETS["table3-fit"]
+    for clutch in ("wet", "dry"):
+        header = fit[clutch].read_text().split("\n\n", 1)[0]
+        assert "CONTRADICTS THE PAPER'S §4.3" in header and "never the default" in header
+        shipped, alt = load_params(clutch=clutch), load_params(fit[clutch])
+        assert alt == load_params(fit[clutch])
+        names = {f.key: f.attr for f in SCHEMA}
+        moved = {k for k in names if getattr(shipped, names[k]) != getattr(alt, names[k])}
+        assert moved <= FITTED | TIED | {"hydraulics.solenoid_release_time_constant_ms"}
+    wet, alt = load_params(clutch="wet"), load_params(fit["wet"])
+    assert alt.drag_clutch_viscous < 0.5 * wet.drag_clutch_viscous  # ≈ 3.7 N·m against the paper's 8–10
+
+
+def test_table3_runs_on_the_alternative_set_and_refuses_a_single_params_file():
+    from dctsim.scenarios.cli import main
+    from dctsim.scenarios.studies.table3 import run_table3, summary
+
+    rows = run_table3(param_set="table3-fit")
+    s = summary(rows)
+    assert s["open_loop_worst_error_percent"] <= 2.7 and s["open_loop_wet_minus_dry_rms_ms"] < 2.0
+    assert summary(run_table3())["open_loop_wet_minus_dry_rms_ms"] > 4.0  # the paper's drag: ≈ 4.6 ms
+    # one file cannot hold both clutches: said in one line, exit 2 (it was taken and ignored)
+    assert main(["table3", "--params", str(CLUTCH_FILES["wet"]), "--quiet"]) == 2

@@ -10,15 +10,30 @@ from pathlib import Path
 from typing import Any
 
 from dctsim.ecu import load_calibration
+from dctsim.ground.errors import UsageError
 from dctsim.ground.files import write_atomic
-from dctsim.plant.params import OVERRIDE_INPUTS
+from dctsim.plant.params import OVERRIDE_INPUTS, PARAM_SETS
 from dctsim.scenarios.cli.common import assignments, plant_options
-from dctsim.scenarios.studies.table3 import PAPER_OVERRIDE_INPUTS, Row, rows_json, run_table3
+from dctsim.scenarios.studies.table3 import (
+    PAPER_OVERRIDE_INPUTS,
+    Row,
+    rows_json,
+    run_table3,
+    wet_minus_dry_rms_ms,
+)
 
 
 def add(sub: Any) -> None:
     t = sub.add_parser("table3", help="the paper's Table 3: 36 engagements, ours beside the paper's")
     plant_options(t)
+    t.add_argument(
+        "--param-set",
+        choices=sorted(PARAM_SETS),
+        default="shipped",
+        help="embedded parameter set (both clutches): shipped (the paper's clutch-pack drag), or "
+        "table3-fit (the open-loop fit with that drag freed, contradicting the paper's §4.3; the TCU's "
+        "positions follow its X_C)",
+    )
     t.add_argument("--json", action="store_true")
     t.add_argument("--out", metavar="DIR", help="write figures and the table here")
     t.add_argument("--quiet", action="store_true", help="no progress lines")
@@ -36,7 +51,12 @@ def add(sub: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     from dctsim.scenarios.reports.text import format_table
 
-    cal = load_calibration(args.calibration)
+    if args.params:
+        raise UsageError(
+            f"--params {args.params}: Table 3 runs both clutches, each on its own file; pick an embedded "
+            f"set with --param-set ({', '.join(sorted(PARAM_SETS))}) and change it with --set"
+        )
+    cal = load_calibration(args.calibration) if args.calibration else None
     override_inputs = args.override_inputs or PAPER_OVERRIDE_INPUTS
     start = time.perf_counter()
     tty = sys.stderr.isatty()
@@ -56,6 +76,7 @@ def run(args: argparse.Namespace) -> int:
         trace=bool(args.out),
         progress=progress,
         override_inputs=override_inputs,
+        param_set=args.param_set,
     )
     if tty and not args.quiet:
         print(file=sys.stderr)
@@ -81,6 +102,11 @@ def run(args: argparse.Namespace) -> int:
                 else ""
             )
         )
+        rms = wet_minus_dry_rms_ms(rows)
+        if rms is not None:
+            print(f"open loop, wet − dry against the paper's six differences: RMS {rms:.2f} ms (T_CL alone)")
+        if args.param_set != "shipped":
+            print(f"parameter set {args.param_set}: an alternative to the shipped one (docs/table3.md)")
         print(f"\n36 engagements in {elapsed:.2f} s")
         if args.out:
             print(f"wrote {len(written)} files to {args.out}")

@@ -3,14 +3,16 @@ paper's."""
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
 from dctsim.dbc import Codec
 from dctsim.ecu import Calibration, load_calibration
+from dctsim.ground.errors import ParamError
 from dctsim.plant import load_params
-from dctsim.plant.params import Value
+from dctsim.plant.params import PARAM_SETS, Value
 from dctsim.scenarios.results.engagement import EngagementResult
 from dctsim.scenarios.run.batch import run_engagement
 
@@ -73,6 +75,17 @@ def cases():
 PAPER_OVERRIDE_INPUTS = "ideal-push-back"
 
 
+#: the TCU's positions that follow the gearbox's X_C (mm past it): the override's hub zone 0.1 mm past it
+#: (past the chamfer tips), the tool trigger 0.1 mm before it, "engaged" 0.2 mm short of full travel
+#: (X_C + 3 mm) — as shipped, 5.9 / 5.7 / 8.6 mm for X_C = 5.8 mm (docs/calibration.md)
+TCU_FROM_X_C = {"position.hub_zone_mm": 0.1, "excitation.trigger_mm": -0.1, "position.engaged_mm": 2.8}
+
+
+def positions_for(x_c_mm: float) -> dict[str, float]:
+    """The TCU calibration's positions for a gearbox whose hub contact X_C is ``x_c_mm``."""
+    return {key: round(x_c_mm + offset, 4) for key, offset in TCU_FROM_X_C.items()}
+
+
 def run_table3(
     overrides: Mapping[str, Value] | None = None,
     cal: Calibration | None = None,
@@ -80,15 +93,22 @@ def run_table3(
     progress: Callable[[int, int, Row], None] | None = None,
     override_inputs: str = PAPER_OVERRIDE_INPUTS,
     clutch_overrides: Mapping[str, Mapping[str, Value]] | None = None,
+    param_set: str = "shipped",
 ) -> list[Row]:
-    """The 36 engagements. Plant overrides (key → value) apply in this order, the last winning:
-    ``clutch_overrides`` (clutch → overrides of that clutch's set only), ``override_inputs``, ``overrides``
-    (both clutches)."""
+    """The 36 engagements on the embedded parameter set ``param_set`` (``PARAM_SETS``; for another set
+    than the shipped one the TCU's positions follow its X_C, :func:`positions_for`). Plant overrides
+    (key → value) apply in this order, the last winning: ``clutch_overrides`` (clutch → overrides of that
+    clutch's set only), ``override_inputs``, ``overrides`` (both clutches)."""
+    if param_set not in PARAM_SETS:
+        raise ParamError(f"parameter set {param_set!r}: one of {', '.join(PARAM_SETS)}")
+    files = PARAM_SETS[param_set]
     codec = Codec()
-    cal = cal or load_calibration()
+    if cal is None:
+        x_c = load_params(files["wet"]).hub_contact * 1e3 if param_set != "shipped" else None
+        cal = load_calibration(None, positions_for(x_c) if x_c is not None else None)
     params = {
         clutch: load_params(
-            clutch=clutch,
+            files[clutch],
             overrides={
                 **(clutch_overrides or {}).get(clutch, {}),
                 "hydraulics.override_inputs": override_inputs,
@@ -172,4 +192,20 @@ def summary(rows: list[Row]) -> dict[str, Any]:
         "open_loop_worst_error_percent": round(
             max(abs(r.error_pct) for r in rows if r.strategy == "open-loop" and r.error_pct is not None), 2
         ),
+        "open_loop_wet_minus_dry_rms_ms": wet_minus_dry_rms_ms(rows),
     }
+
+
+def wet_minus_dry_rms_ms(rows: list[Row]) -> float | None:
+    """RMS over the six open-loop cases of (ours − the paper's) wet-minus-dry difference, ms. In this
+    model the wet and dry sets differ only by the clutch pack's drag T_CL, so this measures T_CL alone."""
+    ol = {(r.clutch, r.shift, r.alignment): r.duration_ms for r in rows if r.strategy == "open-loop"}
+    errors = []
+    for shift in ("up", "down"):
+        for i, alignment in enumerate(ALIGNMENTS):
+            wet, dry = ol.get(("wet", shift, alignment)), ol.get(("dry", shift, alignment))
+            if wet is None or dry is None:
+                return None
+            paper = PAPER_MS[("wet", "open-loop", shift)][i] - PAPER_MS[("dry", "open-loop", shift)][i]
+            errors.append((wet - dry) - paper)
+    return round(math.sqrt(sum(e * e for e in errors) / len(errors)), 2)
