@@ -35,7 +35,6 @@ RANGES = {
 FIXED: dict = {}  # --set: parameters held at a value during the fit (both clutches)
 
 
-
 def plant_overrides(values: dict, clutch: str, fixed=None) -> dict:
     """Overrides (key → value) of one clutch's parameter set for fitted ``values`` (and the held ones)."""
     fixed = FIXED if fixed is None else fixed

@@ -35,8 +35,8 @@ def _status() -> str:
         f"**Status:** {s['within_5_percent']} of the paper's 36 Table 3 durations within ±5 % (all 12 "
         f"open-loop rows within ±{s['open_loop_worst_error_percent']:.1f} %), "
         f"{s['differences_with_the_papers_sign']} of its {s['differences_over_1_ms']} differences with "
-        "open loop with the paper's sign — the misses and their causes, and what a passive tool can and cannot "
-        "do for the paper's control-tool rows, are in [docs/table3.md](docs/table3.md).",
+        "open loop with the paper's sign — the misses and their causes, and what a passive tool can and "
+        "cannot do for the paper's control-tool rows, are in [docs/table3.md](docs/table3.md).",
         width=110,
         break_on_hyphens=False,
     )

@@ -2,7 +2,8 @@
 estimate but 3rd/4th/5th's ratios, docs/physics.md, "The whole gearbox").
 
 Ratio γ_g, reflected inertia I_g = I_4·(γ_g/γ_4)² (the input shaft and clutch disc seen through that gear
-pair), triple cones on 1st, 2nd and reverse, and below 4th a larger blocker (:data:`BLOCKER_SCALING`).
+pair), the gear-side drag of the shaft's gear set reflected as I_g is (T_G,g = T_G,4·γ_g/γ₄), triple cones
+on 1st, 2nd and reverse, and below 4th a larger blocker (:data:`BLOCKER_SCALING`).
 """
 
 from __future__ import annotations
@@ -58,6 +59,10 @@ def gear_params(
             "gear.target_ratio": g,
             "gear.reflected_inertia_kg_m2": base.gear_inertia * (g / base.target_ratio) ** 2,
             "cone.count": CONES.get(gear, base.cone_count),
+            # the gear-side drag (windage, tooth friction, bearings) belongs to the shaft's gear set: one
+            # torque at the input shaft, T_GS = T_G,4/γ₄, reflected to each gear as the shaft group is
+            # (×γ_g) — so a floating shaft drifts alike whichever gear's plant carries it
+            "drag.gear_group_Nm": base.drag_gear_group * g / base.target_ratio,
             "cone.mean_radius_mm": base.cone_radius * 1e3 * size,
             "chamfer.pitch_radius_mm": base.chamfer_radius * 1e3 * size,
         },

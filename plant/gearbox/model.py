@@ -18,9 +18,11 @@ Physics, and what is taken as given:
   being engaged is the paper's *active* cylinder, the other its *idle* one.
 - The vehicle gives the output speed, the engine (clutch drum) speed and which clutch is closed
   (:meth:`Gearbox.set_drive`). The shaft behind the closed clutch turns with the engine; the other floats. A
-  floating shaft with no synchroniser working on it is at the drum's speed, held there by its open clutch's
-  drag — the paper's initial condition, and what its plant converges to before it is put to rest; while a
-  synchroniser works on it, the shaft is that synchroniser's gear (its plant's slip).
+  floating shaft starts at the drum's speed (the paper's initial condition) and then drifts under its drag,
+  integrated by its carrier's plant: towards the drum's speed where the open wet clutch's drag dominates,
+  down where windage and bearings do (a dry clutch). Both drag groups are the shaft's own, reflected to
+  whichever gear carries it, so the drift does not depend on which one does. While a synchroniser works on
+  the shaft, the shaft is that synchroniser's gear (its plant's slip).
 - The rails of one shaft are gated (a mechanical interlock, as shift gates have): a rail may leave neutral
   only while the other rail of its shaft rests in neutral, and no rail moves on the shaft behind the closed
   clutch (its torque holds an engaged sleeve fast; no synchroniser brings the engine to a gear's speed); a
