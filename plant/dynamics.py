@@ -74,7 +74,7 @@ def _drag(p, hub_speed, engine_speed, s):
         p.target_ratio,
         p.drag_gear_group,
         p.drag_shaft_group,
-        p.drag_clutch_viscous,
+        p.clutch_drag_coefficient,
         p.clutch_wet == WET,
         p.drag_sign_regularisation,
     )

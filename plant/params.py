@@ -153,6 +153,32 @@ def _file_values(path: str, mtime_ns: int, size: int) -> dict:
     return {key: _coerce(FIELDS[key], val, path) for key, val in flat.items()}
 
 
+def kinematic_viscosity(temperature_c: float, nu40: float, nu100: float) -> float:
+    """ν of a mineral or synthetic lubricant at ``temperature_c`` (°C), mm²/s, through its ν at 40 and
+    100 °C — the Walther equation of ASTM D341: log₁₀ log₁₀(ν + 0.7) = A − B·log₁₀ T, T in K."""
+    t40, t100 = math.log10(313.15), math.log10(373.15)
+    w40, w100 = math.log10(math.log10(nu40 + 0.7)), math.log10(math.log10(nu100 + 0.7))
+    slope = (w40 - w100) / (t100 - t40)  # B
+    w = w40 - slope * (math.log10(temperature_c + 273.15) - t40)
+    return float(10.0 ** (10.0**w) - 0.7)
+
+
+def _at_temperature(si: dict) -> dict:
+    """The cones' film viscosity and the clutch pack's drag coefficient at the oil's temperature:
+    μ(T) = μ_ref·ν(T)/ν(T_ref) (ASTM D341's law; the density's few % over the range neglected), the cone
+    film's torque ∝ μ (laminar shear, :func:`~plant.physics.cone.viscous_cone_torque`), and
+    c_CL(T) = c_CL,ref·(μ/μ_ref)ⁿ."""
+    nu = [
+        kinematic_viscosity(t, si["oil_nu40"], si["oil_nu100"])
+        for t in (si["oil_temperature"], si["oil_reference_temperature"])
+    ]
+    ratio = nu[0] / nu[1]
+    return {
+        "film_viscosity": si["oil_viscosity"] * ratio,
+        "clutch_drag_coefficient": si["drag_clutch_viscous"] * ratio ** si["clutch_viscosity_exponent"],
+    }
+
+
 def build(values: dict, where: str = "parameters") -> PlantParams:
     """Convert validated TOML-unit values to SI, derive the geometry, check cross-constraints."""
     si = {f.attr: values[f.key] * f.factor for f in SCHEMA}
@@ -171,6 +197,7 @@ def build(values: dict, where: str = "parameters") -> PlantParams:
         "piston_area": math.pi * si["bore"] ** 2 / 4,
         "orifice_active_area": math.pi * si["orifice_active"] ** 2 / 4,
         "orifice_idle_area": math.pi * si["orifice_idle"] ** 2 / 4,
+        **_at_temperature(si),
     }
     p = PlantParams(**si, **derived)
     # cross-field physics: travel order, tooth geometry, static ≥ dynamic friction
@@ -192,6 +219,8 @@ def build(values: dict, where: str = "parameters") -> PlantParams:
         raise ParamError(f"{where}: cone.friction_static must be ≥ cone.friction_dynamic")
     if p.tool_inertia_final < p.tool_inertia_initial:
         raise ParamError(f"{where}: excitation.inertia_final_kg_m2 must be ≥ inertia_initial_kg_m2")
+    if p.oil_nu100 >= p.oil_nu40:
+        raise ParamError(f"{where}: oil.kinematic_viscosity_100C_mm2_s must be below the 40 °C value")
     if p.clutch_wet == 0.0 and p.drag_clutch_viscous != 0.0:
         raise ParamError(f"{where}: drag.clutch_viscous_Nms_per_rad must be 0 for a dry clutch (eq. 8)")
     if p.trace_interval < p.step:

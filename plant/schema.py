@@ -70,7 +70,35 @@ SCHEMA: tuple[Field, ...] = (
     Field("cone.friction_static", "cone_friction_static", 1, 0.01, 0.8, doc="μ_C,S [EST]"),
     Field("cone.band_semi_width_mm", "cone_band_semi_width", 1e-3, 0.5, 30, doc="b [EST]"),
     Field("cone.film_min_um", "film_min", 1e-6, 1, 500, doc="h_min [EST]"),
-    Field("oil.viscosity_Pa_s", "oil_viscosity", 1, 1e-4, 1.0, doc="μ_oil [EST]"),
+    Field(
+        "oil.viscosity_Pa_s", "oil_viscosity", 1, 1e-4, 1.0, doc="μ_oil at the reference temperature [EST]"
+    ),
+    # temperatures in °C (the viscosity law converts to K)
+    Field("oil.temperature_C", "oil_temperature", 1, -40, 150, doc="the oil's temperature [EST]"),
+    Field(
+        "oil.reference_temperature_C",
+        "oil_reference_temperature",
+        1,
+        -40,
+        150,
+        doc="the temperature the viscosity and c_CL are given at [EST]",
+    ),
+    Field(
+        "oil.kinematic_viscosity_40C_mm2_s",
+        "oil_nu40",
+        1,
+        1,
+        1000,
+        doc="ν at 40 °C of the fluid, for the Walther law's slope [EST: a DCTF]",
+    ),
+    Field(
+        "oil.kinematic_viscosity_100C_mm2_s",
+        "oil_nu100",
+        1,
+        0.5,
+        200,
+        doc="ν at 100 °C of the fluid [EST: a DCTF]",
+    ),
     # chamfers, eqs. (2), (3)
     Field("chamfer.pitch_radius_mm", "chamfer_radius", 1e-3, 5, 300, doc="R_I [SEED T2]"),
     Field("chamfer.angle_deg", "chamfer_angle", DEG, 30, 85, doc="β from the shaft axis [SEED T2]"),
@@ -171,7 +199,15 @@ SCHEMA: tuple[Field, ...] = (
         1,
         0.0,
         5,
-        doc="c_CL at the input shaft, wet only [CALIB]",
+        doc="c_CL at the input shaft, wet only, at the reference temperature [CALIB]",
+    ),
+    Field(
+        "drag.clutch_viscosity_exponent",
+        "clutch_viscosity_exponent",
+        1,
+        0.0,
+        1.0,
+        doc="n of c_CL ∝ μ_oil^n: the open pack's drag grows less than the viscosity (film breakup) [EST]",
     ),
     Field("drag.sign_regularisation_rad_s", "drag_sign_regularisation", 1, 1e-6, 10, doc="numerics"),
     # excitation tool, eqs. (12), (13)
@@ -230,6 +266,10 @@ class PlantParams(NamedTuple):
     cone_band_semi_width: float  # cone.band_semi_width_mm
     film_min: float  # cone.film_min_um
     oil_viscosity: float  # oil.viscosity_Pa_s
+    oil_temperature: float  # oil.temperature_C, °C
+    oil_reference_temperature: float  # oil.reference_temperature_C, °C
+    oil_nu40: float  # oil.kinematic_viscosity_40C_mm2_s (a ratio of two is all the law uses)
+    oil_nu100: float  # oil.kinematic_viscosity_100C_mm2_s
     chamfer_radius: float  # chamfer.pitch_radius_mm
     chamfer_angle: float  # chamfer.angle_deg
     chamfer_friction: float  # chamfer.friction
@@ -270,6 +310,7 @@ class PlantParams(NamedTuple):
     drag_gear_group: float  # drag.gear_group_Nm
     drag_shaft_group: float  # drag.shaft_group_Nm
     drag_clutch_viscous: float  # drag.clutch_viscous_Nms_per_rad
+    clutch_viscosity_exponent: float  # drag.clutch_viscosity_exponent
     drag_sign_regularisation: float  # drag.sign_regularisation_rad_s
     tool_fitted: float  # excitation.fitted
     tool_stiffness: float  # excitation.stiffness_Nm_per_rad
@@ -290,6 +331,8 @@ class PlantParams(NamedTuple):
     piston_area: float  # A_S = π D_S²/4, m²
     orifice_active_area: float  # m²
     orifice_idle_area: float  # m²
+    film_viscosity: float  # μ_oil at the oil's temperature, Pa·s (the cones' film)
+    clutch_drag_coefficient: float  # c_CL at the oil's temperature, N·m·s/rad
 
 
 #: the derived fields (computed by :func:`build`, not in the files)

@@ -27,7 +27,13 @@ def test_every_schema_key_is_in_both_files():
 def test_the_dry_set_is_the_wet_set_less_the_clutch_pack(wet, dry):
     """SEED §4.3: the dry model is eq. 7 without T_CL (8–10 N·m less drag), and Table 1 gives each its tool;
     nothing else may differ, so a calibration cannot give the dry gearbox drags of its own."""
-    own = {"drag_clutch_viscous", "clutch_wet", "tool_stiffness", "tool_inertia_final"}
+    own = {
+        "drag_clutch_viscous",
+        "clutch_drag_coefficient",
+        "clutch_wet",
+        "tool_stiffness",
+        "tool_inertia_final",
+    }
     differ = {name for name in wet._fields if getattr(wet, name) != getattr(dry, name)}
     assert differ == own
 
@@ -250,3 +256,30 @@ def test_table3_runs_on_the_alternative_set_and_refuses_a_single_params_file():
     assert summary(run_table3())["open_loop_wet_minus_dry_rms_ms"] > 4.0  # the paper's drag: ≈ 4.6 ms
     # one file cannot hold both clutches: said in one line, exit 2 (it was taken and ignored)
     assert main(["table3", "--params", str(CLUTCH_FILES["wet"]), "--quiet"]) == 2
+
+
+def test_the_oil_temperature_scales_the_cone_film_and_the_clutch_pack_drag_by_the_documented_law():
+    """ASTM D341's Walther law through the fluid's ν at 40 and 100 °C; the cones' film ∝ μ, the open pack's
+    drag ∝ μⁿ (n = 0.42: ×7.5 from 90 to −20 °C, of the 5–10× production boxes show); at the reference
+    temperature the shipped values exactly."""
+    from dctsim.plant.params import kinematic_viscosity
+
+    assert kinematic_viscosity(40, 34, 7) == pytest.approx(34, rel=1e-12)
+    assert kinematic_viscosity(100, 34, 7) == pytest.approx(7, rel=1e-12)
+    warm = load_params(clutch="wet")
+    assert (warm.film_viscosity, warm.clutch_drag_coefficient) == (
+        warm.oil_viscosity,
+        warm.drag_clutch_viscous,
+    )
+    at = {t: load_params(clutch="wet", overrides={"oil.temperature_C": t}) for t in (-20, 0, 20, 45, 90)}
+    films = [at[t].film_viscosity for t in sorted(at)]
+    assert films == sorted(films, reverse=True)  # thicker when colder
+    nu = {t: kinematic_viscosity(t, 34, 7) for t in at}
+    for t, p in at.items():
+        ratio = nu[t] / kinematic_viscosity(75, 34, 7)
+        assert p.film_viscosity == pytest.approx(warm.oil_viscosity * ratio, rel=1e-12)
+        assert p.clutch_drag_coefficient == pytest.approx(warm.drag_clutch_viscous * ratio**0.42, rel=1e-12)
+    assert at[-20].clutch_drag_coefficient / at[90].clutch_drag_coefficient == pytest.approx(7.5, rel=0.02)
+    assert load_params(clutch="dry", overrides={"oil.temperature_C": -20}).clutch_drag_coefficient == 0.0
+    with pytest.raises(ParamError, match="below the 40 °C value"):
+        load_params(clutch="wet", overrides={"oil.kinematic_viscosity_100C_mm2_s": 40})

@@ -30,10 +30,13 @@ def test_shipped_scenarios_load_and_the_realistic_ones_engage_in_batch():
     table3 = shipped_scenarios("table3")
     realistic = shipped_scenarios("realistic")
     assert len(table3) == 36 and len(realistic) >= 3
-    for path in realistic:
+    for path in realistic:  # each engages, or fails as its [expect] says (the cold start)
         sc = load_scenario(path)
         result, _ = run_scenario(sc)
-        assert result.engaged, (path.name, result.sync_state, result.fault_code)
+        expected = sc.expect.engaged if sc.expect is not None and sc.expect.engaged is not None else True
+        assert result.engaged == expected, (path.name, result.sync_state, result.fault_code)
+        if not expected:
+            assert (result.sync_state, result.fault_code) == (sc.expect.final_state, sc.expect.fault_code)
 
 
 def test_a_late_request_delays_the_engagement_by_the_requester_schedule():
@@ -131,9 +134,9 @@ def _realistic(stem):
 
 
 def test_cold_oil_is_slower_to_synchronise_and_to_reach_the_cone_than_warm_oil():
-    """Cold start (viscosity ×8, clutch drag +50 %, 15.5 bar): the lower supply reaches the cone later, and
-    the larger clutch drag — which in an up-shift pulls the gear towards the faster drum — makes the cone work
-    longer against it."""
+    """Cool oil (45 °C: the cones' film ×2.7, the clutch pack's drag ×1.5; 15.5 bar): the lower supply
+    reaches the cone later, and the larger clutch drag — which in an up-shift pulls the gear towards the
+    faster drum — makes the cone work longer against it."""
     sc = _realistic("cold_oil_wet_up")
     cold, _ = run_scenario(sc)
     warm, _ = run_scenario(sc.with_(param_set={}))
@@ -143,7 +146,7 @@ def test_cold_oil_is_slower_to_synchronise_and_to_reach_the_cone_than_warm_oil()
         k: r.phases["synchronised"] - r.phases["cone_contact"] for k, r in (("cold", cold), ("warm", warm))
     }
     assert sync["cold"] > 1.2 * sync["warm"]
-    assert cold.duration_ms > warm.duration_ms + 15  # ms: 109.7 against 92.8
+    assert cold.duration_ms > warm.duration_ms + 15  # ms: 108.6 against 92.8
 
 
 def test_a_worn_pump_and_glazed_cone_synchronise_as_much_slower_as_the_cone_torque_is_lower():

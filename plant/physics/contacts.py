@@ -43,7 +43,7 @@ def ring_and_cone(
     if ring == RING_FREE:
         h = film_thickness(x, p.cone_contact, p.film_min, p.cone_angle)
         t_cone = -viscous_cone_torque(
-            s, h, p.oil_viscosity, p.cone_radius, p.cone_band_semi_width, p.cone_count
+            s, h, p.film_viscosity, p.cone_radius, p.cone_band_semi_width, p.cone_count
         )
     elif ring == RING_BLOCKING:
         f_ring = contact_force(x - p.cone_contact, v, p.contact_stiffness, p.contact_damping)
@@ -79,7 +79,7 @@ def ring_and_cone(
         if p.unblocking_option == UNBLOCK_RING_ALONE:
             # option A (model-notes §1.9.4): only the (light) ring turns back; the cone is unloaded
             t_cone = -viscous_cone_torque(
-                s, p.film_min, p.oil_viscosity, p.cone_radius, p.cone_band_semi_width, p.cone_count
+                s, p.film_min, p.film_viscosity, p.cone_radius, p.cone_band_semi_width, p.cone_count
             )
         else:
             # option B: ring and gear turn back together through the stuck cone
@@ -107,7 +107,7 @@ def ring_and_cone(
                 passed = True
     else:  # RING_PASSED: sleeve teeth between the ring teeth, cone unloaded (eq. 6 rarely holds)
         t_cone = -viscous_cone_torque(
-            s, p.film_min, p.oil_viscosity, p.cone_radius, p.cone_band_semi_width, p.cone_count
+            s, p.film_min, p.film_viscosity, p.cone_radius, p.cone_band_semi_width, p.cone_count
         )
     return f_ring, t_cone, t_ring_on_gear, hold_slip, ring, cone_stuck, angle_at_unblock, passed
 

@@ -68,6 +68,7 @@ def run_row(spec: Spec, index: int) -> dict[str, Any]:
                 drag_gear_group=params.drag_gear_group * s,
                 drag_shaft_group=params.drag_shaft_group * s,
                 drag_clutch_viscous=params.drag_clutch_viscous * s,
+                clutch_drag_coefficient=params.clutch_drag_coefficient * s,
             )
         cal = load_calibration(b["calibration"], cal_over)
     except (ParamError, CalibrationError) as exc:
