@@ -266,6 +266,11 @@ def step(S, M, E, p, active, idle, excite, dt, decay_on, decay_off, cot_beta):
         M[st.OVERRIDING] = 0
         if math.isnan(E[st.EV_INTERLOCKED]):
             E[st.EV_INTERLOCKED] = t
+            # the clash: the gear's relative motion the interlock stops at once, ½·I·s² (hub frame)
+            inertia = p.gear_inertia
+            if p.tool_fitted == TOOL_FITTED:
+                inertia += p.tool_pinion_inertia / (p.tool_ratio * p.tool_ratio)
+            E[st.EV_CLASH_ENERGY] = 0.5 * inertia * s * s
 
     sleeve_force = f_hyd - f_detent - p.sleeve_damping * v - f_ring - f_hub - f_stop
     gear_torque = t_cone + t_index + t_drag + t_ring_on_gear + t_spring

@@ -65,6 +65,7 @@ class Episode(TypedDict):
     interlocked: float | None
     engaged: float | None
     slip_at_hub_contact_rad_s: float | None
+    clash_energy_J: float | None  # ½·I·s² of the slip the interlock zeroed
 
 
 class Plant:
@@ -374,6 +375,7 @@ class Plant:
             "interlocked": val(st.EV_INTERLOCKED),
             "engaged": val(st.EV_ENGAGED),
             "slip_at_hub_contact_rad_s": val(st.EV_SLIP_AT_HUB),
+            "clash_energy_J": val(st.EV_CLASH_ENERGY),
         }
 
     def trace(self) -> dict[str, np.ndarray]:

@@ -74,7 +74,8 @@ EV_HUB_CONTACT = 3
 EV_INTERLOCKED = 4
 EV_ENGAGED = 5
 EV_SLIP_AT_HUB = 6  # value, rad/s: the regenerated slip when the sleeve reaches X_C
-N_EVENTS = 7
+EV_CLASH_ENERGY = 7  # value, J: ½·I·s² of the slip the splines' interlock zeroes (the dog clash)
+N_EVENTS = 8
 # E holds two sets: [0, N_EVENTS) the current episode, [N_EVENTS, 2·N_EVENTS) the last one that ended
 
 # --- trace columns ---------------------------------------------------------------------------------

@@ -453,3 +453,22 @@ def test_without_drag_an_engagement_and_its_mirror_image_take_the_same_time_to_t
         return plant.events()["engaged"]
 
     assert engaged_at(up_p, "up", alignment) == engaged_at(down_p, "down", 1.0 - alignment)
+
+
+@pytest.mark.parametrize("clutch,shift,alignment", [("wet", "up", 0.25), ("dry", "down", 0.75)])
+def test_the_clash_energy_is_the_relative_motion_the_interlock_stops(clutch, shift, alignment):
+    """At the interlock the splines stop the gear against the hub at once: the plant reports ½·I·s² of the
+    slip it zeroed (the dog clash), taken from the step before; the slip is 0 from then on."""
+    p = load_params(clutch=clutch)
+    plant = Plant(p, shift, alignment, trace=False)
+    plant.command(active=True)
+    steps, slip_before = 0, None
+    while plant.M[dyn.LOCKED] == 0:
+        slip_before = float(plant.S[dyn.SLIP])
+        steps += 1
+        plant.advance_to(steps * p.step)
+        assert steps * p.step < 0.3
+    assert slip_before is not None and abs(slip_before) > 0.1  # the indexing's own motion
+    clash = plant.events()["clash_energy_J"]
+    assert clash == pytest.approx(0.5 * p.gear_inertia * slip_before**2, rel=1e-12)
+    assert plant.S[dyn.SLIP] == 0.0

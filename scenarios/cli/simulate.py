@@ -89,6 +89,8 @@ def run(args: argparse.Namespace) -> int:
             )
         if result.slip_at_hub_contact_rad_s is not None:
             print(f"  slip at hub contact {result.slip_at_hub_contact_rad_s:+.2f} rad/s")
+        if result.clash_energy_J is not None:
+            print(f"  clash at the interlock {result.clash_energy_J * 1e3:.2f} mJ (½·I·s² it zeroed)")
         for path in (args.trace, args.plot):
             if path:
                 print(f"wrote {path}")

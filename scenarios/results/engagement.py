@@ -82,6 +82,8 @@ class EngagementResult:
     #: the gear was still engaged from an earlier request when this one came (a looped replay, a repeated
     #: Engage): served at once, no phases of its own
     already_engaged: bool = False
+    #: ½·I·s² of the slip the splines' interlock zeroed, J (the dog clash; None: not interlocked)
+    clash_energy_J: float | None = None
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -99,6 +101,7 @@ class EngagementResult:
             "slip_at_hub_contact_rad_s": self.slip_at_hub_contact_rad_s,
             "frames": self.frames,
             "already_engaged": self.already_engaged,
+            "clash_energy_J": self.clash_energy_J,
         }
 
 
@@ -152,7 +155,7 @@ def engagement_results(
         events: dict[str, float | None] = (
             cast(dict[str, float | None], dict(window[0]))
             if window
-            else dict.fromkeys((*PHASE_KEYS, "interlocked", "slip_at_hub_contact_rad_s"))
+            else dict.fromkeys((*PHASE_KEYS, "interlocked", "slip_at_hub_contact_rad_s", "clash_energy_J"))
         )
         if window and events["engaged"] is None:
             # an override that pulled the sleeve back behind the cone ends the plant's episode; the request
@@ -160,6 +163,7 @@ def engagement_results(
             done = next((e for e in window[1:] if e["engaged"] is not None), None)
             if done is not None:
                 events["engaged"], events["interlocked"] = done["engaged"], done["interlocked"]
+                events["clash_energy_J"] = done.get("clash_energy_J")
         if "completed_s" not in record:  # still open when the run ended: the TCU's state then
             record = {
                 **record,
@@ -186,6 +190,7 @@ def engagement_results(
                 slip_at_hub_contact_rad_s=events["slip_at_hub_contact_rad_s"],
                 frames=frames[position[id(req)]] if position[id(req)] < len(frames) else 0,
                 already_engaged=already,
+                clash_energy_J=events.get("clash_energy_J"),
             )
         )
     return results
