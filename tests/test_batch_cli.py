@@ -239,5 +239,6 @@ def test_table3_out_writes_the_figures_and_the_tables(tmp_path, capsys):
     )
     for png in out.glob("*.png"):
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
-    assert json.loads((out / "table3.json").read_text())["rows"][0]["duration_ms"] == pytest.approx(92.7739)
+    snapshot = json.loads((Path(__file__).parent / "snapshots" / "table3.json").read_text())["rows"][0]
+    assert json.loads((out / "table3.json").read_text())["rows"][0]["duration_ms"] == snapshot["duration_ms"]
     assert (out / "table3.txt").read_text().strip().endswith("with the paper's sign: 6/14")

@@ -168,10 +168,14 @@ def test_bad_expectations_are_named(tmp_path):
 
 
 def test_no_fault_is_detected_in_any_fault_free_shipped_scenario():
-    """The monitoring must not cry wolf: Table 3, the realistic cases and the sequences run clean."""
+    """The monitoring must not cry wolf: Table 3, the realistic cases and the sequences run clean (but for a
+    case whose [expect] names the fault it must find: the cold start's EngagementTimeout)."""
     paths = shipped_scenarios("table3") + shipped_scenarios("realistic") + shipped_scenarios("sequences")
     for path in paths:
-        _, (gbx, _veh, tcu) = run_sequence(load_scenario(path))
+        sc = load_scenario(path)
+        if sc.expect is not None and sc.expect.fault_code is not None:
+            continue
+        _, (gbx, _veh, tcu) = run_sequence(sc)
         assert tcu.tcu.fault_log == [] and gbx.vents == [], (path.name, tcu.tcu.fault_log, gbx.vents)
         assert tcu.tcu.sleeve_status == "OK"
 

@@ -233,6 +233,24 @@ def test_the_hub_chamfer_indexes_on_its_flank_and_only_bears_on_its_tip():
     assert _hub(p, 0, 0, psi, surface + pen)[:2] == (0.0, 0.0)  # ψ not yet set: no hub contact
 
 
+def test_the_hub_chamfers_friction_opposes_the_sliding_along_the_face_not_the_sleeves_axial_motion():
+    """The sleeve stalled on the flank (v = 0) while the gear turns: the contact still slides along the face,
+    at R_I·s·sin β, and friction acts against it — σ from the tangential relative velocity, so a stalled
+    sleeve does not make the chamfer frictionless. A sleeve moving with the face agrees with its own v."""
+    p = WET
+    psi = p.tip_half_angle + 0.3 * (p.hub_half_width - p.tip_half_angle)
+    surface = p.hub_contact + p.chamfer_radius * (psi - p.tip_half_angle) / math.tan(p.chamfer_angle)
+    pen = 2e-6
+    t, mu, force = math.tan(p.chamfer_angle), p.chamfer_friction, p.contact_stiffness * pen
+    for s, sigma in ((2.0, 1.0), (-2.0, -1.0)):  # the gear turning away (deeper) or back
+        # the face recedes at R_I·cot β·s: the sleeve kept on it (no penetration rate), v = 0 otherwise
+        f_hub, t_index, _, _ = _hub(p, 0, 1, psi, surface + pen, v=0.0, s=s)
+        factor = (1 - sigma * mu * t) / (t + sigma * mu)
+        expected = f_hub * p.chamfer_radius * factor
+        assert t_index == pytest.approx(expected, rel=1e-6), (s, t_index, expected)
+    assert force > 0
+
+
 def test_the_splines_interlock_past_the_chamfers_and_release_behind_the_hub():
     p = WET
     between = 0.5 * (p.hub_half_width + 0.5 * p.chamfer_pitch)  # between the chamfers: no tooth in the way

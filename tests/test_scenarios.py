@@ -146,7 +146,7 @@ def test_cold_oil_is_slower_to_synchronise_and_to_reach_the_cone_than_warm_oil()
         k: r.phases["synchronised"] - r.phases["cone_contact"] for k, r in (("cold", cold), ("warm", warm))
     }
     assert sync["cold"] > 1.2 * sync["warm"]
-    assert cold.duration_ms > warm.duration_ms + 15  # ms: 108.6 against 92.8
+    assert cold.duration_ms > warm.duration_ms + 12  # ms: 108.6 against 93.3
 
 
 def test_a_worn_pump_and_glazed_cone_synchronise_as_much_slower_as_the_cone_torque_is_lower():

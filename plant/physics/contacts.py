@@ -132,14 +132,19 @@ def hub_chamfer(p, locked, offset_set, psi, x, v, s, cot_beta):
             surface_rate = p.chamfer_radius * cot_beta * sign(psi) * s if on_flank else 0.0
             f_hub = contact_force(x - surface, v - surface_rate, p.contact_stiffness, p.contact_damping)
             if on_flank and f_hub > 0.0:
-                # λ = sgn ψ; the tip land carries load with no circumferential torque (model-notes §1.9.5)
+                # λ = sgn ψ; the tip land carries load with no circumferential torque (model-notes §1.9.5).
+                # Friction opposes the sliding along the face: the relative velocity's tangential part,
+                # v·cos β axially plus R_I·d|ψ|/dt·sin β around (d|ψ|/dt = sgn ψ·s); + is deeper
+                sliding = v * math.cos(p.chamfer_angle) + p.chamfer_radius * sign(psi) * s * math.sin(
+                    p.chamfer_angle
+                )
                 t_index = indexing_torque(
                     sign(psi),
                     f_hub,
                     p.chamfer_radius,
                     p.chamfer_friction,
                     p.chamfer_angle,
-                    math.tanh(v / VELOCITY_WIDTH),
+                    math.tanh(sliding / VELOCITY_WIDTH),
                 )
         elif x >= p.hub_contact + p.hub_chamfer_length:
             locked = 1  # teeth past the chamfers, between the gear's straight flanks: interlocked
