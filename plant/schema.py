@@ -107,6 +107,14 @@ SCHEMA: tuple[Field, ...] = (
     Field("chamfer.ring_rotation_fraction", "ring_rotation_fraction", 1, 0.02, 0.5, doc="Δθ_r/δ [EST]"),
     Field("chamfer.hub_half_width_fraction", "hub_half_width_fraction", 1, 0.05, 0.5, doc="ψ_c/δ [EST]"),
     Field("chamfer.tip_land_mm", "tip_land", 1e-3, 0.0, 2.0, doc="flat tip land, tip-on-tip [EST]"),
+    Field(
+        "chamfer.tip_land_friction",
+        "tip_land_friction",
+        1,
+        0.0,
+        0.4,
+        doc="μ on the tip land against the gear's turning; 0 (shipped): frictionless [EST]",
+    ),
     Field("chamfer.contact_stiffness_N_per_m", "contact_stiffness", 1, 1e5, 1e10, doc="penalty [EST]"),
     Field("chamfer.contact_damping_Ns_per_m", "contact_damping", 1, 0.0, 1e6, doc="penalty [EST]"),
     Field(
@@ -277,6 +285,7 @@ class PlantParams(NamedTuple):
     ring_rotation_fraction: float  # chamfer.ring_rotation_fraction
     hub_half_width_fraction: float  # chamfer.hub_half_width_fraction
     tip_land: float  # chamfer.tip_land_mm
+    tip_land_friction: float  # chamfer.tip_land_friction
     contact_stiffness: float  # chamfer.contact_stiffness_N_per_m
     contact_damping: float  # chamfer.contact_damping_Ns_per_m
     unblocking_option: float  # ring.unblocking

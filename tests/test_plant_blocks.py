@@ -230,6 +230,11 @@ def test_the_hub_chamfer_indexes_on_its_flank_and_only_bears_on_its_tip():
     assert locked == 0 and not interlocked
     tip = _hub(p, 0, 1, 0.5 * p.tip_half_angle, p.hub_contact + pen)
     assert tip[0] == pytest.approx(p.contact_stiffness * pen) and tip[1] == 0.0  # tip-on-tip: no torque
+    # the tip land's friction, an option: against the gear's turning, μ·F·R_I
+    rough = p._replace(tip_land_friction=0.04)
+    for s in (2.0, -2.0):
+        f, torque, _, _ = _hub(rough, 0, 1, 0.5 * p.tip_half_angle, p.hub_contact + pen, s=s)
+        assert torque == pytest.approx(-math.copysign(0.04 * f * p.chamfer_radius, s), rel=1e-6)
     assert _hub(p, 0, 0, psi, surface + pen)[:2] == (0.0, 0.0)  # ψ not yet set: no hub contact
 
 

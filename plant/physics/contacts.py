@@ -131,6 +131,14 @@ def hub_chamfer(p, locked, offset_set, psi, x, v, s, cot_beta):
             on_flank = a > p.tip_half_angle
             surface_rate = p.chamfer_radius * cot_beta * sign(psi) * s if on_flank else 0.0
             f_hub = contact_force(x - surface, v - surface_rate, p.contact_stiffness, p.contact_damping)
+            if not on_flank and f_hub > 0.0 and p.tip_land_friction > 0.0:
+                # tip-on-tip: the flat land slides around at R_I·s; its friction (an option) brakes the gear
+                t_index = (
+                    -p.tip_land_friction
+                    * f_hub
+                    * p.chamfer_radius
+                    * math.tanh(p.chamfer_radius * s / VELOCITY_WIDTH)
+                )
             if on_flank and f_hub > 0.0:
                 # λ = sgn ψ; the tip land carries load with no circumferential torque (model-notes §1.9.5).
                 # Friction opposes the sliding along the face: the relative velocity's tangential part,
