@@ -64,6 +64,8 @@ KEYS: dict[str, tuple[str, float, float, bool]] = {
     "gearbox.ratio_5": ("ratio_5", 0.74, 1.07, False),
     "gearbox.ratio_6": ("ratio_6", 0.62, 0.88, False),
     "gearbox.ratio_7": ("ratio_7", 0.3, 0.72, False),
+    "gearbox.ratio_R": ("ratio_R", 2.0, 6.0, False),
+    "preselect.max_sync_slip_rpm": ("max_sync_slip_rpm", 300, 10000, False),
     "schedule.up_idle_rpm": ("up_idle_rpm", 1300, 4000, False),
     "schedule.up_full_rpm": ("up_full_rpm", 3100, 9000, False),
     "schedule.down_idle_rpm": ("down_idle_rpm", 600, 1900, False),
@@ -114,6 +116,8 @@ class Calibration:
     ratio_5: float
     ratio_6: float
     ratio_7: float
+    ratio_R: float
+    max_sync_slip_rpm: float
     up_idle_rpm: float
     up_full_rpm: float
     down_idle_rpm: float
@@ -121,8 +125,14 @@ class Calibration:
     kick_down_pedal: float
 
     def ratio(self, gear: str) -> float:
-        """The ratio of forward gear ``gear`` ("1" … "7") the TCU works with."""
+        """The ratio of gear ``gear`` ("1" … "7", "R": its magnitude) the TCU works with."""
         return float(getattr(self, f"ratio_{gear}"))
+
+    def sync_slip_limit_rpm(self, gear: str) -> float:
+        """The most slip of the open clutch, once ``gear`` is synchronised (rpm at the input shaft), the TCU
+        pre-selects ``gear`` at: 4th's limit × γ₄/γ_g — that clutch's drag reaches a gear ×γ_g, and its
+        blocker turns the ring back only against so much (eq. 5)."""
+        return self.max_sync_slip_rpm * self.ratio("4") / self.ratio(gear)
 
 
 def _check(key: str, value, where: str):

@@ -46,16 +46,22 @@ def test_the_4th_gear_preselection_is_the_single_synchroniser_to_the_last_digit(
 
 
 def test_each_gear_is_derived_from_the_4th_gear_set_as_documented():
+    """As production boxes are built: the radii stay the 4th-gear set's (no 1st-gear sleeve larger than its
+    gear), the low gears get triple cones, a flatter blocker and a larger engaging chamber."""
     p4 = load_params(CLUTCH_FILES["wet"])
     for gear in ("1", "2", "3", "5", "6", "7", "R"):
         p = gear_params("wet", gear)
         assert p.target_ratio == ratio(p4, gear)
         assert p.gear_inertia == pytest.approx(p4.gear_inertia * (p.target_ratio / p4.target_ratio) ** 2)
-        size = max(1.0, (p.target_ratio / p4.target_ratio) ** 0.5)
-        assert (
-            p.chamfer_radius == pytest.approx(p4.chamfer_radius * size)
-            and p.chamfer_count == p4.chamfer_count
+        assert (p.chamfer_radius, p.cone_radius, p.chamfer_count) == (
+            p4.chamfer_radius,
+            p4.cone_radius,
+            p4.chamfer_count,
         )
+        assert p.drag_gear_group == pytest.approx(p4.drag_gear_group * p.target_ratio / p4.target_ratio)
+        low = gear in ("1", "2", "3", "R")
+        assert p.cone_count == (3 if low else 1)
+        assert (p.chamfer_angle < p4.chamfer_angle) == low and (p.bore > p4.bore) == low
     assert gear_params("wet", "4") == p4
     assert [ratio(p4, g) for g in "1234567"] == sorted((ratio(p4, g) for g in "1234567"), reverse=True)
 

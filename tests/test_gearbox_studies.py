@@ -68,6 +68,11 @@ def test_the_shipped_gearbox_sweep_runs_and_the_oil_side_shortens_each_pre_selec
             and (r["gear"], r["start_rpm"]) == (low["gear"], low["start_rpm"])
         )
         assert high["duration_ms"] < low["duration_ms"], (low, high)
+    # every pre-selection engages, or the TCU refuses it above its gear's slip limit (PreselectSlipTooHigh):
+    # none hangs at the ring (the wet 2nd from 3rd at 1800 rpm did, at 15 bar, for the whole run)
+    for r in result.rows:
+        assert r["engaged"] or r["fault_code"] == "PreselectSlipTooHigh", r
+    assert {r["start_rpm"] for r in result.rows if r["gear"] == "2" and not r["engaged"]} == {1800.0, 2400.0}
 
 
 @pytest.mark.parametrize(

@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import math
 
+import pytest
+
 from dctsim.dbc.layout import RAILS, SHAFT_OF_GEAR
 from dctsim.ecu.calibration import load_calibration
 from dctsim.ecu.gearbox.preselect import Drive, PreselectionManager
@@ -219,3 +221,30 @@ def test_a_request_refused_at_the_start_keeps_the_gear_pre_selected_from_the_sta
             box.command(rail, minus, plus)
     assert manager.target == "4" and manager.faults[0][1:] == ("PRESELECT_ON_DRIVEN_SHAFT", "5")
     assert box.engaged_gears() == {"odd": "3", "even": "4"}
+
+
+def test_a_gear_above_its_slip_limit_is_not_preselected_until_the_slip_comes_down():
+    """The open clutch's drag after synchronisation reaches gear g ×γ_g: the TCU refuses to pre-select a gear
+    whose clutch would slip more, once synchronised, than 4th's limit × γ₄/γ_g — a fault, and no command —
+    and engages it once that slip has come down."""
+    from dctsim.ecu.calibration import load_calibration
+    from dctsim.ecu.gearbox.preselect import Drive, PreselectionManager
+
+    cal = load_calibration()
+    limit = cal.sync_slip_limit_rpm("2")
+    assert limit == pytest.approx(cal.max_sync_slip_rpm * cal.ratio("4") / cal.ratio("2"))
+    m = PreselectionManager(cal)
+    neutral = dict.fromkeys(("1/3", "5/7", "2/4", "6/R"), 0.0)
+    out = 1800.0  # rpm, 3rd driving: the engine at 2736, 2nd turns the even shaft at 4212 rpm
+    fast = Drive(out, "3", 0.3, "2", 1.52 * out)
+    assert m.sync_slip_rpm("2", fast) == pytest.approx(0.82 * out) and 0.82 * out > limit
+    for k in range(20):
+        cmds = m.step(k * 1e-3, neutral, fast)
+        assert cmds["2/4"] == (False, False)
+    assert [f[1:] for f in m.faults] == [("PRESELECT_SLIP_TOO_HIGH", "2")]
+    slower = Drive(1200.0, "3", 0.3, "2", 1.52 * 1200.0)  # 984 rpm: within 2nd's limit
+    cmds = m.step(0.02, neutral, slower)
+    assert cmds["2/4"] == (True, False)  # towards 2nd, at −travel of its rail
+    reverse = Drive(100.0, None, 0.0, "R", 800.0)  # rolling forward, the engine idling
+    assert m.sync_slip_rpm("R", reverse) == pytest.approx(800.0 + cal.ratio("R") * 100.0)
+    assert m.sync_slip_rpm("2", Drive(out, "3", 0.3, "2")) is None  # the engine not known: no refusal

@@ -240,7 +240,7 @@ def test_a_failed_engagement_is_one_fault_occurrence_and_a_second_one_two():
 # -- the calibration ranges docs/calibration.md states ----------------------------------------------------
 def _documented_ranges():
     text = (ROOT / "docs" / "calibration.md").read_text()
-    rows = re.findall(r"^\| `([a-z0-9_.]+)` \| ([-\d.]+) \| ([-\d.]+) … ([-\d.]+) \| (yes|no) \|", text, re.M)
+    rows = re.findall(r"^\| `([A-Za-z0-9_.]+)` \| ([-\d.]+) \| ([-\d.]+) … ([-\d.]+) \| (yes|no) \|", text, re.M)
     return {
         key: (float(shipped), float(lo), float(hi), whole == "yes") for key, shipped, lo, hi, whole in rows
     }
@@ -259,7 +259,7 @@ PARTNER = {
 
 def test_the_documented_table_names_every_key_with_its_shipped_value():
     shipped = load_calibration()
-    assert len(DOCUMENTED_RANGES) == len(KEYS) == 45
+    assert len(DOCUMENTED_RANGES) == len(KEYS) == 47
     for key, (value, lo, hi, _whole) in DOCUMENTED_RANGES.items():
         assert lo <= value <= hi, key
         cal = load_calibration(overrides={key: value})

@@ -110,6 +110,7 @@ GEARBOX_DTCS = (
     DtcDefinition("P1724", "Rail57Position", "rail 5/7 position signal lost or implausible"),
     DtcDefinition("P1725", "Rail24Position", "rail 2/4 position signal lost or implausible"),
     DtcDefinition("P1726", "Rail6RPosition", "rail 6/R position signal lost or implausible"),
+    DtcDefinition("P1727", "PreselectSlipTooHigh", "a gear asked for above its synchronisation slip limit"),
 )
 BY_FAULT = {d.fault: d for d in DTCS + GEARBOX_DTCS}
 BY_CODE = {d.code: d for d in DTCS + GEARBOX_DTCS}

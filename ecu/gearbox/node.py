@@ -147,6 +147,7 @@ class GearboxTcuNode:
                 GEAR_OF_CODE.get(int(signals.get("DrivingGear", 0))),
                 float(signals.get("Pedal", 0.0)) / 100.0,
                 GEAR_OF_CODE.get(int(signals.get("GearRequest", 0))),
+                float(signals["EngineSpeed"]) if "EngineSpeed" in signals else None,
             )
         return self._drive_held
 

@@ -13,6 +13,8 @@ the schedule wants at full pedal, the nearest one on the idle shaft) — then:
 
 Interlocks, each a fault in :attr:`PreselectionManager.faults` (time, fault, rail or gear):
 ``PreselectOnDrivenShaft`` — a request for a gear on the shaft that carries the engine is refused;
+``PreselectSlipTooHigh`` — the open clutch would slip more, once the target is synchronised, than the gear's
+limit allows (its drag, ×γ_g at the gear, would hold the ring blocked): not engaged until it comes down;
 ``RailNotInNeutral`` — a rail that does not reach neutral (its controller fails the disengagement) blocks
 every engagement on its shaft; ``TwoGearsOnShaft`` — both rails of a shaft seen out of neutral at once (the
 gearbox's own gate should make it impossible): every rail of that shaft is released; a rail whose position
@@ -48,6 +50,7 @@ class PreselectFault(IntEnum):
     PRESELECT_ON_DRIVEN_SHAFT = 16
     RAIL_NOT_IN_NEUTRAL = 17
     TWO_GEARS_ON_SHAFT = 18
+    PRESELECT_SLIP_TOO_HIGH = 19
 
 
 @dataclass
@@ -58,6 +61,8 @@ class Drive:
     driving_gear: str | None  # the gear carrying the engine (its clutch closed); None: neither clutch
     pedal: float = 0.0
     request: str | None = None  # a driver's explicit gear to pre-select, else the schedule decides
+    #: the engine's speed, rpm: the open clutch's drum on the idle shaft (None: not known)
+    engine_rpm: float | None = None
 
 
 @dataclass
@@ -145,7 +150,7 @@ class PreselectionManager:
         self._watch(t, positions)
         for shaft in RAILS_OF_SHAFT:
             if shaft != driven:
-                self._plan(shaft, positions)
+                self._plan(t, shaft, positions, drive)
         out = {}
         for name, rail in self.rails.items():
             ctl = rail.controller
@@ -185,8 +190,19 @@ class PreselectionManager:
                 self._blocked.add(shaft)
                 self.rails[a].request = self.rails[b].request = SyncRequest.DISENGAGE
 
-    def _plan(self, shaft: str, positions: Mapping[str, float | None]) -> None:
-        """The idle shaft: disengage what is not the target, then engage the target."""
+    def sync_slip_rpm(self, gear: str, drive: Drive) -> float | None:
+        """The slip the open clutch would have once ``gear`` is synchronised, rpm at its input shaft: the
+        engine (the drum) against the speed the shaft turns at with ``gear`` engaged — γ_g·ω_out, reverse's
+        −γ_R·ω_out (its idler). Its drag then reaches the gear ×γ_g and holds the ring blocked beyond the
+        gear's limit. None while the engine's speed is not known."""
+        if drive.engine_rpm is None:
+            return None
+        engaged_at = self.cal.ratio(gear) * drive.output_rpm * (-1.0 if gear == "R" else 1.0)
+        return abs(drive.engine_rpm - engaged_at)
+
+    def _plan(self, t: float, shaft: str, positions: Mapping[str, float | None], drive: Drive) -> None:
+        """The idle shaft: disengage what is not the target, then engage the target — unless its slip is
+        above the gear's limit (``PreselectSlipTooHigh``: tried again each tick, as the slip comes down)."""
         names = RAILS_OF_SHAFT[shaft]
         target = self.target if self.target is not None and SHAFT_OF_GEAR.get(self.target) == shaft else None
         target_rail = RAIL_OF_GEAR[target] if target is not None else None
@@ -214,6 +230,11 @@ class PreselectionManager:
             return
         rail = self.rails[target_rail]
         if (rail.side == target and rail.request == SyncRequest.ENGAGE) or not at_rest:
+            return
+        assert target is not None  # a target rail is the target's
+        slip = self.sync_slip_rpm(target, drive)
+        if slip is not None and slip > self.cal.sync_slip_limit_rpm(target):
+            self._fault(t, PreselectFault.PRESELECT_SLIP_TOO_HIGH, target)
             return
         if rail.side != target:
             rail.side = target

@@ -2,12 +2,16 @@
 estimate but 3rd/4th/5th's ratios, docs/physics.md, "The whole gearbox").
 
 Ratio γ_g, reflected inertia I_g = I_4·(γ_g/γ_4)² (the input shaft and clutch disc seen through that gear
-pair), the gear-side drag of the shaft's gear set reflected as I_g is (T_G,g = T_G,4·γ_g/γ₄), triple cones
-on 1st, 2nd and reverse, and below 4th a larger blocker (:data:`BLOCKER_SCALING`).
+pair), the gear-side drag of the shaft's gear set reflected as I_g is (T_G,g = T_G,4·γ_g/γ₄). Cone and
+chamfer radii stay the 4th-gear set's, as production boxes keep them; the low gears get their capacity as
+production does — triple cones (:data:`CONES`), a flatter blocker (:data:`BLOCKER_ANGLE_DEG`), a larger
+engaging chamber (:data:`BORE_MM`) — and the TCU refuses to pre-select a gear above its slip limit
+(``ecu.gearbox.preselect``).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -16,13 +20,17 @@ from dctsim.plant.params import PlantParams, Value, load_params
 #: ratios of the gears the parameter set does not give [EST]: a progressive 7-speed spread of ≈ 5.9 about
 #: the paper's 3rd, 4th and 5th (steps 1.53, 1.54 below 3rd, 1.22 and 1.20 above 5th), reverse ≈ 0.9 × 1st
 ESTIMATED_RATIOS = {"1": 3.58, "2": 2.34, "6": 0.73, "7": 0.61, "R": 3.20}
-#: friction cones per synchroniser [EST]: triple cones where the reflected inertia is largest
-CONES = {"1": 3, "2": 3, "R": 3}
-#: [EST] the gears below 4th get cone and chamfer radii × √(γ_g/γ₄) (2nd 88 mm, 1st 109 mm chamfer pitch
-#: radius against 60 mm): after synchronisation the ring unblocks only once its chamfer torque, ∝ R_I,
-#: exceeds the drag the stuck cone carries (eq. 5), and the open clutch's drag reaches the gear multiplied
-#: by γ_g. With 4th's blocker, 2nd behind the wet clutch hangs at the ring (measured from 1st at 1000 rpm)
-BLOCKER_SCALING = 0.5
+#: friction cones per synchroniser [EST]: multi-cone where the reflected inertia is largest, as production
+#: boxes get the capacity (the DQ200: triple cones on 1st–3rd); the paper's 4th stays single
+CONES = {"1": 3, "2": 3, "3": 3, "R": 3}
+#: the blocker (ring and dog chamfer) angle β from the axis per gear, degrees [EST]: flatter on the low gears,
+#: so the chamfer's torque turns the ring back against their larger reflected drag after synchronisation
+#: (eq. 5: T_B ∝ (1 − μ_I tan β)/(μ_I + tan β), +54 % at 55° against 65°) — their multi-cones keep eq. 4's
+#: blocking while they slip
+BLOCKER_ANGLE_DEG = {"1": 55.0, "2": 55.0, "3": 60.0, "R": 55.0}
+#: the bore of the cylinder chamber that engages each gear, mm [EST]: the low gears' chambers larger (a
+#: double-acting cylinder's two sides need not match), 4th–7th the paper's 20 mm
+BORE_MM = {"1": 24.0, "2": 24.0, "3": 22.0, "R": 24.0}
 
 
 def idler(gear: str) -> float:
@@ -51,7 +59,6 @@ def gear_params(
     if gear == "4":
         return base
     g = ratio(base, gear)
-    size = max(1.0, (g / base.target_ratio) ** BLOCKER_SCALING)  # below 4th: a larger blocker
     return load_params(
         path,
         {
@@ -63,8 +70,9 @@ def gear_params(
             # torque at the input shaft, T_GS = T_G,4/γ₄, reflected to each gear as the shaft group is
             # (×γ_g) — so a floating shaft drifts alike whichever gear's plant carries it
             "drag.gear_group_Nm": base.drag_gear_group * g / base.target_ratio,
-            "cone.mean_radius_mm": base.cone_radius * 1e3 * size,
-            "chamfer.pitch_radius_mm": base.chamfer_radius * 1e3 * size,
+            # cone and chamfer radii are the 4th-gear set's: a box keeps them about constant across gears
+            "chamfer.angle_deg": BLOCKER_ANGLE_DEG.get(gear, math.degrees(base.chamfer_angle)),
+            "hydraulics.bore_mm": BORE_MM.get(gear, base.bore * 1e3),
         },
         clutch=clutch,
         source="gearbox",

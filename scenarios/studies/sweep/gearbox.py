@@ -57,11 +57,14 @@ def gearbox_row(spec: Spec, index: int, inputs: dict[str, Any], codec: Codec) ->
         return {**row, **dict.fromkeys(OUTPUT_COLUMNS), "engaged": False, "error": str(exc)}
     engagement = next((e for e in result.rails[RAIL_OF_GEAR[gear]] if e.gear == gear), None)
     if engagement is None:
+        refused = [f for f in result.faults if f.get("where") == gear]
+        why = f"refused: {refused[0]['fault']}" if refused else "never asked for"
         return {
             **row,
             **dict.fromkeys(OUTPUT_COLUMNS),
             "engaged": False,
-            "error": f"{gear} was never asked for",
+            "fault_code": refused[0]["fault"] if refused else None,
+            "error": f"{gear} {why}",
         }
     phases = engagement.phases
     return {
