@@ -240,7 +240,8 @@ def test_a_failed_engagement_is_one_fault_occurrence_and_a_second_one_two():
 # -- the calibration ranges docs/calibration.md states ----------------------------------------------------
 def _documented_ranges():
     text = (ROOT / "docs" / "calibration.md").read_text()
-    rows = re.findall(r"^\| `([A-Za-z0-9_.]+)` \| ([-\d.]+) \| ([-\d.]+) … ([-\d.]+) \| (yes|no) \|", text, re.M)
+    row = r"^\| `([A-Za-z0-9_.]+)` \| ([-\d.]+) \| ([-\d.]+) … ([-\d.]+) \| (yes|no) \|"
+    rows = re.findall(row, text, re.M)
     return {
         key: (float(shipped), float(lo), float(hi), whole == "yes") for key, shipped, lo, hi, whole in rows
     }
