@@ -32,6 +32,7 @@ KEYS: dict[str, tuple[str, float, float, bool]] = {
     "override.stop_hold_ms": ("stop_hold_ms", 0, 1000, True),
     "override.reversal_speed_mm_s": ("reversal_speed_mm_s", 0.0, 5000, False),
     "override.retract_margin_mm": ("retract_margin_mm", 0.0, 20, False),
+    "override.retract_lead_ms": ("retract_lead_ms", 0.0, 50, False),
     "override.max_retries": ("max_retries", 0, 15, True),
     "excitation.trigger_mm": ("excitation_trigger_mm", 0.0, 40, False),
     "disengage.release_mm": ("disengage_release_mm", 0.02, 40, False),
@@ -86,6 +87,7 @@ class Calibration:
     stop_hold_ms: int
     reversal_speed_mm_s: float
     retract_margin_mm: float
+    retract_lead_ms: float
     max_retries: int
     excitation_trigger_mm: float
     disengage_release_mm: float

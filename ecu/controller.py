@@ -235,7 +235,9 @@ class SyncController:
             else:
                 state = self.strategy.in_hub_zone(self, t)
         elif state == SyncState.OVERRIDE_RETRACT and x is not None:
-            if x <= cal.hub_zone_mm - cal.retract_margin_mm:
+            backward = min(self.velocity_mm_s or 0.0, 0.0)  # mm/s
+            # where the sleeve stops: it goes on back while the valves turn round (override.retract_lead_ms)
+            if x + backward * cal.retract_lead_ms * 1e-3 <= cal.hub_zone_mm - cal.retract_margin_mm:
                 state = SyncState.ENGAGING  # hub clear: re-engage
         elif (
             state == SyncState.DISENGAGING

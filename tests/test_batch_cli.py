@@ -32,12 +32,15 @@ def test_batch_is_deterministic(wet, cal, codec):
 
 
 def test_an_override_that_retreats_behind_the_cone_still_reports_the_engagement(cal, codec):
-    """Ideal cylinder pressures throw the sleeve back behind the cone: the plant's episode ends there, and the
+    """Ideal cylinder pressures throw the sleeve back behind the cone (with the retreat switched on position
+    alone: the predicted stop, shipped, turns it round in time): the plant's episode ends there, and the
     request is served by the next one (its engagement time is the result, the first attempt's phases stay)."""
+    from dctsim.ecu import load_calibration
     from dctsim.plant import load_params
 
     p = load_params(clutch="wet", overrides={"hydraulics.override_inputs": "ideal-cylinder"})
-    r = run_engagement(p, "down", 0.1, "sleeve-override", cal, codec, trace=True)
+    late = load_calibration(overrides={"override.retract_lead_ms": 0.0})
+    r = run_engagement(p, "down", 0.1, "sleeve-override", late, codec, trace=True)
     assert r.overrides >= 1
     retreat = r.trace["position_m"][r.trace["time_s"] > r.phases["hub_contact"] * 1e-3].min()
     assert retreat < p.cone_contact - 0.2e-3  # behind the cone by more than the plant's withdraw margin

@@ -59,6 +59,32 @@ def test_override_fires_on_reversal_in_zone_and_retracts_then_reengages():
     assert ctl.state == SyncState.ENGAGED
 
 
+def test_the_retreat_switches_back_on_the_sleeves_predicted_stop():
+    """The sleeve goes on back while the valves turn round: the override re-engages when position + velocity ×
+    override.retract_lead_ms reaches the target (X_C − 0.6 mm), not when the position does — so a fast retreat
+    is turned round early enough to stop near its target, a slow one where it is."""
+    cal = load_calibration()
+    zone, target = cal.hub_zone_mm, cal.hub_zone_mm - cal.retract_margin_mm
+    fast = -350.0  # mm/s, as the ideal push-back throws the sleeve back
+    retreat = _crawl(zone + 0.3, fast, 8)
+    path = _ramp(0, zone + 0.8, 30) + _ramp(zone + 0.8, zone + 0.3, 4) + retreat
+    _, out = _drive("sleeve-override", path, cal)
+    states = [s for s, _ in out]
+    first = states.index(SyncState.OVERRIDE_RETRACT)
+    back = next(k for k in range(first, len(states)) if states[k] == SyncState.ENGAGING)
+    lead = cal.retract_lead_ms * 1e-3
+
+    def stop(k):  # the frame's position plus its own velocity × the lead (1 ms frames)
+        return path[k] + (path[k] - path[k - 1]) / 1e-3 * lead
+
+    assert out[back][1].active and path[back] > target  # turned round before the target is reached …
+    assert stop(back) <= target < stop(back - 1)  # … the first frame whose predicted stop is there
+    lazy = load_calibration(overrides={"override.retract_lead_ms": 0.0})  # on position alone
+    _, out = _drive("sleeve-override", path, lazy)
+    states = [s for s, _ in out]
+    assert path[states.index(SyncState.ENGAGING, first)] <= target
+
+
 def _crawl(x0, speed_mm_s, n):
     """``n`` frames from ``x0`` onwards at ``speed_mm_s`` (1 ms frames)."""
     return [x0 + speed_mm_s * 1e-3 * (k + 1) for k in range(n)]

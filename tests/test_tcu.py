@@ -260,7 +260,7 @@ PARTNER = {
 
 def test_the_documented_table_names_every_key_with_its_shipped_value():
     shipped = load_calibration()
-    assert len(DOCUMENTED_RANGES) == len(KEYS) == 47
+    assert len(DOCUMENTED_RANGES) == len(KEYS) == 48
     for key, (value, lo, hi, _whole) in DOCUMENTED_RANGES.items():
         assert lo <= value <= hi, key
         cal = load_calibration(overrides={key: value})
