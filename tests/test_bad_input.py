@@ -5,27 +5,16 @@ and replay options in test_replay.py, scenario steps in test_sequences.py, fault
 from __future__ import annotations
 
 import socket
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+from shared import one_line_exit_2
 
 from dctsim.plant.params import CLUTCH_FILES
 
-DCTSIM = [sys.executable, "-m", "dctsim"]
 WET = Path(CLUTCH_FILES["wet"]).read_text()
 CAL = Path(__file__).parents[1].joinpath("ecu", "calibration.toml").read_text()
 SCENARIO = '[plant]\nclutch = "wet"\nalignment = 0.25\n[ecu]\nstrategy = "open-loop"\n[run]\nmax_ms = 300\n'
-
-
-def _one_line_exit_2(args, cwd, needle, *, env=None):
-    proc = subprocess.run(DCTSIM + args, capture_output=True, text=True, cwd=cwd, timeout=120, env=env)
-    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
-    assert proc.returncode == 2, (args, proc.returncode, proc.stderr)
-    assert needle in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
-    assert len(lines) == 1, proc.stderr
-    return proc
 
 
 @pytest.mark.parametrize(
@@ -41,7 +30,7 @@ def test_bad_parameter_files(tmp_path, edit, needle):
     bad = tmp_path / "p.toml"
     bad.write_text(edit(WET))
     assert edit(WET) != WET
-    _one_line_exit_2(["simulate", "--params", str(bad), "--trace", str(tmp_path / "t.csv")], tmp_path, needle)
+    one_line_exit_2(["simulate", "--params", str(bad), "--trace", str(tmp_path / "t.csv")], tmp_path, needle)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["p.toml"]  # no trace written
 
 
@@ -58,7 +47,7 @@ def test_bad_calibration_files(tmp_path, edit, needle):
     bad = tmp_path / "c.toml"
     bad.write_text(edit(CAL))
     assert edit(CAL) != CAL
-    _one_line_exit_2(["simulate", "--calibration", str(bad)], tmp_path, needle)
+    one_line_exit_2(["simulate", "--calibration", str(bad)], tmp_path, needle)
 
 
 @pytest.mark.parametrize(
@@ -78,13 +67,13 @@ def test_bad_calibration_files(tmp_path, edit, needle):
 def test_bad_scenario_files(tmp_path, edit, needle):
     bad = tmp_path / "s.toml"
     bad.write_text(edit(SCENARIO))
-    _one_line_exit_2(["run", str(bad), "--out", str(tmp_path / "out")], tmp_path, needle)
+    one_line_exit_2(["run", str(bad), "--out", str(tmp_path / "out")], tmp_path, needle)
     assert not (tmp_path / "out").exists()
 
 
 def test_unknown_command_and_option(tmp_path):
-    _one_line_exit_2(["frobnicate"], tmp_path, "invalid choice")
-    _one_line_exit_2(["simulate", "--warp", "9"], tmp_path, "unrecognized arguments")
+    one_line_exit_2(["frobnicate"], tmp_path, "invalid choice")
+    one_line_exit_2(["simulate", "--warp", "9"], tmp_path, "unrecognized arguments")
 
 
 @pytest.mark.parametrize(
@@ -103,7 +92,7 @@ def test_missing_or_malformed_dbc(tmp_path, content, needle):
     dbc = tmp_path / "my.dbc"
     if content is not None:
         dbc.write_text(content)
-    proc = _one_line_exit_2(
+    proc = one_line_exit_2(
         ["--dbc", str(dbc), "simulate", "--trace", str(tmp_path / "t.csv")], tmp_path, needle
     )
     assert "my.dbc" in proc.stderr
@@ -114,13 +103,13 @@ def test_a_bus_that_cannot_be_opened(tmp_path):
     with socket.socket() as s:  # a loopback port with nobody listening
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    _one_line_exit_2(
+    one_line_exit_2(
         ["plant", "--bus", f"ws://127.0.0.1:{port}/", "--summary", str(tmp_path / "g.json")],
         tmp_path,
         f"127.0.0.1:{port}",
     )
     assert not (tmp_path / "g.json").exists()
-    _one_line_exit_2(
+    one_line_exit_2(
         [
             "run",
             str(Path(__file__).parents[1] / "scenarios/files/table3/wet_up_open_loop_a25.toml"),
@@ -133,10 +122,10 @@ def test_a_bus_that_cannot_be_opened(tmp_path):
         "--bus",
     )
     assert not (tmp_path / "out").exists()
-    _one_line_exit_2(
+    one_line_exit_2(
         ["ecu", "--bus", "ws://192.0.2.1:8000/"], tmp_path, "loopback"
     )  # refused, never contacted
-    _one_line_exit_2(["veh", "--bus", "nosuchinterface:0"], tmp_path, "nosuchinterface")
+    one_line_exit_2(["veh", "--bus", "nosuchinterface:0"], tmp_path, "nosuchinterface")
 
 
 def test_a_busy_port(tmp_path):
@@ -144,4 +133,4 @@ def test_a_busy_port(tmp_path):
         s.bind(("127.0.0.1", 0))
         s.listen()
         port = s.getsockname()[1]
-        _one_line_exit_2(["bus", "--port", str(port)], tmp_path, f"127.0.0.1:{port}")
+        one_line_exit_2(["bus", "--port", str(port)], tmp_path, f"127.0.0.1:{port}")

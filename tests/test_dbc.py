@@ -4,6 +4,7 @@ from pathlib import Path
 import cantools
 import pytest
 from e2e import p01
+from shared import one_line_exit_2
 
 from dctsim.dbc import Codec, frame_bits
 from dctsim.ground.errors import DbcError
@@ -412,33 +413,17 @@ def test_a_dbc_that_moves_messages_and_signals_is_taken(tmp_path, codec):
     assert data != codec.encode("TCU_SyncStatus", signals)  # the same values, other bits
 
 
-def test_the_issues_4_bit_sleeve_dbc_is_refused_by_the_cli_before_anything_runs(tmp_path, codec):
-    import subprocess
-    import sys
-
+def test_a_4_bit_sleeve_dbc_is_refused_by_the_cli_before_anything_runs(tmp_path, codec):
     path = tmp_path / "bad.dbc"
     path.write_text(
         codec.path.read_text().replace(SLEEVE, " SG_ SleevePosition : 16|4@1- (0.001,0) [-20|20]")
     )
     scenario = ROOT / "scenarios" / "files" / "table3" / "wet_up_sleeve_override_a25.toml"
-    proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "dctsim",
-            "--dbc",
-            str(path),
-            "run",
-            str(scenario),
-            "--out",
-            str(tmp_path / "o"),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=120,
+    one_line_exit_2(
+        ["--dbc", str(path), "run", str(scenario), "--out", str(tmp_path / "o")],
+        None,
+        "cannot hold its range",
     )
-    assert proc.returncode == 2 and "Traceback" not in proc.stderr
-    assert len(proc.stderr.strip().splitlines()) == 1 and "cannot hold its range" in proc.stderr
     assert not (tmp_path / "o").exists()
 
 

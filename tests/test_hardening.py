@@ -11,23 +11,14 @@ import sys
 from pathlib import Path
 
 import pytest
+from shared import DCTSIM, one_line_exit_2
 
 from dctsim.ground.errors import OutputInUse, ParamError, ScenarioError
 from dctsim.ground.files import OutputLock, write_atomic
 from dctsim.plant.params import load_params
 from dctsim.scenarios.format import load_scenario
 
-DCTSIM = [sys.executable, "-m", "dctsim"]
 SCENARIO = '[plant]\nclutch = "wet"\nalignment = 0.25\n[ecu]\nstrategy = "open-loop"\n[run]\nmax_ms = 300\n'
-
-
-def _one_line_exit_2(args, cwd, needle):
-    proc = subprocess.run(DCTSIM + args, capture_output=True, text=True, cwd=cwd, timeout=120)
-    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
-    assert proc.returncode == 2, (args, proc.returncode, proc.stderr)
-    assert needle in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
-    assert len(lines) == 1, proc.stderr
-    return proc
 
 
 @pytest.mark.parametrize("name", ["../../x", "/tmp/x", "a/b", ".hidden", "", "x" * 101])
@@ -47,7 +38,7 @@ def test_a_file_name_that_is_no_plain_name_runs_under_a_plain_one(tmp_path):
 def test_a_bad_name_through_the_cli_writes_nothing(tmp_path):
     path = tmp_path / "s.toml"
     path.write_text('name = "../escaped"\n' + SCENARIO)
-    _one_line_exit_2(["run", str(path), "--clock", "lockstep"], tmp_path, "not a plain name")
+    one_line_exit_2(["run", str(path), "--clock", "lockstep"], tmp_path, "not a plain name")
     assert not (tmp_path.parent / "escaped").exists() and not (tmp_path / "dctsim-out").exists()
 
 
@@ -74,15 +65,15 @@ def test_deeply_nested_toml_is_one_line(tmp_path, which):
     path = tmp_path / f"{which}.toml"
     if which == "scenario":
         path.write_text(deep)
-        _one_line_exit_2(["run", str(path)], tmp_path, "nested too deeply")
+        one_line_exit_2(["run", str(path)], tmp_path, "nested too deeply")
     else:
         path.write_text(deep)
         flag = "--params" if which == "params" else "--calibration"
-        _one_line_exit_2(["simulate", flag, str(path)], tmp_path, "nested too deeply")
+        one_line_exit_2(["simulate", flag, str(path)], tmp_path, "nested too deeply")
 
 
 def test_a_dbc_that_is_no_regular_file_is_one_line(tmp_path):
-    _one_line_exit_2(["--dbc", "/dev/zero", "simulate"], tmp_path, "not a regular file")
+    one_line_exit_2(["--dbc", "/dev/zero", "simulate"], tmp_path, "not a regular file")
 
 
 def test_an_output_folder_is_held_by_one_run(tmp_path):
@@ -102,7 +93,7 @@ def test_a_second_run_on_a_held_output_folder_is_refused_in_one_line(tmp_path):
     path.write_text(SCENARIO)
     held = OutputLock(out)  # as a running run holds it
     try:
-        _one_line_exit_2(["run", str(path), "--clock", "lockstep", "--out", str(out)], tmp_path, "in use")
+        one_line_exit_2(["run", str(path), "--clock", "lockstep", "--out", str(out)], tmp_path, "in use")
     finally:
         held.release()
     assert sorted(p.name for p in out.iterdir()) == [OutputLock.NAME]  # nothing written beside the lock
@@ -114,7 +105,7 @@ def test_an_output_folder_that_cannot_be_made_is_one_line(tmp_path):
     path = tmp_path / "s.toml"
     path.write_text(SCENARIO)
     args = ["run", str(path), "--clock", "lockstep", "--out", str(blocker / "out")]
-    _one_line_exit_2(args, tmp_path, "cannot write the run's output there")
+    one_line_exit_2(args, tmp_path, "cannot write the run's output there")
 
 
 def test_result_files_take_the_umask(tmp_path):
@@ -222,13 +213,13 @@ def test_a_network_interface_on_loopback_or_allowed_is_taken(monkeypatch):
 def test_the_cli_refuses_multicast_in_one_line_before_anything_runs(tmp_path):
     path = tmp_path / "s.toml"
     path.write_text(SCENARIO)
-    _one_line_exit_2(["run", str(path), "--bus", "udp_multicast:239.0.0.1"], tmp_path, "--allow-remote")
+    one_line_exit_2(["run", str(path), "--bus", "udp_multicast:239.0.0.1"], tmp_path, "--allow-remote")
     assert not (tmp_path / "dctsim-out").exists()
 
 
 @pytest.mark.parametrize("option", ["--set chamfer.count=inf", "--set cone.count=1e400"])
 def test_an_infinite_whole_number_is_out_of_range_not_a_crash(tmp_path, option):
-    _one_line_exit_2(["simulate", *option.split()], tmp_path, "outside the plausible range")
+    one_line_exit_2(["simulate", *option.split()], tmp_path, "outside the plausible range")
 
 
 def test_an_infinite_whole_calibration_value_is_out_of_range(tmp_path):
@@ -244,7 +235,7 @@ def test_a_dbc_with_two_messages_on_one_frame_id_is_one_line(tmp_path):
 
     path = tmp_path / "dup.dbc"
     path.write_text(DEFAULT_DBC.read_text().replace("BO_ 304 GBX_Speeds:", "BO_ 288 GBX_Speeds:"))
-    _one_line_exit_2(["--dbc", str(path), "simulate"], tmp_path, "share frame ID 0x120")
+    one_line_exit_2(["--dbc", str(path), "simulate"], tmp_path, "share frame ID 0x120")
 
 
 def test_a_truncated_blf_is_replayed_with_a_warning_saying_how_much_was_read(tmp_path):

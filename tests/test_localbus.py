@@ -4,25 +4,12 @@ server, and a client that misbehaves dropped without stopping the bus."""
 from __future__ import annotations
 
 import socket
-import threading
 import time
 
 import can
-import pytest
 
 from dctsim.scenarios.transport import wsframe
 from dctsim.scenarios.transport.bus import open_bus
-from dctsim.scenarios.transport.localbus import BusServer
-
-
-@pytest.fixture
-def server():
-    srv = BusServer()
-    thread = threading.Thread(target=srv.serve_forever, daemon=True)
-    thread.start()
-    yield srv
-    srv.shutdown()
-    thread.join(5)
 
 
 def _frame(arbitration_id: int, data: bytes = b"\x01") -> can.Message:

@@ -9,7 +9,6 @@ import json
 import os
 import random
 import socket
-import threading
 import time
 
 import can
@@ -18,18 +17,6 @@ import pytest
 from dctsim.scenarios.transport import localbus
 from dctsim.scenarios.transport import wsframe as ws
 from dctsim.scenarios.transport.bus import open_bus
-from dctsim.scenarios.transport.localbus import BusServer
-
-
-@pytest.fixture
-def server():
-    srv = BusServer()
-    thread = threading.Thread(target=srv.serve_forever, daemon=True)
-    thread.start()
-    yield srv
-    srv.shutdown()
-    thread.join(5)
-    assert not thread.is_alive()
 
 
 class RawClient:

@@ -14,6 +14,7 @@ import sys
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from shared import fifo, link_onto_a_keeper
 
 from dctsim.ecu.diag import dtc as d
 from dctsim.ecu.diag.dtc import DtcMemory
@@ -98,17 +99,11 @@ def test_a_valid_nvm_file_loads_whole_and_its_snapshots_are_read_back(tmp_path):
 
 
 def _fifo(tmp_path):
-    path = tmp_path / "fifo"
-    os.mkfifo(path)
-    return path
+    return fifo(tmp_path, "fifo")
 
 
 def _link(tmp_path):
-    target = tmp_path / "precious.txt"
-    target.write_text("keep me")
-    path = tmp_path / "nvm-link.json"
-    path.symlink_to(target)
-    return path
+    return link_onto_a_keeper(tmp_path, "nvm-link.json", "precious.txt")
 
 
 def _folder(tmp_path):

@@ -8,11 +8,11 @@ import os
 import sqlite3
 import stat
 import subprocess
-import sys
 from pathlib import Path
 
 import can
 import pytest
+from shared import DCTSIM, fifo, link_onto_a_keeper, one_line_exit_2
 
 from dctsim.dbc import Codec
 from dctsim.ground.errors import OutputError, OutputInUse
@@ -20,17 +20,7 @@ from dctsim.ground.files import FileLock, OutputLock
 from dctsim.scenarios.format import load_scenario
 from dctsim.scenarios.run.runner import Runner
 
-DCTSIM = [sys.executable, "-m", "dctsim"]
 SCENARIO = '[plant]\nclutch = "wet"\nalignment = 0.25\n[ecu]\nstrategy = "open-loop"\n[run]\nmax_ms = 150\n'
-
-
-def _one_line_exit_2(args, cwd, needle):
-    proc = subprocess.run(DCTSIM + args, capture_output=True, text=True, cwd=cwd, timeout=180)
-    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
-    assert proc.returncode == 2, (args, proc.returncode, proc.stderr)
-    assert needle in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
-    assert len(lines) == 1, proc.stderr
-    return proc
 
 
 @pytest.fixture
@@ -68,7 +58,7 @@ def test_a_second_run_logging_into_a_running_runs_log_is_refused_and_the_log_unt
     held = FileLock(log)  # as run A holds it while it runs
     try:
         args = ["run", str(scenario), "--clock", clock, "--out", str(tmp_path / "b"), "--log", str(log)]
-        _one_line_exit_2(args, tmp_path, "being written by another run")
+        one_line_exit_2(args, tmp_path, "being written by another run")
     finally:
         held.release()
     assert log.read_text() == "run A's frames\n"
@@ -82,7 +72,7 @@ def test_a_lock_file_planted_as_a_link_is_refused_and_its_target_never_truncated
     (out / OutputLock.NAME).symlink_to(precious)
     with pytest.raises(OutputError, match="a symbolic link"):
         OutputLock(out)
-    _one_line_exit_2(["run", str(scenario), "--clock", "batch", "--out", str(out)], tmp_path, "symbolic link")
+    one_line_exit_2(["run", str(scenario), "--clock", "batch", "--out", str(out)], tmp_path, "symbolic link")
     assert precious.read_text() == "keep me"
 
 
@@ -90,24 +80,18 @@ def test_an_output_folder_that_is_a_link_is_refused(tmp_path, scenario):
     real = tmp_path / "real"
     real.mkdir()
     (tmp_path / "out").symlink_to(real)
-    _one_line_exit_2(
+    one_line_exit_2(
         ["run", str(scenario), "--clock", "batch", "--out", str(tmp_path / "out")], tmp_path, "not a folder"
     )
     assert list(real.iterdir()) == []
 
 
 def _fifo(tmp_path):
-    path = tmp_path / "pipe.log"
-    os.mkfifo(path)
-    return path
+    return fifo(tmp_path, "pipe.log")
 
 
 def _link(tmp_path):
-    target = tmp_path / "precious.log"
-    target.write_text("keep me")
-    path = tmp_path / "link.log"
-    path.symlink_to(target)
-    return path
+    return link_onto_a_keeper(tmp_path, "link.log", "precious.log")
 
 
 @pytest.mark.parametrize(
@@ -124,7 +108,7 @@ def test_a_log_that_cannot_be_a_regular_file_of_the_run_is_one_line(tmp_path, sc
     log = where(tmp_path)
     before = os.lstat(log) if os.path.lexists(log) else None
     args = ["run", str(scenario), "--clock", clock, "--out", str(tmp_path / "out"), "--log", str(log)]
-    _one_line_exit_2(args, tmp_path, needle)
+    one_line_exit_2(args, tmp_path, needle)
     if before is not None:
         after = os.lstat(log)
         assert (stat.S_IFMT(after.st_mode), after.st_ino) == (stat.S_IFMT(before.st_mode), before.st_ino)
@@ -137,7 +121,7 @@ def test_a_drive_on_a_folder_another_run_holds_is_refused(tmp_path):
     out.mkdir()
     held = OutputLock(out)
     try:
-        _one_line_exit_2(["drive", "kick-down", "--out", str(out)], tmp_path, "in use by another run")
+        one_line_exit_2(["drive", "kick-down", "--out", str(out)], tmp_path, "in use by another run")
     finally:
         held.release()
     assert sorted(p.name for p in out.iterdir()) == [OutputLock.NAME]
@@ -176,7 +160,7 @@ def test_an_export_onto_a_fifo_is_one_line_and_leaves_it(tmp_path):
     source = tmp_path / "capture.blf"
     _capture(source, 10)
     fifo = _fifo(tmp_path)
-    _one_line_exit_2(
+    one_line_exit_2(
         ["replay", str(source), "--export", str(fifo), "--drive", "VEH"], tmp_path, "not a regular file"
     )
     assert stat.S_ISFIFO(os.lstat(fifo).st_mode)

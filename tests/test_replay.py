@@ -9,6 +9,7 @@ import sys
 
 import can
 import pytest
+from shared import one_line_exit_2
 
 from dctsim.dbc import Codec
 from dctsim.ground.errors import ReplayError
@@ -394,28 +395,8 @@ def _text_log(path, times):
     ids=["far future", "1e300", "jumping back", "a span of 8 days"],
 )
 def test_a_log_whose_times_are_no_recordings_is_one_line(tmp_path, times, needle):
-    import subprocess
-    import sys
-
     log = _text_log(tmp_path / "odd.log", times)
-    proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "dctsim",
-            "replay",
-            str(log),
-            "--drive",
-            "VEH",
-            "--export",
-            str(tmp_path / "x.asc"),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
-    assert proc.returncode == 2 and "Traceback" not in proc.stderr
-    assert len(proc.stderr.strip().splitlines()) == 1 and needle in proc.stderr
+    one_line_exit_2(["replay", str(log), "--drive", "VEH", "--export", str(tmp_path / "x.asc")], None, needle)
     assert not (tmp_path / "x.asc").exists()
 
 
