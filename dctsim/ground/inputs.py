@@ -14,8 +14,9 @@ from typing import Any
 MAX_INPUT_BYTES = 4 * 1024 * 1024
 
 
-def check_input_file(path: Path | str, error: type[Exception], what: str) -> None:
-    """Raise ``error`` naming ``path`` unless it is a regular file of at most MAX_INPUT_BYTES."""
+def check_regular_file(path: Path | str, error: type[Exception], what: str) -> os.stat_result:
+    """Raise ``error`` naming ``path`` unless it is a regular file (of any size: a recording may be big); its
+    stat."""
     try:
         info = os.stat(path)
     except FileNotFoundError:
@@ -24,6 +25,12 @@ def check_input_file(path: Path | str, error: type[Exception], what: str) -> Non
         raise error(f"{path}: cannot read: {exc.strerror or exc}") from None
     if not stat.S_ISREG(info.st_mode):
         raise error(f"{path}: not a regular file")
+    return info
+
+
+def check_input_file(path: Path | str, error: type[Exception], what: str) -> None:
+    """Raise ``error`` naming ``path`` unless it is a regular file of at most MAX_INPUT_BYTES."""
+    info = check_regular_file(path, error, what)
     if info.st_size > MAX_INPUT_BYTES:
         raise error(f"{path}: {info.st_size} bytes, more than a {what} file can be ({MAX_INPUT_BYTES})")
 

@@ -224,21 +224,24 @@ class NodeRunner:
         phase = int(decoded.signals["Phase"])
         if phase != self.node.phase:
             if not (self._next(counter) or counter == self._last_tick):  # neither this tick nor the next:
-                reasons = self.rejected.setdefault("SIM_Tick", {})  # its time is no time of this run's
-                reasons["sequence"] = reasons.get("sequence", 0) + 1
+                self._out_of_sequence()  # its time is no time of this run's
                 return None
             self.now = decoded.signals["SimTime"] * 1e-6
             if self.chain_after and self._next(counter) and phase == PHASE_INPUTS:
                 self._chained = (counter, self.now, set(self.chain_after))  # runs once they have acked it
             return None
         if not self._next(counter):
-            reasons = self.rejected.setdefault("SIM_Tick", {})
-            reasons["sequence"] = reasons.get("sequence", 0) + 1
+            self._out_of_sequence()
             return None
         self._last_tick = counter
         self._chained = None
         self.now = decoded.signals["SimTime"] * 1e-6
         return counter
+
+    def _out_of_sequence(self) -> None:
+        """A SIM_Tick refused as out of sequence: counted (``rejected["SIM_Tick"]["sequence"]``)."""
+        reasons = self.rejected.setdefault("SIM_Tick", {})
+        reasons["sequence"] = reasons.get("sequence", 0) + 1
 
     def _next(self, counter: int) -> bool:
         """``counter`` is the tick after the one this node ran last."""

@@ -8,8 +8,6 @@ The recording's origin is its ``SIM_Control`` Start frame (real-time recordings)
 from __future__ import annotations
 
 import math
-import os
-import stat
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -18,6 +16,7 @@ import can
 from dctsim.dbc import Codec
 from dctsim.dbc.lockstep import CLOCK_MESSAGES
 from dctsim.ground.errors import DbcError, ReplayError
+from dctsim.ground.inputs import check_regular_file
 
 #: a log's time stamps, s: a wall-clock epoch time or a run's own; beyond ±1e10 s (the year 2286) a float
 #: no longer holds microseconds, and no recording is from there
@@ -64,14 +63,7 @@ class Recording:
 def read_recording(path: str | Path, codec: Codec) -> Recording:
     """Read any python-can log format; a log that is missing, unknown, corrupt or empty is a ReplayError."""
     path = Path(path)
-    try:
-        info = os.stat(path)
-    except FileNotFoundError:
-        raise ReplayError(f"{path}: log file not found") from None
-    except OSError as exc:
-        raise ReplayError(f"{path}: cannot read: {exc.strerror or exc}") from None
-    if not stat.S_ISREG(info.st_mode):
-        raise ReplayError(f"{path}: not a regular file")
+    check_regular_file(path, ReplayError, "log")
     clock_ids = {codec.frame_id(n): n for n in CLOCK_MESSAGES}
     tick_id, control_id = codec.frame_id("SIM_Tick"), codec.frame_id("SIM_Control")
     raw = []

@@ -157,8 +157,7 @@ class Supervisor:
                     rc = proc.wait(5)
                     errors.append(f"node {name} did not stop on SIGTERM; killed")
                 if rc not in (0, -signal.SIGTERM, -signal.SIGKILL) and name not in self.killed:
-                    tail = last_line(self.stderr_path(name))
-                    errors.append(f"node {name} exited with status {rc}{': ' + tail if tail else ''}")
+                    errors.append(self._exited(name, rc))
             return errors
         for name, proc in self.procs.items():
             if name in self.expected_kills and proc.poll() == -signal.SIGKILL:
@@ -174,9 +173,13 @@ class Supervisor:
                     rc = proc.wait(5)
                 errors.append(f"node {name} did not stop on SIM_Control Stop; terminated")
             if rc not in (0, None) and name not in self.killed and not any(name in e for e in errors):
-                tail = last_line(self.stderr_path(name))
-                errors.append(f"node {name} exited with status {rc}{': ' + tail if tail else ''}")
+                errors.append(self._exited(name, rc))
         return errors
+
+    def _exited(self, name: str, rc: int) -> str:
+        """A node's exit with status ``rc``, with the last line it wrote to stderr."""
+        tail = last_line(self.stderr_path(name))
+        return f"node {name} exited with status {rc}{': ' + tail if tail else ''}"
 
     def stop_server(self) -> None:
         if self.server is not None:

@@ -74,10 +74,6 @@ class TimeMaster:
         self.gaps: GapMonitor | None = None
         self._ack_ids = {codec.frame_id(f"{n}_TickAck"): n for n in supervisor.live}
         self._clock_ids = {codec.frame_id(n): n for n in ("SIM_Tick", "SIM_Control")}
-        #: frames forged on the clock protocol's IDs (message → count): a SIM_Tick or SIM_Control from
-        #: another sender, a lockstep TickAck out of turn (not the tick's counter, a second one in a tick) —
-        #: never acted on; a lockstep log that holds them is not the run's deterministic one
-        self.spoofed: dict[str, int] = {}
         self._tick: int | None = None  # lockstep: the tick being run
         self._acked_in_tick: set[str] = set()  # … and the nodes that have acked it
         self.interrupted: str | None = None
@@ -168,10 +164,17 @@ class TimeMaster:
         self._acked_in_tick.add(node)
         return False
 
+    @property
+    def spoofed(self) -> dict[str, int]:
+        """Frames forged on the clock protocol's IDs (message → count, the ``forged`` of :attr:`rejected`): a
+        SIM_Tick or SIM_Control from another sender, a lockstep TickAck out of turn (not the tick's counter, a
+        second one in a tick) — never acted on; a lockstep log that holds them is not the run's deterministic
+        one."""
+        return {name: r["forged"] for name, r in self.rejected.items() if "forged" in r}
+
     def _spoof(self, name: str) -> None:
         if not self.spoofed:
             self.progress(f"a forged {name} on the bus (another sender on the clock protocol's IDs)")
-        self.spoofed[name] = self.spoofed.get(name, 0) + 1
         reasons = self.rejected.setdefault(name, {})
         reasons["forged"] = reasons.get("forged", 0) + 1
 
@@ -182,8 +185,9 @@ class TimeMaster:
 
     def spoofed_text(self) -> str:
         """The forged clock frames seen, in a few words ('' if none)."""
-        what = ", ".join(f"{n} {name}" for name, n in sorted(self.spoofed.items()))
-        return f"{sum(self.spoofed.values())} forged clock frames ({what})" if self.spoofed else ""
+        spoofed = self.spoofed
+        what = ", ".join(f"{n} {name}" for name, n in sorted(spoofed.items()))
+        return f"{sum(spoofed.values())} forged clock frames ({what})" if spoofed else ""
 
     def _begin_tick(self, k: int) -> None:
         self._tick = k
