@@ -165,10 +165,13 @@ def _file_values(path: str, mtime_ns: int, size: int) -> dict:
 
 
 def load_calibration(
-    path: str | Path | None = None, overrides: Mapping[str, object] | None = None
+    path: str | Path | None = None,
+    overrides: Mapping[str, object] | None = None,
+    where: str = "calibration override",
 ) -> Calibration:
     """Load and validate a calibration file (default: the embedded one); ``overrides`` maps key → value
-    (``{"override.max_retries": 2}``), validated like the file."""
+    (``{"override.max_retries": 2}``), validated like the file; an error in one of them names ``where``
+    (where they came from: ``--set``, ``Rig(cal=…)``), not the file."""
     path = Path(path) if path is not None else DEFAULT_CALIBRATION
     try:
         stat = path.stat()
@@ -181,13 +184,13 @@ def load_calibration(
     values = {}
     for key, value in flat.items():
         if key not in KEYS:
-            raise CalibrationError(f"calibration override: unknown key {key!r}")
-        attr, val = _check(key, value, str(path))
+            raise CalibrationError(f"{where}: unknown key {key!r}")
+        attr, val = _check(key, value, where if overrides and key in overrides else str(path))
         values[attr] = val
     missing = [f.name for f in fields(Calibration) if f.name not in values]
     if missing:
         raise CalibrationError(f"{path}: missing {missing[0]}")
-    return _related(Calibration(**values), str(path))
+    return _related(Calibration(**values), f"{path} with {where}" if overrides else str(path))
 
 
 def _related(cal: Calibration, where: str) -> Calibration:

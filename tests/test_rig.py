@@ -169,3 +169,77 @@ def test_over_the_bus_a_users_ecus_frames_take_no_fault_and_the_gearbox_is_anoth
             rig.gearbox  # noqa: B018
         rig.step(3)
         assert rig.plant.time_s == pytest.approx(0.002)
+
+
+# -- every input checked at the call, in one line naming the argument ---------------------------------------
+@pytest.mark.parametrize(
+    "call, needle",
+    [
+        (
+            lambda r: r.inject("dorp", "GBX_SleevePosition"),
+            r"rig.inject\('dorp', 'GBX_SleevePosition'\): kind: 'dorp' is not one of drop",
+        ),
+        (lambda r: r.inject("corrupt", "GBX_SleevePosition", byte=9), r"byte: must be 0…3"),
+        (
+            lambda r: r.inject("stuck", "GBX_SleevePosition"),
+            r"signal: missing \(the signal to force: SleevePosition\)",
+        ),
+        (
+            lambda r: r.inject("stuck", "GBX_SleevePosition", signal="Nope"),
+            r"signal: 'Nope' is not a signal of GBX_SleevePosition",
+        ),
+        (lambda r: r.inject("drop", "GBX_SleevePosition", colour=3), r"colour: unknown field"),
+        (lambda r: r.inject("drop", "GBX_Nope"), r"message: no message 'GBX_Nope' in the DBC"),
+        (lambda r: r.inject("drop"), r"rig.inject\('drop'\): message: missing"),
+        (lambda r: r.inject("drop", "GBX_SleevePosition", for_ms=-1), r"for_ms = -1: a duration in ms, > 0"),
+        (lambda r: r.inject("drop", "GBX_SleevePosition", from_ms=3), r"from_ms is the call's own"),
+        (lambda r: r.inject("kill", node="TCU"), r"a rig does not kill its nodes"),
+        (lambda r: r.inject("seize", rail="2/4"), r"a seized rail is the whole gearbox's fault"),
+        (
+            lambda r: r.wait_for("TCU_SyncStatus.SyncState", "Engagd", within_ms=5),
+            r"'Engagd' is not a value SyncState can take \(Idle, Engaging",
+        ),
+        (
+            lambda r: r.wait_for("TCU_SyncStatus.SyncState", "Idle", within_ms=-5),
+            r"within_ms = -5: a duration in ms, ≥ 0",
+        ),
+        (lambda r: r.step(0.5), r"rig.step\(0.5\): a duration in ms, a whole number of ticks of 1 ms"),
+        (lambda r: r.step(-1), r"rig.step\(-1\)"),
+        (lambda r: r.step(float("nan")), r"rig.step\(nan\)"),
+    ],
+)
+def test_a_bad_rig_input_is_one_line_at_the_call_and_the_rig_goes_on(call, needle):
+    with dctsim.Rig() as rig:
+        with pytest.raises(RigError, match=needle) as refused:
+            call(rig)
+        assert "\n" not in str(refused.value)
+        rig.step(2)  # nothing was half-applied: the rig steps on
+        assert rig.signal("TCU_SyncStatus.SyncState") == "Idle" and rig.now == pytest.approx(0.001)
+
+
+@pytest.mark.parametrize(
+    "options, needle",
+    [
+        (
+            {"cal": {"override.max_retries": 99}},
+            r"^Rig\(cal=…\): override.max_retries = 99: outside \[0, 15\]$",
+        ),
+        ({"cal": {"override.nope": 1}}, r"^Rig\(cal=…\): unknown key 'override.nope'$"),
+        ({"set": {"hydraulics.nope": 1}}, r"^Rig\(set=…\) hydraulics.nope=1: unknown key"),
+        ({"set": [1]}, r"^Rig\(set=\[1\]\): a mapping of key → value$"),
+    ],
+)
+def test_overrides_are_checked_at_the_rig_and_named_as_the_rigs(options, needle):
+    with pytest.raises(RigError, match=needle):
+        dctsim.Rig(**options)
+
+
+def test_a_checked_fault_still_acts():
+    with dctsim.Rig() as rig:
+        rig.step(5)
+        rig.inject("drop", "GBX_SleevePosition", for_ms=20)
+        seen = rig.count("GBX_SleevePosition")
+        rig.step(20)
+        assert rig.count("GBX_SleevePosition") == seen  # dropped for its 20 ms
+        rig.step(5)
+        assert rig.count("GBX_SleevePosition") > seen

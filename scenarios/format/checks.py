@@ -12,8 +12,13 @@ from dctsim.ground.errors import ScenarioError
 _NAME = re.compile(r"[A-Za-z0-9_.-]+")
 
 
-def fail(path: Path, where: str, message: str) -> NoReturn:
-    raise ScenarioError(f"{path}: {where}: {message}")
+def fail(path: Path | str, where: str, message: str) -> NoReturn:
+    raise ScenarioError(f"{path}: {where}: {message}" if where else f"{path}: {message}")
+
+
+def field(where: str, key: str) -> str:
+    """The field ``key`` of the table at ``where`` (a key alone at the top)."""
+    return f"{where}.{key}" if where else key
 
 
 def take(table: dict, key: str, kind, path, where, default=None, check=None):
@@ -25,20 +30,18 @@ def take(table: dict, key: str, kind, path, where, default=None, check=None):
         value = float(value)
     if not isinstance(value, kinds) or (isinstance(value, bool) and bool not in kinds):
         names = " or ".join(k.__name__ for k in kinds)
-        fail(path, f"{where}.{key}", f"expected {names}, got {type(value).__name__} {value!r}")
+        fail(path, field(where, key), f"expected {names}, got {type(value).__name__} {value!r}")
     if check is not None:
         problem = check(value)
         if problem:
-            fail(path, f"{where}.{key}", problem)
+            fail(path, field(where, key), problem)
     return value
 
 
 def known(table: dict, keys: set, path, where):
     for key in table:
         if key not in keys:
-            fail(
-                path, f"{where}.{key}" if where else key, f"unknown field (known: {', '.join(sorted(keys))})"
-            )
+            fail(path, field(where, key), f"unknown field (known: {', '.join(sorted(keys))})")
 
 
 def plain_name(value: str) -> str | None:

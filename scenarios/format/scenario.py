@@ -80,8 +80,9 @@ from dctsim.ecu.strategies import STRATEGIES
 from dctsim.ground.errors import ScenarioError
 from dctsim.ground.inputs import read_toml
 from dctsim.scenarios.format.checks import fail, known, name_of_file, one_of, plain_name, section, take
+from dctsim.scenarios.format.faults import parse_faults
 from dctsim.scenarios.format.gearbox import parse_drive
-from dctsim.scenarios.format.sections import parse_expect, parse_faults, parse_steps
+from dctsim.scenarios.format.sections import parse_expect, parse_steps
 from dctsim.scenarios.format.spec import Drive, Expect, Fault, Step, Value
 
 SCENARIO_DIR = Path(__file__).parents[1] / "files"

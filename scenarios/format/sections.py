@@ -3,16 +3,13 @@ of either configuration's. :mod:`scenarios.format.scenario` reads the file; the 
 
 from __future__ import annotations
 
-import functools
 from pathlib import Path
 from typing import Any
 
-from dctsim.dbc import Codec
-from dctsim.dbc.busload import configuration as bus_configuration
-from dctsim.dbc.layout import RAILS
 from dctsim.scenarios.format.checks import fail, known, nonneg, one_of, take
+from dctsim.scenarios.format.faults import CONFIGURATION_NAMES, codec_of_the_contract
 from dctsim.scenarios.format.gearbox import GEARBOX_EXPECT_FIELDS, parse_gearbox_expect
-from dctsim.scenarios.format.spec import FAULT_KINDS, Expect, Fault, Step
+from dctsim.scenarios.format.spec import Expect, Step
 
 STEP_REQUESTS = ("engage", "disengage", "none")
 STEP_FIELDS = {"request", "gear", "at_ms", "after_ms", "alignment", "output_rpm", "ramp_ms", "engaged_gear"}
@@ -81,127 +78,11 @@ def parse_steps(doc, path) -> tuple[Step, ...]:
     return tuple(steps)
 
 
-@functools.cache
-def _codec() -> Codec:
-    """The DBC the fault and expectation fields are checked against (loaded once)."""
-    return Codec()
-
-
-FAULT_FIELDS = {
-    "kind",
-    "message",
-    "node",
-    "from_ms",
-    "to_ms",
-    "delay_ms",
-    "byte",
-    "signal",
-    "value",
-    "skip",
-    "rail",
-}
 #: the [expect] fields of both configurations, and those of the single synchroniser only
 EXPECT_FIELDS = {"fault_code", "detected_within_ms", "vented_within_ms", "dtc", "dtc_absent"}
 SINGLE_EXPECT_FIELDS = {"final_state", "engaged"}
 #: where each configuration's TCU names its faults (the [expect] fault_code's choices)
 FAULT_SIGNAL = {"single": ("TCU_SyncStatus", "FaultCode"), "gearbox": ("TCU_GearboxStatus", "Fault")}
-CONFIGURATION_NAMES = {"single": "the single synchroniser", "gearbox": "the whole gearbox"}
-
-
-def parse_faults(doc, path, configuration: str = "single") -> tuple[Fault, ...]:
-    raw = doc.get("fault", [])
-    if not isinstance(raw, list) or not all(isinstance(f, dict) for f in raw):
-        fail(path, "fault", "expected [[fault]] tables")
-    codec = _codec()
-    out = []
-    for i, item in enumerate(raw):
-        where = f"fault[{i}]"
-        known(item, FAULT_FIELDS, path, where)
-        if "kind" not in item:
-            fail(path, f"{where}.kind", f"missing ({', '.join(FAULT_KINDS)})")
-        kind = take(item, "kind", str, path, where, check=one_of(FAULT_KINDS))
-        from_s = take(item, "from_ms", float, path, where, 0.0, nonneg) * 1e-3
-        to_s = take(item, "to_ms", float, path, where, float("inf"), nonneg) * 1e-3
-        if to_s <= from_s:
-            fail(path, f"{where}.to_ms", "must be after from_ms")
-        node: str | None = None
-        message: str | None = None
-        signal: str | None = None
-        value: float | None = None
-        rail: str | None = None
-        if kind == "kill":
-            node = take(item, "node", str, path, where, None, one_of(("GBX", "TCU", "VEH")))
-            if node is None:
-                fail(path, f"{where}.node", "a kill needs the node (GBX, TCU or VEH)")
-        elif kind == "seize":
-            if configuration != "gearbox":
-                fail(
-                    path, f"{where}.kind", "a seized rail is the whole gearbox's fault (a [gearbox] scenario)"
-                )
-            rail = take(item, "rail", str, path, where, None, one_of(tuple(RAILS)))
-            if rail is None:
-                fail(path, f"{where}.rail", f"a seize needs the rail ({', '.join(RAILS)})")
-        else:
-            message = take(item, "message", str, path, where)
-            if message is None:
-                fail(path, f"{where}.message", "missing (the message the fault acts on)")
-            try:
-                msg = codec.message(message)
-            except Exception:
-                fail(path, f"{where}.message", f"no message {message!r} in the DBC")
-            if message.startswith("SIM_") or message.endswith("_TickAck"):
-                fail(path, f"{where}.message", "the simulation clock frames cannot be faulted")
-            if bus_configuration(msg) not in (configuration, "both"):
-                fail(
-                    path,
-                    f"{where}.message",
-                    f"{message} is not on {CONFIGURATION_NAMES[configuration]}'s bus",
-                )
-            if kind in ("freeze_counter", "skip_counter") and not codec.is_protected(message):
-                fail(path, f"{where}.kind", f"{message} has no alive counter")
-            if kind in ("stuck", "out_of_range"):
-                signal = take(item, "signal", str, path, where)
-                names = [sg.name for sg in msg.signals if sg.name not in ("CRC", "AliveCounter")]
-                if signal not in names:
-                    fail(
-                        path,
-                        f"{where}.signal",
-                        f"{signal!r} is not a signal of {message} ({', '.join(names)})",
-                    )
-            if kind == "out_of_range":
-                value = take(item, "value", float, path, where)
-                if value is None:
-                    fail(path, f"{where}.value", "missing (the value to force)")
-                assert signal is not None  # checked just above
-                sg = msg.get_signal_by_name(signal)
-                bits = 2 ** (sg.length - 1) if sg.is_signed else 2**sg.length
-                lo = sg.offset + sg.scale * (-bits if sg.is_signed else 0)
-                hi = sg.offset + sg.scale * (bits - 1)
-                if not lo <= value <= hi:
-                    fail(
-                        path,
-                        f"{where}.value",
-                        f"{value} does not fit the signal's {sg.length} bits ([{lo:g}, {hi:g}])",
-                    )
-        byte = take(item, "byte", int, path, where, 2)
-        if kind == "corrupt" and message is not None and not 0 <= byte < codec.message(message).length:
-            fail(path, f"{where}.byte", f"must be 0…{codec.message(message).length - 1}")
-        out.append(
-            Fault(
-                kind,
-                message,
-                node,
-                from_s,
-                to_s,
-                take(item, "delay_ms", float, path, where, 0.0, nonneg) * 1e-3,
-                byte,
-                signal,
-                value,
-                take(item, "skip", int, path, where, 3, lambda v: None if 1 <= v <= 13 else "must be 1…13"),
-                rail,
-            )
-        )
-    return tuple(out)
 
 
 def parse_expect(doc, path, configuration: str = "single") -> Expect | None:
@@ -212,7 +93,7 @@ def parse_expect(doc, path, configuration: str = "single") -> Expect | None:
         fail(path, "expect", "expected an [expect] table")
     gearbox = configuration == "gearbox"
     known(raw, EXPECT_FIELDS | (GEARBOX_EXPECT_FIELDS if gearbox else SINGLE_EXPECT_FIELDS), path, "expect")
-    codec = _codec()
+    codec = codec_of_the_contract()
     fault_code = take(
         raw,
         "fault_code",

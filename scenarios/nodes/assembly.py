@@ -52,11 +52,12 @@ class RigNodes:
         return {"GBX": self.gbx, "VEH": self.veh, "TCU": self.tcu}[name]
 
 
-def scenario_calibration(scenario: Scenario) -> Calibration:
+def scenario_calibration(scenario: Scenario, where: str = "calibration override") -> Calibration:
     """The TCU calibration a scenario runs with: its own file (else the shipped one), the SIL timing
-    profile's overlay if its timing is ``sil``, then its own ``[ecu] set`` — loaded and validated."""
+    profile's overlay if its timing is ``sil``, then its own ``[ecu] set`` — loaded and validated (an
+    override's error names ``where``)."""
     overrides = {**(SIL_TIMING if scenario.timing == "sil" else {}), **scenario.calibration_set}
-    return load_calibration(scenario.calibration, overrides)
+    return load_calibration(scenario.calibration, overrides, where)
 
 
 def command_timeout_cycles(scenario: Scenario) -> int:

@@ -32,8 +32,16 @@ from pathlib import Path
 from typing import Any
 
 from dctsim.dbc import Codec
-from dctsim.dbc.layout import RAILS
-from dctsim.ground.errors import RigError, RigSetupError, WaitTimeout
+from dctsim.ground.errors import (
+    CalibrationError,
+    ParamError,
+    RigError,
+    RigSetupError,
+    ScenarioError,
+    WaitTimeout,
+)
+from dctsim.plant.params import load_params
+from dctsim.scenarios.format.faults import parse_fault
 from dctsim.scenarios.format.scenario import Scenario, load_scenario
 from dctsim.scenarios.format.spec import Fault
 from dctsim.scenarios.nodes.assembly import played_messages, scenario_calibration
@@ -94,6 +102,9 @@ class Rig(BusHistory):
             raise RigError(f"Rig(max_s={max_s!r}): a time bound in s, > 0")
         if clock != "inprocess" and max_s > RIG_MAX_S:
             raise RigError(f"Rig(max_s={max_s!r}): over a bus a rig runs at most {RIG_MAX_S:g} s")
+        for name, given in (("set", set), ("cal", cal)):
+            if given is not None and not isinstance(given, Mapping):
+                raise RigError(f"Rig({name}={given!r}): a mapping of key → value")
         #: the time bound (simulated s): a test that steps past it fails instead of running on
         self.max_s = max_s
         self.log_path = Path(log) if log is not None else None
@@ -119,6 +130,7 @@ class Rig(BusHistory):
         if cal:
             changes["calibration_set"] = {**sc.calibration_set, **cal}
         self.scenario = sc.with_(**changes)
+        self._check_overrides(set, cal)
         BusHistory.__init__(self, Codec())
         self._trace_chunks: deque[dict] = deque(maxlen=TRACE_KEPT_S)
         sc = self.scenario
@@ -149,6 +161,15 @@ class Rig(BusHistory):
         self.tick = -1  # the first step runs t = 0, as a batch run does
         self.now = 0.0
         self.closed = False
+
+    def _check_overrides(self, params_set: Mapping[str, Any] | None, cal: Mapping[str, Any] | None) -> None:
+        """``set=`` and ``cal=`` checked now, as the files they override are, each error naming them."""
+        sc = self.scenario
+        try:
+            load_params(sc.params, sc.param_set, clutch=None if sc.params else sc.clutch, source="Rig(set=…)")
+            scenario_calibration(sc, "Rig(cal=…)" if cal else "the scenario's [ecu] set")
+        except (ParamError, CalibrationError) as exc:
+            raise RigError(str(exc)) from None
 
     # -- context ---------------------------------------------------------------------------------------
     def __enter__(self) -> Rig:
@@ -213,34 +234,16 @@ class Rig(BusHistory):
         out_of_range) on ``message`` from the next tick, for ``for_ms`` (ms; default: for good). ``options``:
         the kind's parameters — ``delay_ms``, ``byte``, ``signal``, ``value``, ``skip``. On the frames of our
         gearbox and TCU (over the bus too), not on those of a user's ECU. The whole gearbox: ``seize``
-        with ``rail="6/R"`` (no message) seizes that rail's fork where it is."""
+        with ``rail="6/R"`` (no message) seizes that rail's fork where it is. Checked at the call as a
+        scenario file's ``[[fault]]`` is (the same checks): a RigError names what is wrong."""
+        fault = self._fault(kind, message, for_ms, options)
         if kind == "seize":
-            rail = options.get("rail")
-            if self.configuration != "gearbox" or rail not in RAILS:
-                raise RigError(f"inject('seize', rail=…): a rail of the whole gearbox ({', '.join(RAILS)})")
-            fault = Fault(
-                kind="seize",
-                rail=rail,
-                from_s=self.now + self.period,
-                to_s=self.now + self.period + for_ms * 1e-3,
-            )
             try:
                 self.engine.inject(fault, "GBX")
             except RigSetupError as exc:
                 raise RigError(str(exc)) from None
             return
-        if message is None:
-            raise RigError(f"inject({kind!r}): which message?")
-        self._split(f"{message}.{self.codec.message(message).signals[0].name}")
-        delay_ms = options.pop("delay_ms", 0.0)
-        fault = Fault(
-            kind=kind,
-            message=message,
-            from_s=self.now + self.period,
-            to_s=self.now + self.period + for_ms * 1e-3,
-            delay_s=delay_ms * 1e-3,
-            **options,
-        )
+        assert message is not None  # parse_fault requires it for every other kind
         if message in self._held:  # one of the test's own messages
             self._player.faults.append(fault)
             return
@@ -249,10 +252,35 @@ class Rig(BusHistory):
         except RigSetupError as exc:
             raise RigError(str(exc)) from None
 
+    def _fault(self, kind: Any, message: Any, for_ms: Any, options: dict[str, Any]) -> Fault:
+        """The fault ``inject`` was asked for, through the scenario files' checks (one line naming the
+        argument), from the next tick for ``for_ms``."""
+        call = f"rig.inject({kind!r}" + (f", {message!r})" if message is not None else ")")
+        if kind == "kill":
+            raise RigError(f"{call}: a rig does not kill its nodes (a scenario file's [[fault]] does)")
+        taken = {"kind", "message", "from_ms", "to_ms"} & set(options)
+        if taken:
+            raise RigError(f"{call}: {', '.join(sorted(taken))} is the call's own (use for_ms=)")
+        if not (isinstance(for_ms, int | float) and not isinstance(for_ms, bool) and for_ms > 0):
+            raise RigError(f"{call}: for_ms = {for_ms!r}: a duration in ms, > 0 (default: for good)")
+        start_ms = (self.now + self.period) * 1e3
+        item: dict[str, Any] = {"kind": kind, **options, "from_ms": start_ms, "to_ms": start_ms + for_ms}
+        if message is not None:
+            item["message"] = message
+        try:
+            return parse_fault(item, call, "", self.configuration)
+        except ScenarioError as exc:
+            raise RigError(str(exc)) from None
+
     # -- time --------------------------------------------------------------------------------------------
     def step(self, ms: float = 1.0) -> None:
-        """Advance ``ms`` milliseconds (whole ticks)."""
-        for _ in range(max(1, round(ms * 1e-3 / self.period))):
+        """Advance ``ms`` milliseconds: a whole number of ticks (of :attr:`period`), at least one."""
+        ticks = ms * 1e-3 / self.period if isinstance(ms, int | float) and not isinstance(ms, bool) else None
+        if ticks is None or not math.isfinite(ticks) or ticks < 1 - 1e-9 or abs(ticks - round(ticks)) > 1e-6:
+            raise RigError(
+                f"rig.step({ms!r}): a duration in ms, a whole number of ticks of {self.period * 1e3:g} ms"
+            )
+        for _ in range(round(ticks)):
             self._tick()
 
     def _tick(self) -> None:
@@ -315,6 +343,13 @@ class Rig(BusHistory):
         ``predicate``, at most ``within_ms``; return the frame that showed it. Raises :class:`WaitTimeout`
         with the signal's last values."""
         message, name = self._split(signal)
+        call = f"rig.wait_for({signal!r}, {expected!r})"
+        if not (isinstance(within_ms, int | float) and math.isfinite(within_ms) and within_ms >= 0):
+            raise RigError(f"{call}: within_ms = {within_ms!r}: a duration in ms, ≥ 0")
+        choices = self.codec.choices(message, name)
+        if isinstance(expected, str) and expected not in choices.values():
+            names = ", ".join(choices.values()) or f"none: {name} is a number"
+            raise RigError(f"{call}: {expected!r} is not a value {name} can take ({names})")
         test = predicate or (lambda v: v == expected)
         seen = self._count.get(message, 0)
         deadline = self.now + within_ms * 1e-3
