@@ -6,6 +6,12 @@
   failing test are kept in ``DIR/<test name>/``;
 - ``dctsim_max_s`` (ini option, default 60): each rig's time bound in simulated seconds, so a test that waits
   for something that never comes fails instead of running on;
+- the wiring of a whole run, for every rig a test makes without saying otherwise (a test's own ``clock=``,
+  ``timing=`` or ``ecu=`` wins): ``--dctsim-clock inprocess|lockstep|realtime``, ``--dctsim-timing
+  production|sil``, ``--dctsim-ecu "CMD {bus}"`` (a user's ECU, split as a shell would), each also an ini key
+  (``dctsim_clock``, ``dctsim_timing``, ``dctsim_ecu``); ``dctsim_ecu_ready_s`` (ini, default 20): how long
+  that ECU has to announce itself in lockstep. A test marked ``dctsim_own_tcu`` (it tests what dctsim's own
+  TCU does) is skipped when the run's ECU is another;
 - a failing test's report gets a section with the last frames of the messages its rigs saw last.
 """
 
@@ -27,6 +33,47 @@ def pytest_addoption(parser: pytest.Parser) -> None:
         help="keep the bus log and plant trace of every dctsim rig of a failing test in DIR/<test>/",
     )
     parser.addini("dctsim_max_s", "a dctsim rig's time bound in simulated seconds (default 60)", default="60")
+    for name, choices, what in (
+        ("clock", "inprocess|lockstep|realtime", "the clock of every rig"),
+        ("timing", "production|sil", "the TCU's and gearbox's timing profile of every rig"),
+        ("ecu", "CMD", "a user's ECU for every rig: a command, {bus} the bus URL"),
+    ):
+        group.addoption(f"--dctsim-{name}", metavar=choices, help=f"{what} (ini: dctsim_{name})")
+        parser.addini(f"dctsim_{name}", f"{what} ({choices})", default="")
+    parser.addini("dctsim_ecu_ready_s", "how long a rig's ECU command may take to say Ready, s", default="20")
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    config.addinivalue_line(
+        "markers", "dctsim_own_tcu: tests what dctsim's own TCU does; skipped when the run's ECU is another"
+    )
+
+
+def _wiring(config: pytest.Config) -> dict[str, Any]:
+    """The run's wiring from the command line (else the ini file): the Rig options it sets by default."""
+    import shlex
+
+    from dctsim.ground.errors import RigError
+
+    out: dict[str, Any] = {}
+    for name in ("clock", "timing", "ecu"):
+        value = config.getoption(f"--dctsim-{name}") or config.getini(f"dctsim_{name}") or None
+        if value is not None:
+            out[name] = shlex.split(value) if name == "ecu" else value
+    try:
+        out["ecu_ready_s"] = float(config.getini("dctsim_ecu_ready_s"))
+    except ValueError:
+        raise RigError(f"dctsim_ecu_ready_s = {config.getini('dctsim_ecu_ready_s')!r}: a time in s") from None
+    return out
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    if "ecu" not in _wiring(config):
+        return
+    skip = pytest.mark.skip(reason="tests dctsim's own TCU; this run's ECU is --dctsim-ecu's")
+    for item in items:
+        if item.get_closest_marker("dctsim_own_tcu"):
+            item.add_marker(skip)
 
 
 @pytest.fixture
@@ -37,9 +84,12 @@ def rig(request: pytest.FixtureRequest):
     made: list[Any] = []
     keep = request.config.getoption("--dctsim-keep")
     bound = float(request.config.getini("dctsim_max_s"))
+    wiring = _wiring(request.config)
 
     def make(scenario: Any = None, **options: Any) -> Any:
         options.setdefault("max_s", bound)
+        for key, value in wiring.items():  # the run's wiring, unless the test says otherwise
+            options.setdefault(key, value)
         ecu = options.get("ecu", "tcu")
         command = isinstance(ecu, str | list | tuple) and ecu != "tcu"
         in_process = options.get("clock") in (None, "inprocess") and not command

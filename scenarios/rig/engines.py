@@ -41,8 +41,9 @@ from dctsim.scenarios.process.control import fault_line
 from dctsim.scenarios.run.session import BusSession
 from dctsim.scenarios.run.stepper import Stepper
 
-#: how long an external ECU has to announce itself (TCU_TickAck Ready) before it is taken as a real-time one
-ANNOUNCE_S = 5.0
+#: how long an ECU command has, by default, to announce itself in lockstep (TCU_TickAck Ready), s
+#: (``Rig(ecu_ready_s=…)``, the plugin's ``dctsim_ecu_ready_s``)
+ECU_READY_S = 20.0
 
 TickFrames = list[tuple[float, str, bytes]]
 
@@ -113,8 +114,10 @@ class OverTheBus:
         clock: str | None,
         node_timeout_s: float = 30.0,
         nvm: Path | None = None,
+        ecu_ready_s: float = ECU_READY_S,
     ):
         self.codec = codec
+        self.ecu_ready_s = ecu_ready_s
         self.out = Path(tempfile.mkdtemp(prefix="dctsim-rig-"))
         external = ecu not in ("tcu", None)
         if external and not isinstance(ecu, str | list | tuple):
@@ -128,7 +131,7 @@ class OverTheBus:
         self._snap_buf = b""
         self.ecu = ecu
         self._t0 = 0.0  # real time: perf_counter() of the rig's t = 0
-        self.clock = clock or "lockstep"  # until the nodes are up (an ECU command may make it "realtime")
+        self.clock = clock or "lockstep"  # never changed: an ECU that does not answer in lockstep fails
         self._snap_fd = -1
         try:
             # our own nodes in lockstep: the rig is the bus (a hub); a user's ECU, or real time: the local
@@ -174,24 +177,20 @@ class OverTheBus:
     ) -> tuple[str, int]:
         """Start the nodes and wait until they are up: the clock the rig runs, the gearbox's snapshot pipe."""
         url = self.url
-        chosen = clock or ("auto" if self.external else "lockstep")
+        chosen = clock or "lockstep"
         node_clock = "realtime" if chosen == "realtime" else "lockstep"
         scenario_file = self._scenario_file(scenario, node_clock)
         if self.external:
             argv = _external_argv(ecu, url, DEFAULT_DBC)
             self.supervisor.start_command("TCU", argv, env={"DCTSIM_BUS": url})
-            if chosen != "realtime" and self._announces(
-                "TCU", ANNOUNCE_S if chosen == "auto" else node_timeout_s
-            ):
-                chosen = "lockstep"
-            elif chosen == "lockstep":
-                raise RigSetupError(
-                    f"Rig(ecu={ecu!r}, clock='lockstep'): the ECU did not answer (no TCU_TickAck Ready "
-                    f"within {node_timeout_s:g} s); without clock= it runs in real time"
-                )
-            else:  # it keeps its own time: the rig runs in real time, the ECU outside the tick protocol
-                chosen = "realtime"
+            if chosen == "realtime":  # it keeps its own time: the ECU runs outside the tick protocol
                 self.supervisor.live = ("GBX",)
+            elif not self._announces("TCU", self.ecu_ready_s):
+                raise RigSetupError(
+                    f"Rig(ecu={ecu!r}): the ECU did not announce itself in lockstep (no TCU_TickAck Ready "
+                    f"within {self.ecu_ready_s:g} s, Rig(ecu_ready_s=…)); an ECU on its own clock runs "
+                    f"with Rig(clock='realtime')"
+                )
         elif ecu == "tcu":  # in real time (in lockstep our TCU runs under GearboxHere)
             self.supervisor.start_node("TCU", self._tcu_args(scenario_file, node_clock, nvm), control=True)
         gbx_clock = "realtime" if chosen == "realtime" else "lockstep"  # an ECU that is silent: real time

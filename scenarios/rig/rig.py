@@ -17,10 +17,12 @@ filled in by the codec), as a node's COM layer would. The gearbox (``GBX``) and 
 ``ecu`` is our TCU (``"tcu"``, the default, with the scenario's strategy and calibration), any object with
 the node interface of :mod:`dctsim.dbc.lockstep` (``name``, ``phase``, ``receives``, ``on_frame``, ``step``;
 in process), a command that starts a user's ECU on the bus (a string or a list; ``{bus}`` is replaced by the
-bus URL, ``{dbc}`` by the DBC's path, and ``$DCTSIM_BUS`` is set: lockstep if it announces itself with
-``TCU_TickAck`` and answers ``SIM_Tick``, else real time), or ``None``: the test plays the ECU too, sending
-``TCU_SyncCmd`` itself (sent once a cycle like the vehicle's messages). Choices are given and read by their
-DBC names (``SyncRequest="Engage"``, ``SyncState`` reads ``"Engaged"``).
+bus URL, ``{dbc}`` by the DBC's path, and ``$DCTSIM_BUS`` is set: in lockstep, the default, it must announce
+itself with ``TCU_TickAck`` Ready within ``ecu_ready_s`` and answer ``SIM_Tick``; an ECU on its own clock
+runs with ``clock="realtime"`` — the rig never changes the clock it was given), or ``None``: the test plays
+the ECU too, sending ``TCU_SyncCmd`` itself (sent once a cycle like the vehicle's messages). ``timing="sil"``
+runs the TCU's and gearbox's tolerant timeouts (real time on a desktop OS; docs/calibration.md). Choices
+are given and read by their DBC names (``SyncRequest="Engage"``, ``SyncState`` reads ``"Engaged"``).
 """
 
 from __future__ import annotations
@@ -46,7 +48,7 @@ from dctsim.scenarios.format.scenario import Scenario, load_scenario
 from dctsim.scenarios.format.spec import Fault
 from dctsim.scenarios.nodes.assembly import played_messages, scenario_calibration
 from dctsim.scenarios.nodes.faults import FaultyNode
-from dctsim.scenarios.rig.engines import InProcess, OverTheBus
+from dctsim.scenarios.rig.engines import ECU_READY_S, InProcess, OverTheBus
 from dctsim.scenarios.rig.here import GearboxHere
 from dctsim.scenarios.rig.history import BusHistory
 from dctsim.scenarios.rig.options import PlayedNode, configured
@@ -56,8 +58,10 @@ from dctsim.scenarios.rig.records import Frame, GearboxState, PlantState
 RIG_MAX_S = 3600.0
 #: a traced rig keeps the plant's trace of the last this many seconds (≈ 4 MB of rows a second)
 TRACE_KEPT_S = 10
-#: Rig(clock=…): None picks "inprocess", or for an ECU command lockstep if it answers, else real time
+#: Rig(clock=…): None picks "inprocess", or "lockstep" for an ECU command
 CLOCKS = (None, "inprocess", "lockstep", "realtime")
+#: Rig(timing=…): the TCU's and gearbox's timeouts, production or the SIL profile (docs/calibration.md)
+TIMINGS = (None, "production", "sil")
 #: what a test sends as bytes (a diagnostic tester's ISO-TP frames)
 DIAGNOSTIC_REQUESTS = ("TST_DiagRequest", "TST_DiagFunctional")
 
@@ -88,12 +92,18 @@ class Rig(BusHistory):
         start_rpm: float | None = None,
         preselected: tuple[str, ...] | list[str] | None = None,
         strategies: Mapping[str, str] | None = None,
+        timing: str | None = None,
+        ecu_ready_s: float = ECU_READY_S,
     ):
         if clock not in CLOCKS:
             raise RigError(f"Rig(clock={clock!r}): one of {', '.join(repr(c) for c in CLOCKS if c)}")
+        if timing not in TIMINGS:
+            raise RigError(f"Rig(timing={timing!r}): one of {', '.join(repr(c) for c in TIMINGS if c)}")
+        if not (isinstance(ecu_ready_s, int | float) and math.isfinite(ecu_ready_s) and ecu_ready_s > 0):
+            raise RigError(f"Rig(ecu_ready_s={ecu_ready_s!r}): a time in s, > 0")
         external = isinstance(ecu, str | list | tuple) and ecu != "tcu"
         if clock is None:
-            clock = None if external else "inprocess"  # a user's ECU: lockstep if it answers, else real time
+            clock = "lockstep" if external else "inprocess"
         if clock == "inprocess" and external:
             raise RigError(f"Rig(ecu={ecu!r}): a command runs on a bus (clock='lockstep' or 'realtime')")
         if trace and clock != "inprocess":
@@ -118,6 +128,7 @@ class Rig(BusHistory):
                 ("shift", shift),
                 ("alignment", alignment),
                 ("strategy", strategy),
+                ("timing", timing),
             )
             if v is not None
         }
@@ -143,11 +154,15 @@ class Rig(BusHistory):
                 self.engine: InProcess | OverTheBus = InProcess(sc, self.codec, ecu, trace, nvm_path)
             else:
                 here = ecu == "tcu" and clock == "lockstep"  # our TCU: the gearbox here, the bus between
-                engine = GearboxHere if here else OverTheBus
-                self.engine = engine(sc, self.codec, ecu=ecu, clock=clock, nvm=nvm_path)
+                if here:
+                    self.engine = GearboxHere(sc, self.codec, ecu=ecu, clock=clock, nvm=nvm_path)
+                else:
+                    self.engine = OverTheBus(
+                        sc, self.codec, ecu=ecu, clock=clock, nvm=nvm_path, ecu_ready_s=ecu_ready_s
+                    )
         except RigSetupError as exc:
             raise RigError(str(exc)) from None
-        #: the clock the rig runs (an ECU command that does not answer SIM_Tick makes it "realtime")
+        #: the clock the rig runs: the one it was given (None: "inprocess", or "lockstep" for an ECU command)
         self.clock = self.engine.clock
         self.ecu = ecu
         #: the messages the test plays (the vehicle's; the solenoid command without an ECU) and their signals
