@@ -1,9 +1,7 @@
 """Running one node on a bus: the lockstep clock (SIM_Tick, the protocol of :mod:`dbc.lockstep`) and the
-real-time clock (absolute deadlines).
-
-The same node object runs in all three wirings; only this module (or the batch loop) knows about clocks.
-Real time: each node paces itself with absolute ``perf_counter`` deadlines, measures its lateness at
-every tick and counts overruns (ticks started more than one period late).
+real-time clock (absolute deadlines). The same node object runs in all three wirings; only this module (or
+the batch loop) knows about clocks. Real time: each node paces itself with absolute ``perf_counter``
+deadlines, measures its lateness at every tick and counts overruns (ticks started more than one period late).
 """
 
 from __future__ import annotations
