@@ -6,10 +6,13 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from dctsim.ground.errors import RigError, ScenarioError
+from dctsim.ground.errors import CalibrationError, ParamError, RigError, ScenarioError
+from dctsim.plant.params import load_params
+from dctsim.scenarios.format.faults import parse_fault
 from dctsim.scenarios.format.gearbox import check_drive
 from dctsim.scenarios.format.scenario import Scenario
-from dctsim.scenarios.format.spec import CONFIGURATIONS, Drive, DriveStep
+from dctsim.scenarios.format.spec import CONFIGURATIONS, Drive, DriveStep, Fault
+from dctsim.scenarios.nodes.assembly import scenario_calibration
 
 
 class PlayedNode:
@@ -69,3 +72,36 @@ def configured(
     except ScenarioError as exc:
         raise RigError(f"Rig: {exc}") from None
     return sc.with_(configuration="gearbox", drive=drive)
+
+
+def check_overrides(scenario: Scenario, cal_given: bool) -> None:
+    """A rig's ``set=`` and ``cal=`` checked now, as the files they override are, each error naming them."""
+    sc = scenario
+    try:
+        load_params(sc.params, sc.param_set, clutch=None if sc.params else sc.clutch, source="Rig(set=…)")
+        scenario_calibration(sc, "Rig(cal=…)" if cal_given else "the scenario's [ecu] set")
+    except (ParamError, CalibrationError) as exc:
+        raise RigError(str(exc)) from None
+
+
+def injected_fault(
+    kind: Any, message: Any, for_ms: Any, options: dict[str, Any], start_s: float, configuration: str
+) -> Fault:
+    """The fault a rig's ``inject`` asks for, through the scenario files' checks (one line naming the
+    argument), from ``start_s`` (the next tick) for ``for_ms``."""
+    call = f"rig.inject({kind!r}" + (f", {message!r})" if message is not None else ")")
+    if kind == "kill":
+        raise RigError(f"{call}: a rig does not kill its nodes (a scenario file's [[fault]] does)")
+    taken = {"kind", "message", "from_ms", "to_ms"} & set(options)
+    if taken:
+        raise RigError(f"{call}: {', '.join(sorted(taken))} is the call's own (use for_ms=)")
+    if not (isinstance(for_ms, int | float) and not isinstance(for_ms, bool) and for_ms > 0):
+        raise RigError(f"{call}: for_ms = {for_ms!r}: a duration in ms, > 0 (default: for good)")
+    start_ms = start_s * 1e3
+    item: dict[str, Any] = {"kind": kind, **options, "from_ms": start_ms, "to_ms": start_ms + for_ms}
+    if message is not None:
+        item["message"] = message
+    try:
+        return parse_fault(item, call, "", configuration)
+    except ScenarioError as exc:
+        raise RigError(str(exc)) from None

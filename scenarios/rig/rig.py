@@ -35,23 +35,17 @@ from typing import Any
 
 from dctsim.dbc import Codec
 from dctsim.ground.errors import (
-    CalibrationError,
-    ParamError,
     RigError,
     RigSetupError,
-    ScenarioError,
     WaitTimeout,
 )
-from dctsim.plant.params import load_params
-from dctsim.scenarios.format.faults import parse_fault
 from dctsim.scenarios.format.scenario import Scenario, load_scenario
-from dctsim.scenarios.format.spec import Fault
 from dctsim.scenarios.nodes.assembly import played_messages, scenario_calibration
 from dctsim.scenarios.nodes.faults import FaultyNode
 from dctsim.scenarios.rig.engines import ECU_READY_S, InProcess, OverTheBus
 from dctsim.scenarios.rig.here import GearboxHere
 from dctsim.scenarios.rig.history import BusHistory
-from dctsim.scenarios.rig.options import PlayedNode, configured
+from dctsim.scenarios.rig.options import PlayedNode, check_overrides, configured, injected_fault
 from dctsim.scenarios.rig.records import Frame, GearboxState, PlantState
 
 #: the nodes' own notion of the run's length (s): a rig runs as long as its test steps it
@@ -141,7 +135,7 @@ class Rig(BusHistory):
         if cal:
             changes["calibration_set"] = {**sc.calibration_set, **cal}
         self.scenario = sc.with_(**changes)
-        self._check_overrides(set, cal)
+        check_overrides(self.scenario, bool(cal))
         BusHistory.__init__(self, Codec())
         self._trace_chunks: deque[dict] = deque(maxlen=TRACE_KEPT_S)
         sc = self.scenario
@@ -176,15 +170,6 @@ class Rig(BusHistory):
         self.tick = -1  # the first step runs t = 0, as a batch run does
         self.now = 0.0
         self.closed = False
-
-    def _check_overrides(self, params_set: Mapping[str, Any] | None, cal: Mapping[str, Any] | None) -> None:
-        """``set=`` and ``cal=`` checked now, as the files they override are, each error naming them."""
-        sc = self.scenario
-        try:
-            load_params(sc.params, sc.param_set, clutch=None if sc.params else sc.clutch, source="Rig(set=…)")
-            scenario_calibration(sc, "Rig(cal=…)" if cal else "the scenario's [ecu] set")
-        except (ParamError, CalibrationError) as exc:
-            raise RigError(str(exc)) from None
 
     # -- context ---------------------------------------------------------------------------------------
     def __enter__(self) -> Rig:
@@ -251,7 +236,7 @@ class Rig(BusHistory):
         gearbox and TCU (over the bus too), not on those of a user's ECU. The whole gearbox: ``seize``
         with ``rail="6/R"`` (no message) seizes that rail's fork where it is. Checked at the call as a
         scenario file's ``[[fault]]`` is (the same checks): a RigError names what is wrong."""
-        fault = self._fault(kind, message, for_ms, options)
+        fault = injected_fault(kind, message, for_ms, options, self.now + self.period, self.configuration)
         if kind == "seize":
             try:
                 self.engine.inject(fault, "GBX")
@@ -265,26 +250,6 @@ class Rig(BusHistory):
         try:
             self.engine.inject(fault, self.codec.sender(message))
         except RigSetupError as exc:
-            raise RigError(str(exc)) from None
-
-    def _fault(self, kind: Any, message: Any, for_ms: Any, options: dict[str, Any]) -> Fault:
-        """The fault ``inject`` was asked for, through the scenario files' checks (one line naming the
-        argument), from the next tick for ``for_ms``."""
-        call = f"rig.inject({kind!r}" + (f", {message!r})" if message is not None else ")")
-        if kind == "kill":
-            raise RigError(f"{call}: a rig does not kill its nodes (a scenario file's [[fault]] does)")
-        taken = {"kind", "message", "from_ms", "to_ms"} & set(options)
-        if taken:
-            raise RigError(f"{call}: {', '.join(sorted(taken))} is the call's own (use for_ms=)")
-        if not (isinstance(for_ms, int | float) and not isinstance(for_ms, bool) and for_ms > 0):
-            raise RigError(f"{call}: for_ms = {for_ms!r}: a duration in ms, > 0 (default: for good)")
-        start_ms = (self.now + self.period) * 1e3
-        item: dict[str, Any] = {"kind": kind, **options, "from_ms": start_ms, "to_ms": start_ms + for_ms}
-        if message is not None:
-            item["message"] = message
-        try:
-            return parse_fault(item, call, "", self.configuration)
-        except ScenarioError as exc:
             raise RigError(str(exc)) from None
 
     # -- time --------------------------------------------------------------------------------------------
