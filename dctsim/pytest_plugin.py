@@ -12,7 +12,8 @@
   (``dctsim_clock``, ``dctsim_timing``, ``dctsim_ecu``); ``dctsim_ecu_ready_s`` (ini, default 20): how long
   that ECU has to announce itself in lockstep. A test marked ``dctsim_own_tcu`` (it tests what dctsim's own
   TCU does) is skipped when the run's ECU is another;
-- a failing test's report gets a section with the last frames of the messages its rigs saw last.
+- a failing test's report gets a section with the last frames of the messages its rigs saw last, in its
+  failure text too (so JUnit XML, ``--junitxml``, carries them beside the failed wait's signal history).
 """
 
 from __future__ import annotations
@@ -116,6 +117,9 @@ def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo):
             values = ", ".join(f"{name}={value!r}" for name, value in frame.signals.items())
             lines.append(f"rig {k} t = {frame.t * 1e3:8.1f} ms  {frame.name}: {values}")
     report.sections.append(("dctsim: the last frames", "\n".join(lines)))
+    # the failure's own text too, which JUnit XML carries (a report section it leaves out)
+    if hasattr(report.longrepr, "addsection"):
+        report.longrepr.addsection("dctsim: the last frames", "\n".join(lines))
     keep = item.config.getoption("--dctsim-keep")
     if keep:
         folder = Path(keep) / re.sub(r"[^\w.-]+", "_", item.nodeid)

@@ -243,3 +243,19 @@ def test_a_checked_fault_still_acts():
         assert rig.count("GBX_SleevePosition") == seen  # dropped for its 20 ms
         rig.step(5)
         assert rig.count("GBX_SleevePosition") > seen
+
+
+def test_junit_xml_carries_the_failing_signals_history_and_the_last_frames(pytester):
+    import xml.etree.ElementTree as ET
+
+    pytester.makepyfile(test_suite=SUITE)
+    pytester.makeini("[pytest]\ndctsim_max_s = 1\n")
+    xml = pytester.path / "report.xml"
+    result = pytester.runpytest_subprocess(f"--junitxml={xml}", "-p", "no:cacheprovider")
+    result.assert_outcomes(passed=1, failed=2)
+    cases = {c.get("name"): c for c in ET.parse(xml).getroot().iter("testcase")}
+    failure = cases["test_waits_for_what_never_comes"].find("failure")
+    assert failure is not None
+    text = failure.text or ""
+    assert "did not become 'Failed' within 50 ms" in text and "its last values: 'Engaging' from 0.0 ms" in text
+    assert "dctsim: the last frames" in text and "TCU_SyncStatus: SyncState='Engaging'" in text
