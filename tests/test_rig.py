@@ -257,5 +257,18 @@ def test_junit_xml_carries_the_failing_signals_history_and_the_last_frames(pytes
     failure = cases["test_waits_for_what_never_comes"].find("failure")
     assert failure is not None
     text = failure.text or ""
-    assert "did not become 'Failed' within 50 ms" in text and "its last values: 'Engaging' from 0.0 ms" in text
+    assert "did not become 'Failed' within 50 ms" in text
+    assert "its last values: 'Engaging' from 0.0 ms" in text
     assert "dctsim: the last frames" in text and "TCU_SyncStatus: SyncState='Engaging'" in text
+
+
+def test_inject_says_when_its_fault_begins_and_latency_ms_measures_the_detection_from_it():
+    with dctsim.Rig(clutch="wet", shift="up") as rig:
+        engage(rig)
+        rig.wait_for("GBX_SleevePosition.SleevePosition", predicate=lambda mm: mm > 3.0, within_ms=100)
+        now = rig.t
+        begins = rig.inject("drop", "GBX_SleevePosition")
+        assert begins == pytest.approx(now + rig.period)  # from the next tick
+        latency = rig.latency_ms("TCU_SyncStatus.SyncState", "SafeState", since_s=begins, within_ms=20)
+        assert 4.0 <= latency <= 6.0 + 1e-9  # five missed 1 ms frames make the timeout
+        assert rig.t * 1e3 == pytest.approx(begins * 1e3 + latency)

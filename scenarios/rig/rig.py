@@ -229,28 +229,23 @@ class Rig(BusHistory):
 
     def inject(
         self, kind: str, message: str | None = None, *, for_ms: float = math.inf, **options: Any
-    ) -> None:
+    ) -> float:
         """A fault of the scenario files' kinds (drop, delay, corrupt, freeze_counter, skip_counter, stuck,
         out_of_range) on ``message`` from the next tick, for ``for_ms`` (ms; default: for good). ``options``:
         the kind's parameters — ``delay_ms``, ``byte``, ``signal``, ``value``, ``skip``. On the frames of our
         gearbox and TCU (over the bus too), not on those of a user's ECU. The whole gearbox: ``seize``
         with ``rail="6/R"`` (no message) seizes that rail's fork where it is. Checked at the call as a
-        scenario file's ``[[fault]]`` is (the same checks): a RigError names what is wrong."""
+        scenario file's ``[[fault]]`` is (the same checks): a RigError names what is wrong. Returns the time
+        (simulated s) the fault begins: :meth:`latency_ms` measures a detection from it."""
         fault = injected_fault(kind, message, for_ms, options, self.now + self.period, self.configuration)
-        if kind == "seize":
-            try:
-                self.engine.inject(fault, "GBX")
-            except RigSetupError as exc:
-                raise RigError(str(exc)) from None
-            return
-        assert message is not None  # parse_fault requires it for every other kind
-        if message in self._held:  # one of the test's own messages
+        if message is not None and message in self._held:  # one of the test's own messages
             self._player.faults.append(fault)
-            return
+            return fault.from_s
         try:
-            self.engine.inject(fault, self.codec.sender(message))
+            self.engine.inject(fault, "GBX" if kind == "seize" else self.codec.sender(str(message)))
         except RigSetupError as exc:
             raise RigError(str(exc)) from None
+        return fault.from_s
 
     # -- time --------------------------------------------------------------------------------------------
     def step(self, ms: float = 1.0) -> None:
@@ -346,6 +341,25 @@ class Rig(BusHistory):
             f"{signal} did not become {what} within {within_ms:g} ms (t = {self.now * 1e3:.1f} ms); "
             f"its last values: {self._changes(message, name)}"
         )
+
+    def latency_ms(
+        self,
+        signal: str,
+        expected: Any = None,
+        *,
+        since_s: float,
+        within_ms: float,
+        predicate: Callable[[Any], bool] | None = None,
+    ) -> float:
+        """Step until ``Message.Signal`` shows ``expected`` (as :meth:`wait_for`) and give the time from
+        ``since_s`` (simulated s: what :meth:`inject` returned, or :attr:`t`) to that frame, ms."""
+        frame = self.wait_for(signal, expected, within_ms=within_ms, predicate=predicate)
+        return (frame.t - since_s) * 1e3
+
+    @property
+    def t(self) -> float:
+        """The rig's simulated now, s: the time of the tick stepped last (−1 tick before the first)."""
+        return self.now
 
     # -- outputs ---------------------------------------------------------------------------------------
     def trace(self) -> dict[str, Any]:
