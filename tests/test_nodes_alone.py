@@ -301,3 +301,26 @@ def test_a_replayed_request_the_tcu_did_not_serve_fails_the_replay(tmp_path):
     assert proc.returncode == 1, proc.stdout + proc.stderr
     assert "engage    → timeout" not in proc.stdout  # a single request: no request lines, the verdict says it
     assert "FAIL: request 1 (engage at 100.0 ms) timeout" in proc.stdout and "PASS" not in proc.stdout
+
+
+def test_a_tester_that_never_comes_is_no_silent_peer():
+    """The TCU receives TST_DiagRequest, an event message: no cycle to miss, so no 'no … for 6 s' about it
+    (it was said for every TCU with no tester on the bus); the cyclic inputs are still watched."""
+    import can
+
+    from dctsim.ecu import load_calibration
+    from dctsim.ecu.single.node import SynchroniserTcuNode
+    from dctsim.scenarios.process.clock import PEER_SILENCE_S, NodeRunner
+
+    codec = Codec()
+    said = []
+    with can.Bus(interface="virtual", channel="silence-tcu") as bus:
+        node = SynchroniserTcuNode("open-loop", load_calibration(), codec)
+        assert "TST_DiagRequest" in node.receives
+        runner = NodeRunner(node, bus, codec, warn=said.append)
+        runner._check_silence()
+        for name in node.receives:
+            runner._heard[name] = time.monotonic() - PEER_SILENCE_S - 1.0
+        runner._check_silence()
+    cyclic = [n for n in node.receives if codec.cycle_time_s(n) is not None]
+    assert cyclic and said == [f"no {name} for 6 s: is its sender on the bus?" for name in cyclic]

@@ -193,9 +193,9 @@ class NodeRunner:
             self._check_silence()
 
     def _check_silence(self) -> None:
-        """Say once when a message the node receives has not come for PEER_SILENCE_S, and when it is back."""
+        """Say once when a cyclic message it receives has not come for PEER_SILENCE_S, and when it is back."""
         now = time.monotonic()
-        for name in self.node.receives:
+        for name in (n for n in self.node.receives if self.codec.cycle_time_s(n) is not None):  # no event
             last = self._heard.setdefault(name, now)
             if now - last >= PEER_SILENCE_S and name not in self._silent:
                 self._silent.add(name)
