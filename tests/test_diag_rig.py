@@ -115,8 +115,8 @@ def test_over_the_bus_the_tester_reads_the_tcus_dtc_in_lockstep():
         rig.wait_for("TCU_SyncStatus.SyncState", "SafeState", within_ms=20)
         listed = rig.diag.get_dtc_by_status_mask(d.CONFIRMED).service_data.dtcs
         assert {x.id for x in listed} == {d.BY_FAULT["SleeveSignalE2E"].number}
-        version = rig.diag.read_data_by_identifier(0xF189).service_data.values[0xF189][0]
-        assert version.startswith(b"dctsim-tcu")
+        version = rig.diag.read_data_by_identifier(0xF189).service_data.values[0xF189]
+        assert version.startswith("dctsim-tcu")
 
 
 def test_dctsim_diag_reads_the_tcu_on_a_real_time_bus_and_says_what_it_cannot():
@@ -287,3 +287,16 @@ def test_dtc_setting_off_ends_with_the_session_5_s_after_the_tester_left_not_at_
         rig.step(20)
         status = rig.diag.get_dtc_by_status_mask(0x08).service_data.dtcs
     assert [dtc.id for dtc in status] == [d.BY_FAULT["SleeveSignalTimeout"].number]
+
+
+def test_a_tester_reads_the_whole_gearboxs_data_identifiers_and_either_tcus_identification():
+    """One tester's table for both TCUs: the gearbox's rail travels (0x0110–0x0113) were refused client-side,
+    and each TCU's part number has a length of its own."""
+    with dctsim.Rig(configuration="gearbox", clutch="wet", start_gear="3", start_rpm=1200) as rig:
+        rig.step(20)
+        values = rig.diag.read_data_by_identifier([0x0110, 0xF187]).service_data.values
+        assert values[0xF187] == "DCTSIM-TCU-7DCT"
+        assert abs(values[0x0110][0]) > 5000  # the 1/3 rail in 3rd, µm
+    with dctsim.Rig() as rig:
+        rig.step(5)
+        assert rig.diag.read_data_by_identifier(0xF189).service_data.values[0xF189].startswith("dctsim-tcu")

@@ -107,7 +107,7 @@ def run_diag(args: argparse.Namespace) -> int:
     )
 
     from dctsim.ecu.diag import security_key
-    from dctsim.ecu.diag.channel import DID_FORMATS
+    from dctsim.ecu.diag.tester import tester_data_identifiers
     from dctsim.scenarios.transport.bus import open_bus
 
     for name in ("UdsClient", "Connection", "isotp"):  # their log lines would repeat ours: one line only
@@ -117,7 +117,7 @@ def run_diag(args: argparse.Namespace) -> int:
     stack = isotp.CanStack(bus, address=address, params={"tx_padding": 0xCC, "tx_data_min_length": 8})
     config: Any = dict(udsoncan.configs.default_client_config)
     config.update(
-        data_identifiers=dict(DID_FORMATS),
+        data_identifiers=tester_data_identifiers(),
         request_timeout=args.timeout,
         p2_timeout=args.timeout,
         use_server_timing=False,
@@ -168,17 +168,20 @@ def _ask(client: Any, args: argparse.Namespace) -> int:
         for snap in dtc.snapshots if dtc is not None else ():
             print(f"record {snap.record_number}  0x{snap.did:04X} = {snap.data[0]}")
     elif args.what == "read":
-        from dctsim.ecu.diag.channel import DID_FORMATS
+        from dctsim.ecu.diag.tester import tester_data_identifiers
 
-        unknown = [f"0x{d:04X}" for d in args.dids if d not in DID_FORMATS]
+        served = tester_data_identifiers()  # either TCU's: the single synchroniser's, the whole gearbox's
+        unknown = [f"0x{d:04X}" for d in args.dids if d not in served]
         if unknown:
-            known = ", ".join(f"0x{d:04X}" for d in sorted(DID_FORMATS))
-            raise UserError(f"diag read {', '.join(unknown)}: not a data identifier of the TCU ({known})")
+            known = ", ".join(f"0x{d:04X}" for d in sorted(served))
+            raise UserError(f"diag read {', '.join(unknown)}: not a data identifier of a TCU ({known})")
         values = client.read_data_by_identifier(args.dids).service_data.values
         from dctsim.ecu.diag.caldids import CALIBRATION_DIDS
 
         for did, value in values.items():
-            if isinstance(value[0], bytes):
+            if isinstance(value, str):  # an identification string
+                shown = value
+            elif isinstance(value[0], bytes):
                 shown = value[0].decode(errors="replace")
             else:  # a struct's fields, one or more numbers
                 shown = " ".join(str(v) for v in value)

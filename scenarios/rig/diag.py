@@ -18,7 +18,7 @@ from udsoncan.configs import ClientConfig
 from udsoncan.connections import BaseConnection
 
 from dctsim.ecu.diag import security_key
-from dctsim.ecu.diag.channel import DID_FORMATS
+from dctsim.ecu.diag.tester import tester_data_identifiers
 
 TESTER_PARAMS = {
     "stmin": 0,
@@ -96,7 +96,7 @@ def rig_client(rig: Any) -> Client:
     """An opened udsoncan client on ``rig``, configured for the TCU's identifiers and records."""
     settings: dict[str, Any] = dict(udsoncan.configs.default_client_config)
     settings.update(
-        data_identifiers=dict(DID_FORMATS),
+        data_identifiers=tester_data_identifiers(),
         request_timeout=5.0,
         p2_timeout=1.0,
         p2_star_timeout=5.0,
