@@ -272,3 +272,18 @@ def test_inject_says_when_its_fault_begins_and_latency_ms_measures_the_detection
         latency = rig.latency_ms("TCU_SyncStatus.SyncState", "SafeState", since_s=begins, within_ms=20)
         assert 4.0 <= latency <= 6.0 + 1e-9  # five missed 1 ms frames make the timeout
         assert rig.t * 1e3 == pytest.approx(begins * 1e3 + latency)
+
+
+def test_a_kept_asc_log_is_dated_when_the_rig_ran_its_frames_in_simulated_time(tmp_path):
+    import datetime
+
+    import can
+
+    with dctsim.Rig() as rig:
+        rig.step(20)
+        path = rig.write_log(tmp_path / "bus.asc")
+    text = path.read_text()
+    block = next(line for line in text.splitlines() if line.startswith("Begin Triggerblock"))
+    assert str(datetime.date.today().year) in block and "1970" not in block
+    frames = list(can.LogReader(str(path)))
+    assert frames and frames[-1].timestamp - frames[0].timestamp <= 0.02  # 20 ms of simulated time

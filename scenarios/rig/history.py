@@ -4,6 +4,7 @@ read, choices by their DBC names) and every frame for a log file."""
 from __future__ import annotations
 
 import itertools
+import time
 from collections import deque
 from pathlib import Path
 from typing import Any
@@ -27,6 +28,7 @@ class BusHistory:
         self._count: dict[str, int] = {}
         self._choice_names: dict[str, dict[str, dict[int, str]]] = {}
         self._raw: deque[tuple[float, int, bytes]] = deque(maxlen=20 * HISTORY)  # for write_log
+        self._made_wall_s = time.time()  # when the rig was made: the date an ASC or TRC log says
 
     def count(self, message: str) -> int:
         """How many frames of ``message`` the rig has seen."""
@@ -130,17 +132,18 @@ class BusHistory:
 
     def write_log(self, path: str | Path) -> Path:
         """The frames of the rig's bus so far (the last 1.2 M) as a log any python-can tool reads (format by
-        suffix), simulated time stamps."""
+        suffix), simulated time stamps (an ASC or TRC header dated when the rig was made)."""
         import can
 
-        from dctsim.scenarios.run.buslog import finish_writer, open_writer
+        from dctsim.scenarios.run.buslog import dated_epoch, finish_writer, open_writer
 
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         writer = open_writer(path)
+        epoch = dated_epoch(path, self._made_wall_s)
         for t, frame_id, data in self._raw:
             writer.on_message_received(
-                can.Message(timestamp=t, arbitration_id=frame_id, data=data, is_extended_id=False)
+                can.Message(timestamp=t + epoch, arbitration_id=frame_id, data=data, is_extended_id=False)
             )
         finish_writer(writer)
         return path

@@ -41,6 +41,15 @@ def log_format(path: Path) -> str:
     return suffixes[-2] if suffixes[-1] == ".gz" and len(suffixes) > 1 else suffixes[-1]
 
 
+def dated_epoch(path: Path, started_wall_s: float) -> float:
+    """What to add to simulated frame times in a log at ``path``: ASC and TRC write a date in their header
+    from the first frame's time and every frame relative to it, so their frames go out shifted by the run's
+    wall-clock start (the header tells when the run was made, the frame times stay the simulated ones);
+    other formats keep simulated times as they are (0)."""
+    suffixes = [x.lower() for x in Path(path).suffixes]
+    return started_wall_s if {".asc", ".trc"} & set(suffixes[-2:]) else 0.0
+
+
 def unloggable(msg: can.Message, suffix: str) -> str | None:
     """Why ``msg`` cannot go into a log of format ``suffix`` (None: it can). A frame of more than 8 bytes
     that is not FD, or more than 64, is no CAN frame (python-can's BLF and ASC writers cut it to 8 bytes,
@@ -100,11 +109,8 @@ class BusLog:
         self._buffer: list[tuple[int, int, can.Message]] = []
         self._sender_rank: dict[int, int] = {}
         self._flushed_at = time.monotonic()
-        #: ASC and TRC write a date in their header from the first frame's time and every frame relative to
-        #: it: simulated times go out shifted by the run's start (wall clock), so the header tells when the
-        #: run was made and the frame times are still the simulated ones. Other formats: simulated as is.
-        suffixes = [x.lower() for x in path.suffixes] if path is not None else []
-        self.epoch_s = time.time() if {".asc", ".trc"} & set(suffixes[-2:]) else 0.0
+        #: added to simulated frame times: the run's wall-clock start in ASC and TRC (see dated_epoch)
+        self.epoch_s = dated_epoch(path, time.time()) if path is not None else 0.0
 
     def _rank(self, arbitration_id: int) -> int:
         rank = self._sender_rank.get(arbitration_id)
