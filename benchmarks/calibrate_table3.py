@@ -6,7 +6,8 @@
 Differential evolution (scipy, seeded) over the few parameters the paper does not give and that set the
 durations,
 each clipped to its physically plausible range (model-notes §2). Prints the best set and its errors;
-the chosen values are then written, by hand and with a [CALIB] tag, into plant/params/*.toml.
+the chosen values are then written, by hand and with a [CALIB] tag, into plant/params/*.toml; the durations,
+cost and predicted table printed are those of the values to 4 digits, as they ship.
 Only the 12 open-loop cases are fitted: the strategies' rows are predictions, not fits.
 """
 
@@ -153,10 +154,14 @@ def main():
         if key not in RANGES or not low or not high or not float(low) < float(high):
             ap.error(f"--range {item}: KEY=LOW:HIGH with KEY one of {', '.join(RANGES)}")
         RANGES[key] = (float(low), float(high))
-    best, cost = fit(args.evals, args.seed, args.workers)
+    best, _ = fit(args.evals, args.seed, args.workers)
+    # what ships is the set to 4 digits: its rows and cost are printed, not the unrounded optimum's (a row
+    # near a chamfer knife-edge moves by milliseconds on the fourth digit of an orifice)
+    best = {k: float(f"{v:.4g}") for k, v in best.items()}
+    cost = objective(best)
     d = durations(best)
     for k, v in best.items():
-        print(f"{k} = {v:.4g}")
+        print(f"{k} = {v:g}")
     for k, v in tcu_overrides(best).items():
         print(f"ecu {k} = {v:g}")
     for (c, s, i), v in d.items():

@@ -9,10 +9,9 @@ One fixed-step, semi-implicit scheme for the whole plant (model-notes §1.9.12):
 - the discontinuities — cone contact, stick/slip, unblocking, hub contact, interlock, end of travel —
   as modes, with event times interpolated inside the step.
 
-One step is a sequence of blocks, each a compiled function of its own: drag (eqs. 7–8), the forces on the
-sleeve, the ring and cone (eqs. 1, 2, 4, 5) and the hub chamfers (eq. 3) — both in :mod:`plant.contacts` —,
-the mechanics' integration, the excitation tool (eqs. 12–13), the hydraulics (eqs. 9–11) and the events on
-the sleeve's path. The state layout is :mod:`plant.state`; units are SI throughout.
+One step is a sequence of compiled blocks: drag (eqs. 7–8), the sleeve's forces, the ring and cone (eqs. 1,
+2, 4, 5) and hub chamfers (eq. 3) of :mod:`plant.contacts`, the mechanics, the tool (eqs. 12–13), the
+hydraulics (eqs. 9–11), the events on the sleeve's path; state layout :mod:`plant.state`, SI units.
 """
 
 import math
@@ -32,6 +31,7 @@ from dctsim.plant.schema import (
     UNBLOCK_RING_ALONE,
     WET,
 )
+from dctsim.plant.trace_row import record
 
 WITHDRAW_MARGIN = 0.2e-3  # m: the sleeve must retreat this far behind X₀ before the ring can block again
 
@@ -94,14 +94,15 @@ def _sleeve_forces(p, p_active, p_idle, active, idle, x, v):
 
 
 @block
-def _integrate_mechanics(p, x, v, s, t, dt, sleeve_force, gear_torque, held, blocking_slip, gear_angle, psi):
+def _integrate_mechanics(p, x, v, s, t, dt, sleeve_force, gear_torque, held, cone_slips, gear_angle, psi):
     """Sleeve and gear by symplectic Euler (velocities first, positions with the new velocities), ψ wrapped to
-    [−δ/2, δ/2); the synchronisation when the slip crosses zero under a slipping, blocking ring.
+    [−δ/2, δ/2); the synchronisation when the slip crosses zero while the pressed cone slips.
 
     ``sleeve_force`` is the net axial force on the sleeve (N), ``gear_torque`` the net torque on the gear
-    (N·m); ``held``: the gear turns with the hub (interlocked, or the stuck cone holds it); ``blocking_slip``:
-    the ring blocks and the cone slips. Returns (x, v, s, the gear's angle, ψ after the step — m, m/s, rad/s,
-    rad, rad — and the time the slip crossed zero in s, NaN if it did not)."""
+    (N·m); ``held``: the gear turns with the hub (interlocked, or the stuck cone holds it); ``cone_slips``:
+    the pressed cone slips (the ring blocking, or turning back under option A). Returns (x, v, s, the
+    gear's angle, ψ after the step — m, m/s, rad/s, rad, rad — and the time the slip crossed zero in s, NaN
+    if it did not)."""
     accel = sleeve_force / p.sleeve_mass
     inertia = p.gear_inertia
     if p.tool_fitted == TOOL_FITTED:
@@ -113,7 +114,7 @@ def _integrate_mechanics(p, x, v, s, t, dt, sleeve_force, gear_torque, held, blo
     if held:
         s_new = 0.0
     synchronised_at = math.nan
-    if blocking_slip and s != 0.0 and s * s_new <= 0.0:
+    if cone_slips and s != 0.0 and s * s_new <= 0.0:
         # slip crosses zero: synchronised, the cone sticks (eq. 1 line 3)
         synchronised_at = t + dt * s / (s - s_new)
         s_new = 0.0
@@ -244,6 +245,7 @@ def step(S, M, E, p, active, idle, excite, dt, decay_on, decay_off, cot_beta):
         M[st.CONE_STUCK],
         S[st.GEAR_ANGLE],
         S[st.ANGLE_AT_UNBLOCK],
+        S[st.LOAD_AT_UNBLOCK],
         S[st.BLOCKING_SIGN],
         x,
         v,
@@ -252,6 +254,8 @@ def step(S, M, E, p, active, idle, excite, dt, decay_on, decay_off, cot_beta):
         t_spring,
         cot_beta,
     )
+    if ring == st.RING_UNBLOCKING and M[st.RING] == st.RING_BLOCKING:
+        S[st.LOAD_AT_UNBLOCK] = f_ring  # the load the turning ring takes off the cone (option A)
     M[st.RING] = ring
     M[st.CONE_STUCK] = stuck
     S[st.ANGLE_AT_UNBLOCK] = angle_at_unblock
@@ -272,6 +276,8 @@ def step(S, M, E, p, active, idle, excite, dt, decay_on, decay_off, cot_beta):
                 inertia += p.tool_pinion_inertia / (p.tool_ratio * p.tool_ratio)
             E[st.EV_CLASH_ENERGY] = 0.5 * inertia * s * s
 
+    option_a_unblocking = M[st.RING] == st.RING_UNBLOCKING and p.unblocking_option == UNBLOCK_RING_ALONE
+    pressed_cone_slips = M[st.CONE_STUCK] == 0 and (M[st.RING] == st.RING_BLOCKING or option_a_unblocking)
     sleeve_force = f_hyd - f_detent - p.sleeve_damping * v - f_ring - f_hub - f_stop
     gear_torque = t_cone + t_index + t_drag + t_ring_on_gear + t_spring
     x_new, v_new, s_new, S[st.GEAR_ANGLE], S[st.OFFSET], synchronised_at = _integrate_mechanics(
@@ -284,7 +290,7 @@ def step(S, M, E, p, active, idle, excite, dt, decay_on, decay_off, cot_beta):
         sleeve_force,
         gear_torque,
         M[st.LOCKED] == 1 or hold_slip,
-        M[st.RING] == st.RING_BLOCKING and M[st.CONE_STUCK] == 0,
+        pressed_cone_slips,
         S[st.GEAR_ANGLE],
         S[st.OFFSET],
     )
@@ -359,28 +365,6 @@ def all_finite(S):
         if not math.isfinite(x):
             return False
     return True
-
-
-@jit
-def record(S, M, trace, row):
-    """Write the trace row ``row`` (the columns of :data:`plant.state.TRACE_COLUMNS`) from the state."""
-    trace[row, 0] = S[st.TIME]
-    trace[row, 1] = S[st.POSITION]
-    trace[row, 2] = S[st.VELOCITY]
-    trace[row, 3] = S[st.P_ACTIVE]
-    trace[row, 4] = S[st.P_IDLE]
-    trace[row, 5] = S[st.PS_ACTIVE]
-    trace[row, 6] = S[st.PS_IDLE]
-    trace[row, 7] = S[st.SLIP]
-    trace[row, 8] = S[st.OFFSET]
-    trace[row, 9] = S[st.RING_FORCE]
-    trace[row, 10] = S[st.HUB_FORCE]
-    trace[row, 11] = S[st.CONE_TORQUE]
-    trace[row, 12] = S[st.INDEXING_TORQUE]
-    trace[row, 13] = S[st.DRAG_TORQUE]
-    trace[row, 14] = M[st.PHASE]
-    trace[row, 15] = S[st.TOOL_DEFLECTION]
-    trace[row, 16] = S[st.HYDRAULIC_FORCE]
 
 
 @jit

@@ -22,6 +22,7 @@ from dctsim.plant import dynamics, rest
 from dctsim.plant import state as st
 from dctsim.plant.jit import direct
 from dctsim.plant.params import PlantParams
+from dctsim.plant.trace_row import record
 
 RPM = 60.0 / (2.0 * math.pi)
 SHIFTS = ("up", "down")
@@ -131,7 +132,7 @@ class Plant:
         self.resting = False  # at rest (plant.rest): held, not integrated
         self._may_rest = hold_at_rest
         if trace:
-            dynamics.record(self.S, self.M, self._trace, 0)
+            record(self.S, self.M, self._trace, 0)
             self._rows = 1
 
     def _set_alignment(self, alignment: float | None) -> None:

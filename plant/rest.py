@@ -21,9 +21,9 @@ happen before the rest).
 import math
 
 from dctsim.plant import state as st
-from dctsim.plant.dynamics import record
 from dctsim.plant.jit import jit
 from dctsim.plant.schema import TOOL_FITTED
+from dctsim.plant.trace_row import record
 
 REST_SLEEVE_SPEED = 1e-6  # m/s
 REST_TRAVEL = 1e-9  # m over the tick

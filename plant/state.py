@@ -35,7 +35,8 @@ VOID_ACTIVE = (
     23  # vapour cavity in cylinder 1, m³ (0 unless it cavitated): refilled before the pressure rises
 )
 VOID_IDLE = 24  # vapour cavity in cylinder 2, m³
-N_STATE = 25
+LOAD_AT_UNBLOCK = 25  # the ring's axial load on the cone when it began to turn back, N (option A)
+N_STATE = 26
 
 # --- modes M ---------------------------------------------------------------------------------------
 RING = 0  # RING_FREE / RING_BLOCKING / RING_UNBLOCKING / RING_PASSED

@@ -172,17 +172,17 @@ def test_the_paper_has_its_override_act_in_four_cases(table3_rows):
     [
         ("wet", 0.25, "up"),
         ("wet", 0.75, "down"),
+        ("dry", 0.75, "up"),
         pytest.param(
             "dry",
             0.75,
-            "up",
+            "down",
             marks=pytest.mark.xfail(
                 strict=True,
-                reason="on the tool-free mechanism the dry up-shift's slowest frame on the flank is 47 mm/s, "
-                "above the 25 mm/s stop (docs/table3.md)",
+                reason="the dry down-shift's slowest frame on the flank is 46 mm/s, above the 25 mm/s stop "
+                "(docs/table3.md)",
             ),
         ),
-        ("dry", 0.75, "down"),
     ],
 )
 def test_override_fires_where_the_papers_override_acted(table3_rows, clutch, alignment, shift):

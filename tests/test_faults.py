@@ -59,7 +59,8 @@ def test_e2e_check_status_of_each_frame_and_debounced_state():
 
 
 def test_the_gearbox_vents_when_the_command_stops_and_takes_it_again_when_it_returns():
-    gbx = SynchroniserPlantNode(load_params(clutch="wet"), "up", 0.25, CODEC)
+    params = load_params(clutch="wet")
+    gbx = SynchroniserPlantNode(params, "up", 0.25, CODEC)
     cmd = CODEC.frame_id("TCU_SyncCmd")
 
     def send(k, t):
@@ -77,11 +78,12 @@ def test_the_gearbox_vents_when_the_command_stops_and_takes_it_again_when_it_ret
         send(k, k * 1e-3)
         gbx.step(k * 1e-3 + 1e-3)
     assert gbx.command_status == "OK" and gbx.plant.sensors().cylinder1_bar > 5
-    low = []  # ticks at which both cylinders read below 10 % of the supply (18.27 bar)
+    low = []  # ticks at which both cylinders read below 10 % of the supply
+    supply_bar = params.supply_pressure / 1e5
     for k in range(20, 80):  # nothing more from the TCU
         gbx.step(k * 1e-3 + 1e-3)
         sensors = gbx.plant.sensors()
-        if max(sensors.cylinder1_bar, sensors.cylinder2_bar) < 0.1 * 18.27:
+        if max(sensors.cylinder1_bar, sensors.cylinder2_bar) < 0.1 * supply_bar:
             low.append(k * 1e-3 + 1e-3)
     vent = gbx.vents[0]
     assert vent["reason"] == "Timeout" and vent["t"] == pytest.approx(0.025)  # last frame at 19 ms + 5 cycles

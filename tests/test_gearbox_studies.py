@@ -117,7 +117,7 @@ def test_a_recorded_drive_replays_with_the_vehicle_played_and_matches(tmp_path):
         [*replay, "--out", str(tmp_path / "a")], capture_output=True, text=True, timeout=300
     )
     assert same.returncode == 0, same.stdout + same.stderr
-    assert "no divergence" in same.stdout and "rail 2/4: 2 at 84 ms → Engaged" in same.stdout
+    assert "no divergence" in same.stdout and "rail 2/4: 2 at 71 ms → Engaged" in same.stdout
     other = subprocess.run(
         [*replay, "--out", str(tmp_path / "b"), "--cal", "schedule.down_idle_rpm=1800"],
         capture_output=True,

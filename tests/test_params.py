@@ -10,7 +10,7 @@ from dctsim.plant.params import CLUTCH_FILES, SCHEMA
 def test_embedded_sets_load_with_si_units(wet, dry):
     assert wet.clutch_wet == 1.0 and dry.clutch_wet == 0.0
     assert wet.cone_radius == pytest.approx(0.0475)
-    assert wet.supply_pressure == pytest.approx(17.79e5)
+    assert wet.supply_pressure == pytest.approx(18.91e5)
     assert dry.drag_clutch_viscous == 0.0
     assert wet.tool_stiffness == 825 and dry.tool_stiffness == 1000
 
@@ -243,7 +243,7 @@ def test_the_table3_fit_is_an_alternative_set_that_says_it_contradicts_the_paper
         moved = {k for k in names if getattr(shipped, names[k]) != getattr(alt, names[k])}
         assert moved <= FITTED | TIED | {"hydraulics.solenoid_release_time_constant_ms"}
     wet, alt = load_params(clutch="wet"), load_params(fit["wet"])
-    assert alt.drag_clutch_viscous < 0.5 * wet.drag_clutch_viscous  # ≈ 3.7 N·m against the paper's 8–10
+    assert alt.drag_clutch_viscous < 0.5 * wet.drag_clutch_viscous  # ≈ 3.6 N·m against the paper's 8–10
 
 
 def test_table3_runs_on_the_alternative_set_and_refuses_a_single_params_file():
@@ -253,7 +253,7 @@ def test_table3_runs_on_the_alternative_set_and_refuses_a_single_params_file():
     rows = run_table3(param_set="table3-fit")
     s = summary(rows)
     assert s["open_loop_worst_error_percent"] <= 2.7 and s["open_loop_wet_minus_dry_rms_ms"] < 2.0
-    assert summary(run_table3())["open_loop_wet_minus_dry_rms_ms"] > 4.0  # the paper's drag: ≈ 4.6 ms
+    assert summary(run_table3())["open_loop_wet_minus_dry_rms_ms"] > 4.0  # the paper's drag: ≈ 4.7 ms
     # one file cannot hold both clutches: said in one line, exit 2 (it was taken and ignored)
     assert main(["table3", "--params", str(CLUTCH_FILES["wet"]), "--quiet"]) == 2
 

@@ -135,9 +135,11 @@ def test_the_tool_steps_its_inertia_and_its_spring_is_hookes():
 
 
 # -- the contacts as modes ------------------------------------------------------------------------------
-def _ring(p, ring, stuck, x, v, s, t_drag=0.0, t_spring=0.0, gear_angle=0.0, at_unblock=0.0, sign=1.0):
+def _ring(
+    p, ring, stuck, x, v, s, t_drag=0.0, t_spring=0.0, gear_angle=0.0, at_unblock=0.0, sign=1.0, load=0.0
+):
     cot = 1.0 / math.tan(p.chamfer_angle)
-    return ring_and_cone(p, ring, stuck, gear_angle, at_unblock, sign, x, v, s, t_drag, t_spring, cot)
+    return ring_and_cone(p, ring, stuck, gear_angle, at_unblock, load, sign, x, v, s, t_drag, t_spring, cot)
 
 
 def _cone_capacity(p, force, friction):
@@ -410,6 +412,51 @@ def test_option_a_passes_the_ring_once_the_sleeve_clears_the_ring_chamfer():
     assert E[st.EV_UNBLOCKED] == pytest.approx(0.02 + 5e-6 * 0.25)  # interpolated: a quarter into the step
 
 
+def test_option_a_takes_the_cones_load_off_as_the_ring_turns_not_at_its_start():
+    """SEED §1.2 stage 3: "as unblocking completes load is removed from the cone clutch" — the load at
+    unblocking, F, falls with the ring's turn (the sleeve over L_r): F·(1 − (x − X₀)/L_r)."""
+    p = WET  # option A
+    load = 400.0  # N
+    x_quarter = p.cone_contact + 0.25 * p.ring_chamfer_length
+    static_left = _cone_capacity(p, 0.75 * load, p.cone_friction_static)
+    held = _ring(p, st.RING_UNBLOCKING, 1, x_quarter, 0.1, 0.0, t_drag=-0.9 * static_left, load=load)
+    assert held[3] and held[5] == 1 and held[1] == pytest.approx(0.9 * static_left)  # carries −(drag)
+    broke = _ring(p, st.RING_UNBLOCKING, 1, x_quarter, 0.1, 0.0, t_drag=-1.1 * static_left, load=load)
+    assert not broke[3] and broke[5] == 0
+    assert broke[1] == pytest.approx(_cone_capacity(p, 0.75 * load, p.cone_friction))  # s = 0: no shear
+    # slipping at +3 rad/s, the dynamic torque at what is left of the load brakes it
+    slipping = _ring(p, st.RING_UNBLOCKING, 0, x_quarter, 0.1, 3.0, load=load)
+    shear = viscous_cone_torque(
+        3.0, p.film_min, p.film_viscosity, p.cone_radius, p.cone_band_semi_width, p.cone_count
+    )
+    assert slipping[1] == pytest.approx(-_cone_capacity(p, 0.75 * load, p.cone_friction) - shear)
+    # the ring back at neutral (the sleeve past L_r): nothing is left to hold even a small drag
+    back = p.cone_contact + p.ring_chamfer_length
+    done = _ring(p, st.RING_UNBLOCKING, 1, back, 0.1, 0.0, t_drag=-0.01, load=load)
+    assert not done[3] and done[5] == 0
+
+
+def test_option_a_the_cone_holds_the_synchronised_gear_into_the_unblocking_until_the_drag_beats_it():
+    """The wet up-shift synchronises, the ring turns back: its cone, still loaded, keeps the slip at zero
+    for the first of the ring's turn (it did not: the load went at the turn's start, the drag regenerating
+    slip from its first step), and the slip at the ring's passing is what the drag made since it broke."""
+    plant = Plant(WET, "up", 0.25, trace=False)
+    plant.command(active=True)
+    t = 0.0
+    while plant.M[st.RING] != st.RING_UNBLOCKING:
+        t += 1e-5
+        plant.advance_to(t)
+        assert t < 0.2
+    x_start = plant.S[st.POSITION]
+    held_for = 0
+    while plant.S[st.SLIP] == 0.0 and plant.M[st.RING] == st.RING_UNBLOCKING:
+        held_for += 1
+        plant.advance_to(plant.time + WET.step)
+    assert held_for >= 10  # at least 10 steps (50 µs) of the turn with the gear held
+    turned = (plant.S[st.POSITION] - x_start) / WET.ring_chamfer_length
+    assert 0.0 < turned < 1.0  # it broke away before the ring was back, once the load had fallen enough
+
+
 def test_the_hub_chamfer_flank_recedes_with_the_slip_in_the_contact_damping():
     """On the flank the surface moves at R_I·cot β·sgn ψ·s (model-notes §1.9.5): the damping sees the sleeve
     velocity less that — checked in a whole plant step, which computes cot β itself."""
@@ -462,7 +509,7 @@ def test_the_tool_is_refused_exactly_where_its_fastest_swing_outruns_the_step():
 # -- the geometry, the mechanics and the solver ------------------------------------------------------------
 def test_the_derived_geometry_is_the_tooth_geometrys():
     """From the documented set (R_I 60 mm, N_C 57, Δθ_r 0.25 δ, ψ_c 0.45 δ, tip land 0.1 mm, β 65°, D_S 20 mm,
-    orifices 2.348 mm): δ = 2π/N_C, L_r = R_I·Δθ_r·cot β, L_c = R_I·(ψ_c − ψ_tip)·cot β, A = πD²/4."""
+    orifices 2.214 mm): δ = 2π/N_C, L_r = R_I·Δθ_r·cot β, L_c = R_I·(ψ_c − ψ_tip)·cot β, A = πD²/4."""
     delta, cot = 2 * math.pi / 57, 1 / math.tan(math.radians(65))
     expected = {
         "chamfer_pitch": delta,
@@ -472,8 +519,8 @@ def test_the_derived_geometry_is_the_tooth_geometrys():
         "tip_half_angle": 0.1 / 60,
         "hub_chamfer_length": 60e-3 * (0.45 * delta - 0.1 / 60) * cot,
         "piston_area": math.pi * 0.020**2 / 4,
-        "orifice_active_area": math.pi * 2.348e-3**2 / 4,
-        "orifice_idle_area": math.pi * 2.348e-3**2 / 4,
+        "orifice_active_area": math.pi * 2.214e-3**2 / 4,
+        "orifice_idle_area": math.pi * 2.214e-3**2 / 4,
     }
     assert {k: getattr(WET, k) for k in expected} == pytest.approx(expected, rel=1e-12)
 

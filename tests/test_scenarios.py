@@ -134,7 +134,7 @@ def _realistic(stem):
 
 
 def test_cold_oil_is_slower_to_synchronise_and_to_reach_the_cone_than_warm_oil():
-    """Cool oil (45 °C: the cones' film ×2.7, the clutch pack's drag ×1.5; 15.5 bar): the lower supply
+    """Cool oil (50 °C: the cones' film ×2.0, the clutch pack's drag ×1.34; 15.5 bar): the lower supply
     reaches the cone later, and the larger clutch drag — which in an up-shift pulls the gear towards the
     faster drum — makes the cone work longer against it."""
     sc = _realistic("cold_oil_wet_up")
@@ -146,7 +146,7 @@ def test_cold_oil_is_slower_to_synchronise_and_to_reach_the_cone_than_warm_oil()
         k: r.phases["synchronised"] - r.phases["cone_contact"] for k, r in (("cold", cold), ("warm", warm))
     }
     assert sync["cold"] > 1.2 * sync["warm"]
-    assert cold.duration_ms > warm.duration_ms + 12  # ms: 108.6 against 93.3
+    assert cold.duration_ms > warm.duration_ms + 12  # ms: 113.3 against 93.7
 
 
 def test_a_worn_pump_and_glazed_cone_synchronise_as_much_slower_as_the_cone_torque_is_lower():

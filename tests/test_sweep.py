@@ -65,7 +65,7 @@ def test_dask_local_cluster_and_local_pool_give_identical_tables(tmp_path):
     spec = _spec(tmp_path)
     pool = run_sweep(spec, tmp_path / "pool", workers=2)
     with distributed.LocalCluster(
-        n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
+        n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address="127.0.0.1:0"
     ) as cluster:
         assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
         dask = run_sweep(spec, tmp_path / "dask", scheduler=cluster.scheduler_address)

@@ -24,13 +24,26 @@ def sign(value):
 
 @block
 def ring_and_cone(
-    p, ring, cone_stuck, gear_angle, angle_at_unblock, blocking_sign, x, v, s, t_drag, t_spring, cot_beta
+    p,
+    ring,
+    cone_stuck,
+    gear_angle,
+    angle_at_unblock,
+    load_at_unblock,
+    blocking_sign,
+    x,
+    v,
+    s,
+    t_drag,
+    t_spring,
+    cot_beta,
 ):
     """Ring chamfer force and cone torques — eqs. (1), (2), (4), (5) — and the ring's next mode.
 
-    Given the ring's mode (``RING_*``), whether the pressed cone sticks, the gear's angle, its angle when the
-    ring began to turn back and the side the ring blocked on (rad), the sleeve at ``x`` (m) moving at ``v``
-    (m/s), the slip ``s`` (rad/s), the drag and tool-spring torques on the gear (N·m).
+    Given the ring's mode (``RING_*``), whether the pressed cone sticks, the gear's angle and its angle when
+    the ring began to turn back (rad), the ring's axial load on the cone then (N), the side the ring blocked
+    on, the sleeve at ``x`` (m) moving at ``v`` (m/s), the slip ``s`` (rad/s), the drag and tool-spring
+    torques on the gear (N·m).
 
     Returns (axial ring force F_A in N, cone torque on the gear in N·m, the ring's torque on the gear through
     the stuck cone (option B) in N·m, whether the stuck cone holds the slip at 0, the ring's mode, the cone
@@ -77,10 +90,33 @@ def ring_and_cone(
                     angle_at_unblock = gear_angle
     elif ring == RING_UNBLOCKING:
         if p.unblocking_option == UNBLOCK_RING_ALONE:
-            # option A (model-notes §1.9.4): only the (light) ring turns back; the cone is unloaded
-            t_cone = -viscous_cone_torque(
+            # option A (model-notes §1.9.4): only the (light) ring turns back, the gear is not turned with it.
+            # The cone's load goes as the ring turns: "as unblocking completes load is removed from the cone
+            # clutch" (SEED §1.2 stage 3), the ring's rotation following the sleeve over the ring chamfer's
+            # axial length L_r, so F_cone = F_unblock·(1 − (x − X₀)/L_r); the cone holds the gear to its
+            # static limit (eq. 1 lines 3–4) and slips at its dynamic torque beyond (line 2)
+            turned = (x - p.cone_contact) / p.ring_chamfer_length
+            turned = min(max(turned, 0.0), 1.0)
+            f_cone = load_at_unblock * (1.0 - turned)
+            t_viscous = -viscous_cone_torque(
                 s, p.film_min, p.film_viscosity, p.cone_radius, p.cone_band_semi_width, p.cone_count
             )
+            t_dynamic = cone_friction_torque(
+                f_cone, p.cone_friction, p.cone_radius, p.cone_angle, p.cone_count
+            )
+            if cone_stuck == 1:
+                t_other = t_drag + t_spring
+                t_static = cone_friction_torque(
+                    f_cone, p.cone_friction_static, p.cone_radius, p.cone_angle, p.cone_count
+                )
+                if f_cone > 0.0 and abs(t_other) <= t_static:
+                    t_cone = -t_other
+                    hold_slip = True
+                else:
+                    cone_stuck = 0
+                    t_cone = -sign(t_other) * t_dynamic + t_viscous
+            else:
+                t_cone = -sign(s) * t_dynamic + t_viscous
         else:
             # option B: ring and gear turn back together through the stuck cone
             turned = blocking_sign * (angle_at_unblock - gear_angle)

@@ -249,9 +249,9 @@ class Rig(BusHistory):
 
     # -- time --------------------------------------------------------------------------------------------
     def step(self, ms: float = 1.0) -> None:
-        """Advance ``ms`` milliseconds: a whole number of ticks (of :attr:`period`), at least one."""
+        """Advance ``ms`` milliseconds: a whole number of ticks (of :attr:`period`; 0 advances nothing)."""
         ticks = ms * 1e-3 / self.period if isinstance(ms, int | float) and not isinstance(ms, bool) else None
-        if ticks is None or not math.isfinite(ticks) or ticks < 1 - 1e-9 or abs(ticks - round(ticks)) > 1e-6:
+        if ticks is None or not math.isfinite(ticks) or ticks < -1e-9 or abs(ticks - round(ticks)) > 1e-6:
             raise RigError(
                 f"rig.step({ms!r}): a duration in ms, a whole number of ticks of {self.period * 1e3:g} ms"
             )
