@@ -55,3 +55,42 @@ def test_the_readmes_fault_table_gives_the_times_the_scenario_shows(name, detect
     if vented_ms is not None:
         cylinders = "every rail's cylinders" if sc.gearbox else "both cylinders"
         assert f"{cylinders} < 10 % supply after {vented_ms:.1f} ms" in details, details
+
+
+def _final_reactions():
+    """The single synchroniser's rows whose reaction names the TCU's end: (scenario, state, fault)."""
+    rows = []
+    for line in (ROOT / "README.md").read_text(encoding="utf-8").splitlines():
+        m = re.match(r"\| .*\(`(\w+)`\) \| .* \| .* \| [^|]*?(SafeState|Failed)[^|`]*`(\w+)`", line)
+        if m and (FOLDERS[0] / f"{m.group(1)}.toml").exists():
+            rows.append(m.groups())
+    return rows
+
+
+@pytest.mark.parametrize("name, state, fault", _final_reactions())
+def test_the_readmes_fault_table_gives_the_state_and_fault_the_tcu_ends_in(name, state, fault):
+    """The reaction column as the run ends: the table said a stuck sensor ends in EngagementTimeout; the
+    TCU ends in DisengagementTimeout (its retry's return to neutral cannot see neutral)."""
+    from dctsim.scenarios.format import load_scenario
+    from dctsim.scenarios.run import batch
+
+    last = batch.run(load_scenario(FOLDERS[0] / f"{name}.toml")).engagements[-1]
+    assert (last.sync_state, last.fault_code) == (state, fault)
+
+
+def test_the_final_fault_is_checked_apart_from_any_fault_logged():
+    """[expect] fault_code is a fault logged at any time; final_fault the one the TCU ends with: the stuck
+    sensor's scenario with the table's old claim fails."""
+    import dataclasses
+
+    from dctsim.scenarios.format import load_scenario
+    from dctsim.scenarios.run import batch
+
+    sc = load_scenario(FOLDERS[0] / "sleeve_stuck.toml")
+    assert sc.expect is not None and sc.expect.final_fault == "DisengagementTimeout"
+    assert all(c.ok for c in batch.run(sc).checks)
+    claimed = sc.with_(expect=dataclasses.replace(sc.expect, final_fault="EngagementTimeout"))
+    failed = [c for c in batch.run(claimed).checks if not c.ok]
+    assert [(c.what, c.detail) for c in failed] == [
+        ("TCU's fault at the end is EngagementTimeout", "it is DisengagementTimeout")
+    ]

@@ -44,6 +44,7 @@
     detected_within_ms = 10              # … at most this long after from_ms; [4.5, 7]: no sooner and
                                          # no later (lockstep is exact: a window catches early ones too)
     final_state = "SafeState"            # TCU state at the end (DBC choice of SyncState)
+    final_fault = "SleeveSignalTimeout"  # TCU's fault at the end (fault_code: one logged at any time)
     vented_within_ms = 40                # the plant vents (both cylinders < 10 % supply): at most / window
     engaged = false                      # whether the first engagement completed
     dtc = { P1712 = ["confirmedDTC"] }   # each DTC and the status bits it must have set at the end

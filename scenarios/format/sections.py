@@ -80,7 +80,7 @@ def parse_steps(doc, path) -> tuple[Step, ...]:
 
 #: the [expect] fields of both configurations, and those of the single synchroniser only
 EXPECT_FIELDS = {"fault_code", "detected_within_ms", "vented_within_ms", "dtc", "dtc_absent"}
-SINGLE_EXPECT_FIELDS = {"final_state", "engaged"}
+SINGLE_EXPECT_FIELDS = {"final_state", "final_fault", "engaged"}
 #: where each configuration's TCU names its faults (the [expect] fault_code's choices)
 FAULT_SIGNAL = {"single": ("TCU_SyncStatus", "FaultCode"), "gearbox": ("TCU_GearboxStatus", "Fault")}
 
@@ -112,6 +112,15 @@ def parse_expect(doc, path, configuration: str = "single") -> Expect | None:
         None,
         one_of(tuple(codec.choices("TCU_SyncStatus", "SyncState").values())),
     )
+    final_fault = take(
+        raw,
+        "final_fault",
+        str,
+        path,
+        "expect",
+        None,
+        one_of(tuple(codec.choices(*FAULT_SIGNAL[configuration]).values())),
+    )
     dtc = _expected_dtcs(raw.get("dtc"), path, configuration)
     absent = raw.get("dtc_absent")
     if absent is not None:
@@ -131,6 +140,7 @@ def parse_expect(doc, path, configuration: str = "single") -> Expect | None:
         vented_after,
         dtc,
         absent,
+        final_fault=final_fault,
         **(parse_gearbox_expect(raw, path, codec) if gearbox else {}),
     )
 

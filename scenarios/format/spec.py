@@ -133,6 +133,8 @@ class Expect:
     dtc: Mapping[str, tuple[str, ...]] | None = None
     #: DTC codes that must not have failed (no testFailed, pending or confirmed bit at the end)
     dtc_absent: tuple[str, ...] | None = None
+    #: the single synchroniser: the TCU's fault when the run ends (``fault_code`` is one logged at any time)
+    final_fault: str | None = None
     #: the whole gearbox: the clutch swaps (the gears shifted into, in order)
     shifts: tuple[str, ...] | None = None
     #: … gear → the time (ms) by which it is engaged (its sleeve interlocked), at the latest

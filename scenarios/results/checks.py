@@ -54,6 +54,10 @@ def check(
         want = expect.final_state
         got = (tcu or {}).get("sync_state")
         checks.append(Check(f"TCU ends in {expect.final_state}", got == want, f"ends in {got}"))
+    if expect.final_fault is not None:
+        got = (tcu or {}).get("fault_code")
+        want = expect.final_fault
+        checks.append(Check(f"TCU's fault at the end is {want}", got == want, f"it is {got}"))
     if expect.vented_within_ms is not None:
         checks.append(vent_check(expect, gbx, start, offsets.get("GBX", 0.0)))
     if expect.engaged is not None:
