@@ -13,7 +13,8 @@
   that ECU has to announce itself in lockstep. A test marked ``dctsim_own_tcu`` (it tests what dctsim's own
   TCU does) is skipped when the run's ECU is another;
 - a failing test's report gets a section with the last frames of the messages its rigs saw last, in its
-  failure text too (so JUnit XML, ``--junitxml``, carries them beside the failed wait's signal history).
+  failure text too (so JUnit XML, ``--junitxml``, carries them beside the failed wait's signal history);
+  with pytest-html (``--html``), each rig's plot of the signals it waited on and its bus log are attached.
 """
 
 from __future__ import annotations
@@ -120,6 +121,8 @@ def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo):
     # the failure's own text too, which JUnit XML carries (a report section it leaves out)
     if hasattr(report.longrepr, "addsection"):
         report.longrepr.addsection("dctsim: the last frames", "\n".join(lines))
+    if item.config.pluginmanager.hasplugin("html"):
+        _html_extras(report, rigs)
     keep = item.config.getoption("--dctsim-keep")
     if keep:
         folder = Path(keep) / re.sub(r"[^\w.-]+", "_", item.nodeid)
@@ -131,3 +134,31 @@ def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo):
                 write_trace(r.trace(), folder / f"rig{k}" / "trace.csv")
             report.sections.append(("dctsim: kept", str(log.parent)))
     return report
+
+
+#: the most frames of a rig's bus the HTML report embeds (its last ones, as an ASC log)
+HTML_LOG_FRAMES = 5000
+
+
+def _html_extras(report: pytest.TestReport, rigs: list[Any]) -> None:
+    """pytest-html's extras for a failing test: each rig's plot of the signals it waited on and its bus log
+    (the last HTML_LOG_FRAMES frames, ASC)."""
+    import base64
+    import tempfile
+
+    from pytest_html import extras
+
+    from dctsim.scenarios.reports.rig_plot import waited_signals_png
+
+    added = list(getattr(report, "extras", []))
+    for k, r in enumerate(rigs):
+        png = waited_signals_png(r)
+        if png is not None:
+            picture = base64.b64encode(png).decode()
+            added.append(extras.png(picture, name=f"rig {k}: the signals it waited on"))
+        with tempfile.TemporaryDirectory() as folder:
+            log = r.write_log(Path(folder) / "bus.asc")
+            lines = log.read_text(encoding="utf-8").splitlines()
+        head, body = lines[:4], lines[4:]
+        added.append(extras.text("\n".join(head + body[-HTML_LOG_FRAMES:]), name=f"rig {k}: bus.asc"))
+    report.extras = added  # type: ignore[attr-defined]  # pytest-html's attribute on the report

@@ -287,3 +287,30 @@ def test_a_kept_asc_log_is_dated_when_the_rig_ran_its_frames_in_simulated_time(t
     assert str(datetime.date.today().year) in block and "1970" not in block
     frames = list(can.LogReader(str(path)))
     assert frames and frames[-1].timestamp - frames[0].timestamp <= 0.02  # 20 ms of simulated time
+
+
+def test_an_html_report_shows_each_failing_rig_test_s_waited_signals_and_its_bus_log(pytester):
+    pytest.importorskip("pytest_html")
+    pytester.makepyfile(test_suite=SUITE)
+    pytester.makeini("[pytest]\ndctsim_max_s = 1\n")
+    html = pytester.path / "report.html"
+    options = (f"--html={html}", "--self-contained-html", "-p", "no:cacheprovider")
+    result = pytester.runpytest_subprocess(*options)
+    result.assert_outcomes(passed=1, failed=2)
+    import html as markup
+    import json
+    import re
+
+    blob = re.search(r'data-jsonblob="([^"]*)"', html.read_text(encoding="utf-8"))
+    assert blob is not None
+    tests = json.loads(markup.unescape(blob.group(1)))["tests"]
+    extras = {
+        name.split("::")[-1]: [(x["name"], x["format_type"]) for run in runs for x in run.get("extras", [])]
+        for name, runs in tests.items()
+    }
+    assert extras["test_waits_for_what_never_comes"] == [
+        ("rig 0: the signals it waited on", "image"),
+        ("rig 0: bus.asc", "text"),
+    ]
+    assert extras["test_runs_past_its_bound"] == [("rig 0: bus.asc", "text")]  # it waited on nothing
+    assert extras["test_engages"] == []

@@ -167,6 +167,8 @@ class Rig(BusHistory):
         #: the test's own frames go out through the faults on them (the scenario's, and inject's)
         self._player = FaultyNode(PlayedNode(), [f for f in sc.faults if f.message in self._held], self.codec)
         self._diag: Any = None
+        #: the signals ``wait_for`` was asked for, in order (a failing test's report plots them)
+        self.waited: list[str] = []
         self.tick = -1  # the first step runs t = 0, as a batch run does
         self.now = 0.0
         self.closed = False
@@ -318,6 +320,8 @@ class Rig(BusHistory):
         ``predicate``, at most ``within_ms``; return the frame that showed it. Raises :class:`WaitTimeout`
         with the signal's last values."""
         message, name = self._split(signal)
+        if signal not in self.waited:
+            self.waited.append(signal)
         call = f"rig.wait_for({signal!r}, {expected!r})"
         if not (isinstance(within_ms, int | float) and math.isfinite(within_ms) and within_ms >= 0):
             raise RigError(f"{call}: within_ms = {within_ms!r}: a duration in ms, ≥ 0")
