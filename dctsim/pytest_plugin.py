@@ -121,8 +121,8 @@ def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo):
     # the failure's own text too, which JUnit XML carries (a report section it leaves out)
     if hasattr(report.longrepr, "addsection"):
         report.longrepr.addsection("dctsim: the last frames", "\n".join(lines))
-    if item.config.pluginmanager.hasplugin("html"):
-        _html_extras(report, rigs)
+    if item.config.pluginmanager.hasplugin("html") and item.config.getoption("htmlpath", None):
+        _html_extras(report, rigs)  # pytest-html is writing a report
     keep = item.config.getoption("--dctsim-keep")
     if keep:
         folder = Path(keep) / re.sub(r"[^\w.-]+", "_", item.nodeid)
