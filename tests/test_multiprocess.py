@@ -246,10 +246,13 @@ def test_a_node_that_dies_is_reported_by_name_and_everything_stops(tmp_path):
 def test_realtime_multiprocess_run_completes_and_reports_node_clocks(tmp_path):
     """The one bounded real-time test: nothing here depends on how fast the machine is, except that an
     engagement completes; the timing figures themselves are benchmarks (docs/benchmarks.md). The TCU's input
-    timeout is widened to 200 cycles here: on a loaded machine a node can stall longer than the production
-    5 ms, and the TCU would rightly go to SafeState — that reaction is tested in lockstep (test_faults.py)."""
+    timeout is widened to 200 cycles here, and the gearbox's command timeout to the SIL profile's: on a
+    loaded machine a node can stall longer than the production 5 ms, the TCU would rightly go to SafeState
+    and the run would be INVALID (the host late) — those are tested in lockstep (test_faults.py) and in
+    test_realtime_verdict.py."""
     sc = load_scenario(next(p for p in shipped_scenarios("realistic") if p.stem == "rig_wet_up_realtime"))
-    sc = sc.with_(calibration_set={**sc.calibration_set, "monitoring.input_timeout_cycles": 200})
+    widened = {**sc.calibration_set, "monitoring.input_timeout_cycles": 200}
+    sc = sc.with_(timing="sil", calibration_set=widened)
     result = run(sc, out=tmp_path)
     assert result.clock == "realtime"
     assert result.ok, result.errors

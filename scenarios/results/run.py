@@ -15,6 +15,9 @@ from dctsim.scenarios.results.engagement import EngagementResult
 from dctsim.scenarios.results.gearbox import RailEngagement
 from dctsim.scenarios.results.summaries import ClockFigures
 
+#: the exit status of a real-time run that cannot be judged (the host fell behind beyond the timeouts)
+INVALID_EXIT = 3
+
 #: the outcomes that count as served: as asked, or (a replay that plays the TCU) as the recording has it
 SERVED = ("engaged", "neutral", "done", "as recorded")
 
@@ -47,13 +50,18 @@ class RunResult:
     faults: list[FaultLogEntry] = field(default_factory=list)
     #: the signal (``SIGINT``, ``SIGTERM``) that stopped the run before its end; what ran so far is kept
     interrupted: str | None = None
+    #: real time: why the run cannot be judged (the host fell behind beyond the timeouts under test)
+    invalid: str | None = None
 
     @property
     def exit_code(self) -> int:
         """0 if :attr:`ok`, 1 if not; a run a signal stopped exits 128 + the signal's number, as a shell
-        reports it (130 for Ctrl-C)."""
+        reports it (130 for Ctrl-C); 3 if it cannot be judged (:attr:`invalid`: the host fell behind real
+        time)."""
         if self.interrupted is not None:
             return 128 + int(getattr(signal.Signals, self.interrupted, signal.SIGINT))
+        if self.invalid is not None:
+            return INVALID_EXIT
         return 0 if self.ok else 1
 
     @property
@@ -61,7 +69,7 @@ class RunResult:
         """No error, and: a scenario's expectations all held; otherwise every request of the sequence served
         as asked (engaged, back in neutral, done) — the whole gearbox: no fault logged and no rail's
         engagement failed."""
-        if self.errors or self.interrupted is not None:
+        if self.errors or self.interrupted is not None or self.invalid is not None:
             return False
         if self.checks:
             return all(c.ok for c in self.checks)
@@ -78,6 +86,8 @@ class RunResult:
         """Why :attr:`ok` is what it is, in one line: the first thing that failed, or what passed."""
         if self.interrupted is not None:
             return f"INTERRUPTED by {self.interrupted}: stopped cleanly, what ran so far is above"
+        if self.invalid is not None:
+            return f"INVALID: {self.invalid}; what the ECU did is not judged (a loaded host, or --timing sil)"
         if self.errors:
             return f"FAIL: {self.errors[0]}"
         if self.checks:
@@ -138,6 +148,7 @@ class RunResult:
             "verdict": self.verdict,
             "exit_code": self.exit_code,
             "interrupted": self.interrupted,
+            "invalid": self.invalid,
             **gearbox,
             "checks": [c.to_json() for c in self.checks],
             "killed": self.killed,

@@ -25,6 +25,8 @@ class GapMonitor:
 
     def __init__(self, codec: Codec, limits: Mapping[str, float], warn: Callable[[str], None]):
         self.limits = {codec.frame_id(name): (name, limit) for name, limit in limits.items()}
+        #: a receiver counting N missed cycles times out on a silence of more than N + 1 periods
+        self.periods = {name: codec.period_s(name) for name in limits}
         self.warn = warn
         self.last: dict[int, float] = {}
         self.gaps: deque[tuple[float, str, float]] = deque(maxlen=KEEP)  # (end wall s, message, gap s)
@@ -54,6 +56,27 @@ class GapMonitor:
                 f"{limit * 1e3:.0f} ms): the host is falling behind; a timeout now is the rig's, "
                 f"not the ECU's"
             )
+
+    def invalid(self, excused: set[str]) -> str | None:
+        """Why the run cannot be judged, or None: the frames its timeouts watch fell silent for longer than
+        their receivers wait, on messages no fault of the scenario silences (``excused``) — the host did not
+        keep real time, so whatever the ECU did then is not the ECU's."""
+        late = [
+            (gap, name)
+            for _, name, gap in self.gaps
+            if name not in excused and gap > self._limit(name) + self.periods[name] + 1e-4
+        ]
+        if not late:
+            return None
+        gap, name = max(late)
+        limit = self._limit(name)
+        return (
+            f"the host could not keep real time: {len(late)} silence(s) beyond a receiver's timeout, the "
+            f"longest {gap * 1e3:.1f} ms of {name} (its receiver waits {limit * 1e3:.0f} ms)"
+        )
+
+    def _limit(self, name: str) -> float:
+        return next(limit for n, limit in self.limits.values() if n == name)
 
     def blame(self, faults: Iterable[tuple[float, str]], injected: set[str]) -> list[str]:
         """For each TCU timeout fault (wall s, FaultCode name) that followed a gap of its message (ending

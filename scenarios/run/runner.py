@@ -286,7 +286,20 @@ class Runner:
             shifts=result.shifts,
             faults=result.faults,
             interrupted=self.interrupted,
+            invalid=self._invalid(),
         )
+
+    def _invalid(self) -> str | None:
+        """Real time: why the run cannot be judged (:meth:`GapMonitor.invalid`), the messages a fault of
+        the scenario silences or a node it kills sends excused."""
+        gaps = self.master.gaps if self.master is not None else None
+        if gaps is None:
+            return None
+        faults = self.as_run.faults
+        excused = {f.message for f in faults if f.message}
+        killed = {f.node for f in faults if f.kind == "kill"}
+        excused |= {m.name for m in self.codec.db.messages if m.senders and m.senders[0] in killed}
+        return gaps.invalid(excused)
 
     def _blame_lateness(self, summaries: NodeSummaries, nodes: dict[str, ClockFigures]) -> list[str]:
         """Real time: TCU timeout faults that came with a gap of their input on the bus (the host late)."""
