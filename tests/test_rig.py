@@ -59,12 +59,18 @@ def test_runs_past_its_bound(rig):
 """
 
 
-def test_the_rig_fixture_keeps_a_failing_tests_log_and_trace_and_reports_its_last_frames(pytester):
+def _run_suite(pytester, *options):
+    """SUITE in a pytester folder of its own (rigs bounded to 1 s): its one pass and two failures."""
     pytester.makepyfile(test_suite=SUITE)
     pytester.makeini("[pytest]\ndctsim_max_s = 1\n")
-    keep = pytester.path / "kept"
-    result = pytester.runpytest_subprocess(f"--dctsim-keep={keep}", "-p", "no:cacheprovider")
+    result = pytester.runpytest_subprocess(*options, "-p", "no:cacheprovider")
     result.assert_outcomes(passed=1, failed=2)
+    return result
+
+
+def test_the_rig_fixture_keeps_a_failing_tests_log_and_trace_and_reports_its_last_frames(pytester):
+    keep = pytester.path / "kept"
+    result = _run_suite(pytester, f"--dctsim-keep={keep}")
     result.stdout.fnmatch_lines(
         [
             "*WaitTimeout: TCU_SyncStatus.SyncState did not become 'Failed' within 50 ms*",
@@ -248,11 +254,8 @@ def test_a_checked_fault_still_acts():
 def test_junit_xml_carries_the_failing_signals_history_and_the_last_frames(pytester):
     import xml.etree.ElementTree as ET
 
-    pytester.makepyfile(test_suite=SUITE)
-    pytester.makeini("[pytest]\ndctsim_max_s = 1\n")
     xml = pytester.path / "report.xml"
-    result = pytester.runpytest_subprocess(f"--junitxml={xml}", "-p", "no:cacheprovider")
-    result.assert_outcomes(passed=1, failed=2)
+    _run_suite(pytester, f"--junitxml={xml}")
     cases = {c.get("name"): c for c in ET.parse(xml).getroot().iter("testcase")}
     failure = cases["test_waits_for_what_never_comes"].find("failure")
     assert failure is not None
@@ -291,12 +294,8 @@ def test_a_kept_asc_log_is_dated_when_the_rig_ran_its_frames_in_simulated_time(t
 
 def test_an_html_report_shows_each_failing_rig_test_s_waited_signals_and_its_bus_log(pytester):
     pytest.importorskip("pytest_html")
-    pytester.makepyfile(test_suite=SUITE)
-    pytester.makeini("[pytest]\ndctsim_max_s = 1\n")
     html = pytester.path / "report.html"
-    options = (f"--html={html}", "--self-contained-html", "-p", "no:cacheprovider")
-    result = pytester.runpytest_subprocess(*options)
-    result.assert_outcomes(passed=1, failed=2)
+    _run_suite(pytester, f"--html={html}", "--self-contained-html")
     import html as markup
     import json
     import re

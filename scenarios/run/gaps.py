@@ -25,6 +25,7 @@ class GapMonitor:
 
     def __init__(self, codec: Codec, limits: Mapping[str, float], warn: Callable[[str], None]):
         self.limits = {codec.frame_id(name): (name, limit) for name, limit in limits.items()}
+        self.limit_of = dict(limits)  # message → the longest silence its receiver accepts, s
         #: a receiver counting N missed cycles times out on a silence of more than N + 1 periods
         self.periods = {name: codec.period_s(name) for name in limits}
         self.warn = warn
@@ -64,19 +65,16 @@ class GapMonitor:
         late = [
             (gap, name)
             for _, name, gap in self.gaps
-            if name not in excused and gap > self._limit(name) + self.periods[name] + 1e-4
+            if name not in excused and gap > self.limit_of[name] + self.periods[name] + 1e-4
         ]
         if not late:
             return None
         gap, name = max(late)
-        limit = self._limit(name)
+        limit = self.limit_of[name]
         return (
             f"the host could not keep real time: {len(late)} silence(s) beyond a receiver's timeout, the "
             f"longest {gap * 1e3:.1f} ms of {name} (its receiver waits {limit * 1e3:.0f} ms)"
         )
-
-    def _limit(self, name: str) -> float:
-        return next(limit for n, limit in self.limits.values() if n == name)
 
     def blame(self, faults: Iterable[tuple[float, str]], injected: set[str]) -> list[str]:
         """For each TCU timeout fault (wall s, FaultCode name) that followed a gap of its message (ending

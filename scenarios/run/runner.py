@@ -295,11 +295,9 @@ class Runner:
         gaps = self.master.gaps if self.master is not None else None
         if gaps is None:
             return None
-        faults = self.as_run.faults
-        excused = {f.message for f in faults if f.message}
-        killed = {f.node for f in faults if f.kind == "kill"}
-        excused |= {m.name for m in self.codec.db.messages if m.senders and m.senders[0] in killed}
-        return gaps.invalid(excused)
+        killed = {f.node for f in self.as_run.faults if f.kind == "kill"}
+        silenced = {m.name for m in self.codec.db.messages if m.senders and m.senders[0] in killed}
+        return gaps.invalid(self._faulted_messages() | silenced)
 
     def _blame_lateness(self, summaries: NodeSummaries, nodes: dict[str, ClockFigures]) -> list[str]:
         """Real time: TCU timeout faults that came with a gap of their input on the bus (the host late)."""
@@ -308,7 +306,11 @@ class Runner:
             return []
         t0 = nodes["TCU"]["start_wall_s"]
         faults = [(t0 + e["t"], e["fault"]) for e in summaries.tcu.get("fault_log", [])]
-        return gaps.blame(faults, {f.message for f in self.as_run.faults if f.message})
+        return gaps.blame(faults, self._faulted_messages())
+
+    def _faulted_messages(self) -> set[str]:
+        """The messages a fault of the scenario acts on: their silence is the scenario's, not the host's."""
+        return {f.message for f in self.as_run.faults if f.message}
 
     def _forward_interrupt(self) -> None:
         if self.master is not None and self.interrupted is not None:
