@@ -52,6 +52,12 @@ KEYS: dict[str, tuple[str, float, float, bool]] = {
     "plausibility.pressure_min_bar": ("pressure_min_bar", -5, 0, False),
     "plausibility.pressure_max_bar": ("pressure_max_bar", 1, 400, False),
     "plausibility.debounce": ("plausibility_debounce", 1, 100, True),
+    "stuck.push_bar": ("stuck_push_bar", 0.5, 100, False),
+    "stuck.band_mm": ("stuck_band_mm", 0.001, 1, False),
+    "stuck.time_ms": ("stuck_time_ms", 1, 10000, True),
+    "stuck.ring_from_mm": ("stuck_ring_from_mm", 0.0, 39.8, False),
+    "stuck.ring_to_mm": ("stuck_ring_to_mm", 0.05, 39.9, False),
+    "stuck.chamfer_from_mm": ("stuck_chamfer_from_mm", 0.1, 40, False),
     "learn.creep_speed_mm_s": ("learn_creep_speed_mm_s", 1, 200, False),
     "learn.band_mm": ("learn_band_mm", 0.001, 1, False),
     "learn.following_error_mm": ("learn_following_error_mm", 0.01, 5, False),
@@ -107,6 +113,12 @@ class Calibration:
     pressure_min_bar: float
     pressure_max_bar: float
     plausibility_debounce: int
+    stuck_push_bar: float
+    stuck_band_mm: float
+    stuck_time_ms: int
+    stuck_ring_from_mm: float
+    stuck_ring_to_mm: float
+    stuck_chamfer_from_mm: float
     learn_creep_speed_mm_s: float
     learn_band_mm: float
     learn_following_error_mm: float
@@ -202,6 +214,10 @@ def _related(cal: Calibration, where: str) -> Calibration:
             raise CalibrationError(f"{where}: {key} must be a whole multiple of task.fast_period_ms")
     if not cal.neutral_window_mm < cal.disengage_release_mm:
         raise CalibrationError(f"{where}: disengage.release_mm must be above position.neutral_window_mm")
+    if not cal.stuck_ring_from_mm < cal.stuck_ring_to_mm < cal.stuck_chamfer_from_mm:
+        raise CalibrationError(
+            f"{where}: stuck.ring_from_mm < stuck.ring_to_mm < stuck.chamfer_from_mm must hold"
+        )
     ratios = [cal.ratio(g) for g in "1234567"]
     if any(low <= high for low, high in itertools.pairwise(ratios)):
         raise CalibrationError(f"{where}: gearbox.ratio_1 … ratio_7 must fall from 1st to 7th")

@@ -17,7 +17,7 @@ from dctsim.dbc.e2e import INVALID, VALID, E2EReceiver
 from dctsim.ecu.clock import elapsed_us, us
 
 #: input status → value of TCU_SyncStatus.SleeveInputStatus / PressureInputStatus (DBC choices)
-STATUS = {"OK": 0, "INIT": 1, "E2E_ERROR": 2, "TIMEOUT": 3, "IMPLAUSIBLE": 4}
+STATUS = {"OK": 0, "INIT": 1, "E2E_ERROR": 2, "TIMEOUT": 3, "IMPLAUSIBLE": 4, "STUCK": 4}
 
 
 @dataclass

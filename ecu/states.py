@@ -25,6 +25,7 @@ class FaultCode(IntEnum):
     PRESSURE_IMPLAUSIBLE = 7
     PRESSURE_SIGNAL_TIMEOUT = 8
     REQUEST_TIMEOUT = 9
+    SLEEVE_POSITION_STUCK = 10
 
 
 class SyncRequest(IntEnum):

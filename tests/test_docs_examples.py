@@ -70,12 +70,41 @@ def _final_reactions():
 @pytest.mark.parametrize("name, state, fault", _final_reactions())
 def test_the_readmes_fault_table_gives_the_state_and_fault_the_tcu_ends_in(name, state, fault):
     """The reaction column as the run ends: the table said a stuck sensor ends in EngagementTimeout; the
-    TCU ends in DisengagementTimeout (its retry's return to neutral cannot see neutral)."""
+    TCU ended in DisengagementTimeout (its retry's return to neutral could not see neutral)."""
     from dctsim.scenarios.format import load_scenario
     from dctsim.scenarios.run import batch
 
     last = batch.run(load_scenario(FOLDERS[0] / f"{name}.toml")).engagements[-1]
     assert (last.sync_state, last.fault_code) == (state, fault)
+
+
+def _fault_sequences():
+    """The single synchroniser's rows: (scenario, the TCU faults its reaction column names, in order)."""
+    from dctsim.scenarios.format.faults import codec_of_the_contract
+
+    names = set(codec_of_the_contract().choices("TCU_SyncStatus", "FaultCode").values()) - {"None"}
+    rows = []
+    for line in (ROOT / "README.md").read_text(encoding="utf-8").splitlines():
+        m = re.match(r"\| .*\(`(\w+)`[^|]*\) \| [^|]* \| [^|]* \| ([^|]*) \|$", line)
+        if m and (FOLDERS[0] / f"{m.group(1)}.toml").exists():
+            rows.append((m.group(1), [n for n in re.findall(r"`(\w+)`", m.group(2)) if n in names]))
+    return rows
+
+
+@pytest.mark.parametrize("name, sequence", _fault_sequences())
+def test_the_readmes_fault_table_names_the_faults_the_tcu_logs_in_their_order(name, sequence, tmp_path):
+    """Every TCU fault the run logs, once each in the order of first occurrence, is the reaction column's
+    list: the gearbox process killed also times the pressures out; a sensor stuck at the ring times the
+    engagement out before the push back shows it."""
+    from dctsim.scenarios.format import load_scenario
+    from dctsim.scenarios.run import batch
+
+    import json
+
+    batch.run(load_scenario(FOLDERS[0] / f"{name}.toml"), out=tmp_path)
+    summary = tmp_path / "TCU.json"  # absent when the TCU is the node killed
+    log = json.loads(summary.read_text())["fault_log"] if summary.exists() else []
+    assert list(dict.fromkeys(e["fault"] for e in log)) == sequence
 
 
 def test_the_final_fault_is_checked_apart_from_any_fault_logged():
@@ -86,11 +115,11 @@ def test_the_final_fault_is_checked_apart_from_any_fault_logged():
     from dctsim.scenarios.format import load_scenario
     from dctsim.scenarios.run import batch
 
-    sc = load_scenario(FOLDERS[0] / "sleeve_stuck.toml")
-    assert sc.expect is not None and sc.expect.final_fault == "DisengagementTimeout"
+    sc = load_scenario(FOLDERS[0] / "sleeve_stuck_at_ring.toml")
+    assert sc.expect is not None and sc.expect.final_fault == "SleevePositionStuck"
     assert all(c.ok for c in batch.run(sc).checks)
     claimed = sc.with_(expect=dataclasses.replace(sc.expect, final_fault="EngagementTimeout"))
     failed = [c for c in batch.run(claimed).checks if not c.ok]
     assert [(c.what, c.detail) for c in failed] == [
-        ("TCU's fault at the end is EngagementTimeout", "it is DisengagementTimeout")
+        ("TCU's fault at the end is EngagementTimeout", "it is SleevePositionStuck")
     ]

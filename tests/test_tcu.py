@@ -255,12 +255,15 @@ PARTNER = {
     "position.engaged_mm": {"position.hub_zone_mm": 0.1},
     "position.neutral_window_mm": {"disengage.release_mm": 40.0},
     "disengage.release_mm": {"position.neutral_window_mm": 0.01},
+    "stuck.ring_from_mm": {"stuck.ring_to_mm": 39.9, "stuck.chamfer_from_mm": 40.0},
+    "stuck.ring_to_mm": {"stuck.ring_from_mm": 0.0, "stuck.chamfer_from_mm": 40.0},
+    "stuck.chamfer_from_mm": {"stuck.ring_from_mm": 0.0, "stuck.ring_to_mm": 0.05},
 }
 
 
 def test_the_documented_table_names_every_key_with_its_shipped_value():
     shipped = load_calibration()
-    assert len(DOCUMENTED_RANGES) == len(KEYS) == 48
+    assert len(DOCUMENTED_RANGES) == len(KEYS) == 54
     for key, (value, lo, hi, _whole) in DOCUMENTED_RANGES.items():
         assert lo <= value <= hi, key
         cal = load_calibration(overrides={key: value})

@@ -44,6 +44,7 @@ INPUT_TESTS = {
     FaultCode.SLEEVE_SIGNAL_TIMEOUT: "sleeve",
     FaultCode.SLEEVE_SIGNAL_E2E: "sleeve",
     FaultCode.SLEEVE_IMPLAUSIBLE: "sleeve",
+    FaultCode.SLEEVE_POSITION_STUCK: "sleeve",
     FaultCode.PRESSURE_IMPLAUSIBLE: "pressure",
     FaultCode.PRESSURE_SIGNAL_TIMEOUT: "pressure",
     FaultCode.REQUEST_TIMEOUT: "request",

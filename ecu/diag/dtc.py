@@ -98,6 +98,9 @@ DTCS = (
     DtcDefinition("P1717", "PressureImplausible", "cylinder pressure implausible"),
     DtcDefinition("P1718", "PressureSignalTimeout", "cylinder pressure signal missing (GBX_Pressures)"),
     DtcDefinition("P1719", "RequestTimeout", "shift request signal missing (VEH_ShiftRequest)"),
+    DtcDefinition(
+        "P1728", "SleevePositionStuck", "sleeve position not following the cylinders (sensor stuck)"
+    ),
 )
 #: the whole gearbox's TCU: its pre-selection layer's faults, and each rail's position signal
 GEARBOX_DTCS = (

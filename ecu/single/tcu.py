@@ -5,7 +5,8 @@ Pure and stepped with explicit time: the caller delivers decoded frames (``recei
 The TCU knows the gearbox only through the bus signals of the DBC.
 
 Input monitoring (fast task, every 1 ms): the sleeve position's E2E state and timeout (COM layer) and its
-plausibility (range, and a jump faster than the sleeve can move), debounced; the cylinder pressures'
+plausibility (range, and a jump faster than the sleeve can move), debounced, and against its cylinders (a
+push where nothing holds the sleeve must move it: :mod:`ecu.single.stuck`); the cylinder pressures'
 timeout and range; the shift request's timeout. A failed sleeve input while actuating → SafeState (both
 solenoids off) until a new request. Pressure and request faults are reported, the engagement goes on.
 Every fault is logged with its time, counted, and shown in TCU_SyncStatus.FaultCode while active.
@@ -20,12 +21,17 @@ from dctsim.ecu.com import STATUS, ComLayer
 from dctsim.ecu.controller import Command, SyncController
 from dctsim.ecu.learn import PositionLearn
 from dctsim.ecu.monitors import POSITION_LOST, Debounce, FaultCount, FaultLogEntry, FaultRecord
+from dctsim.ecu.single.stuck import StuckSleeveMonitor
 from dctsim.ecu.states import FaultCode, SyncRequest, SyncState
 from dctsim.ecu.strategies import make_strategy
 
 REQUESTS = frozenset(int(r) for r in SyncRequest)
 INPUTS = ("GBX_SleevePosition", "GBX_Pressures", "GBX_Speeds", "VEH_ShiftRequest")
-SLEEVE_FAULT = {**POSITION_LOST, "IMPLAUSIBLE": FaultCode.SLEEVE_IMPLAUSIBLE}
+SLEEVE_FAULT = {
+    **POSITION_LOST,
+    "IMPLAUSIBLE": FaultCode.SLEEVE_IMPLAUSIBLE,
+    "STUCK": FaultCode.SLEEVE_POSITION_STUCK,
+}
 
 
 class Tcu:
@@ -41,6 +47,10 @@ class Tcu:
         self._ticks_per_slow = cal.slow_period_ms // cal.fast_period_ms  # a whole multiple (calibration)
         self._sleeve_implausible = Debounce(cal.plausibility_debounce)
         self._pressure_implausible = Debounce(cal.plausibility_debounce)
+        self.stuck = StuckSleeveMonitor(cal, codec.period_s("GBX_SleevePosition") * 1e3)
+        self._position_seen: float | None = None  # mm, the position the input monitors passed this tick
+        self._seen_sleeve: float | None = None  # s: arrival of the sleeve sample the stuck check last judged
+        self._pressure_fresh_s = 2 * codec.period_s("GBX_Pressures")
         self._last_plausible: float | None = None  # mm, the last plausible sleeve sample
         self._sample_plausible = True
         self._cycles_since_plausible = 0
@@ -89,6 +99,7 @@ class Tcu:
     # -- input monitoring ---------------------------------------------------------------------------
     def _sleeve_position(self, t: float) -> float | None:
         """The sleeve position to control with (mm), or None; sets ``sleeve_status``."""
+        self._position_seen = None
         status = self.com.status("GBX_SleevePosition", t)
         if status != "OK":
             self.sleeve_status = status
@@ -98,17 +109,17 @@ class Tcu:
             return None
         self.sleeve_status = "OK"
         # while an implausible sample is being debounced, control with the last plausible one
-        return (
+        self._position_seen = (
             self.com.value("GBX_SleevePosition", "SleevePosition")
             if self._sample_plausible
             else self._last_plausible
         )
+        return self._position_seen
 
     def _monitor(self, t: float) -> None:
+        """The input faults active this tick; the stuck-sleeve check turns ``sleeve_status`` to STUCK."""
         cal = self.cal
         active = set()
-        if self.sleeve_status in SLEEVE_FAULT:
-            active.add(SLEEVE_FAULT[self.sleeve_status])
         status = self.com.status("GBX_Pressures", t)
         if status == "OK":
             arrived = self.com.inputs["GBX_Pressures"].last_valid_s
@@ -125,11 +136,30 @@ class Tcu:
         elif status == "TIMEOUT":
             active.add(FaultCode.PRESSURE_SIGNAL_TIMEOUT)
         self.pressure_status = status
+        self._check_stuck(t, status == "OK")
+        if self.stuck.active and self.sleeve_status == "OK":
+            self.sleeve_status = "STUCK"
+        if self.sleeve_status in SLEEVE_FAULT:
+            active.add(SLEEVE_FAULT[self.sleeve_status])
         if self.com.status("VEH_ShiftRequest", t) == "TIMEOUT":
             active.add(FaultCode.REQUEST_TIMEOUT)
         for code in active - self._active:  # rising edges: one occurrence each
             self.record.occurred(t, code.name, SyncState(self.controller.state).name)
         self._active = active
+
+    def _check_stuck(self, t: float, pressures_ok: bool) -> None:
+        """The stuck-sleeve check, on each new sleeve sample, with the pressures if fresh."""
+        arrived = self.com.inputs["GBX_SleevePosition"].last_valid_s
+        if arrived is None or arrived == self._seen_sleeve:
+            return
+        self._seen_sleeve = arrived
+        pressure_at = self.com.inputs["GBX_Pressures"].last_valid_s
+        if pressures_ok and pressure_at is not None and t - pressure_at <= self._pressure_fresh_s:
+            active = self.com.value("GBX_Pressures", "Cylinder1Pressure")
+            idle = self.com.value("GBX_Pressures", "Cylinder2Pressure")
+            self.stuck.sample(self._position_seen, active, idle)
+        else:
+            self.stuck.sample(self._position_seen, None, None)
 
     def _log_controller_fault(self, before: FaultCode, t: float) -> None:
         ctl = self.controller
@@ -142,6 +172,8 @@ class Tcu:
         out = []
         position = self._sleeve_position(t)
         self._monitor(t)
+        if self.sleeve_status == "STUCK":
+            position = None  # a position that does not follow the cylinders is no position to control with
         raw_request = int(self.com.value("VEH_ShiftRequest", "SyncRequest", 0))
         # a DBC whose value table is wider than the TCU's requests: an unknown one asks for nothing
         request = SyncRequest(raw_request) if raw_request in REQUESTS else SyncRequest.NONE

@@ -65,6 +65,14 @@ def one_of(options):
     return lambda v: None if v in options else f"{v!r} is not one of {', '.join(options)}"
 
 
+def listed(raw: dict, key: str, check, path: Path) -> tuple[str, ...]:
+    """``expect.KEY``: a list of names, each passing ``check``."""
+    values = take(raw, key, list, path, "expect")
+    for value in values:
+        take({key: value}, key, str, path, "expect", check=check)
+    return tuple(values)
+
+
 def section(doc, key, path):
     body = doc.get(key, {})
     if not isinstance(body, dict):

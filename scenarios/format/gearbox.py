@@ -24,7 +24,7 @@ from typing import Any
 from dctsim.dbc import Codec
 from dctsim.dbc.layout import CODE_OF_GEAR, FORWARD, RAILS, SHAFT_OF_GEAR, SHAFTS, STATE_SIGNAL
 from dctsim.ecu.strategies import STRATEGIES
-from dctsim.scenarios.format.checks import fail, known, one_of, section, take, within
+from dctsim.scenarios.format.checks import fail, known, listed, one_of, section, take, within
 from dctsim.scenarios.format.spec import Drive, DriveStep
 
 #: the longest drive a scenario runs, and the fastest output shaft it starts from
@@ -87,14 +87,6 @@ def parse_drive(doc: dict, path: Path, max_ms: float) -> Drive:
     return Drive(start, start_rpm, tuple(steps), tuple(preselected), dict(strategies))
 
 
-def _listed(raw: dict, key: str, check, path: Path) -> tuple[str, ...]:
-    """``expect.KEY``: a list of names, each passing ``check``."""
-    values = take(raw, key, list, path, "expect")
-    for value in values:
-        take({key: value}, key, str, path, "expect", check=check)
-    return tuple(values)
-
-
 def _rail(path: Path, where: str, rail: str) -> None:
     if rail not in RAILS:
         fail(path, f"{where}.{rail}", f"no rail {rail!r} (the rails are {', '.join(RAILS)})")
@@ -105,7 +97,7 @@ def parse_gearbox_expect(raw: dict, path: Path, codec: Codec) -> dict[str, Any]:
     out: dict[str, Any] = {}
     gears = tuple(CODE_OF_GEAR)
     if "shifts" in raw:
-        out["shifts"] = _listed(raw, "shifts", _gear(FORWARD), path)
+        out["shifts"] = listed(raw, "shifts", _gear(FORWARD), path)
     if "engaged_by_ms" in raw:
         table = take(raw, "engaged_by_ms", dict, path, "expect")
         for gear in table:
@@ -124,7 +116,7 @@ def parse_gearbox_expect(raw: dict, path: Path, codec: Codec) -> dict[str, Any]:
         out["final_gears"] = dict(table)
     if "faults" in raw:
         names = tuple(v for k, v in codec.choices("TCU_GearboxStatus", "Fault").items() if k)
-        out["faults"] = _listed(raw, "faults", one_of(names), path)
+        out["faults"] = listed(raw, "faults", one_of(names), path)
     if "rail_state" in raw:
         table = take(raw, "rail_state", dict, path, "expect")
         for rail in table:

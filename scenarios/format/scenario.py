@@ -45,6 +45,7 @@
                                          # no later (lockstep is exact: a window catches early ones too)
     final_state = "SafeState"            # TCU state at the end (DBC choice of SyncState)
     final_fault = "SleeveSignalTimeout"  # TCU's fault at the end (fault_code: one logged at any time)
+    fault_sequence = ["SleeveSignalTimeout"]  # the faults logged, each once in order of first occurrence
     vented_within_ms = 40                # the plant vents (both cylinders < 10 % supply): at most / window
     engaged = false                      # whether the first engagement completed
     dtc = { P1712 = ["confirmedDTC"] }   # each DTC and the status bits it must have set at the end

@@ -6,7 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from dctsim.scenarios.format.checks import fail, known, nonneg, one_of, take
+from dctsim.scenarios.format.checks import fail, known, listed, nonneg, one_of, take
 from dctsim.scenarios.format.faults import CONFIGURATION_NAMES, codec_of_the_contract
 from dctsim.scenarios.format.gearbox import GEARBOX_EXPECT_FIELDS, parse_gearbox_expect
 from dctsim.scenarios.format.spec import Expect, Step
@@ -80,7 +80,7 @@ def parse_steps(doc, path) -> tuple[Step, ...]:
 
 #: the [expect] fields of both configurations, and those of the single synchroniser only
 EXPECT_FIELDS = {"fault_code", "detected_within_ms", "vented_within_ms", "dtc", "dtc_absent"}
-SINGLE_EXPECT_FIELDS = {"final_state", "final_fault", "engaged"}
+SINGLE_EXPECT_FIELDS = {"final_state", "final_fault", "engaged", "fault_sequence"}
 #: where each configuration's TCU names its faults (the [expect] fault_code's choices)
 FAULT_SIGNAL = {"single": ("TCU_SyncStatus", "FaultCode"), "gearbox": ("TCU_GearboxStatus", "Fault")}
 
@@ -141,6 +141,16 @@ def parse_expect(doc, path, configuration: str = "single") -> Expect | None:
         dtc,
         absent,
         final_fault=final_fault,
+        fault_sequence=(
+            listed(
+                raw,
+                "fault_sequence",
+                one_of(tuple(codec.choices(*FAULT_SIGNAL[configuration]).values())),
+                path,
+            )
+            if "fault_sequence" in raw and not gearbox
+            else None
+        ),
         **(parse_gearbox_expect(raw, path, codec) if gearbox else {}),
     )
 

@@ -135,6 +135,8 @@ class Expect:
     dtc_absent: tuple[str, ...] | None = None
     #: the single synchroniser: the TCU's fault when the run ends (``fault_code`` is one logged at any time)
     final_fault: str | None = None
+    #: … the faults the TCU logs, each once in the order it first occurred, exactly ([] = none at all)
+    fault_sequence: tuple[str, ...] | None = None
     #: the whole gearbox: the clutch swaps (the gears shifted into, in order)
     shifts: tuple[str, ...] | None = None
     #: … gear → the time (ms) by which it is engaged (its sleeve interlocked), at the latest

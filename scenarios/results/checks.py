@@ -58,6 +58,19 @@ def check(
         got = (tcu or {}).get("fault_code")
         want = expect.final_fault
         checks.append(Check(f"TCU's fault at the end is {want}", got == want, f"it is {got}"))
+    if expect.fault_sequence is not None:
+        log = (tcu or {}).get("fault_log", [])
+        seen = list(dict.fromkeys(e["fault"] for e in log))
+        want = list(expect.fault_sequence)
+        logged = ", ".join(f"{e['fault']} at {e['t'] * 1e3:.1f} ms" for e in log[:12])
+        more = f" and {len(log) - 12} more" if len(log) > 12 else ""
+        checks.append(
+            Check(
+                f"faults in order: {', '.join(want) or 'none'}",
+                seen == want,
+                f"logged {logged or 'none'}{more}",
+            )
+        )
     if expect.vented_within_ms is not None:
         checks.append(vent_check(expect, gbx, start, offsets.get("GBX", 0.0)))
     if expect.engaged is not None:
