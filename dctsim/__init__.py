@@ -17,7 +17,8 @@ The public API, for scripts and tests::
 Names: :func:`simulate`, :func:`run_batch`, :func:`run`, :func:`load_scenario`, :class:`Scenario`,
 :class:`Step`, :class:`Codec`, :class:`EngagementResult`, :class:`RunResult`, :class:`Rig`, and the errors
 :class:`DctsimError` (root), :class:`UserError` (bad input), :class:`RunFailure` (a run that could not
-complete). The packages underneath: ``dctsim.dbc`` (the bus contract), ``dctsim.plant`` (the gearbox),
+complete), :class:`WaitTimeout` and :class:`RigInvalid` (a real-time rig whose host fell behind). The
+packages underneath: ``dctsim.dbc`` (the bus contract), ``dctsim.plant`` (the gearbox),
 ``dctsim.ecu`` (the TCU), ``dctsim.scenarios`` (what to run and how). Importing ``dctsim`` is cheap: the
 names load on first use.
 """
@@ -48,6 +49,7 @@ _LAZY = {
     "RunResult": "dctsim.scenarios.results",
     "Rig": "dctsim.scenarios.rig.rig",
     "WaitTimeout": "dctsim.scenarios.rig.rig",
+    "RigInvalid": "dctsim.scenarios.rig.rig",
 }
 
 __all__ = [
@@ -55,6 +57,7 @@ __all__ = [
     "DctsimError",
     "EngagementResult",
     "Rig",
+    "RigInvalid",
     "RunFailure",
     "RunResult",
     "Scenario",
@@ -71,7 +74,7 @@ __all__ = [
 if TYPE_CHECKING:
     from dctsim.api import run, run_batch, simulate
     from dctsim.dbc import Codec
-    from dctsim.ground.errors import WaitTimeout
+    from dctsim.ground.errors import RigInvalid, WaitTimeout
     from dctsim.scenarios.format import Scenario, Step, load_scenario
     from dctsim.scenarios.results import EngagementResult, RunResult
     from dctsim.scenarios.rig.rig import Rig

@@ -12,6 +12,9 @@
   (``dctsim_clock``, ``dctsim_timing``, ``dctsim_ecu``); ``dctsim_ecu_ready_s`` (ini, default 20): how long
   that ECU has to announce itself in lockstep. A test marked ``dctsim_own_tcu`` (it tests what dctsim's own
   TCU does) is skipped when the run's ECU is another;
+- a test whose real-time rig could not keep real time (:attr:`dctsim.Rig.invalid`) is reported INVALID —
+  its own status (``I``, "invalid" in the summary line), counted as a failure for the exit status, its
+  text saying why, whether its assertions held or not: what the ECU did then is not the ECU's;
 - a failing test's report gets a section with the last frames of the messages its rigs saw last, in its
   failure text too (so JUnit XML, ``--junitxml``, carries them beside the failed wait's signal history);
   with pytest-html (``--html``), each rig's plot of the signals it waited on and its bus log are attached.
@@ -102,15 +105,24 @@ def rig(request: pytest.FixtureRequest):
 
     request.node.dctsim_rigs = made
     yield make
-    for r in made:
-        r.__exit__(None, None, None)
+    from dctsim.ground.errors import RigError
+
+    for r in made:  # an invalid rig is the call's report (pytest_runtest_makereport), not an error here
+        errors = r.close()
+        if errors:
+            raise RigError("; ".join(errors))
 
 
 @pytest.hookimpl(wrapper=True)
 def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo):
     report = yield
     rigs = getattr(item, "dctsim_rigs", None)
-    if not rigs or report.when != "call" or not report.failed:
+    if not rigs or report.when != "call":
+        return report
+    invalid = [f"rig {k}: {r.invalid}" for k, r in enumerate(rigs) if r.invalid]
+    if invalid:
+        _invalid(report, invalid)
+    if not report.failed:
         return report
     lines = []
     for k, r in enumerate(rigs):
@@ -134,6 +146,22 @@ def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo):
                 write_trace(r.trace(), folder / f"rig{k}" / "trace.csv")
             report.sections.append(("dctsim: kept", str(log.parent)))
     return report
+
+
+def _invalid(report: pytest.TestReport, reasons: list[str]) -> None:
+    """Make ``report`` the INVALID outcome: failed for the exit status, the reasons first in its text."""
+    text = "INVALID: the host could not keep real time, the test cannot be judged\n" + "\n".join(reasons)
+    if report.failed and report.longrepr is not None:
+        text += "\n\nthe test's own result (not the ECU's):\n" + str(report.longrepr)
+    report.outcome = "failed"
+    report.longrepr = text
+    report.dctsim_invalid = reasons  # type: ignore[attr-defined]
+
+
+def pytest_report_teststatus(report: pytest.TestReport, config: pytest.Config):
+    if getattr(report, "dctsim_invalid", None) and report.when == "call":
+        return "invalid", "I", ("INVALID", {"yellow": True})
+    return None
 
 
 #: the most frames of a rig's bus the HTML report embeds (its last ones, as an ASC log)

@@ -96,10 +96,10 @@ def test_the_readmes_fault_table_names_the_faults_the_tcu_logs_in_their_order(na
     """Every TCU fault the run logs, once each in the order of first occurrence, is the reaction column's
     list: the gearbox process killed also times the pressures out; a sensor stuck at the ring times the
     engagement out before the push back shows it."""
+    import json
+
     from dctsim.scenarios.format import load_scenario
     from dctsim.scenarios.run import batch
-
-    import json
 
     batch.run(load_scenario(FOLDERS[0] / f"{name}.toml"), out=tmp_path)
     summary = tmp_path / "TCU.json"  # absent when the TCU is the node killed

@@ -17,6 +17,8 @@ from dctsim.dbc import Codec
 from dctsim.scenarios.results.run import INVALID_EXIT, RunResult
 from dctsim.scenarios.run.gaps import GapMonitor
 
+pytest_plugins = ["pytester"]
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -89,3 +91,49 @@ def test_a_real_time_run_on_a_loaded_host_is_reported_invalid_not_as_a_tcu_fault
     assert run.returncode == INVALID_EXIT, (run.returncode, result["verdict"], stderr[-2000:])
     assert result["verdict"].startswith("INVALID: the host could not keep real time")
     assert "the longest" in result["invalid"] and "of GBX_" in result["invalid"]
+    assert "GBX late up to" in result["invalid"] and "overruns" in result["invalid"]  # the nodes' own figures
+
+
+STALLED_RIG_SUITE = """
+import time
+
+import pytest
+
+from dctsim import Rig, RigInvalid
+
+
+def _stalled_engagement(rig):
+    rig.step(20)
+    rig.send("VEH_ShiftRequest", SyncRequest="Engage")
+    time.sleep(0.3)  # the test's own process stalls: its shift request frames stop for 300 ms
+    rig.step(300)
+    return rig.signal("TCU_SyncStatus.SyncState")
+
+
+def test_through_the_fixture(rig):
+    r = rig(clock="realtime")
+    assert _stalled_engagement(r) is not None  # holds; the run is invalid all the same
+
+
+def test_with_the_context_manager():
+    with pytest.raises(RigInvalid, match="INVALID: the host could not keep real time"):
+        with Rig(clock="realtime", max_s=5) as r:
+            _stalled_engagement(r)
+            assert r.invalid is not None and r.realtime["rig"]["late_ticks"] > 0
+"""
+
+
+@pytest.mark.slow
+def test_a_real_time_rig_whose_test_stalls_is_reported_invalid(pytester):
+    """The one bounded real-time test of the rig's verdict: a test that stalls its own process for 300 ms
+    (the rig is then late with the shift request the TCU times out after 50 ms) is INVALID — its own status
+    in the summary, its reason in JUnit XML — not passed though its assertion holds; ``with Rig(…)`` raises
+    RigInvalid."""
+    pytester.makepyfile(test_stalled=STALLED_RIG_SUITE)
+    xml = pytester.path / "report.xml"
+    result = pytester.runpytest_subprocess("-p", "no:cacheprovider", "-rA", f"--junitxml={xml}")
+    result.stdout.fnmatch_lines(["*1 passed*1 invalid*"])
+    assert result.ret == pytest.ExitCode.TESTS_FAILED
+    report = xml.read_text(encoding="utf-8")
+    assert "INVALID: the host could not keep real time" in report
+    assert "VEH_ShiftRequest" in report and "the rig" in report and "ticks late" in report

@@ -92,6 +92,11 @@ class RunError(RunFailure, RuntimeError):
     node."""
 
 
+class RigInvalid(RunFailure, RuntimeError):
+    """A real-time rig whose host could not keep real time (frames its timeouts watch fell silent beyond
+    them): what the ECU did then is not the ECU's, the test is neither passed nor failed but invalid."""
+
+
 class NodeError(RunFailure, RuntimeError):
     """A node cannot go on (bus closed, clock master gone); the message says why in one line."""
 

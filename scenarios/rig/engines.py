@@ -34,10 +34,12 @@ from dctsim.ground.files import write_atomic
 from dctsim.scenarios.format.dump import dump_scenario
 from dctsim.scenarios.format.scenario import Scenario
 from dctsim.scenarios.format.spec import Fault
-from dctsim.scenarios.nodes.assembly import build_nodes
+from dctsim.scenarios.nodes.assembly import build_nodes, played_messages
 from dctsim.scenarios.nodes.faults import FaultyNode
 from dctsim.scenarios.nodes.snapshots import RECORDS, read_snapshot, snapshot_values
 from dctsim.scenarios.process.control import fault_line
+from dctsim.scenarios.results.summaries import ClockFigures, NodeSummaries
+from dctsim.scenarios.run.gaps import GapMonitor, lateness_note, timeout_limits
 from dctsim.scenarios.run.session import BusSession
 from dctsim.scenarios.run.stepper import Stepper
 
@@ -124,6 +126,13 @@ class OverTheBus:
             raise RigSetupError("Rig(ecu=…): over the bus the ECU is 'tcu', None, or a command (str or list)")
         self.external = external
         self.configuration = scenario.configuration
+        #: real time: the watched frames' silences (the rig's own played frames too), the rig's own lateness,
+        #: what the host's lateness made the monitor say, and the nodes' clock figures (after close)
+        self.gaps: GapMonitor | None = None
+        self.late_ticks = 0  # ticks the rig began more than one period after their time
+        self.lateness_max_s = 0.0
+        self.notes: list[str] = []
+        self.node_figures: dict[str, ClockFigures] = {}
         self.session = BusSession(self.out, self._processes(ecu), codec)
         self.supervisor = self.session.supervisor
         self._pending: TickFrames = []
@@ -205,6 +214,10 @@ class OverTheBus:
             raise RigSetupError(f"the rig's nodes did not come up: {exc}") from None
         self.master.clock = chosen
         if chosen == "realtime":
+            played = played_messages(scenario, with_ecu=ecu is not None)
+            self.gaps = GapMonitor(
+                self.codec, timeout_limits(scenario, self.codec, played), self.notes.append
+            )
             self.master.start_realtime()
             self._t0 = time.perf_counter()
         return chosen, snap_fd
@@ -226,6 +239,8 @@ class OverTheBus:
     def _seen(self, msg: can.Message, sim_time: float | None) -> None:
         if self.master.is_ack(msg.arbitration_id) or msg.is_extended_id:
             return
+        if self.gaps is not None:
+            self.gaps.see(msg.arbitration_id, time.perf_counter())
         name = self.codec.name_of(msg.arbitration_id)
         if name is None or name in CLOCK_MESSAGES:
             return
@@ -253,7 +268,17 @@ class OverTheBus:
         return frames
 
     def _realtime_tick(self, t: float, msgs: list[can.Message]) -> None:
+        now = time.perf_counter()
+        late = now - (self._t0 + t)  # how long after its time the rig begins this tick
+        self.lateness_max_s = max(self.lateness_max_s, late)
+        if late > self.master.period:
+            self.late_ticks += 1
         self.master.inject(msgs, None)  # type: ignore[arg-type]
+        if self.gaps is not None:
+            if self.gaps.start_wall is None:
+                self.gaps.start_wall = self._t0
+            for msg in msgs:  # the rig's own frames: a late rig silences what the TCU waits for
+                self.gaps.see(msg.arbitration_id, now)
         deadline = self._t0 + t + self.master.period
         while True:
             remaining = deadline - time.perf_counter()
@@ -302,5 +327,31 @@ class OverTheBus:
                     with contextlib.suppress(OSError):
                         stream.close()
         errors = self.session.stop(drain=False)
+        if self.clock == "realtime":  # the nodes' own lateness and overruns, from their summaries
+            summaries = NodeSummaries.read(self.out, tuple(self.supervisor.procs))
+            self.node_figures = {
+                name: summaries.clock(name) for name in self.supervisor.procs if summaries.clock(name)
+            }
         shutil.rmtree(self.out, ignore_errors=True)
         return errors
+
+    def invalid(self, excused: set[str]) -> str | None:
+        """Real time: why the rig's run cannot be judged (:meth:`GapMonitor.invalid`, with the rig's own
+        lateness and, once closed, the nodes'), or None."""
+        reason = self.gaps.invalid(excused) if self.gaps is not None else None
+        if reason is None:
+            return None
+        late = f"the rig {self.late_ticks} ticks late, up to {self.lateness_max_s * 1e3:.1f} ms"
+        return f"{reason} ({'; '.join(filter(None, (late, lateness_note(self.node_figures))))})"
+
+    def figures(self) -> dict[str, Any]:
+        """Real time: the rig's lateness, the watched frames' silences beyond their receivers' timeouts, the
+        nodes' clock figures (after close) and the monitor's warnings; empty in lockstep."""
+        if self.gaps is None:
+            return {}
+        return {
+            "rig": {"late_ticks": self.late_ticks, "lateness_max_ms": round(self.lateness_max_s * 1e3, 3)},
+            "silences": self.gaps.count,
+            "nodes": dict(self.node_figures),
+            "notes": list(self.notes),
+        }

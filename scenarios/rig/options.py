@@ -6,6 +6,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
+from dctsim.dbc import Codec
 from dctsim.ground.errors import CalibrationError, ParamError, RigError, ScenarioError
 from dctsim.plant.params import load_params
 from dctsim.scenarios.format.faults import parse_fault
@@ -105,3 +106,21 @@ def injected_fault(
         return parse_fault(item, call, "", configuration)
     except ScenarioError as exc:
         raise RigError(str(exc)) from None
+
+
+def sent_signals(codec: Codec, message: str, signals: Mapping[str, Any]) -> dict[str, Any]:
+    """``rig.send(message, **signals)``'s signals checked against the DBC, choices by name made raw values."""
+    db = codec.message(message)
+    known = {s.name for s in db.signals} - {"CRC", "AliveCounter"}
+    out = {}
+    for name, value in signals.items():
+        if name not in known:
+            raise RigError(f"send({message!r}): no signal {name!r} (it has {', '.join(sorted(known))})")
+        if isinstance(value, str):
+            try:
+                value = codec.choice_value(message, name, value)
+            except Exception:
+                names = ", ".join(codec.choices(message, name).values()) or "none"
+                raise RigError(f"send({message!r}): {name} = {value!r} is not one of {names}") from None
+        out[name] = value
+    return out

@@ -34,18 +34,14 @@ from pathlib import Path
 from typing import Any
 
 from dctsim.dbc import Codec
-from dctsim.ground.errors import (
-    RigError,
-    RigSetupError,
-    WaitTimeout,
-)
+from dctsim.ground.errors import RigError, RigInvalid, RigSetupError, WaitTimeout
 from dctsim.scenarios.format.scenario import Scenario, load_scenario
 from dctsim.scenarios.nodes.assembly import played_messages, scenario_calibration
 from dctsim.scenarios.nodes.faults import FaultyNode
 from dctsim.scenarios.rig.engines import ECU_READY_S, InProcess, OverTheBus
 from dctsim.scenarios.rig.here import GearboxHere
 from dctsim.scenarios.rig.history import BusHistory
-from dctsim.scenarios.rig.options import PlayedNode, check_overrides, configured, injected_fault
+from dctsim.scenarios.rig.options import PlayedNode, check_overrides, configured, injected_fault, sent_signals
 from dctsim.scenarios.rig.records import Frame, GearboxState, PlantState
 
 #: the nodes' own notion of the run's length (s): a rig runs as long as its test steps it
@@ -166,6 +162,8 @@ class Rig(BusHistory):
         self._once: list[tuple[str, bytes]] = []  # frames to send once, with the next tick (send_frame)
         #: the test's own frames go out through the faults on them (the scenario's, and inject's)
         self._player = FaultyNode(PlayedNode(), [f for f in sc.faults if f.message in self._held], self.codec)
+        #: the messages a fault acts on (the scenario's, inject's): their silence is the test's
+        self._silenced = {f.message for f in sc.faults if f.message}
         self._diag: Any = None
         #: the signals ``wait_for`` was asked for, in order (a failing test's report plots them)
         self.waited: list[str] = []
@@ -177,19 +175,39 @@ class Rig(BusHistory):
     def __enter__(self) -> Rig:
         return self
 
-    def __exit__(self, *exc: object) -> None:
+    def __exit__(self, exc_type: object, exc: BaseException | None, tb: object) -> None:
         errors = self.close()
-        if errors and exc[0] is None:
+        invalid = self.invalid
+        if exc is not None:  # the test's own error goes on, told that the run was not valid
+            if invalid:
+                exc.add_note(f"INVALID: {invalid}")
+            return
+        if errors:
             raise RigError("; ".join(errors))
+        if invalid:
+            raise RigInvalid(f"INVALID: {invalid}")
 
     def close(self) -> list[str]:
-        """Stop the rig (over the bus: its processes); the bus log to ``log=`` if given. What went wrong."""
+        """Stop the rig (over the bus: its processes); the bus log to ``log=`` if given. What went wrong.
+        In real time :attr:`invalid` and :attr:`realtime` then cover the whole run."""
         if self.closed:
             return []
         self.closed = True
         if self.log_path is not None:
             self.write_log(self.log_path)
         return self.engine.close()
+
+    @property
+    def invalid(self) -> str | None:
+        """Real time: why this test cannot be judged — frames the timeouts under test watch (the rig's own
+        too) fell silent beyond the receiver's timeout plus a cycle, no fault of the test on them: the host
+        could not keep real time; else None. ``with Rig(…)`` then raises :class:`RigInvalid`."""
+        return self.engine.invalid(self._silenced) if isinstance(self.engine, OverTheBus) else None
+
+    @property
+    def realtime(self) -> dict[str, Any]:
+        """Real time: the rig's lateness, silences past a timeout, the nodes' clock figures (after close)."""
+        return self.engine.figures() if isinstance(self.engine, OverTheBus) else {}
 
     @property
     def gearbox(self) -> Any:
@@ -216,18 +234,7 @@ class Rig(BusHistory):
         sent from the next tick on, once a cycle. Choices by their DBC names or raw values."""
         if message not in self._held:
             raise RigError(f"send({message!r}): the test plays {', '.join(self._held)}")
-        db = self.codec.message(message)
-        known = {s.name for s in db.signals} - {"CRC", "AliveCounter"}
-        for name, value in signals.items():
-            if name not in known:
-                raise RigError(f"send({message!r}): no signal {name!r} (it has {', '.join(sorted(known))})")
-            if isinstance(value, str):
-                try:
-                    value = self.codec.choice_value(message, name, value)
-                except Exception:
-                    names = ", ".join(self.codec.choices(message, name).values()) or "none"
-                    raise RigError(f"send({message!r}): {name} = {value!r} is not one of {names}") from None
-            self._held[message][name] = value
+        self._held[message].update(sent_signals(self.codec, message, signals))
 
     def inject(
         self, kind: str, message: str | None = None, *, for_ms: float = math.inf, **options: Any
@@ -240,6 +247,8 @@ class Rig(BusHistory):
         scenario file's ``[[fault]]`` is (the same checks): a RigError names what is wrong. Returns the time
         (simulated s) the fault begins: :meth:`latency_ms` measures a detection from it."""
         fault = injected_fault(kind, message, for_ms, options, self.now + self.period, self.configuration)
+        if message is not None:
+            self._silenced.add(message)
         if message is not None and message in self._held:  # one of the test's own messages
             self._player.faults.append(fault)
             return fault.from_s

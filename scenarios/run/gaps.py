@@ -13,11 +13,40 @@ from collections import deque
 from collections.abc import Callable, Iterable, Mapping
 
 from dctsim.dbc import Codec
+from dctsim.scenarios.format.scenario import Scenario
+from dctsim.scenarios.nodes.assembly import command_message, command_timeout_cycles, scenario_calibration
+from dctsim.scenarios.results.summaries import ClockFigures
 
 KEEP = 100  # gaps remembered, the latest
 WARN_EVERY_S = 1.0
 #: TCU timeout fault → the message whose silence causes it
 TIMEOUT_FAULTS = {"SleeveSignalTimeout": "GBX_SleevePosition", "PressureSignalTimeout": "GBX_Pressures"}
+#: the vehicle's messages a TCU times out on (a rig plays them)
+VEHICLE_TIMED = ("VEH_ShiftRequest", "VEH_GearboxDrive")
+
+
+def lateness_note(figures: Mapping[str, ClockFigures]) -> str:
+    """The real-time nodes' own lateness and overruns, for a verdict: ``GBX late up to 41.2 ms, 37
+    overruns; TCU …`` (empty without figures)."""
+    parts = [
+        f"{name} late up to {fig['lateness_max_ms']:.1f} ms, {fig.get('overruns', 0)} overruns"
+        for name, fig in sorted(figures.items())
+        if "lateness_max_ms" in fig
+    ]
+    return "; ".join(parts)
+
+
+def timeout_limits(scenario: Scenario, codec: Codec, played: Iterable[str] = ()) -> dict[str, float]:
+    """The longest silence each receiver accepts of the frames its timeouts watch, s: the TCU's inputs from
+    the gearbox, the gearbox's command, and of ``played`` (what a rig sends) the vehicle's the TCU times
+    out on."""
+    cal = scenario_calibration(scenario)
+    inputs = ("GBX_RailPositions",) if scenario.gearbox else ("GBX_SleevePosition", "GBX_Pressures")
+    inputs += tuple(name for name in played if name in VEHICLE_TIMED)
+    limits = {name: cal.input_timeout_cycles * codec.period_s(name) for name in inputs}
+    command = command_message(scenario)
+    limits[command] = command_timeout_cycles(scenario) * codec.period_s(command)
+    return limits
 
 
 class GapMonitor:

@@ -28,12 +28,11 @@ from dctsim.ground.errors import OutputError, OutputLost, RunError, ScenarioErro
 from dctsim.ground.files import FileLock, OutputLock, write_atomic
 from dctsim.scenarios.format.dump import dump_scenario
 from dctsim.scenarios.format.scenario import Scenario
-from dctsim.scenarios.nodes.assembly import command_message, command_timeout_cycles, scenario_calibration
 from dctsim.scenarios.results.outcome import outcome
 from dctsim.scenarios.results.run import RunResult
 from dctsim.scenarios.results.summaries import ClockFigures, NodeSummaries
 from dctsim.scenarios.run.buslog import check_log_format
-from dctsim.scenarios.run.gaps import GapMonitor
+from dctsim.scenarios.run.gaps import GapMonitor, lateness_note, timeout_limits
 from dctsim.scenarios.run.outputs import collect_summaries
 from dctsim.scenarios.run.session import BusSession
 from dctsim.scenarios.run.source import FrameSource
@@ -113,16 +112,6 @@ class Runner:
         steps = tuple(replace(step, at_s=step.at_s + PREROLL_S) for step in sc.steps)
         faults = tuple(replace(f, from_s=f.from_s + PREROLL_S, to_s=f.to_s + PREROLL_S) for f in sc.faults)
         return sc.with_(steps=steps, faults=faults, max_s=sc.max_s + PREROLL_S)
-
-    def _timeout_limits(self) -> dict[str, float]:
-        """The longest silence each receiver accepts of the frames its timeouts watch, s."""
-        sc = self.as_run
-        cal = scenario_calibration(sc)
-        inputs = ("GBX_RailPositions",) if sc.gearbox else ("GBX_SleevePosition", "GBX_Pressures")
-        limits = {name: cal.input_timeout_cycles * self.codec.period_s(name) for name in inputs}
-        command = command_message(sc)
-        limits[command] = command_timeout_cycles(sc) * self.codec.period_s(command)
-        return limits
 
     def _node_args(self, name: str, url: str) -> list[str]:
         args = [
@@ -227,7 +216,7 @@ class Runner:
             session.log.observers.append(self._observe)
             master.chained = self._chained()
             if self.clock == "realtime":
-                master.gaps = GapMonitor(self.codec, self._timeout_limits(), self.warn)
+                master.gaps = GapMonitor(self.codec, timeout_limits(self.as_run, self.codec), self.warn)
             for name in self.supervisor.live:
                 session.start_node(name, self._node_args(name, url))
             self.progress(
@@ -286,18 +275,20 @@ class Runner:
             shifts=result.shifts,
             faults=result.faults,
             interrupted=self.interrupted,
-            invalid=self._invalid(),
+            invalid=self._invalid(nodes),
         )
 
-    def _invalid(self) -> str | None:
+    def _invalid(self, nodes: dict[str, ClockFigures]) -> str | None:
         """Real time: why the run cannot be judged (:meth:`GapMonitor.invalid`), the messages a fault of
-        the scenario silences or a node it kills sends excused."""
+        the scenario silences or a node it kills sends excused; with the nodes' lateness and overruns."""
         gaps = self.master.gaps if self.master is not None else None
         if gaps is None:
             return None
         killed = {f.node for f in self.as_run.faults if f.kind == "kill"}
         silenced = {m.name for m in self.codec.db.messages if m.senders and m.senders[0] in killed}
-        return gaps.invalid(self._faulted_messages() | silenced)
+        reason = gaps.invalid(self._faulted_messages() | silenced)
+        late = lateness_note(nodes)
+        return f"{reason} ({late})" if reason and late else reason
 
     def _blame_lateness(self, summaries: NodeSummaries, nodes: dict[str, ClockFigures]) -> list[str]:
         """Real time: TCU timeout faults that came with a gap of their input on the bus (the host late)."""
