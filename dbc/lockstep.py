@@ -6,7 +6,8 @@ Messages (all in ``dctsim.dbc``, sender SIM for the tick and control, one ``<NOD
 2. for every tick the time master sends ``SIM_Tick`` (SimTime µs, TickCounter, Phase) for phase 0, waits for
    the acks of the phase-0 nodes, then the same tick for phase 1, and so on;
 3. a node whose phase it is steps to SimTime, sends its frames, then its ack (Done = the node is done);
-4. ``SIM_Control`` Stop ends the run (Start starts the real-time clocks).
+4. ``SIM_Control`` Stop ends the run (Start starts the real-time clocks; Reset: a node kept by a rig starts
+   over, announcing itself again).
 
 Frames a node sends before its ack reach every other node before the next tick (the bus delivers in order),
 so a lockstep run is deterministic. An external node joins by reading the DBC alone.
@@ -25,6 +26,9 @@ PHASE_CONTROL = 1
 #: SIM_Control.Command values
 CONTROL_START = 1
 CONTROL_STOP = 2
+#: a rig that keeps a lockstep node process for its next test: the node is built afresh from the scenario
+#: its control pipe names and waits for tick 0 (``scenarios.process.control``)
+CONTROL_RESET = 3
 #: SIM_Tick.TickCounter wraps at 2**24 (its 24 bits): a node runs only the tick after the one it ran last
 TICK_COUNTER_MODULO = 1 << 24
 #: the longest lockstep run, s: SIM_Tick.SimTime counts µs in 32 bits (4294.97 s), less a margin for the

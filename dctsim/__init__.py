@@ -17,8 +17,9 @@ The public API, for scripts and tests::
 Names: :func:`simulate`, :func:`run_batch`, :func:`run`, :func:`load_scenario`, :class:`Scenario`,
 :class:`Step`, :class:`Codec`, :class:`EngagementResult`, :class:`RunResult`, :class:`Rig`, and the errors
 :class:`DctsimError` (root), :class:`UserError` (bad input), :class:`RunFailure` (a run that could not
-complete), :class:`WaitTimeout` and :class:`RigInvalid` (a real-time rig whose host fell behind). The
-packages underneath: ``dctsim.dbc`` (the bus contract), ``dctsim.plant`` (the gearbox),
+complete), :class:`WaitTimeout` and :class:`RigInvalid` (a real-time rig whose host fell behind);
+:func:`kept_processes` (lockstep rigs within reuse each other's processes). The packages
+underneath: ``dctsim.dbc`` (the bus contract), ``dctsim.plant`` (the gearbox),
 ``dctsim.ecu`` (the TCU), ``dctsim.scenarios`` (what to run and how). Importing ``dctsim`` is cheap: the
 names load on first use.
 """
@@ -50,6 +51,7 @@ _LAZY = {
     "Rig": "dctsim.scenarios.rig.rig",
     "WaitTimeout": "dctsim.scenarios.rig.rig",
     "RigInvalid": "dctsim.scenarios.rig.rig",
+    "kept_processes": "dctsim.scenarios.rig.kept",
 }
 
 __all__ = [
@@ -65,6 +67,7 @@ __all__ = [
     "UserError",
     "WaitTimeout",
     "__version__",
+    "kept_processes",
     "load_scenario",
     "run",
     "run_batch",
@@ -77,6 +80,7 @@ if TYPE_CHECKING:
     from dctsim.ground.errors import RigInvalid, WaitTimeout
     from dctsim.scenarios.format import Scenario, Step, load_scenario
     from dctsim.scenarios.results import EngagementResult, RunResult
+    from dctsim.scenarios.rig.kept import kept_processes
     from dctsim.scenarios.rig.rig import Rig
 
 

@@ -12,6 +12,10 @@
   (``dctsim_clock``, ``dctsim_timing``, ``dctsim_ecu``); ``dctsim_ecu_ready_s`` (ini, default 20): how long
   that ECU has to announce itself in lockstep. A test marked ``dctsim_own_tcu`` (it tests what dctsim's own
   TCU does) is skipped when the run's ECU is another;
+- lockstep rigs with dctsim's TCU keep their processes for the session: a rig's TCU process and bus go on
+  to the next test's rig, which resets them (nothing of the previous test remains,
+  :mod:`dctsim.scenarios.rig.kept`) — a set-up of milliseconds instead of a second; ``--dctsim-fresh`` (ini
+  ``dctsim_fresh = true``) starts every rig's own;
 - a test whose real-time rig could not keep real time (:attr:`dctsim.Rig.invalid`) is reported INVALID —
   its own status (``I``, "invalid" in the summary line), counted as a failure for the exit status, its
   text saying why, whether its assertions held or not: what the ECU did then is not the ECU's;
@@ -46,12 +50,28 @@ def pytest_addoption(parser: pytest.Parser) -> None:
         group.addoption(f"--dctsim-{name}", metavar=choices, help=f"{what} (ini: dctsim_{name})")
         parser.addini(f"dctsim_{name}", f"{what} ({choices})", default="")
     parser.addini("dctsim_ecu_ready_s", "how long a rig's ECU command may take to say Ready, s", default="20")
+    group.addoption(
+        "--dctsim-fresh",
+        action="store_true",
+        default=None,
+        help="every lockstep rig starts its own processes (default: kept for the session and reset)",
+    )
+    parser.addini("dctsim_fresh", "every lockstep rig starts its own processes (true/false)", default="false")
 
 
 def pytest_configure(config: pytest.Config) -> None:
     config.addinivalue_line(
         "markers", "dctsim_own_tcu: tests what dctsim's own TCU does; skipped when the run's ECU is another"
     )
+    fresh = config.getoption("--dctsim-fresh") or config.getini("dctsim_fresh").strip().lower() == "true"
+    if not fresh:
+        import contextlib
+
+        from dctsim.scenarios.rig.kept import kept_processes
+
+        stack = contextlib.ExitStack()
+        stack.enter_context(kept_processes())
+        config.add_cleanup(stack.close)  # every kept process stopped at the session's end
 
 
 def _wiring(config: pytest.Config) -> dict[str, Any]:

@@ -134,11 +134,9 @@ def test_dctsim_diag_reads_the_tcu_on_a_real_time_bus_and_says_what_it_cannot():
             timeout=60,
         )
 
-    from dctsim.ecu.calibration import SIL_TIMING
-
     # the SIL timing profile: a loaded host's late frames must not time the sleeve input out (the learn
-    # routine needs it good to start)
-    with dctsim.Rig(clutch="wet", shift="up", clock="realtime", cal=SIL_TIMING) as rig:
+    # routine needs it good to start), nor the gearbox's command (the rig would call the run invalid)
+    with dctsim.Rig(clutch="wet", shift="up", clock="realtime", timing="sil") as rig:
         rig.step(20)
         url = rig.engine.url
         time.sleep(0.8)  # the vehicle's frames stop: the TCU times the request out (SIL: after 500 ms)

@@ -137,10 +137,10 @@ def test_in_lockstep_over_the_bus_the_rig_gives_simulates_engagement_to_the_last
 
 def test_a_users_ecu_that_keeps_its_own_time_runs_with_the_rig_in_real_time(rig):
     """The one real-time test of the suite: an ECU that does not answer SIM_Tick (bounded: 1 s). Its sleeve
-    timeout is a tolerant 200 ms, so that a loaded host does not make the test's verdict (the SIL profile's
-    reason)."""
+    timeout is a tolerant 200 ms, and the gearbox's command timeout the SIL profile's, so that a loaded host
+    does not make the test's verdict (nor the run invalid)."""
     ecu = [*USER_ECU, "--realtime", "--timeout-ms", "200"]
-    r = rig(clutch="wet", shift="up", alignment=0.25, ecu=ecu, clock="realtime")
+    r = rig(clutch="wet", shift="up", alignment=0.25, ecu=ecu, clock="realtime", timing="sil")
     assert r.clock == "realtime"
     engage(r)
     done = r.wait_for("TCU_SyncStatus.SyncState", "Engaged", within_ms=1000)

@@ -12,7 +12,7 @@ from typing import Any
 
 from dctsim.dbc import Codec
 from dctsim.ecu import STRATEGIES
-from dctsim.ground.errors import UsageError
+from dctsim.ground.errors import NodeError, UsageError
 from dctsim.scenarios.cli.common import alignment, assignments, bus_default
 from dctsim.scenarios.format.scenario import Scenario, load_scenario
 from dctsim.scenarios.results.trace import TRACE_LIMIT_BYTES
@@ -188,27 +188,41 @@ def run_node(args: argparse.Namespace) -> int:
     from dctsim.scenarios.process.serve import serve
 
     bus = bus_default(args)
-    sc = node_scenario(args)
     codec = Codec()
     nvm = Path(args.nvm) if getattr(args, "nvm", None) else None
-    nodes = build_nodes(
-        sc,
-        codec,
-        trace=bool(getattr(args, "trace", None)),
-        self_kill=True,
-        nvm=nvm,
-        random_seeds=args.clock == "realtime",  # a lockstep run with a tester stays deterministic
-    )
-    node = {"plant": nodes.gbx, "ecu": nodes.tcu, "veh": nodes.veh}[args.command]
-    if args.control and not isinstance(node, FaultyNode):  # faults come at run time: the wrapper is there
-        node = FaultyNode(node, [], codec, self_kill=True)
+    trace = bool(getattr(args, "trace", None))
+
+    def node_of(sc: Scenario) -> tuple[Any, float]:
+        nodes = build_nodes(
+            sc,
+            codec,
+            trace=trace,
+            self_kill=True,
+            nvm=nvm,
+            random_seeds=args.clock == "realtime",  # a lockstep run with a tester stays deterministic
+        )
+        node = {"plant": nodes.gbx, "ecu": nodes.tcu, "veh": nodes.veh}[args.command]
+        if args.control and not isinstance(node, FaultyNode):  # faults come at run time: the wrapper is there
+            node = FaultyNode(node, [], codec, self_kill=True)
+        return node, nodes.period_s
+
+    node, period_s = node_of(node_scenario(args))
+
+    def rebuild(path: str) -> Any:
+        """A rig's Reset: the node afresh from the scenario file it names (same period, no NVM, no trace)."""
+        fresh, period = node_of(load_scenario(path))
+        if period != period_s:
+            raise NodeError(f"Reset to {path}: its fast task period differs from this node's")
+        return fresh
+
+    kept = args.clock == "lockstep" and args.control and nvm is None and not trace
     return serve(
         node,
         codec,
         bus_spec=bus,
         clock=args.clock,
         wait_start=args.wait_start,
-        period_s=nodes.period_s,
+        period_s=period_s,
         summary_path=args.summary,
         trace_path=getattr(args, "trace", None),
         idle_timeout_s=args.idle_timeout,
@@ -218,6 +232,7 @@ def run_node(args: argparse.Namespace) -> int:
         trace_limit_bytes=int(getattr(args, "trace_limit_mb", TRACE_LIMIT_BYTES / 1e6) * 1e6),
         control=args.control,
         chain_after=args.chain_after,
+        rebuild=rebuild if kept else None,
     )
 
 

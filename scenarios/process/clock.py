@@ -6,11 +6,8 @@ deadlines, measures its lateness at every tick and counts overruns (ticks starte
 
 from __future__ import annotations
 
-import contextlib
-import ctypes
 import math
 import signal
-import sys
 import threading
 import time
 from collections.abc import Callable
@@ -19,9 +16,17 @@ from typing import Any
 import can
 
 from dctsim.dbc.codec import Codec, Decoded
-from dctsim.dbc.lockstep import CONTROL_START, CONTROL_STOP, PHASE_INPUTS, TICK_COUNTER_MODULO, Node
-from dctsim.ground.errors import FrameRejected, NodeError, UsageError
+from dctsim.dbc.lockstep import (
+    CONTROL_RESET,
+    CONTROL_START,
+    CONTROL_STOP,
+    PHASE_INPUTS,
+    TICK_COUNTER_MODULO,
+    Node,
+)
+from dctsim.ground.errors import NodeError, UsageError
 from dctsim.scenarios.process.clockstats import ClockStats
+from dctsim.scenarios.process.frames import accept_frame, frame, low_timer_slack
 from dctsim.scenarios.process.garbage import collect_due, collector_off
 
 #: real time: the last part of each period is waited by polling the bus instead of sleeping in it, s
@@ -32,39 +37,6 @@ SPIN_S = 150e-6
 VEHICLE_OFFSET_FRACTION = 0.5
 #: real time: a message the node receives that has not come for this long (s) is reported as a silent peer
 PEER_SILENCE_S = 5.0
-
-
-def frame(codec: Codec, name: str, data: bytes, timestamp: float = 0.0) -> can.Message:
-    return can.Message(
-        arbitration_id=codec.frame_id(name), data=data, is_extended_id=False, timestamp=timestamp
-    )
-
-
-def accept_frame(codec: Codec, msg: can.Message, rejected: dict[str, dict[str, int]]) -> Decoded | None:
-    """``msg`` as a node may act on it (:meth:`Codec.accept`), or None: an ID the DBC lacks, or a frame
-    refused and counted in ``rejected`` (message name, or ``other``, → reason → count). Never raises for
-    what a frame holds: what another node sends never stops this one."""
-    try:
-        return codec.accept(
-            msg.arbitration_id,
-            msg.data,
-            extended=msg.is_extended_id,
-            remote=msg.is_remote_frame,
-            error=msg.is_error_frame,
-            fd=msg.is_fd,
-        )
-    except FrameRejected as exc:
-        name = (None if msg.is_extended_id else codec.name_of(msg.arbitration_id)) or "other"
-        reasons = rejected.setdefault(name, {})
-        reasons[exc.reason] = reasons.get(exc.reason, 0) + 1
-        return None
-
-
-def low_timer_slack() -> None:
-    """Ask Linux for 1 ns timer slack: halves sleep lateness (the bus notes). No-op elsewhere."""
-    if sys.platform.startswith("linux"):
-        with contextlib.suppress(OSError, AttributeError):
-            ctypes.CDLL(None).prctl(29, 1, 0, 0, 0)  # PR_SET_TIMERSLACK
 
 
 class NodeRunner:
@@ -85,8 +57,11 @@ class NodeRunner:
         warn: Callable[[str], None] | None = None,
         control: Any = None,
         chain_after: tuple[str, ...] = (),
+        reset: Callable[[], Node] | None = None,
     ):
         self.node = node
+        #: lockstep, a node a rig keeps: SIM_Control Reset builds the node afresh with this (else ignored)
+        self.reset = reset
         #: a rig's control pipes (:class:`~scenarios.process.control.NodeControl`): faults in, snapshots out
         self.control = control
         #: stop at this node time (s); real time: also stop once the node is done (a requester's sequence)
@@ -107,8 +82,7 @@ class NodeRunner:
         self.control_id = codec.frame_id("SIM_Control")
         self.ack_name = f"{node.name}_TickAck"
         self.now = 0.0  # simulated time of the latest tick seen (lockstep) / since start (real time)
-        wanted = {codec.frame_id(n) for n in node.receives} | {self.tick_id, self.control_id}
-        self.wanted = wanted
+        self.wanted: set[int] = set()
         self.stats: ClockStats | None = None
         self.rejected: dict[str, dict[str, int]] = {}  # shared by the stats of whichever clock runs
         self._last_tick: int | None = None  # lockstep: the TickCounter of the last tick this node ran
@@ -117,9 +91,28 @@ class NodeRunner:
         #: lockstep, a later-phase node: runs tick k once these nodes have acked it (see run_lockstep)
         self.chain_after = tuple(chain_after)
         self._chain_ids = {codec.frame_id(f"{n}_TickAck"): n for n in self.chain_after}
-        wanted |= set(self._chain_ids)
         self._chained: tuple[int, float, set[str]] | None = None  # (tick, its time, acks still awaited)
-        bus.set_filters([{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in sorted(wanted)])
+        self._listen()
+
+    def _listen(self) -> None:
+        """Receive what the node takes, the clock's frames and the acks it is chained after (bus filters)."""
+        codec = self.codec
+        wanted = {codec.frame_id(n) for n in self.node.receives} | {self.tick_id, self.control_id}
+        self.wanted = wanted | set(self._chain_ids)
+        self.bus.set_filters(
+            [{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in sorted(self.wanted)]
+        )
+
+    def _start_over(self) -> None:
+        """SIM_Control Reset: the node built afresh (:attr:`reset`), the clock before its first tick again."""
+        assert self.reset is not None
+        self.node = self.reset()
+        if self.control is not None:
+            self.control.node = self.node
+        self._listen()
+        self._last_tick, self._chained, self.now, self.ended = None, None, 0.0, None
+        self._heard.clear()
+        self._silent.clear()
 
     # -- helpers ----------------------------------------------------------------------------------
     def _send(self, name: str, data: bytes) -> None:
@@ -316,8 +309,14 @@ class NodeRunner:
                     self._ack(counter)
                     self._after_tick(stats.ticks, realtime=False)
             elif msg.arbitration_id == self.control_id:
-                if self._control(msg) == CONTROL_STOP:
+                command = self._control(msg)
+                if command == CONTROL_STOP:
                     break
+                if command == CONTROL_RESET and self.reset is not None:
+                    self._start_over()
+                    first.clear()
+                    self._wait(is_tick, "SIM_Tick", announce=True)
+                    pending = first[:1]
             else:
                 self._deliver(msg, self.now)
         return stats

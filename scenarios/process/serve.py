@@ -10,6 +10,7 @@ import os
 import signal
 import sys
 import threading
+from collections.abc import Callable
 from pathlib import Path
 
 from dctsim.dbc import Codec
@@ -22,6 +23,19 @@ from dctsim.scenarios.process.control import NodeControl
 from dctsim.scenarios.results.summaries import ClockFigures, lateness_text
 from dctsim.scenarios.results.trace import TRACE_LIMIT_BYTES, TraceStream
 from dctsim.scenarios.transport.bus import open_bus
+
+#: how long a node kept by a rig waits, at a Reset, for the line naming its next scenario, s
+RESET_LINE_S = 10.0
+
+
+def _rebuilt(controls: NodeControl, rebuild: Callable[[str], Node]) -> Node:
+    """The node a Reset makes: built from the scenario its control line names."""
+    path = controls.reset_scenario(RESET_LINE_S)
+    if path is None:
+        raise NodeError(f"SIM_Control Reset without its scenario line within {RESET_LINE_S:g} s")
+    node = rebuild(path)
+    node.warm_up()
+    return node
 
 
 def serve(
@@ -41,6 +55,7 @@ def serve(
     trace_limit_bytes: int = TRACE_LIMIT_BYTES,
     control: bool = False,
     chain_after: tuple[str, ...] = (),
+    rebuild: Callable[[str], Node] | None = None,
 ) -> int:
     """Run ``node`` on the bus until stopped: by Stop, SIGINT/SIGTERM, ``duration_s`` of its own time, or
     (real time, ``end_when_done``) once it has nothing left to do. Exit status 0 on a clean stop, 1 if the
@@ -64,6 +79,7 @@ def serve(
             stream.add(plant.take_trace())
 
     bus = open_bus(bus_spec)
+    controls = NodeControl(node) if control else None
     rc = 0
     error = None
     stats: ClockStats | None = None
@@ -78,8 +94,9 @@ def serve(
         end_when_done=end_when_done,
         each_tick=stream_trace if stream is not None else None,
         warn=warn,
-        control=NodeControl(node) if control else None,
+        control=controls,
         chain_after=chain_after,
+        reset=(lambda: _rebuilt(controls, rebuild)) if controls is not None and rebuild is not None else None,
     )
     try:
         stats = runner.run(clock, wait_start, phase_offset_s)
@@ -93,7 +110,7 @@ def serve(
             sys.stderr.flush()
             os.kill(os.getpid(), signal.SIGKILL)  # no clean-up left that anyone waits for
         bus.shutdown()
-    summary = dict(node.summary())
+    summary = dict(runner.node.summary())  # the node since the last Reset, if a rig reset it
     figures: ClockFigures = stats.to_json() if stats else {"clock": clock, "error": error}
     summary["clock"] = figures
     try:  # a full disk or a file size limit: one line, exit 1, whatever could be written is whole

@@ -22,7 +22,7 @@ from dctsim.dbc import Codec
 from dctsim.dbc.lockstep import NODE_PHASE
 from dctsim.scenarios.format.scenario import Scenario
 from dctsim.scenarios.nodes.requester import RequestStep
-from dctsim.scenarios.process.clock import low_timer_slack
+from dctsim.scenarios.process.frames import low_timer_slack
 from dctsim.scenarios.replay.recording import Recorded
 from dctsim.scenarios.replay.selection import requests_from_frames, with_outcomes
 from dctsim.scenarios.transport.bus import open_bus

@@ -120,7 +120,6 @@ class OverTheBus:
     ):
         self.codec = codec
         self.ecu_ready_s = ecu_ready_s
-        self.out = Path(tempfile.mkdtemp(prefix="dctsim-rig-"))
         external = ecu not in ("tcu", None)
         if external and not isinstance(ecu, str | list | tuple):
             raise RigSetupError("Rig(ecu=…): over the bus the ECU is 'tcu', None, or a command (str or list)")
@@ -133,7 +132,8 @@ class OverTheBus:
         self.lateness_max_s = 0.0
         self.notes: list[str] = []
         self.node_figures: dict[str, ClockFigures] = {}
-        self.session = BusSession(self.out, self._processes(ecu), codec)
+        self.session = self._session(ecu)
+        self.out = self.session.out
         self.supervisor = self.session.supervisor
         self._pending: TickFrames = []
         self._snapshot: bytes | None = None
@@ -146,7 +146,7 @@ class OverTheBus:
             # our own nodes in lockstep: the rig is the bus (a hub); a user's ECU, or real time: the local
             # bus, which any program attaches to
             own = ecu in ("tcu", None) and clock in (None, "lockstep")
-            self.url = self.session.open("hub" if own else "local")
+            self.url = self.session.url or self.session.open("hub" if own else "local")
             assert self.session.bus is not None
             self.bus: can.BusABC = self.session.bus
             self.master = self.session.begin(None, clock="lockstep", node_timeout_s=node_timeout_s)
@@ -160,6 +160,10 @@ class OverTheBus:
         except BaseException:
             self.close()
             raise
+
+    def _session(self, ecu: Any) -> BusSession:
+        """The bus session this rig runs on: a new one, in a folder of its own."""
+        return BusSession(Path(tempfile.mkdtemp(prefix="dctsim-rig-")), self._processes(ecu), self.codec)
 
     def _processes(self, ecu: Any) -> tuple[str, ...]:
         """The nodes that run as processes."""
@@ -215,9 +219,10 @@ class OverTheBus:
         self.master.clock = chosen
         if chosen == "realtime":
             played = played_messages(scenario, with_ecu=ecu is not None)
-            self.gaps = GapMonitor(
-                self.codec, timeout_limits(scenario, self.codec, played), self.notes.append
-            )
+            limits = timeout_limits(scenario, self.codec, played)
+            if self.external:  # a user's ECU: its own timeouts are not ours to know; the gearbox's are
+                limits = {name: limit for name, limit in limits.items() if self.codec.sender(name) == "TCU"}
+            self.gaps = GapMonitor(self.codec, limits, self.notes.append)
             self.master.start_realtime()
             self._t0 = time.perf_counter()
         return chosen, snap_fd

@@ -9,7 +9,8 @@ the bus as one batch, and the TCU (``dctsim ecu --chain-after GBX``) runs on tha
 gearbox process's; its commands come back and reach the gearbox through the codec's receive checks, as a
 node's bus would deliver them. Two hops a tick. The TCU sees exactly the frames, in the order, that the
 gearbox process sends it (the same node code, the same lockstep order), so the run is the batch run's to
-the last digit.
+the last digit. Inside :func:`~scenarios.rig.kept.kept_processes` the TCU process and the hub go on to the
+next rig, which resets the TCU (:mod:`scenarios.rig.kept`).
 """
 
 from __future__ import annotations
@@ -19,15 +20,18 @@ from typing import Any
 import can
 
 from dctsim.dbc import Codec
-from dctsim.dbc.lockstep import NODE_ORDER, TICK_COUNTER_MODULO
+from dctsim.dbc.lockstep import CONTROL_RESET, NODE_ORDER, TICK_COUNTER_MODULO
 from dctsim.ground.errors import RigSetupError, RunError
 from dctsim.scenarios.format.scenario import Scenario
 from dctsim.scenarios.format.spec import Fault
-from dctsim.scenarios.nodes.assembly import build_nodes
+from dctsim.scenarios.nodes.assembly import build_nodes, scenario_calibration
 from dctsim.scenarios.nodes.faults import FaultyNode
 from dctsim.scenarios.nodes.snapshots import snapshot_values
-from dctsim.scenarios.process.clock import accept_frame, frame
+from dctsim.scenarios.process.control import reset_line
+from dctsim.scenarios.process.frames import accept_frame, frame
+from dctsim.scenarios.rig import kept
 from dctsim.scenarios.rig.engines import OverTheBus, TickFrames
+from dctsim.scenarios.run.session import BusSession
 
 
 class GearboxHere(OverTheBus):
@@ -43,16 +47,50 @@ class GearboxHere(OverTheBus):
         self._receives = {codec.frame_id(n) for n in self.gbx.receives}
         self.rejected: dict[str, dict[str, int]] = {}  # what the TCU sent that the DBC refuses, by reason
         self._rank = {n: i for i, n in enumerate(NODE_ORDER)}
-        super().__init__(scenario, codec, ecu=ecu, clock=clock, **options)
+        #: the kind of rig whose processes this one may take over and hand on (kept_processes)
+        self._kind = (scenario.configuration, scenario_calibration(scenario).fast_period_ms * 1e-3)
+        self._keep = options.get("nvm") is None  # a TCU with an NVM file starts and ends its own
+        self._kept = kept.take(self._kind) if self._keep else None
+        self._sound = True  # the TCU answered every tick: it may go on to the next rig
+        try:
+            super().__init__(scenario, codec, ecu=ecu, clock=clock, **options)
+        except RigSetupError:
+            if self._kept is None:
+                raise
+            self._kept = None  # the kept TCU did not come back (it was dying): this rig starts its own
+            super().__init__(scenario, codec, ecu=ecu, clock=clock, **options)
+
+    def _session(self, ecu: Any) -> BusSession:
+        return self._kept if self._kept is not None else super()._session(ecu)
 
     def _start(self, scenario: Scenario, ecu: Any, clock: str | None, node_timeout_s: float, nvm: Any):
-        args = self._tcu_args(self._scenario_file(scenario, "lockstep"), "lockstep", nvm)
-        self.supervisor.start_node("TCU", [*args, "--chain-after", "GBX"], control=True)
+        path = self._scenario_file(scenario, "lockstep")
+        self._sound = False  # until it has come up
+        if self._kept is None:
+            args = self._tcu_args(path, "lockstep", nvm)
+            self.supervisor.start_node("TCU", [*args, "--chain-after", "GBX"], control=True)
+        else:  # the previous rig's TCU: built afresh from this rig's scenario, at tick 0 again
+            stdin = self.supervisor.procs["TCU"].stdin
+            assert stdin is not None
+            stdin.write(reset_line(str(path)))
+            stdin.flush()
+            self.master.send("SIM_Control", {"Command": CONTROL_RESET}, None)
         try:
             self.session.ready(node_timeout_s + 30)
         except RunError as exc:
             raise RigSetupError(f"the rig's ECU did not come up: {exc}") from None
+        self._sound = True
         return "lockstep", -1
+
+    def close(self) -> list[str]:
+        """Hand the TCU and the hub on to the next rig (kept_processes), or stop them."""
+        tcu = self.supervisor.procs.get("TCU")
+        if self._keep and self._sound and tcu is not None and tcu.poll() is None and kept.keeping():
+            self.log.observers.clear()
+            self.log.close()
+            kept.give(self._kind, self.session)
+            return []
+        return super().close()
 
     def tick(self, k: int, t: float, played: list[tuple[str, bytes]]) -> TickFrames:
         codec = self.codec
@@ -72,6 +110,7 @@ class GearboxHere(OverTheBus):
             raise RigSetupError(f"the rig stopped at t = {t * 1e3:.1f} ms: cannot send: {exc}") from None
         for name, data in played:  # the gearbox hears the test's frames after its step, as over the bus
             self._to_gearbox(frame(codec, name, data, t), t)
+        self._sound = False  # until the TCU has acked this tick
         try:
             self.master.pump(
                 lambda: self.master.has_acked("TCU", k % TICK_COUNTER_MODULO),
@@ -81,6 +120,7 @@ class GearboxHere(OverTheBus):
             )
         except RunError as exc:
             raise RigSetupError(f"the rig stopped at t = {t * 1e3:.1f} ms: {exc}") from None
+        self._sound = True
         self.log.end_phase()
         self.master.final_time_s = t
         frames = [(t, name, data) for name, data in played] + own + self._pending

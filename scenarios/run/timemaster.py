@@ -18,7 +18,7 @@ import can
 from dctsim.dbc import Codec
 from dctsim.dbc.lockstep import CONTROL_START, NODE_ORDER, TICK_COUNTER_MODULO
 from dctsim.ground.errors import RunError
-from dctsim.scenarios.process.clock import accept_frame, frame
+from dctsim.scenarios.process.frames import accept_frame, frame
 from dctsim.scenarios.run.buslog import BusLog
 from dctsim.scenarios.run.gaps import GapMonitor
 from dctsim.scenarios.run.supervisor import Supervisor
