@@ -42,6 +42,7 @@ from dctsim.scenarios.results.summaries import ClockFigures, NodeSummaries
 from dctsim.scenarios.run.gaps import GapMonitor, lateness_note, timeout_limits
 from dctsim.scenarios.run.session import BusSession
 from dctsim.scenarios.run.stepper import Stepper
+from dctsim.scenarios.run.supervisor import startup_timeout
 
 #: how long an ECU command has, by default, to announce itself in lockstep (TCU_TickAck Ready), s
 #: (``Rig(ecu_ready_s=…)``, the plugin's ``dctsim_ecu_ready_s``)
@@ -213,7 +214,7 @@ class OverTheBus:
         snap_fd = gbx.stdout.fileno()
         os.set_blocking(snap_fd, False)
         try:
-            self.session.ready(node_timeout_s + 30)
+            self.session.ready(startup_timeout(node_timeout_s + 30))
         except RunError as exc:
             raise RigSetupError(f"the rig's nodes did not come up: {exc}") from None
         self.master.clock = chosen

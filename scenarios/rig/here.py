@@ -32,6 +32,7 @@ from dctsim.scenarios.process.frames import accept_frame, frame
 from dctsim.scenarios.rig import kept
 from dctsim.scenarios.rig.engines import OverTheBus, TickFrames
 from dctsim.scenarios.run.session import BusSession
+from dctsim.scenarios.run.supervisor import startup_timeout
 
 
 class GearboxHere(OverTheBus):
@@ -76,7 +77,7 @@ class GearboxHere(OverTheBus):
             stdin.flush()
             self.master.send("SIM_Control", {"Command": CONTROL_RESET}, None)
         try:
-            self.session.ready(node_timeout_s + 30)
+            self.session.ready(startup_timeout(node_timeout_s + 30))
         except RunError as exc:
             raise RigSetupError(f"the rig's ECU did not come up: {exc}") from None
         self._sound = True

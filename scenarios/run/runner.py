@@ -36,6 +36,7 @@ from dctsim.scenarios.run.gaps import GapMonitor, lateness_note, timeout_limits
 from dctsim.scenarios.run.outputs import collect_summaries
 from dctsim.scenarios.run.session import BusSession
 from dctsim.scenarios.run.source import FrameSource
+from dctsim.scenarios.run.supervisor import startup_timeout
 from dctsim.scenarios.run.timemaster import Interrupted, TimeMaster
 
 __all__ = ["PREROLL_S", "FrameSource", "RunError", "RunResult", "Runner", "run"]
@@ -224,7 +225,7 @@ class Runner:
                 f"{', '.join(f'{n} (pid {p.pid})' for n, p in self.supervisor.procs.items())}"
             )
             self._forward_interrupt()
-            session.ready(self.node_timeout + 30)
+            session.ready(startup_timeout(self.node_timeout + 30))
             if self.clock == "lockstep":
                 self._run_lockstep(master)
             else:

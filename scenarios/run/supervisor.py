@@ -8,6 +8,8 @@ injection) is expected to die and is carried on without.
 
 from __future__ import annotations
 
+import os
+import select
 import signal
 import subprocess
 import sys
@@ -21,10 +23,20 @@ from dctsim.ground.lifetime import child_env, death_signal_in_child
 NODE_COMMAND = {"GBX": "plant", "TCU": "ecu", "VEH": "veh"}
 
 
+def startup_timeout(base_s: float) -> float:
+    """How long to wait for a process to come up: ``base_s`` (s, what a quiet host needs many times over)
+    scaled by the host's load — the 1-minute load average per core, from 1 up to 10 times."""
+    try:
+        load = os.getloadavg()[0] / (os.cpu_count() or 1)
+    except OSError:  # no load average on this system
+        load = 1.0
+    return base_s * min(10.0, max(1.0, load))
+
+
 class LocalBusServer:
     """The local bus server as a supervised child process bound to 127.0.0.1."""
 
-    def __init__(self, port: int = 0, timeout_s: float = 20.0):
+    def __init__(self, port: int = 0, timeout_s: float | None = None):
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "dctsim.scenarios.transport.localbus", "--port", str(port)],
             stdout=subprocess.PIPE,
@@ -34,16 +46,21 @@ class LocalBusServer:
             process_group=0,  # a terminal's Ctrl-C reaches the run alone, which stops the bus last
         )
         assert self.proc.stdout is not None and self.proc.stderr is not None
+        timeout_s = startup_timeout(20.0) if timeout_s is None else timeout_s
         deadline = time.monotonic() + timeout_s
         line = ""
         while time.monotonic() < deadline:
+            # wait for its line at most until the deadline (a readline alone would wait for ever)
+            if not select.select([self.proc.stdout], [], [], max(0.0, deadline - time.monotonic()))[0]:
+                break
             line = self.proc.stdout.readline()
             if line.startswith("BUS ") or self.proc.poll() is not None:
                 break
         if not line.startswith("BUS "):
             err = (self.proc.stderr.read() if self.proc.poll() is not None else "").strip().splitlines()
             self.stop()
-            raise RunError(f"local bus did not start: {err[-1] if err else 'no answer'}")
+            why = err[-1] if err else f"no answer within {timeout_s:g} s"
+            raise RunError(f"the local bus server did not start: {why}")
         self.url = line.split()[1]
 
     def alive(self) -> bool:

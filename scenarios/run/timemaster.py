@@ -197,12 +197,20 @@ class TimeMaster:
     def wait_ready(self, timeout_s: float) -> None:
         """Wait until every live node has announced itself (Ready)."""
         live = self.supervisor
-        self.pump(
-            lambda: all(self.is_ready(n) for n in live.live),
-            "the nodes to come up (Ready)",
-            0.0 if self.clock == "lockstep" else None,
-            timeout_s,
-        )
+        try:
+            self.pump(
+                lambda: all(self.is_ready(n) for n in live.live),
+                "the nodes to come up (Ready)",
+                0.0 if self.clock == "lockstep" else None,
+                timeout_s,
+            )
+        except RunError as exc:
+            missing = [n for n in live.live if not self.is_ready(n)]
+            if not missing or not str(exc).startswith("timed out"):
+                raise
+            raise RunError(
+                f"{', '.join(missing)} did not announce itself (Ready) within {timeout_s:g} s{self._hint()}"
+            ) from None
 
     def run_lockstep(
         self,
