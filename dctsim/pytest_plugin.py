@@ -11,7 +11,8 @@
   production|sil``, ``--dctsim-ecu "CMD {bus}"`` (a user's ECU, split as a shell would), each also an ini key
   (``dctsim_clock``, ``dctsim_timing``, ``dctsim_ecu``); ``dctsim_ecu_ready_s`` (ini, default 20): how long
   that ECU has to announce itself in lockstep. A test marked ``dctsim_own_tcu`` (it tests what dctsim's own
-  TCU does) is skipped when the run's ECU is another;
+  TCU does) is skipped when the run's ECU is another, one marked ``dctsim_deterministic`` (an exact count, a
+  margin of a millisecond) when the run's clock is real time;
 - lockstep rigs with dctsim's TCU keep their processes for the session: a rig's TCU process and bus go on
   to the next test's rig, which resets them (nothing of the previous test remains,
   :mod:`dctsim.scenarios.rig.kept`) — a set-up of milliseconds instead of a second; ``--dctsim-fresh`` (ini
@@ -63,6 +64,11 @@ def pytest_configure(config: pytest.Config) -> None:
     config.addinivalue_line(
         "markers", "dctsim_own_tcu: tests what dctsim's own TCU does; skipped when the run's ECU is another"
     )
+    config.addinivalue_line(
+        "markers",
+        "dctsim_deterministic: asserts what only a deterministic clock gives (an exact count, a margin of a "
+        "millisecond); skipped when the run's clock is real time",
+    )
     fresh = config.getoption("--dctsim-fresh") or config.getini("dctsim_fresh").strip().lower() == "true"
     if not fresh:
         import contextlib
@@ -93,12 +99,18 @@ def _wiring(config: pytest.Config) -> dict[str, Any]:
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    if "ecu" not in _wiring(config):
-        return
-    skip = pytest.mark.skip(reason="tests dctsim's own TCU; this run's ECU is --dctsim-ecu's")
+    wiring = _wiring(config)
+    skips = []
+    if "ecu" in wiring:
+        skips.append(("dctsim_own_tcu", "tests dctsim's own TCU; this run's ECU is --dctsim-ecu's"))
+    if wiring.get("clock") == "realtime":
+        skips.append(
+            ("dctsim_deterministic", "asserts what only a deterministic clock gives; this run is real time")
+        )
     for item in items:
-        if item.get_closest_marker("dctsim_own_tcu"):
-            item.add_marker(skip)
+        for marker, reason in skips:
+            if item.get_closest_marker(marker):
+                item.add_marker(pytest.mark.skip(reason=reason))
 
 
 @pytest.fixture

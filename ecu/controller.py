@@ -76,12 +76,16 @@ class SyncController:
         """The request last acted on (held as it is when the requester's frames are lost)."""
         return self._last_request
 
-    def _estimate_velocity(self, t: float, position_mm: float | None) -> None:
-        """Sleeve velocity, mm/s, as a finite difference over ``velocity_span_ms`` of sensed positions."""
+    def _estimate_velocity(self, t: float, position_mm: float | None, fresh: bool = True) -> None:
+        """Sleeve velocity, mm/s, as a finite difference over ``velocity_span_ms`` of sensed positions, each
+        taken when it arrived (``fresh``: a new sample this tick). A tick without a new sample keeps the
+        estimate: in real time a late frame is no stop of the sleeve (its position repeated would read 0)."""
         self.position_mm = position_mm
         if position_mm is None:
             self._history.clear()
             self.velocity_mm_s = None
+            return
+        if not fresh and self._history:
             return
         self._history.append((t, position_mm))
         if len(self._history) < 2:
@@ -173,12 +177,18 @@ class SyncController:
         return Command()
 
     def fast_task(
-        self, t: float, position_mm: float | None, request: SyncRequest, input_fault: FaultCode | None = None
+        self,
+        t: float,
+        position_mm: float | None,
+        request: SyncRequest,
+        input_fault: FaultCode | None = None,
+        fresh: bool = True,
     ) -> Command:
         """One 1 ms step at time ``t`` (s). ``position_mm`` None = no valid sleeve position; ``input_fault``:
-        why not, once the sleeve input has failed (timeout, E2E, implausible) rather than not yet arrived."""
+        why not, once the sleeve input has failed (timeout, E2E, implausible) rather than not yet arrived;
+        ``fresh``: the position is a sample that arrived since the last step (else the last one, held)."""
         cal = self.cal
-        self._estimate_velocity(t, position_mm)
+        self._estimate_velocity(t, position_mm, fresh)
         if (
             request == self._last_request
             and self.state in RESTING

@@ -86,6 +86,7 @@ class GearboxTcuNode:
         for gear in engaged:
             self.manager.start_in(gear, preselected=gear != engaged[0])  # the first drives
         self.com = ComLayer.for_inputs(codec, INPUTS, cal)
+        self._positions_sample: float | None = None  # s: arrival of the rail positions the rails last took
         self.counter = 0
         self._fast_tick = 0
         self._ticks_per_slow = cal.slow_period_ms // cal.fast_period_ms
@@ -153,7 +154,9 @@ class GearboxTcuNode:
 
     def step(self, t: float) -> list[tuple[str, bytes]]:
         positions, faults = self._positions(t)
-        self.commands = self.manager.step(t, positions, self._drive(t), faults)
+        arrived = self.com.inputs["GBX_RailPositions"].last_valid_s
+        fresh, self._positions_sample = arrived != self._positions_sample, arrived
+        self.commands = self.manager.step(t, positions, self._drive(t), faults, fresh)
         self._record_faults()
         held = tuple(self.commands.values())
         signals = self._command_signals.get(held)

@@ -132,8 +132,10 @@ class PreselectionManager:
         positions: Mapping[str, float | None],
         drive: Drive,
         input_faults: Mapping[str, FaultCode | None] | None = None,
+        fresh: bool = True,
     ) -> dict[str, tuple[bool, bool]]:
-        """One fast-task tick at ``t`` (s): each rail's solenoids (towards its −gear, towards its +gear)."""
+        """One fast-task tick at ``t`` (s): each rail's solenoids (towards its −gear, towards its +gear);
+        ``fresh``: the positions are a sample that arrived since the last tick."""
         rpm = drive.output_rpm
         if self._last_output_rpm is not None:
             self._trend = 0.9 * self._trend + 0.1 * (rpm - self._last_output_rpm)
@@ -159,7 +161,7 @@ class PreselectionManager:
             if x is not None and side is not None and side != PLUS_GEAR[name]:
                 x = -x  # the controller's frame: + towards the rail's side
             requests = ctl.records.total
-            cmd = ctl.fast_task(t, x, rail.request, faults.get(name))
+            cmd = ctl.fast_task(t, x, rail.request, faults.get(name), fresh)
             if ctl.records.total != requests and side is not None:
                 ctl.records[-1]["gear"] = side  # which of the rail's gears the request is for
             if ctl.fault is not rail.fault:

@@ -50,6 +50,7 @@ class Tcu:
         self.stuck = StuckSleeveMonitor(cal, codec.period_s("GBX_SleevePosition") * 1e3)
         self._position_seen: float | None = None  # mm, the position the input monitors passed this tick
         self._seen_sleeve: float | None = None  # s: arrival of the sleeve sample the stuck check last judged
+        self._velocity_sample: float | None = None  # s: arrival of the sample the controller last took
         self._pressure_fresh_s = 2 * codec.period_s("GBX_Pressures")
         self._last_plausible: float | None = None  # mm, the last plausible sleeve sample
         self._sample_plausible = True
@@ -188,7 +189,9 @@ class Tcu:
                 self.learn.abort("vehicle request")  # back to neutral first, then the request is served
             self.command = self.learn.step(t, position)
         else:
-            self.command = ctl.fast_task(t, position, request, SLEEVE_FAULT.get(self.sleeve_status))
+            arrived = self.com.inputs["GBX_SleevePosition"].last_valid_s
+            fresh, self._velocity_sample = arrived != self._velocity_sample, arrived
+            self.command = ctl.fast_task(t, position, request, SLEEVE_FAULT.get(self.sleeve_status), fresh)
         if self.routine_request is not None and ctl.last_request == self.routine_request:
             self.routine_request = None  # taken (an edge): the vehicle's request applies again
         self._log_controller_fault(before, t)
