@@ -27,12 +27,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 SUITE = ROOT / "tests" / "test_ecu_suite.py"
 #: the suite's tests that take the run's wiring and our TCU (the short tests a lockstep suite is made of)
-OWN_WIRING = (
-    "not never_announces and not keeps_its_own_time and not no_ecu and not to_the_last_digit"
-)
+OWN_WIRING = "not never_announces and not keeps_its_own_time and not no_ecu and not to_the_last_digit"
 
 PLUGIN = textwrap.dedent(
-    '''
+    """
     import json, os, time
     import pytest
     from dctsim.scenarios.rig import rig as rigmod
@@ -58,7 +56,7 @@ PLUGIN = textwrap.dedent(
     def pytest_unconfigure(config):
         with open(os.environ["BENCH_OUT"], "w") as f:
             json.dump(totals, f)
-    '''
+    """
 )
 
 
@@ -91,16 +89,19 @@ def main() -> int:
         for k in range(args.repeat):
             for mode in ("kept", "fresh"):  # back to back: a noisy host moves both alike
                 runs[mode].append(one_run(mode == "fresh", args.tests, Path(tmp)))
-                print(f"  run {k + 1}/{args.repeat} {mode}: {runs[mode][-1]['wall_s']:.1f} s", file=sys.stderr)
+                took = runs[mode][-1]["wall_s"]
+                print(f"  run {k + 1}/{args.repeat} {mode}: {took:.1f} s", file=sys.stderr)
     what = f"{args.tests} × the own-wiring tests" if args.tests else "the whole file"
     print(f"tests/test_ecu_suite.py, lockstep wiring, {what}; median of {args.repeat}")
-    print(f"{'mode':6} {'rigs':>4} {'sim s':>7} {'rigs wall s':>11} {'pytest wall s':>13} {'×RT rigs':>8} {'×RT pytest':>10}")
+    head = ("mode", "rigs", "sim s", "rigs wall s", "pytest wall s", "×RT rigs", "×RT pytest")
+    print("{:6} {:>4} {:>7} {:>11} {:>13} {:>8} {:>10}".format(*head))
     for mode, rs in runs.items():
         sim = statistics.median(r["sim_s"] for r in rs)
         rig_wall = statistics.median(r["rig_wall_s"] for r in rs)
         wall = statistics.median(r["wall_s"] for r in rs)
         rigs = rs[0]["rigs"]
-        print(f"{mode:6} {rigs:4d} {sim:7.2f} {rig_wall:11.2f} {wall:13.2f} {sim / rig_wall:8.2f} {sim / wall:10.2f}")
+        row = (mode, rigs, sim, rig_wall, wall, sim / rig_wall, sim / wall)
+        print("{:6} {:4d} {:7.2f} {:11.2f} {:13.2f} {:8.2f} {:10.2f}".format(*row))
     return 0
 
 

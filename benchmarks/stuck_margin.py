@@ -60,7 +60,6 @@ def longest(point: tuple) -> tuple[float, tuple]:
         return active
 
     stuck.StuckSleeveMonitor.sample = sample  # type: ignore[method-assign]
-    clutch, shift, strategy, alignment, supply, temperature = point
     with tempfile.TemporaryDirectory() as folder:
         path = Path(folder) / "stuck_margin.toml"
         path.write_text(SCENARIO.format(**dict(zip(NAMES, point, strict=True))), encoding="utf-8")

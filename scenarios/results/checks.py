@@ -61,13 +61,13 @@ def check(
     if expect.fault_sequence is not None:
         log = (tcu or {}).get("fault_log", [])
         seen = list(dict.fromkeys(e["fault"] for e in log))
-        want = list(expect.fault_sequence)
+        order = list(expect.fault_sequence)
         logged = ", ".join(f"{e['fault']} at {e['t'] * 1e3:.1f} ms" for e in log[:12])
         more = f" and {len(log) - 12} more" if len(log) > 12 else ""
         checks.append(
             Check(
-                f"faults in order: {', '.join(want) or 'none'}",
-                seen == want,
+                f"faults in order: {', '.join(order) or 'none'}",
+                seen == order,
                 f"logged {logged or 'none'}{more}",
             )
         )

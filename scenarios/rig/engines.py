@@ -283,8 +283,8 @@ class OverTheBus:
         if self.gaps is not None:
             if self.gaps.start_wall is None:
                 self.gaps.start_wall = self._t0
-            for msg in msgs:  # the rig's own frames: a late rig silences what the TCU waits for
-                self.gaps.see(msg.arbitration_id, now)
+            for played in msgs:  # the rig's own frames: a late rig silences what the TCU waits for
+                self.gaps.see(played.arbitration_id, now)
         deadline = self._t0 + t + self.master.period
         while True:
             remaining = deadline - time.perf_counter()

@@ -41,7 +41,9 @@ def timeout_limits(scenario: Scenario, codec: Codec, played: Iterable[str] = ())
     the gearbox, the gearbox's command, and of ``played`` (what a rig sends) the vehicle's the TCU times
     out on."""
     cal = scenario_calibration(scenario)
-    inputs = ("GBX_RailPositions",) if scenario.gearbox else ("GBX_SleevePosition", "GBX_Pressures")
+    inputs: tuple[str, ...] = (
+        ("GBX_RailPositions",) if scenario.gearbox else ("GBX_SleevePosition", "GBX_Pressures")
+    )
     inputs += tuple(name for name in played if name in VEHICLE_TIMED)
     limits = {name: cal.input_timeout_cycles * codec.period_s(name) for name in inputs}
     command = command_message(scenario)
