@@ -65,6 +65,17 @@ def test_the_next_rig_takes_the_tcu_process_over_and_nothing_of_the_previous_tes
 
 
 @pytest.mark.slow
+def test_a_rig_closed_before_its_first_tick_hands_on_a_tcu_the_next_rig_resets_all_the_same():
+    """The TCU then still waits for its first tick; a Reset there builds it afresh too (it ran the closed
+    rig's strategy)."""
+    with dctsim.kept_processes():
+        dctsim.Rig(clock="lockstep", strategy="sleeve-override").close()
+        with dctsim.Rig(clock="lockstep", strategy="excitation-trigger") as rig:
+            rig.step(20)
+            assert rig.signal("TCU_SyncStatus.Strategy") == "ExcitationTrigger"
+
+
+@pytest.mark.slow
 def test_a_kept_tcu_that_died_is_replaced_and_a_rig_with_an_nvm_file_keeps_its_own(tmp_path):
     with dctsim.kept_processes():
         with dctsim.Rig(clock="lockstep") as first:

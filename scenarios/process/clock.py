@@ -111,8 +111,7 @@ class NodeRunner:
             self.control.node = self.node
         self._listen()
         self._last_tick, self._chained, self.now, self.ended = None, None, 0.0, None
-        self._heard.clear()
-        self._silent.clear()
+        self._heard, self._silent = {}, set()
 
     # -- helpers ----------------------------------------------------------------------------------
     def _send(self, name: str, data: bytes) -> None:
@@ -239,9 +238,8 @@ class NodeRunner:
         return self._last_tick is None or (counter - self._last_tick) % TICK_COUNTER_MODULO == 1
 
     def _chain_ack(self, msg: can.Message) -> int | None:
-        """Chained lockstep (a later-phase node on dctsim's bus): an earlier-phase node's ack. Returns the
-        tick to run once every awaited node has acked it: their frames came before their acks, so all are
-        here."""
+        """Chained lockstep (a later-phase node on dctsim's bus): an earlier-phase node's ack. The tick to run
+        once every awaited node has acked it (their frames came before their acks: all are here)."""
         decoded = self._accept(msg)
         if decoded is None or self._chained is None or decoded.signals["Ready"]:
             return None
@@ -271,9 +269,12 @@ class NodeRunner:
                 continue
             if predicate(msg):
                 return
-            if msg.arbitration_id == self.control_id and self._control(msg) == CONTROL_STOP:
+            command = self._control(msg) if msg.arbitration_id == self.control_id else None
+            if command == CONTROL_STOP:
                 self.stop.set()
                 return
+            if command == CONTROL_RESET and self.reset is not None:  # a rig that closed before its first tick
+                self._start_over()
             if msg.arbitration_id != self.tick_id:
                 self._deliver(msg, self.now)
 
