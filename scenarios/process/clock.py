@@ -275,6 +275,7 @@ class NodeRunner:
                 return
             if command == CONTROL_RESET and self.reset is not None:  # a rig that closed before its first tick
                 self._start_over()
+                next_announce = 0.0  # ready again: say so at once
             if msg.arbitration_id != self.tick_id:
                 self._deliver(msg, self.now)
 
