@@ -32,6 +32,35 @@ def test_a_silence_beyond_its_receivers_timeout_makes_the_run_invalid_unless_a_f
     assert gaps.invalid(excused={"GBX_SleevePosition"}) is None  # the scenario dropped those frames itself
 
 
+def test_the_longest_silence_counts_however_many_short_ones_came_after_it():
+    """The monitor keeps its latest 100 gaps for the lateness notes; the verdict must not lose a 60 ms
+    stall behind 150 later gaps that are within a receiver's tolerance (5–6 ms of a 5 ms timeout)."""
+    codec = Codec()
+    gaps = GapMonitor(codec, {"GBX_SleevePosition": 0.005}, warn=lambda _: None)
+    sleeve = codec.frame_id("GBX_SleevePosition")
+    wall = 0.0
+    gaps.see(sleeve, wall)
+    for step in (0.060, *[0.0055] * 150):
+        wall += step
+        gaps.see(sleeve, wall)
+    why = gaps.invalid(excused=set())
+    assert why is not None and "the longest 60.0 ms of GBX_SleevePosition" in why
+
+
+def test_a_node_that_ran_later_than_its_inputs_timeout_makes_the_run_invalid():
+    """A TCU whose ticks began 7 ms late sees its 5 ms inputs silent by its own clock, whatever the bus did
+    (its frames waiting to be read)."""
+    codec = Codec()
+    gaps = GapMonitor(codec, {"GBX_SleevePosition": 0.005, "TCU_SyncCmd": 0.005}, warn=lambda _: None)
+    late = {"TCU": {"lateness_max_ms": 7.3, "overruns": 4}, "GBX": {"lateness_max_ms": 0.4, "overruns": 0}}
+    why = gaps.late_nodes(late)  # type: ignore[arg-type]
+    assert why == (
+        "the host could not keep real time: TCU ran up to 7.3 ms late (4 overruns), beyond its inputs' "
+        "timeout of 5 ms"
+    )
+    assert gaps.late_nodes({"TCU": {"lateness_max_ms": 5.5, "overruns": 2}}) is None  # type: ignore[dict-item]
+
+
 def test_an_invalid_run_is_neither_a_pass_nor_a_fail_and_exits_3():
     run = RunResult("x", "realtime", [], {}, "", 0, "", 0.0, invalid="the host could not keep real time: …")
     assert not run.ok and run.exit_code == INVALID_EXIT == 3

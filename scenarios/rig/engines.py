@@ -344,7 +344,9 @@ class OverTheBus:
     def invalid(self, excused: set[str]) -> str | None:
         """Real time: why the rig's run cannot be judged (:meth:`GapMonitor.invalid`, with the rig's own
         lateness and, once closed, the nodes'), or None."""
-        reason = self.gaps.invalid(excused) if self.gaps is not None else None
+        if self.gaps is None:
+            return None
+        reason = self.gaps.invalid(excused) or self.gaps.late_nodes(self.node_figures)
         if reason is None:
             return None
         late = f"the rig {self.late_ticks} ticks late, up to {self.lateness_max_s * 1e3:.1f} ms"

@@ -62,6 +62,10 @@ class GapMonitor:
         self.warn = warn
         self.last: dict[int, float] = {}
         self.gaps: deque[tuple[float, str, float]] = deque(maxlen=KEEP)  # (end wall s, message, gap s)
+        #: every silence beyond a receiver's timeout plus a cycle, per message: how many, the longest (s)
+        self.beyond: dict[str, tuple[int, float]] = {}
+        #: the nodes that receive each watched message (a node late by more than it waits: its timeouts too)
+        self.receivers = {name: set(codec.message(name).receivers) for name in limits}
         self.count = 0
         self._warned_at = -WARN_EVERY_S
         self.start_wall: float | None = None
@@ -80,6 +84,9 @@ class GapMonitor:
             return
         self.count += 1
         self.gaps.append((wall_s, name, gap))
+        if gap > limit + self.periods[name] + 1e-4:
+            count, longest = self.beyond.get(name, (0, 0.0))
+            self.beyond[name] = (count + 1, max(longest, gap))
         if wall_s - self._warned_at >= WARN_EVERY_S:
             self._warned_at = wall_s
             at = f" at t = {wall_s - self.start_wall:.3f} s" if self.start_wall is not None else ""
@@ -93,19 +100,35 @@ class GapMonitor:
         """Why the run cannot be judged, or None: the frames its timeouts watch fell silent for longer than
         their receivers wait, on messages no fault of the scenario silences (``excused``) — the host did not
         keep real time, so whatever the ECU did then is not the ECU's."""
-        late = [
-            (gap, name)
-            for _, name, gap in self.gaps
-            if name not in excused and gap > self.limit_of[name] + self.periods[name] + 1e-4
-        ]
+        late = {name: seen for name, seen in self.beyond.items() if name not in excused}
         if not late:
             return None
-        gap, name = max(late)
+        name = max(late, key=lambda n: late[n][1])
         limit = self.limit_of[name]
         return (
-            f"the host could not keep real time: {len(late)} silence(s) beyond a receiver's timeout, the "
-            f"longest {gap * 1e3:.1f} ms of {name} (its receiver waits {limit * 1e3:.0f} ms)"
+            f"the host could not keep real time: {sum(c for c, _ in late.values())} silence(s) beyond a "
+            f"receiver's timeout, the longest {late[name][1] * 1e3:.1f} ms of {name} (its receiver waits "
+            f"{limit * 1e3:.0f} ms)"
         )
+
+    def late_nodes(self, figures: Mapping[str, ClockFigures]) -> str | None:
+        """Why the run cannot be judged because a node itself ran late, or None: a node whose ticks began
+        later than the shortest timeout of what it receives, plus a cycle — its own clock then says its
+        inputs fell silent whatever the bus did."""
+        for node, fig in sorted(figures.items()):
+            watched = [
+                (self.limit_of[n] + self.periods[n], self.limit_of[n])
+                for n, receivers in self.receivers.items()
+                if node in receivers
+            ]
+            late_s = fig.get("lateness_max_ms", 0.0) * 1e-3
+            if watched and late_s > min(watched)[0] + 1e-4:
+                return (
+                    f"the host could not keep real time: {node} ran up to {late_s * 1e3:.1f} ms late "
+                    f"({fig.get('overruns', 0)} overruns), beyond its inputs' timeout of "
+                    f"{min(watched)[1] * 1e3:.0f} ms"
+                )
+        return None
 
     def blame(self, faults: Iterable[tuple[float, str]], injected: set[str]) -> list[str]:
         """For each TCU timeout fault (wall s, FaultCode name) that followed a gap of its message (ending

@@ -287,7 +287,7 @@ class Runner:
             return None
         killed = {f.node for f in self.as_run.faults if f.kind == "kill"}
         silenced = {m.name for m in self.codec.db.messages if m.senders and m.senders[0] in killed}
-        reason = gaps.invalid(self._faulted_messages() | silenced)
+        reason = gaps.invalid(self._faulted_messages() | silenced) or gaps.late_nodes(nodes)
         late = lateness_note(nodes)
         return f"{reason} ({late})" if reason and late else reason
 
