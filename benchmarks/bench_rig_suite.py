@@ -8,7 +8,7 @@ Each run is a pytest process of its own. Printed per mode: the simulated time of
 they ran), the rigs' own wall time (set-up, steps and close, as the tests spend it), the whole pytest
 command's wall time (its start, collection and the rest), and real time over each — the median of N runs.
 ``--tests K`` repeats the suite's lockstep tests of our TCU K times over (a longer suite of short tests,
-``-k`` as below) instead of the whole file: the tests in the file that choose a wiring of their own (a
+``OWN_WIRING`` below) instead of the whole file: the tests in the file that choose a wiring of their own (a
 user's ECU that never announces itself, one in real time, no ECU) are left out then.
 """
 
@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import subprocess
 import sys
@@ -69,7 +70,7 @@ def one_run(fresh: bool, tests: int, folder: Path) -> dict:
         args += ["-k", OWN_WIRING, "--keep-duplicates", *[str(SUITE)] * tests]
     else:
         args.append(str(SUITE))
-    env = {**__import__("os").environ, "BENCH_OUT": str(out), "PYTHONPATH": str(folder)}
+    env = {**os.environ, "BENCH_OUT": str(out), "PYTHONPATH": str(folder)}
     start = time.perf_counter()
     done = subprocess.run(args, cwd=ROOT, env=env, capture_output=True, text=True, timeout=1800)
     wall = time.perf_counter() - start

@@ -99,6 +99,17 @@ class InProcess:
         return []
 
 
+def stop_session(session: BusSession) -> list[str]:
+    """Stop a rig's processes and its bus (see :meth:`BusSession.stop`, which sends Stop): their control
+    pipes closed first — no more faults in, no more records out. What went wrong; the folder stays."""
+    for proc in session.supervisor.procs.values():
+        for stream in (proc.stdin, proc.stdout):
+            if stream is not None:
+                with contextlib.suppress(OSError):
+                    stream.close()
+    return session.stop(drain=False)
+
+
 def _external_argv(ecu: str | list[str] | tuple[str, ...], url: str, dbc: Path) -> list[str]:
     argv = shlex.split(ecu) if isinstance(ecu, str) else [str(a) for a in ecu]
     return [a.replace("{bus}", url).replace("{dbc}", str(dbc)) for a in argv]
@@ -326,13 +337,8 @@ class OverTheBus:
         return read_snapshot(self._snapshot, self.configuration)
 
     def close(self) -> list[str]:
-        """Stop the rig's processes and the bus (see :meth:`BusSession.stop`); what went wrong."""
-        for proc in self.supervisor.procs.values():  # no more faults in, no more records out
-            for stream in (proc.stdin, proc.stdout):
-                if stream is not None:
-                    with contextlib.suppress(OSError):
-                        stream.close()
-        errors = self.session.stop(drain=False)
+        """Stop the rig's processes and the bus (:func:`stop_session`); what went wrong."""
+        errors = stop_session(self.session)
         if self.clock == "realtime":  # the nodes' own lateness and overruns, from their summaries
             summaries = NodeSummaries.read(self.out, tuple(self.supervisor.procs))
             self.node_figures = {

@@ -19,7 +19,7 @@ import contextlib
 import shutil
 from collections.abc import Iterator
 
-from dctsim.dbc.lockstep import CONTROL_STOP
+from dctsim.scenarios.rig.engines import stop_session
 from dctsim.scenarios.run.session import BusSession
 
 #: the sessions kept, by (configuration, fast task period in s); None outside :func:`kept_processes`
@@ -51,15 +51,7 @@ def keeping() -> bool:
 
 def stop(session: BusSession) -> list[str]:
     """Stop a session's TCU and its bus; remove its folder. What went wrong."""
-    if session.master is not None:
-        with contextlib.suppress(Exception):  # the hub may have gone with a dead TCU
-            session.master.send("SIM_Control", {"Command": CONTROL_STOP}, session.master.final_time_s)
-    for proc in session.supervisor.procs.values():
-        for stream in (proc.stdin, proc.stdout):
-            if stream is not None:
-                with contextlib.suppress(OSError):
-                    stream.close()
-    errors = session.stop(drain=False)
+    errors = stop_session(session)
     shutil.rmtree(session.out, ignore_errors=True)
     return errors
 
